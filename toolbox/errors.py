@@ -1,0 +1,83 @@
+"""Exceptions of the toolbox.
+
+Every class subclasses the builtin it refines (as python-control's
+``control/exception.py`` does), so a caller can catch either the toolbox class
+or the builtin.  Messages name the offending model, key or value and say what
+was expected; the CLI prints them as one ``error: ...`` line with exit status 2.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ToolboxError",
+    "ModelError",
+    "ImproperModelError",
+    "SamplingTimeError",
+    "UnstableModelError",
+    "AlgebraicLoopError",
+    "ScenarioError",
+    "ScenarioKeyError",
+    "ScenarioTypeError",
+    "TableFileError",
+    "ScenarioFileNotFoundError",
+    "MethodError",
+    "SimulationError",
+]
+
+
+class ToolboxError(Exception):
+    """Base class of every error the toolbox raises on purpose."""
+
+
+class ModelError(ToolboxError, ValueError):
+    """An LTI model is invalid (not discrete, not SISO, non-finite coefficients, ...)."""
+
+
+class ImproperModelError(ModelError):
+    """A transfer function is improper (non-causal) where a proper one is required."""
+
+
+class SamplingTimeError(ModelError):
+    """A sampling time is not positive, or two models of one loop disagree on it."""
+
+
+class UnstableModelError(ModelError):
+    """A model is unstable where stability is required and not explicitly waived."""
+
+
+class AlgebraicLoopError(ModelError):
+    """The loop would contain an instantaneous (algebraic) feedback path."""
+
+
+class ScenarioError(ToolboxError, ValueError):
+    """A scenario value is invalid."""
+
+
+class ScenarioKeyError(ScenarioError, KeyError):
+    """A scenario key is unknown or a required key is missing."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class ScenarioTypeError(ScenarioError, TypeError):
+    """A scenario value has the wrong type."""
+
+
+class TableFileError(ScenarioError):
+    """A table file (theta, disturbance, reference) is empty, malformed or of the wrong length."""
+
+
+class ScenarioFileNotFoundError(ScenarioError, FileNotFoundError):
+    """A scenario or table file does not exist."""
+
+    def __str__(self) -> str:  # FileNotFoundError would format (errno, strerror)
+        return str(self.args[0]) if self.args else ""
+
+
+class MethodError(ToolboxError, ValueError):
+    """A method name does not follow the grammar or names something not implemented."""
+
+
+class SimulationError(ToolboxError, RuntimeError):
+    """A simulation produced a non-finite signal or could not be run."""

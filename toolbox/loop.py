@@ -1,0 +1,205 @@
+"""The closed loop of Fig. 1 (and later Fig. 3) as ONE CasADi Function of one sample.
+
+:class:`Loop` wires :mod:`toolbox.blocks` together; it holds no equations of its
+own.  At sample k it
+
+1. puts the exogenous signals at k (the reference window, theta_true(k), ...) into
+   a namespace ``s``,
+2. calls each block's ``output`` in the given order, adding its outputs to ``s``
+   (so a block may read what earlier blocks produced),
+3. calls every block's ``update`` with the complete ``s``.
+
+The result is ``step(x, w, p) -> (x_next, out)`` with the packed state ``x``, the
+exogenous column ``w`` at k, the design parameters ``p`` and the recorded signals
+``out``.  :meth:`Loop.rolled` turns it into a horizon Function with ``mapaccum``,
+so Python never loops over samples.  Both are cached by the blocks' *structure*,
+so a new run with other numbers (theta rules, gains, coefficients) reuses them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .blocks import Block
+from .errors import ModelError
+
+__all__ = ["Loop", "RawRun", "clear_cache"]
+
+# structure key -> {"step": Function, N: rolled Function}
+_CACHE: dict[tuple, dict[Any, ca.Function]] = {}
+
+
+def clear_cache() -> None:
+    """Forget every built sample and horizon Function."""
+    _CACHE.clear()
+
+
+def _index(entries: Sequence[tuple[str, int]]) -> dict[str, slice]:
+    out, start = {}, 0
+    for name, size in entries:
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
+@dataclass(frozen=True)
+class RawRun:
+    """What one rolled run returns: recorded signals (name -> (N,)) and the state trajectory (N+1, nx)."""
+
+    signals: dict[str, np.ndarray]
+    states: np.ndarray
+    state_index: dict[str, slice]
+
+    def state(self, name: str) -> np.ndarray:
+        """The trajectory of one named state, shape (N + 1, size), row 0 being x(0)."""
+        if name not in self.state_index:
+            raise KeyError(f"unknown state {name!r}; known: {', '.join(self.state_index)}")
+        return self.states[:, self.state_index[name]]
+
+
+@dataclass(frozen=True)
+class Loop:
+    """A set of blocks evaluated in order, and the signals to record (scalars)."""
+
+    blocks: tuple[Block, ...]
+    record: tuple[str, ...]
+    _meta: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        names = [b.name for b in self.blocks]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ModelError(f"loop: block names must be unique, repeated: {sorted(dup)}")
+        exo: dict[str, int] = {}
+        for b in self.blocks:
+            for k, n in b.exogenous().items():
+                if k in exo:
+                    raise ModelError(f"loop: exogenous signal {k!r} provided by two blocks")
+                exo[k] = n
+        self._meta["exo"] = tuple(exo.items())
+        self._meta["states"] = tuple((f"{b.name}.{k}", n) for b in self.blocks for k, n in b.state_layout())
+        self._meta["params"] = tuple(
+            (f"{b.name}.{k}", int(np.size(v))) for b in self.blocks for k, v in b.params().items()
+        )
+
+    # -- registries ----------------------------------------------------------------
+    @property
+    def state_index(self) -> dict[str, slice]:
+        return _index(self._meta["states"])
+
+    @property
+    def param_index(self) -> dict[str, slice]:
+        return _index(self._meta["params"])
+
+    @property
+    def exo_index(self) -> dict[str, slice]:
+        return _index(self._meta["exo"])
+
+    @property
+    def nx(self) -> int:
+        return sum(n for _, n in self._meta["states"])
+
+    @property
+    def key(self) -> tuple:
+        return (tuple(b.structure() for b in self.blocks), self.record,
+                self._meta["states"], self._meta["params"], self._meta["exo"])
+
+    # -- symbolic build --------------------------------------------------------------
+    def _build(self) -> ca.Function:
+        nx = self.nx
+        nw = sum(n for _, n in self._meta["exo"])
+        npar = sum(n for _, n in self._meta["params"])
+        x, w, p = ca.SX.sym("x", nx), ca.SX.sym("w", nw), ca.SX.sym("p", npar)
+        sidx, pidx = self.state_index, self.param_index
+        s: dict[str, Any] = {k: w[sl] for k, sl in self.exo_index.items()}
+
+        def views(b: Block):
+            xs = {k: x[sidx[f"{b.name}.{k}"]] for k, _ in b.state_layout()}
+            ps = {k: p[pidx[f"{b.name}.{k}"]] for k in b.params()}
+            return xs, ps
+
+        for b in self.blocks:
+            xs, ps = views(b)
+            try:
+                out = b.output(xs, s, ps)
+            except KeyError as exc:
+                raise ModelError(f"loop: block {b.name!r} reads signal {exc.args[0]!r}, "
+                                 "which no earlier block provides") from None
+            for k in out:
+                if k in s:
+                    raise ModelError(f"loop: signal {k!r} of block {b.name!r} is already defined")
+            s.update({k: ca.SX(v) if not isinstance(v, ca.SX) else v for k, v in out.items()})
+        x_next = []
+        for b in self.blocks:
+            xs, ps = views(b)
+            try:
+                upd = b.update(xs, s, ps)
+            except KeyError as exc:
+                raise ModelError(f"loop: block {b.name!r} updates from unknown signal {exc.args[0]!r}") from None
+            for k, n in b.state_layout():
+                v = upd[k]
+                if v.numel() != n:
+                    raise ModelError(f"loop: state {b.name}.{k} has size {n}, update gives {v.numel()}")
+                x_next.append(v)
+        missing = [r for r in self.record if r not in s]
+        if missing:
+            raise ModelError(f"loop: cannot record unknown signals {missing}; known: {sorted(s)}")
+        for r in self.record:
+            if s[r].numel() != 1:
+                raise ModelError(f"loop: recorded signal {r!r} must be a scalar, has {s[r].numel()} entries")
+        out = ca.vertcat(*[s[r] for r in self.record])
+        xn = ca.vertcat(*x_next) if x_next else ca.SX(0, 1)
+        return ca.Function("loop_step", [x, w, p], [xn, out], ["x", "w", "p"], ["x_next", "out"])
+
+    def step(self) -> ca.Function:
+        """The sample Function ``(x, w, p) -> (x_next, out)``, built once per structure."""
+        entry = _CACHE.setdefault(self.key, {})
+        if "step" not in entry:
+            entry["step"] = self._build()
+        return entry["step"]
+
+    def rolled(self, N: int) -> ca.Function:
+        """``(x0, W[nw x N], p) -> (X[nx x N], OUT[nrec x N])`` via ``mapaccum``; column k of X is x(k+1)."""
+        entry = _CACHE.setdefault(self.key, {})
+        if N not in entry:
+            entry[N] = self.step().mapaccum("loop", N)
+        return entry[N]
+
+    # -- numbers -----------------------------------------------------------------------
+    def pack_params(self) -> np.ndarray:
+        parts = [np.atleast_1d(np.asarray(v, float)).ravel() for b in self.blocks for v in b.params().values()]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def pack_x0(self, overrides: Mapping[str, Any] | None = None) -> np.ndarray:
+        """Initial state; ``overrides`` maps ``"block.state"`` names to values."""
+        x0 = np.concatenate([np.atleast_1d(np.asarray(b.x0()[k], float)) for b in self.blocks
+                             for k, _ in b.state_layout()] or [np.zeros(0)])
+        idx = self.state_index
+        for name, val in (overrides or {}).items():
+            if name not in idx:
+                raise KeyError(f"unknown state {name!r}; known: {', '.join(idx)}")
+            v = np.atleast_1d(np.asarray(val, float))
+            if v.size != idx[name].stop - idx[name].start:
+                raise ValueError(f"state {name!r}: expected {idx[name].stop - idx[name].start} values, got {v.size}")
+            x0[idx[name]] = v
+        return x0
+
+    def pack_signals(self, N: int) -> np.ndarray:
+        W = np.zeros((sum(n for _, n in self._meta["exo"]), N))
+        idx = self.exo_index
+        for b in self.blocks:
+            for k, v in b.signals(N).items():
+                W[idx[k]] = v
+        return W
+
+    def run(self, N: int, x0: Mapping[str, Any] | None = None) -> RawRun:
+        """Roll the loop over N samples and return the recorded signals and the states."""
+        X, OUT = self.rolled(N)(self.pack_x0(x0), self.pack_signals(N), self.pack_params())
+        X, OUT = np.asarray(X), np.asarray(OUT)
+        states = np.vstack([self.pack_x0(x0)[None, :], X.T]) if X.size else np.zeros((N + 1, 0))
+        return RawRun({r: OUT[i] for i, r in enumerate(self.record)}, states, self.state_index)

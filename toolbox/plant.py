@@ -1,0 +1,159 @@
+"""The variable-gain plant P1(z, theta) of Fig. 1, with plant switch, input disturbance and sensor noise.
+
+Modelling choices the paper leaves open, made here:
+
+* **Where theta acts** (``theta_acts_on``).  ``"output"`` (default, the paper's
+  "a variable gain is used to tune the output", Section III-A):
+  ``y(k) = theta(k) * P[u + d](k)``.  ``"input"``: ``y = P[theta (u + d)]``.  The
+  two differ only while theta varies; for a constant theta both equal theta*P.
+* **The plant switch P -> P'** (Section V-B, eq. (45)): from sample
+  ``k_s = round(t_s / Ts)`` on, the difference equation uses the new coefficients
+  on the *kept* past inputs and outputs, so y stays continuous.  P' must have the
+  same denominator degree (a different order is an error).
+* **The disturbance** is a torque, added to the plant input: ``u + d``.  The
+  output-dependent disturbance (43) uses the *true* previous output
+  ``y(k-1)`` (zero before the run), not the noisy measurement.
+* **Noise** is measurement noise: the loop feeds back ``y_meas = y + n``; the
+  tracking error reported as ``e`` is ``r - y`` with the true output.
+* The plant must be strictly proper: a direct feedthrough would close an
+  algebraic loop with the controller's own feedthrough (a PD controller has one).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import control
+import numpy as np
+
+from .blocks import Block
+from .errors import AlgebraicLoopError, ModelError
+from .systems import DirectForm, relative_degree
+
+__all__ = ["THETA_ACTS_ON", "VariableGainPlant"]
+
+THETA_ACTS_ON = ("output", "input")
+
+
+@dataclass(frozen=True)
+class VariableGainPlant(Block):
+    """The plant block: reads ``u``, provides ``theta_true``, ``d_ext`` (and ``noise``, ``switch``).
+
+    Parameters
+    ----------
+    model : control.TransferFunction
+        P(z), strictly proper.
+    theta : ndarray, shape (N,)
+        theta_true(k).
+    theta_acts_on : {"output", "input"}
+    disturbance : ndarray, shape (N,)
+        The exogenous part of d(k).
+    feedback_disturbance : (amplitude, gain), optional
+        Adds ``amplitude * cos(gain * y(k-1))`` to d(k) (eq. (43)).
+    noise : ndarray, shape (N,), optional
+        Measurement noise added to y.
+    switch_model : control.TransferFunction, optional
+        P'(z), used from sample ``switch_k`` on.
+    """
+
+    model: control.TransferFunction = field(repr=False)
+    theta: np.ndarray = field(repr=False)
+    theta_acts_on: str = "output"
+    disturbance: np.ndarray | None = field(default=None, repr=False)
+    feedback_disturbance: tuple[float, float] | None = None
+    noise: np.ndarray | None = field(default=None, repr=False)
+    switch_model: control.TransferFunction | None = field(default=None, repr=False)
+    switch_k: int | None = None
+    name: str = "plant"
+
+    def __post_init__(self) -> None:
+        if self.theta_acts_on not in THETA_ACTS_ON:
+            raise ModelError(f"plant: theta_acts_on = {self.theta_acts_on!r}; expected 'output' or 'input'")
+        for what, tf in (("plant", self.model), ("plant.switch", self.switch_model)):
+            if tf is not None and relative_degree(tf) < 1:
+                raise AlgebraicLoopError(
+                    f"{what}: relative degree {relative_degree(tf)}; expected a strictly proper plant "
+                    "(a direct feedthrough closes an algebraic loop with the controller)"
+                )
+        if self.switch_model is not None:
+            n0, n1 = DirectForm.from_tf(self.model).n, DirectForm.from_tf(self.switch_model).n
+            if n0 != n1:
+                raise ModelError(
+                    f"plant.switch: P' has denominator degree {n1}, P has {n0}; expected the same order "
+                    "(the switch keeps the past inputs and outputs of the difference equation)"
+                )
+            if self.switch_k is None:
+                raise ModelError("plant.switch: switch_k (the sample of the switch) is required")
+
+    @property
+    def n(self) -> int:
+        return DirectForm.from_tf(self.model).n
+
+    def state_layout(self):
+        layout = [("lti", 2 * self.n)]
+        if self.feedback_disturbance is not None:
+            layout.append(("y_prev", 1))
+        return tuple(layout)
+
+    def params(self):
+        df = DirectForm.from_tf(self.model)
+        out = {"b": df.b, "a": df.a}
+        if self.switch_model is not None:
+            df2 = DirectForm.from_tf(self.switch_model)
+            out.update({"b_switch": df2.b, "a_switch": df2.a})
+        if self.feedback_disturbance is not None:
+            out["d_amplitude"] = np.array([self.feedback_disturbance[0]])
+            out["d_gain"] = np.array([self.feedback_disturbance[1]])
+        return out
+
+    def exogenous(self):
+        ex = {"theta_true": 1, "d_ext": 1}
+        if self.noise is not None:
+            ex["noise"] = 1
+        if self.switch_model is not None:
+            ex["switch"] = 1
+        return ex
+
+    def signals(self, N: int):
+        def row(v: np.ndarray | None, what: str) -> np.ndarray:
+            arr = np.zeros(N) if v is None else np.asarray(v, dtype=float)
+            if arr.shape != (N,):
+                raise ModelError(f"plant: {what} has shape {arr.shape}; expected ({N},)")
+            return arr[None, :]
+
+        out = {"theta_true": row(self.theta, "theta"), "d_ext": row(self.disturbance, "disturbance")}
+        if self.noise is not None:
+            out["noise"] = row(self.noise, "noise")
+        if self.switch_model is not None:
+            out["switch"] = (np.arange(N) >= self.switch_k).astype(float)[None, :]
+        return out
+
+    def _coeffs(self, s, p):
+        if self.switch_model is None:
+            return p["b"], p["a"]
+        on = s["switch"] > 0.5
+        return ca.if_else(on, p["b_switch"], p["b"]), ca.if_else(on, p["a_switch"], p["a"])
+
+    def output(self, x, s, p):
+        b, a = self._coeffs(s, p)
+        w = DirectForm.output(x["lti"], 0.0, b, a, self.n)   # strictly proper: u(k) not needed
+        y = s["theta_true"] * w if self.theta_acts_on == "output" else w
+        d = s["d_ext"]
+        if self.feedback_disturbance is not None:
+            d = d + p["d_amplitude"] * ca.cos(p["d_gain"] * x["y_prev"])
+        y_meas = y + s["noise"] if self.noise is not None else y
+        return {"plant_w": w, "y": y, "y_meas": y_meas, "d": d}
+
+    def update(self, x, s, p):
+        v = s["u"] + s["d"]
+        if self.theta_acts_on == "input":
+            v = s["theta_true"] * v
+        out = {"lti": DirectForm.update(x["lti"], v, s["plant_w"], self.n)}
+        if self.feedback_disturbance is not None:
+            out["y_prev"] = s["y"]
+        return out
+
+    def structure(self):
+        return ("VariableGainPlant", self.name, self.n, self.theta_acts_on,
+                self.feedback_disturbance is not None, self.noise is not None, self.switch_model is not None)

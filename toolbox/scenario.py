@@ -1,0 +1,485 @@
+"""Scenarios: a run described as data, frozen and validated, loaded from TOML or built in Python.
+
+The schema (a public contract: keys may be added, these keep working)::
+
+    name = "fig5b"                   # optional in a file (defaults to the file's stem)
+    description = "..."              # optional, shown by `python -m toolbox list`
+    Ts = 0.004                       # sampling period [s], > 0
+    duration = 40.0                  # [s]; duration / Ts must be an integer N (to 1e-9)
+    [plant]                          # P(z), descending powers of z ...
+    num = [0.7979e-5, 0.7957e-5]
+    den = [1.0, -1.992, 0.992]
+    # ... or continuous = {num = [1.0], den = [1.0, 2.0, 0.0]} with discretize = "zoh"
+    theta_acts_on = "output"         # or "input" (toolbox.plant)
+    allow_unstable = false           # an unstable P is refused unless true
+    [plant.theta]                    # constant | line | sine | step | table (toolbox.signals); default constant 1
+    [plant.switch]                   # optional: P -> P' at `at` seconds (num/den or continuous)
+    [model]                          # optional: the model the feedforward inverts (default: the nominal P)
+    [disturbance]                    # optional; none | constant | sine | output_cosine | table
+    [reference]                      # sine | multisine | scurve | table
+    [controller]                     # pd (kp, kd; eq. (37)) | tf (num, den)
+    [method]                         # feedforward = "none" | "fixed" (default "fixed"); inverse = "exact"
+    [noise]                          # optional: sigma >= 0, seed (int, default 0): measurement noise on y
+
+Table files (``file = "theta.csv"``) are one numeric column with an optional header
+line, with a path relative to the TOML file.  In Python, wherever a model table is
+expected a ``control.TransferFunction`` may be given instead (its dt must equal Ts;
+``Ts`` may then be omitted and is taken from the plant).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import control
+import numpy as np
+
+from .errors import (
+    ScenarioError,
+    ScenarioFileNotFoundError,
+    ScenarioKeyError,
+    ScenarioTypeError,
+)
+from .methods import FEEDFORWARDS, parse_method
+from .plant import THETA_ACTS_ON
+from .signals import DISTURBANCE_KINDS, REFERENCE_KINDS, THETA_KINDS, Rule, disturbance_signal, theta_signal
+from .systems import DISCRETIZE_METHODS, as_tf, check_dt, check_stable, coefficients, discretize
+
+__all__ = [
+    "GRID_TOL",
+    "LTISpec",
+    "SwitchSpec",
+    "PlantSpec",
+    "ControllerSpec",
+    "MethodConfig",
+    "NoiseSpec",
+    "Scenario",
+    "load_scenario",
+]
+
+#: duration / Ts must be within GRID_TOL of an integer.
+GRID_TOL = 1e-9
+
+_TOP_KEYS = ("name", "description", "Ts", "duration", "plant", "model", "disturbance", "reference",
+             "controller", "method", "noise")
+_LTI_KEYS = ("num", "den", "continuous", "discretize", "tf")
+
+
+# ---------------------------------------------------------------------------- helpers
+def _table(value: Any, where: str) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ScenarioTypeError(f"{where}: expected a table, got {value!r}")
+    return value
+
+
+def _no_unknown(table: Mapping[str, Any], where: str, allowed: tuple[str, ...]) -> None:
+    for k in table:
+        if k not in allowed:
+            raise ScenarioKeyError(f"{where}: unknown key {k!r}; expected one of {', '.join(allowed)}")
+
+
+def _number(value: Any, where: str, *, positive: bool = False, nonnegative: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ScenarioTypeError(f"{where}: expected a number, got {value!r}")
+    val = float(value)
+    if not math.isfinite(val):
+        raise ScenarioTypeError(f"{where}: expected a finite number, got {value!r}")
+    if positive and val <= 0:
+        raise ScenarioTypeError(f"{where} = {value!r}: expected a number > 0")
+    if nonnegative and val < 0:
+        raise ScenarioTypeError(f"{where} = {value!r}: expected a number >= 0")
+    return val
+
+
+def _string(value: Any, where: str, choices: tuple[str, ...] | None = None) -> str:
+    if not isinstance(value, str):
+        raise ScenarioTypeError(f"{where}: expected a string, got {value!r}")
+    if choices is not None and value not in choices:
+        raise ScenarioKeyError(f"{where} = {value!r}: expected one of {', '.join(choices)}")
+    return value
+
+
+def _bool(value: Any, where: str) -> bool:
+    if not isinstance(value, bool):
+        raise ScenarioTypeError(f"{where}: expected true or false, got {value!r}")
+    return value
+
+
+def _coeffs(value: Any, where: str) -> tuple[float, ...]:
+    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__iter__"):
+        raise ScenarioTypeError(f"{where}: expected a list of numbers, got {value!r}")
+    out = tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))
+    if not out:
+        raise ScenarioTypeError(f"{where}: expected at least one coefficient, got an empty list")
+    return out
+
+
+# ---------------------------------------------------------------------------- specs
+@dataclass(frozen=True)
+class LTISpec:
+    """A discrete model by its coefficients, optionally remembering the continuous model it came from."""
+
+    num: tuple[float, ...]
+    den: tuple[float, ...]
+    continuous: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    discretize: str | None = None
+
+    def tf(self, Ts: float) -> control.TransferFunction:
+        return control.tf(list(self.num), list(self.den), Ts)
+
+    def to_table(self) -> dict[str, Any]:
+        if self.continuous is not None:
+            return {"continuous": {"num": list(self.continuous[0]), "den": list(self.continuous[1])},
+                    "discretize": self.discretize}
+        return {"num": list(self.num), "den": list(self.den)}
+
+    @classmethod
+    def from_tf(cls, tf: control.TransferFunction) -> LTISpec:
+        num, den = coefficients(tf)
+        return cls(tuple(float(v) for v in num), tuple(float(v) for v in den))
+
+    @classmethod
+    def read(cls, table: Mapping[str, Any], where: str, Ts: float) -> LTISpec:
+        """Read the model keys of ``table`` (num/den, continuous/discretize, or tf)."""
+        given = [k for k in ("num", "continuous", "tf") if k in table]
+        if len(given) != 1:
+            if not given:
+                raise ScenarioKeyError(
+                    f"{where}: missing required key 'num' and 'den' (or continuous = {{num, den}})"
+                )
+            raise ScenarioKeyError(f"{where}: give one of num/den, continuous, tf; got {', '.join(given)}")
+        if "discretize" in table and "continuous" not in table:
+            raise ScenarioKeyError(f"{where}.discretize: only valid together with {where}.continuous")
+        if "tf" in table:
+            return cls.from_tf(as_tf(table["tf"], where, Ts))
+        if "num" in table:
+            if "den" not in table:
+                raise ScenarioKeyError(f"{where}: missing required key 'den' (num is given)")
+            num, den = _coeffs(table["num"], f"{where}.num"), _coeffs(table["den"], f"{where}.den")
+            return cls.from_tf(as_tf((num, den, Ts), where))
+        if "den" in table:
+            raise ScenarioKeyError(f"{where}: unknown key 'den' beside continuous")
+        cont = _table(table["continuous"], f"{where}.continuous")
+        _no_unknown(cont, f"{where}.continuous", ("num", "den"))
+        for k in ("num", "den"):
+            if k not in cont:
+                raise ScenarioKeyError(f"{where}.continuous: missing required key {k!r}")
+        cnum, cden = _coeffs(cont["num"], f"{where}.continuous.num"), _coeffs(cont["den"], f"{where}.continuous.den")
+        method = _string(table.get("discretize", "zoh"), f"{where}.discretize", DISCRETIZE_METHODS)
+        spec = cls.from_tf(discretize(cnum, cden, Ts, method, where))
+        return cls(spec.num, spec.den, (cnum, cden), method)
+
+
+@dataclass(frozen=True)
+class SwitchSpec:
+    """P -> P' at ``at`` seconds (Section V-B, eq. (45))."""
+
+    at: float
+    model: LTISpec
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    model: LTISpec
+    theta: Rule
+    theta_acts_on: str = "output"
+    switch: SwitchSpec | None = None
+    allow_unstable: bool = False
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """C(z): ``pd`` is eq. (37), ``C = kp + kd (z - 1) / (Ts z)``; ``tf`` any proper model."""
+
+    kind: str
+    kp: float | None = None
+    kd: float | None = None
+    model: LTISpec | None = None
+
+    def tf(self, Ts: float) -> control.TransferFunction:
+        if self.kind == "pd":
+            return control.tf([self.kp + self.kd / Ts, -self.kd / Ts], [1.0, 0.0], Ts)
+        return self.model.tf(Ts)
+
+    def to_table(self) -> dict[str, Any]:
+        if self.kind == "pd":
+            return {"kind": "pd", "kp": self.kp, "kd": self.kd}
+        return {"kind": "tf", **self.model.to_table()}
+
+
+@dataclass(frozen=True)
+class MethodConfig:
+    """The ``[method]`` table: the default method of the scenario."""
+
+    feedforward: str = "fixed"
+    inverse: str = "exact"
+
+    @property
+    def method_name(self) -> str:
+        return self.feedforward
+
+
+@dataclass(frozen=True)
+class NoiseSpec:
+    """Gaussian measurement noise N(0, sigma^2) on y, from ``numpy.random.default_rng(seed)``."""
+
+    sigma: float
+    seed: int = 0
+
+    def sample(self, N: int) -> np.ndarray:
+        return self.sigma * np.random.default_rng(self.seed).standard_normal(N)
+
+
+# ---------------------------------------------------------------------------- scenario
+@dataclass(frozen=True)
+class Scenario:
+    """A validated, immutable scenario (module docstring for the schema).
+
+    Build it with :meth:`from_dict`, :meth:`from_toml` or :func:`load_scenario`;
+    derive variants with :meth:`with_values`.
+    """
+
+    name: str
+    Ts: float
+    duration: float
+    plant: PlantSpec
+    reference: Rule
+    controller: ControllerSpec
+    disturbance: Rule = field(default_factory=lambda: Rule("disturbance", "none", ()))
+    method: MethodConfig = field(default_factory=MethodConfig)
+    noise: NoiseSpec | None = None
+    model: LTISpec | None = None
+    description: str = ""
+    base_dir: Path | None = field(default=None, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        check_dt(self.Ts, "Ts")
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ScenarioTypeError(f"duration = {self.duration!r}: expected a number of seconds > 0")
+        ratio = self.duration / self.Ts
+        if abs(ratio - round(ratio)) > GRID_TOL:
+            raise ScenarioError(
+                f"duration = {self.duration!r} is not a whole number of samples of Ts = {self.Ts!r} "
+                f"(duration/Ts = {ratio!r}); expected an integer within {GRID_TOL}"
+            )
+        check_stable(self.plant_tf, "plant", self.plant.allow_unstable,
+                     hint=" (set [plant] allow_unstable = true to simulate it anyway)")
+        if self.plant.switch is not None:
+            at = self.plant.switch.at
+            if not (0.0 <= at < self.duration):
+                raise ScenarioError(f"plant.switch.at = {at!r}: expected a time in [0, duration = {self.duration!r})")
+            check_stable(self.switch_tf, "plant.switch", self.plant.allow_unstable,
+                         hint=" (set [plant] allow_unstable = true to simulate it anyway)")
+        # tables are read (and their lengths checked) now, not half-way through a batch
+        self.theta()
+        self.disturbance_exogenous()
+
+    # -- derived ---------------------------------------------------------------------
+    @property
+    def N(self) -> int:
+        """Number of samples, k = 0..N-1."""
+        return int(round(self.duration / self.Ts))
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.arange(self.N) * self.Ts
+
+    @property
+    def plant_tf(self) -> control.TransferFunction:
+        return self.plant.model.tf(self.Ts)
+
+    @property
+    def switch_tf(self) -> control.TransferFunction | None:
+        return None if self.plant.switch is None else self.plant.switch.model.tf(self.Ts)
+
+    @property
+    def switch_k(self) -> int | None:
+        return None if self.plant.switch is None else int(round(self.plant.switch.at / self.Ts))
+
+    @property
+    def model_tf(self) -> control.TransferFunction:
+        """The model the feedforward inverts: ``[model]``, or else the nominal plant P."""
+        return (self.model or self.plant.model).tf(self.Ts)
+
+    @property
+    def controller_tf(self) -> control.TransferFunction:
+        return self.controller.tf(self.Ts)
+
+    def theta(self) -> np.ndarray:
+        return theta_signal(self.plant.theta, self.N, self.Ts)
+
+    def disturbance_exogenous(self) -> np.ndarray:
+        return disturbance_signal(self.disturbance, self.N, self.Ts)
+
+    # -- dict / TOML -------------------------------------------------------------------
+    def to_dict(self, resolve_files: bool = False) -> dict[str, Any]:
+        """The TOML-shaped dict; ``resolve_files`` makes table paths absolute."""
+
+        def rule(r: Rule) -> dict[str, Any]:
+            tab = r.to_table()
+            if resolve_files and "file" in tab:
+                tab["file"] = str(r.table_path())
+            return tab
+
+        plant: dict[str, Any] = {**self.plant.model.to_table(), "theta_acts_on": self.plant.theta_acts_on}
+        if self.plant.allow_unstable:
+            plant["allow_unstable"] = True
+        plant["theta"] = rule(self.plant.theta)
+        if self.plant.switch is not None:
+            plant["switch"] = {"at": self.plant.switch.at, **self.plant.switch.model.to_table()}
+        d: dict[str, Any] = {"name": self.name}
+        if self.description:
+            d["description"] = self.description
+        d.update({"Ts": self.Ts, "duration": self.duration, "plant": plant})
+        if self.model is not None:
+            d["model"] = self.model.to_table()
+        d["disturbance"] = rule(self.disturbance)
+        d["reference"] = rule(self.reference)
+        d["controller"] = self.controller.to_table()
+        d["method"] = {"feedforward": self.method.feedforward, "inverse": self.method.inverse}
+        if self.noise is not None:
+            d["noise"] = {"sigma": self.noise.sigma, "seed": self.noise.seed}
+        return d
+
+    def to_toml(self, resolve_files: bool = False) -> str:
+        import tomli_w
+
+        return tomli_w.dumps(self.to_dict(resolve_files))
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> Scenario:
+        path = Path(path)
+        if not path.is_file():
+            raise ScenarioFileNotFoundError(f"scenario file {str(path)!r} not found")
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
+        data.setdefault("name", path.stem)
+        return cls.from_dict(data, base_dir=path.parent.resolve())
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], base_dir: str | Path | None = None) -> Scenario:
+        """Build a scenario from a TOML-shaped mapping (module docstring)."""
+        data = _table(data, "scenario")
+        _no_unknown(data, "scenario", _TOP_KEYS)
+        base = Path(base_dir).resolve() if base_dir is not None else None
+        for key in ("duration", "plant", "reference", "controller"):
+            if key not in data:
+                raise ScenarioKeyError(f"scenario: missing required key {key!r}")
+        plant_t = data["plant"]
+        if isinstance(plant_t, control.TransferFunction):
+            plant_t = {"tf": plant_t}
+        plant_t = _table(plant_t, "plant")
+        if "Ts" in data:
+            Ts = _number(data["Ts"], "Ts", positive=True)
+        elif "tf" in plant_t:
+            Ts = check_dt(getattr(plant_t["tf"], "dt", None), "plant")
+        else:
+            raise ScenarioKeyError("scenario: missing required key 'Ts'")
+        duration = _number(data["duration"], "duration", positive=True)
+        name = _string(data.get("name", "scenario"), "name")
+        description = _string(data.get("description", ""), "description")
+
+        _no_unknown(plant_t, "plant", (*_LTI_KEYS, "theta_acts_on", "allow_unstable", "theta", "switch"))
+        p_model = LTISpec.read(plant_t, "plant", Ts)
+        theta = Rule.from_table(plant_t.get("theta", {"kind": "constant", "value": 1.0}), "plant.theta",
+                                "theta", THETA_KINDS, base)
+        acts = _string(plant_t.get("theta_acts_on", "output"), "plant.theta_acts_on", THETA_ACTS_ON)
+        allow = _bool(plant_t.get("allow_unstable", False), "plant.allow_unstable")
+        switch = None
+        if "switch" in plant_t:
+            sw = plant_t["switch"]
+            if isinstance(sw, control.TransferFunction):
+                raise ScenarioTypeError("plant.switch: expected a table with 'at' and the model P'")
+            sw = _table(sw, "plant.switch")
+            _no_unknown(sw, "plant.switch", ("at", *_LTI_KEYS))
+            if "at" not in sw:
+                raise ScenarioKeyError("plant.switch: missing required key 'at' (the switch time in seconds)")
+            switch = SwitchSpec(_number(sw["at"], "plant.switch.at", nonnegative=True),
+                                LTISpec.read(sw, "plant.switch", Ts))
+        plant = PlantSpec(p_model, theta, acts, switch, allow)
+
+        model = None
+        if "model" in data:
+            m = data["model"]
+            m = {"tf": m} if isinstance(m, control.TransferFunction) else _table(m, "model")
+            _no_unknown(m, "model", _LTI_KEYS)
+            model = LTISpec.read(m, "model", Ts)
+
+        dist = Rule.from_table(data.get("disturbance", {"kind": "none"}), "disturbance", "disturbance",
+                               DISTURBANCE_KINDS, base)
+        ref = Rule.from_table(data["reference"], "reference", "reference", REFERENCE_KINDS, base)
+
+        c = data["controller"]
+        c = {"kind": "tf", "tf": c} if isinstance(c, control.TransferFunction) else _table(c, "controller")
+        if "kind" not in c:
+            raise ScenarioKeyError("controller: missing required key 'kind' (pd or tf)")
+        ckind = _string(c["kind"], "controller.kind", ("pd", "tf"))
+        if ckind == "pd":
+            _no_unknown(c, "controller", ("kind", "kp", "kd"))
+            for k in ("kp", "kd"):
+                if k not in c:
+                    raise ScenarioKeyError(f"controller: missing required key {k!r} for kind 'pd'")
+            controller = ControllerSpec("pd", _number(c["kp"], "controller.kp"), _number(c["kd"], "controller.kd"))
+        else:
+            _no_unknown(c, "controller", ("kind", *_LTI_KEYS))
+            controller = ControllerSpec("tf", model=LTISpec.read(c, "controller", Ts))
+
+        mt = _table(data.get("method", {}), "method")
+        _no_unknown(mt, "method", ("feedforward", "inverse"))
+        ff = _string(mt.get("feedforward", "fixed"), "method.feedforward", FEEDFORWARDS)
+        inv = _string(mt.get("inverse", "exact"), "method.inverse")
+        parse_method(ff if ff == "none" else f"{ff}:{inv}")  # refuses what this version cannot run
+        method = MethodConfig(ff, inv)
+
+        noise = None
+        if "noise" in data:
+            nt = _table(data["noise"], "noise")
+            _no_unknown(nt, "noise", ("sigma", "seed"))
+            if "sigma" not in nt:
+                raise ScenarioKeyError("noise: missing required key 'sigma'")
+            seed = nt.get("seed", 0)
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ScenarioTypeError(f"noise.seed: expected an integer >= 0, got {seed!r}")
+            noise = NoiseSpec(_number(nt["sigma"], "noise.sigma", nonnegative=True), int(seed))
+
+        return cls(name=name, Ts=Ts, duration=duration, plant=plant, reference=ref, controller=controller,
+                   disturbance=dist, method=method, noise=noise, model=model, description=description,
+                   base_dir=base)
+
+    def with_values(self, values: Mapping[str, Any]) -> Scenario:
+        """A copy with dotted keys set, e.g. ``{"plant.theta.amplitude": 0.2}``; validated again."""
+        d = self.to_dict()
+        for dotted, val in values.items():
+            parts = str(dotted).split(".")
+            node = d
+            for part in parts[:-1]:
+                nxt = node.setdefault(part, {})
+                if not isinstance(nxt, dict):
+                    raise ScenarioKeyError(f"{dotted}: {part!r} is a value, not a table")
+                node = nxt
+            node[parts[-1]] = val
+        return Scenario.from_dict(d, base_dir=self.base_dir)
+
+
+def load_scenario(spec: str | Path | Scenario) -> Scenario:
+    """A built-in scenario name (see ``python -m toolbox list``), a ``.toml`` path, or a Scenario."""
+    if isinstance(spec, Scenario):
+        return spec
+    from . import paper
+
+    text = str(spec)
+    if text in paper.SCENARIOS:
+        return paper.scenario(text)
+    path = Path(text)
+    if path.suffix == ".toml" or path.exists():
+        return Scenario.from_toml(path)
+    raise ScenarioKeyError(
+        f"unknown scenario {text!r}; expected a built-in name ({', '.join(paper.SCENARIOS)}) or a .toml file"
+    )

@@ -1,0 +1,163 @@
+"""Run a scenario: assemble the blocks of the loop, roll it in CasADi, return a :class:`Result`.
+
+``simulate(scenario)`` runs the scenario's own method (``[method]``);
+``simulate(scenario, "none")`` or :func:`simulate_methods` run others on the same
+scenario.  Everything the loop needs is computed before the run as arrays (the
+reference with its preview, theta_true, the disturbance, seeded noise); the horizon
+loop itself is one call of a ``mapaccum`` Function.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .blocks import LTIBlock, Reference, Sum
+from .errors import SimulationError
+from .feedforward import FixedFeedforward, ZeroFeedforward
+from .loop import Loop
+from .methods import Method, parse_method
+from .metrics import tracking_metrics
+from .plant import VariableGainPlant
+from .scenario import Scenario, load_scenario
+from .signals import reference_signal
+
+__all__ = ["RECORDED", "Result", "build_loop", "simulate", "simulate_methods"]
+
+#: Signals every run records (each of shape (N,)).
+RECORDED = ("r", "theta_true", "y", "y_meas", "e", "e_meas", "u", "u_fb", "u_ff", "d")
+
+
+def _method(scenario: Scenario, method: str | Method | None) -> Method:
+    if method is None:
+        method = scenario.method.method_name
+    m = method if isinstance(method, Method) else parse_method(method)
+    return m
+
+
+def build_loop(scenario: Scenario, method: str | Method | None = None) -> Loop:
+    """The blocks of Fig. 1 for ``scenario`` and ``method``, evaluated in this order:
+
+    reference -> plant output (y, y_meas, d) -> e = r - y, e_meas = r - y_meas ->
+    controller C[e_meas] = u_fb -> feedforward u_ff -> u = u_fb + u_ff -> updates.
+    """
+    m = _method(scenario, method)
+    inverse = m.inverse or scenario.method.inverse
+    if m.feedforward == "fixed":
+        if inverse != "exact":  # parse_method refuses the others; kept for the scenario key
+            raise SimulationError(f"inverse {inverse!r} is not implemented")
+        ff = FixedFeedforward.from_model(scenario.model_tf, "model" if scenario.model else "plant (as the model)")
+    else:
+        ff = ZeroFeedforward()
+    N = scenario.N
+    ref = Reference("reference", reference_signal(scenario.reference, N, ff.preview, scenario.Ts), ff.preview)
+    dist = scenario.disturbance
+    fb_dist = None
+    if dist.kind == "output_cosine":
+        s = dist.as_dict()
+        fb_dist = (s["amplitude"], s["gain"])
+    noise = scenario.noise.sample(N) if scenario.noise is not None and scenario.noise.sigma > 0 else None
+    plant = VariableGainPlant(
+        model=scenario.plant_tf,
+        theta=scenario.theta(),
+        theta_acts_on=scenario.plant.theta_acts_on,
+        disturbance=scenario.disturbance_exogenous() if dist.kind != "none" else None,
+        feedback_disturbance=fb_dist,
+        noise=noise,
+        switch_model=scenario.switch_tf,
+        switch_k=scenario.switch_k,
+    )
+    blocks = (
+        ref,
+        plant,
+        Sum("error", "e", ((1.0, "r"), (-1.0, "y"))),
+        Sum("error_meas", "e_meas", ((1.0, "r"), (-1.0, "y_meas"))),
+        LTIBlock("controller", scenario.controller_tf, "e_meas", "u_fb"),
+        ff,
+        Sum("input", "u", ((1.0, "u_fb"), (1.0, "u_ff"))),
+    )
+    return Loop(blocks, RECORDED)
+
+
+@dataclass(frozen=True)
+class Result:
+    """One run: the time grid, every recorded signal by name, the state trajectory and the metrics."""
+
+    scenario: Scenario
+    method: Method
+    t: np.ndarray = field(repr=False)
+    signals: Mapping[str, np.ndarray] = field(repr=False)
+    loop: Loop = field(repr=False)
+    states: np.ndarray = field(repr=False)
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        signals = self.__dict__.get("signals", {})
+        if name in signals:
+            return signals[name]
+        raise AttributeError(f"Result has no attribute or signal {name!r}; signals: {', '.join(signals)}")
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.signals[name]
+
+    def state(self, name: str) -> np.ndarray:
+        """Trajectory of a named state (``"plant.lti"``, ``"feedforward.x"``...), shape (N + 1, size)."""
+        idx = self.loop.state_index
+        if name not in idx:
+            raise KeyError(f"unknown state {name!r}; known: {', '.join(idx)}")
+        return self.states[:, idx[name]]
+
+    @property
+    def metrics(self) -> dict[str, float]:
+        return tracking_metrics(self.signals, self.scenario.Ts)
+
+
+def _check_finite(signals: Mapping[str, np.ndarray], Ts: float) -> None:
+    first = None
+    for name, v in signals.items():
+        bad = np.flatnonzero(~np.isfinite(v))
+        if bad.size and (first is None or bad[0] < first[0]):
+            first = (int(bad[0]), name, v[bad[0]])
+    if first is not None:
+        k, name, val = first
+        raise SimulationError(
+            f"signal {name!r} became {val} at sample k = {k} (t = {k * Ts:.6g} s); the run is unstable or "
+            "ill-posed and no result is returned"
+        )
+
+
+def simulate(scenario: Scenario | str, method: str | Method | None = None, *,
+             x0: Mapping[str, Any] | None = None) -> Result:
+    """Simulate ``scenario`` (a Scenario, built-in name or .toml path) with ``method``.
+
+    Parameters
+    ----------
+    scenario : Scenario or str
+    method : str or Method, optional
+        ``FF[:INVERSE][+dob]`` (:mod:`toolbox.methods`); default: the scenario's ``[method]``.
+    x0 : mapping, optional
+        Initial values of named states, e.g. ``{"plant.lti": [...]}``; the rest start at rest.
+
+    Raises
+    ------
+    SimulationError
+        A signal became NaN or infinite (the message names the first sample and signal).
+    """
+    sc = load_scenario(scenario)
+    m = _method(sc, method)
+    loop = build_loop(sc, m)
+    raw = loop.run(sc.N, x0)
+    _check_finite(raw.signals, sc.Ts)
+    return Result(scenario=sc, method=m, t=sc.t, signals=raw.signals, loop=loop, states=raw.states)
+
+
+def simulate_methods(scenario: Scenario | str, methods: Iterable[str | Method]) -> dict[str, Result]:
+    """Run several methods on one scenario; keys are the method names as written."""
+    sc = load_scenario(scenario)
+    out: dict[str, Result] = {}
+    for m in methods:
+        mm = m if isinstance(m, Method) else parse_method(m)
+        out[mm.name] = simulate(sc, mm)
+    return out
