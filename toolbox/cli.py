@@ -1,0 +1,112 @@
+"""Command line: ``python -m toolbox`` or ``vpmff``.
+
+    python -m toolbox run SCENARIO [--out DIR] [--methods none,fixed]
+    python -m toolbox list
+    python -m toolbox show SCENARIO
+    python -m toolbox study NAME [--out DIR]
+
+SCENARIO is a built-in name (``list``) or a ``.toml`` file.  Bad input gives one
+line ``error: ...`` on stderr and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from .errors import ToolboxError
+
+__all__ = ["main"]
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .methods import parse_methods
+    from .output import write_run
+    from .scenario import load_scenario
+    from .simulate import simulate
+
+    sc = load_scenario(args.scenario)
+    methods = parse_methods(args.methods) if args.methods else [None]
+    results = {}
+    for m in methods:
+        r = simulate(sc, m)
+        results[r.method.name] = r
+    out = Path(args.out) if args.out else Path("results") / sc.name
+    paths = write_run(out, results, plot=not args.no_plot)
+    width = max(len(n) for n in results)
+    print(f"scenario {sc.name}: N = {sc.N} samples, Ts = {sc.Ts} s")
+    print(f"{'method':<{width}}  {'rms_e':>11}  {'max_abs_e':>11}  {'rms_e>1s':>11}  {'max|u_ff|':>11}")
+    for name, r in results.items():
+        mt = r.metrics
+        print(f"{name:<{width}}  {mt['rms_e']:11.4e}  {mt['max_abs_e']:11.4e}  {mt['rms_e_after_1s']:11.4e}"
+              f"  {mt['max_abs_u_ff']:11.4e}")
+    print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    return 0
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    from . import paper
+    from .studies import STUDIES
+
+    print("built-in scenarios:")
+    for name in paper.SCENARIOS:
+        print(f"  {name:<15} {paper.scenario_dict(name)['description']}")
+    print("studies (python -m toolbox study NAME):")
+    for name, mod in STUDIES.items():
+        print(f"  {name:<15} {mod.SUMMARY}")
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    from .scenario import load_scenario
+
+    sys.stdout.write(load_scenario(args.scenario).to_toml(resolve_files=True))
+    return 0
+
+
+def _cmd_study(args: argparse.Namespace) -> int:
+    from .studies import get_study
+
+    mod = get_study(args.name)
+    out = Path(args.out) if args.out else Path("results") / args.name
+    mod.main(out)
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m toolbox", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="simulate a scenario with one or more methods")
+    r.add_argument("scenario", help="built-in scenario name or .toml file")
+    r.add_argument("--out", help="output directory (default results/NAME)")
+    r.add_argument("--methods", help="comma-separated FF[:INVERSE][+dob] names (default: the scenario's [method])")
+    r.add_argument("--no-plot", action="store_true", help="skip the PNG")
+    r.set_defaults(func=_cmd_run)
+    lst = sub.add_parser("list", help="list built-in scenarios and studies")
+    lst.set_defaults(func=_cmd_list)
+    s = sub.add_parser("show", help="print a scenario as resolved TOML")
+    s.add_argument("scenario")
+    s.set_defaults(func=_cmd_show)
+    st = sub.add_parser("study", help="run a study (see list)")
+    st.add_argument("name")
+    st.add_argument("--out", help="output directory (default results/NAME)")
+    st.set_defaults(func=_cmd_study)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ToolboxError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # unwritable output directory and the like
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,105 @@
+"""Writing results to disk: metrics, time series, the resolved scenario and a manifest.
+
+Every table the toolbox writes has its configuration beside it: ``scenario.toml``
+(the resolved scenario, table paths made absolute) and ``manifest.json`` (package
+versions, git commit or installed version, the command, the scenario's hash and
+its seeds), so anyone can rerun it and get the same numbers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+import subprocess
+import sys
+from collections.abc import Mapping, Sequence
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .scenario import Scenario
+from .simulate import Result
+
+__all__ = ["scenario_hash", "manifest", "write_run", "TIMESERIES_SIGNALS"]
+
+#: Per-method columns of timeseries.csv (those that exist for the method).
+TIMESERIES_SIGNALS = ("y", "e", "u", "u_ff", "u_d", "theta_hat")
+_PACKAGES = ("vpmff-toolbox", "casadi", "control", "numpy", "scipy", "cvxpy", "osqp", "matplotlib")
+
+
+def scenario_hash(scenario: Scenario) -> str:
+    """SHA-256 of the scenario's resolved TOML (first 16 hex digits)."""
+    return hashlib.sha256(scenario.to_toml(resolve_files=True).encode()).hexdigest()[:16]
+
+
+def _git_commit() -> str | None:
+    here = Path(__file__).resolve().parent.parent
+    if not (here / ".git").exists():
+        return None
+    try:
+        out = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+        return out + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def manifest(scenarios: Sequence[Scenario], extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Versions, source commit, command line, and per-scenario hash and seeds."""
+    versions = {}
+    for pkg in _PACKAGES:
+        try:
+            versions[pkg] = version(pkg)
+        except PackageNotFoundError:
+            versions[pkg] = None
+    return {
+        "command": sys.argv,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "packages": versions,
+        "git_commit": _git_commit(),
+        "scenarios": {
+            s.name: {"hash": scenario_hash(s), "noise_seed": s.noise.seed if s.noise else None} for s in scenarios
+        },
+        **(extra or {}),
+    }
+
+
+def write_run(out_dir: str | Path, results: Mapping[str, Result], plot: bool = True) -> dict[str, Path]:
+    """Write ``metrics.json``, ``timeseries.csv``, ``errors.png``, ``scenario.toml``, ``manifest.json``.
+
+    ``results`` maps method names to runs of one scenario.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    first = next(iter(results.values()))
+    sc = first.scenario
+    paths = {}
+    metrics = {"scenario": sc.name, "methods": {name: r.metrics for name, r in results.items()}}
+    paths["metrics"] = out / "metrics.json"
+    paths["metrics"].write_text(json.dumps(metrics, indent=2) + "\n")
+
+    cols, data = ["t", "r", "theta_true"], [first.t, first.r, first.theta_true]
+    for name, r in results.items():
+        for sig in TIMESERIES_SIGNALS:
+            if sig in r.signals:
+                cols.append(f"{name}/{sig}")
+                data.append(r.signals[sig])
+    paths["timeseries"] = out / "timeseries.csv"
+    np.savetxt(paths["timeseries"], np.column_stack(data), delimiter=",", header=",".join(cols),
+               comments="", fmt="%.17g")
+    paths["scenario"] = out / "scenario.toml"
+    paths["scenario"].write_text(sc.to_toml(resolve_files=True))
+    paths["manifest"] = out / "manifest.json"
+    paths["manifest"].write_text(json.dumps(manifest([sc], {"methods": list(results)}), indent=2) + "\n")
+    if plot:
+        from .plotting import plot_errors
+
+        paths["figure"] = out / "errors.png"
+        plot_errors(results, paths["figure"])
+    return paths
