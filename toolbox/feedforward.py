@@ -21,7 +21,7 @@ import control
 import numpy as np
 
 from .blocks import Block, LTIBlock
-from .errors import UnstableModelError
+from .errors import ModelError, UnstableModelError
 from .systems import coefficients, relative_degree, split_zeros
 
 __all__ = ["INVERSES", "exact_inverse", "FixedFeedforward", "ZeroFeedforward"]
@@ -45,6 +45,9 @@ def exact_inverse(model: control.TransferFunction, name: str = "model") -> tuple
     UnstableModelError
         ``model`` has zeros on or outside the unit circle.
     """
+    num, den = coefficients(model)
+    if not np.any(num):
+        raise ModelError(f"{name}: numerator is identically zero; a model with zero gain has no inverse")
     _, unc = split_zeros(model, 1.0)
     if unc.size:
         zs = ", ".join(f"{z:.6g}" for z in unc)
@@ -52,7 +55,6 @@ def exact_inverse(model: control.TransferFunction, name: str = "model") -> tuple
             f"{name}: zeros {zs} lie on or outside the unit circle, so the exact inverse z^-d P^-1 "
             "would be unstable; expected a minimum-phase model (use an approximate inverse such as ZPETC)"
         )
-    num, den = coefficients(model)
     d = relative_degree(model)
     F = control.tf(den, np.concatenate([num, np.zeros(d)]), model.dt)
     return F, d

@@ -31,9 +31,34 @@ from .blocks import Block
 from .errors import AlgebraicLoopError, ModelError
 from .systems import DirectForm, relative_degree
 
-__all__ = ["THETA_ACTS_ON", "VariableGainPlant"]
+__all__ = ["THETA_ACTS_ON", "VariableGainPlant", "check_plant_models"]
 
 THETA_ACTS_ON = ("output", "input")
+
+
+def check_plant_models(model: control.TransferFunction, switch_model: control.TransferFunction | None = None) -> None:
+    """The plant and P' must be strictly proper, and P' of the same denominator degree as P.
+
+    Raises
+    ------
+    AlgebraicLoopError
+        A plant with direct feedthrough.
+    ModelError
+        P' of another order (the switch keeps the past inputs and outputs of the difference equation).
+    """
+    for what, tf in (("plant", model), ("plant.switch", switch_model)):
+        if tf is not None and relative_degree(tf) < 1:
+            raise AlgebraicLoopError(
+                f"{what}: relative degree {relative_degree(tf)}; expected a strictly proper plant "
+                "(a direct feedthrough closes an algebraic loop with the controller)"
+            )
+    if switch_model is not None:
+        n0, n1 = DirectForm.from_tf(model).n, DirectForm.from_tf(switch_model).n
+        if n0 != n1:
+            raise ModelError(
+                f"plant.switch: P' has denominator degree {n1}, P has {n0}; expected the same order "
+                "(the switch keeps the past inputs and outputs of the difference equation)"
+            )
 
 
 @dataclass(frozen=True)
@@ -70,21 +95,9 @@ class VariableGainPlant(Block):
     def __post_init__(self) -> None:
         if self.theta_acts_on not in THETA_ACTS_ON:
             raise ModelError(f"plant: theta_acts_on = {self.theta_acts_on!r}; expected 'output' or 'input'")
-        for what, tf in (("plant", self.model), ("plant.switch", self.switch_model)):
-            if tf is not None and relative_degree(tf) < 1:
-                raise AlgebraicLoopError(
-                    f"{what}: relative degree {relative_degree(tf)}; expected a strictly proper plant "
-                    "(a direct feedthrough closes an algebraic loop with the controller)"
-                )
-        if self.switch_model is not None:
-            n0, n1 = DirectForm.from_tf(self.model).n, DirectForm.from_tf(self.switch_model).n
-            if n0 != n1:
-                raise ModelError(
-                    f"plant.switch: P' has denominator degree {n1}, P has {n0}; expected the same order "
-                    "(the switch keeps the past inputs and outputs of the difference equation)"
-                )
-            if self.switch_k is None:
-                raise ModelError("plant.switch: switch_k (the sample of the switch) is required")
+        check_plant_models(self.model, self.switch_model)
+        if self.switch_model is not None and self.switch_k is None:
+            raise ModelError("plant.switch: switch_k (the sample of the switch) is required")
 
     @property
     def n(self) -> int:

@@ -46,7 +46,7 @@ from .errors import (
     ScenarioTypeError,
 )
 from .methods import FEEDFORWARDS, parse_method
-from .plant import THETA_ACTS_ON
+from .plant import THETA_ACTS_ON, check_plant_models
 from .signals import DISTURBANCE_KINDS, REFERENCE_KINDS, THETA_KINDS, Rule, disturbance_signal, theta_signal
 from .systems import DISCRETIZE_METHODS, as_tf, check_dt, check_stable, coefficients, discretize
 
@@ -267,6 +267,7 @@ class Scenario:
                 f"duration = {self.duration!r} is not a whole number of samples of Ts = {self.Ts!r} "
                 f"(duration/Ts = {ratio!r}); expected an integer within {GRID_TOL}"
             )
+        check_plant_models(self.plant_tf, self.switch_tf)
         check_stable(self.plant_tf, "plant", self.plant.allow_unstable,
                      hint=" (set [plant] allow_unstable = true to simulate it anyway)")
         if self.plant.switch is not None:

@@ -170,8 +170,6 @@ def as_tf(model: Any, name: str = "model", dt: float | None = None) -> control.T
     den = _strip(_finite_1d(den, f"{name} denominator"))
     if den[0] == 0.0:
         raise ModelError(f"{name}: denominator is identically zero")
-    if not np.any(num):
-        raise ModelError(f"{name}: numerator is identically zero (the model has zero gain at every frequency)")
     if num.size > den.size:
         raise ImproperModelError(
             f"{name}: improper (non-causal) transfer function, numerator degree {num.size - 1} > "

@@ -1,0 +1,146 @@
+"""The rolled CasADi loop against the independent plain loop of ``reference_loop.py``."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from toolbox import Scenario, build_loop, paper, simulate
+from toolbox.feedforward import exact_inverse
+from toolbox.loop import Loop
+from toolbox.systems import coefficients
+
+from .reference_loop import simulate_reference
+
+#: Two exact implementations of one difference equation differ by rounding only.
+MATCH_RTOL = 1e-10
+
+
+def _reference_of(sc: Scenario, method: str):
+    res = simulate(sc, method)
+    ff, preview = None, 0
+    if method == "fixed":
+        F, preview = exact_inverse(sc.model_tf)
+        ff = coefficients(F)
+    r = np.concatenate([res.r, [np.nan] * 0])
+    if preview:
+        from toolbox.signals import reference_signal
+
+        r = reference_signal(sc.reference, sc.N, preview, sc.Ts)
+    dist = sc.disturbance.as_dict()
+    noise = sc.noise.sample(sc.N) if sc.noise else None
+    ref = simulate_reference(
+        plant=coefficients(sc.plant_tf), controller=coefficients(sc.controller_tf), N=sc.N, r=r,
+        theta=sc.theta(), acts_on=sc.plant.theta_acts_on, ff=ff, preview=preview,
+        d_ext=sc.disturbance_exogenous(),
+        cos_dist=(dist["amplitude"], dist["gain"]) if sc.disturbance.kind == "output_cosine" else None,
+        noise=noise,
+        switch=(sc.switch_k, coefficients(sc.switch_tf)) if sc.plant.switch else None,
+    )
+    return res, ref
+
+
+def _assert_match(res, ref):
+    for name in ("y", "e", "u", "u_ff", "d"):
+        # e = r - y is computed from y: its rounding is relative to |y|, not to |e|
+        scale = max(np.max(np.abs(ref["y" if name == "e" else name])), 1e-300)
+        err = np.max(np.abs(res.signals[name] - ref[name]))
+        assert err <= MATCH_RTOL * scale, f"{name}: max diff {err:.3e} vs scale {scale:.3e}"
+
+
+@pytest.mark.parametrize("case", ["fig5a", "fig5b", "fig5c", "fig5d", "fig5e", "fig5c_caption"])
+@pytest.mark.parametrize("method", ["none", "fixed"])
+def test_paper_cases_match_plain_loop(case, method):
+    sc = paper.scenario(case).with_values({"duration": 8.0})
+    _assert_match(*_reference_of(sc, method))
+
+
+@pytest.mark.parametrize("acts_on", ["output", "input"])
+def test_switch_noise_disturbance_and_theta_placement_match_plain_loop(acts_on):
+    sc = paper.scenario("fig5e").with_values({
+        "duration": 8.0,
+        "plant.theta_acts_on": acts_on,
+        "disturbance": {"kind": "output_cosine", "amplitude": 0.05, "gain": 3.0},
+        "noise": {"sigma": 1e-4, "seed": 7},
+        "reference": {"kind": "multisine", "amplitudes": [1.0, 0.2], "omegas": [1.0, 7.0], "phases": [0.0, 0.3]},
+    })
+    _assert_match(*_reference_of(sc, "fixed"))
+
+
+def test_plant_switch_keeps_history_so_output_is_continuous():
+    """Section V-B: at the switch the new coefficients act on the kept past inputs and outputs."""
+    sc = paper.scenario("fig5e").with_values({"duration": 8.0})
+    res = simulate(sc, "fixed")
+    k = sc.switch_k
+    assert k == 1500
+    jumps = np.abs(np.diff(res.y))
+    assert jumps[k - 1] < 10 * np.median(jumps[k - 50:k - 1])  # no step in y at the switch
+    # the switch matters afterwards: the same run without it differs from sample k on, not before
+    no_sw = simulate(paper.scenario("fig5b").with_values({"duration": 8.0}), "fixed")
+    np.testing.assert_array_equal(res.y[:k], no_sw.y[:k])
+    assert np.max(np.abs(res.y[k + 1:] - no_sw.y[k + 1:])) > 1e-6
+
+
+@st.composite
+def _plants(draw):
+    n = draw(st.integers(1, 3))
+    poles = [draw(st.floats(-0.95, 0.999)) for _ in range(n)]
+    m = draw(st.integers(0, n - 1))
+    zeros = [draw(st.floats(-0.9, 0.9)) for _ in range(m)]
+    gain = draw(st.floats(0.01, 2.0))
+    return list(gain * np.poly(zeros)) if m else [gain], list(np.poly(poles))
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(plant=_plants(), kp=st.floats(0.0, 0.5), ki=st.floats(-0.3, 0.3),
+       th=st.floats(0.5, 1.5), acts=st.sampled_from(["output", "input"]))
+def test_random_plants_match_plain_loop(plant, kp, ki, th, acts):
+    num, den = plant
+    sc = Scenario.from_dict({
+        "Ts": 0.01, "duration": 2.0,
+        "plant": {"num": num, "den": den, "theta_acts_on": acts,
+                  "theta": {"kind": "sine", "offset": 1.0, "amplitude": th - 1.0, "omega": 2.0}},
+        "reference": {"kind": "sine", "amplitude": 1.0, "omega": 3.0},
+        "controller": {"kind": "tf", "num": [kp, ki], "den": [1.0, -0.5]},
+    })
+    _assert_match(*_reference_of(sc, "fixed"))
+
+
+def test_sample_function_is_built_once_per_structure():
+    """A run with other numbers (theta rule, gains, coefficients) reuses the cached CasADi Function."""
+    a = build_loop(paper.scenario("fig5b"), "fixed")
+    b = build_loop(paper.scenario("fig5b").with_values({"plant.theta.amplitude": 0.3, "controller.kp": 7.0}),
+                   "fixed")
+    assert a.key == b.key
+    assert a.step() is b.step()
+    c = build_loop(paper.scenario("fig5d"), "fixed")  # output-dependent disturbance: another graph
+    assert c.key != a.key
+
+
+def test_rolled_function_is_one_mapaccum_call():
+    loop = build_loop(paper.scenario("fig5b"), "fixed")
+    R = loop.rolled(100)
+    assert isinstance(R, ca.Function)
+    assert R.size_in(1) == (sum(s.stop - s.start for s in loop.exo_index.values()), 100)
+
+
+def test_named_initial_state_and_state_trajectory():
+    sc = paper.scenario("fig5b").with_values({"duration": 1.0})
+    loop = build_loop(sc, "none")
+    assert set(loop.state_index) == {"plant.lti", "controller.x"}
+    res = simulate(sc, "none", x0={"plant.lti": [0.5, 0.5, 0.0, 0.0]})
+    assert res.state("plant.lti").shape == (sc.N + 1, 4)
+    assert res.y[0] == pytest.approx(sc.theta()[0] * (1.992 * 0.5 - 0.992 * 0.5))
+    with pytest.raises(KeyError, match="unknown state"):
+        simulate(sc, "none", x0={"plant.nope": [0.0]})
+
+
+def test_loop_refuses_unknown_signals():
+    from toolbox.blocks import Sum
+    from toolbox.errors import ModelError
+
+    with pytest.raises(ModelError, match="reads signal 'nope'"):
+        Loop((Sum("s", "out", ((1.0, "nope"),)),), ("out",)).step()
