@@ -164,10 +164,18 @@ class Loop:
         return entry["step"]
 
     def rolled(self, N: int) -> ca.Function:
-        """``(x0, W[nw x N], p) -> (X[nx x N], OUT[nrec x N])`` via ``mapaccum``; column k of X is x(k+1)."""
+        """``(x0, W[nw x N], p) -> (X[nx x N], OUT[nrec x N])``; column k of X is x(k+1).
+
+        ``mapaccum`` rolls the sample Function over the horizon; ``p`` is one column,
+        the same at every sample.
+        """
         entry = _CACHE.setdefault(self.key, {})
         if N not in entry:
-            entry[N] = self.step().mapaccum("loop", N)
+            F = self.step()
+            acc = F.mapaccum("loop_acc", N)
+            x0, W, p = ca.MX.sym("x0", F.size1_in(0)), ca.MX.sym("W", F.size1_in(1), N), ca.MX.sym("p", F.size1_in(2))
+            X, OUT = acc(x0, W, ca.repmat(p, 1, N))
+            entry[N] = ca.Function("loop", [x0, W, p], [X, OUT], ["x0", "W", "p"], ["X", "OUT"])
         return entry[N]
 
     # -- numbers -----------------------------------------------------------------------
@@ -190,16 +198,33 @@ class Loop:
         return x0
 
     def pack_signals(self, N: int) -> np.ndarray:
-        W = np.zeros((sum(n for _, n in self._meta["exo"]), N))
+        """The exogenous inputs, shape (nw, N), stored column-major (sample by sample) as CasADi reads them."""
         idx = self.exo_index
+        W = np.zeros((N, sum(n for _, n in self._meta["exo"])))
         for b in self.blocks:
             for k, v in b.signals(N).items():
-                W[idx[k]] = v
-        return W
+                W[:, idx[k]] = np.asarray(v, float).T
+        return W.T
 
     def run(self, N: int, x0: Mapping[str, Any] | None = None) -> RawRun:
-        """Roll the loop over N samples and return the recorded signals and the states."""
-        X, OUT = self.rolled(N)(self.pack_x0(x0), self.pack_signals(N), self.pack_params())
-        X, OUT = np.asarray(X), np.asarray(OUT)
-        states = np.vstack([self.pack_x0(x0)[None, :], X.T]) if X.size else np.zeros((N + 1, 0))
-        return RawRun({r: OUT[i] for i, r in enumerate(self.record)}, states, self.state_index)
+        """Roll the loop over N samples and return the recorded signals and the states.
+
+        The rolled Function is evaluated through a CasADi ``FunctionBuffer`` on numpy
+        memory: no conversion to and from ``DM`` (which costs as much as the loop).
+        """
+        R = self.rolled(N)
+        x_init = self.pack_x0(x0)
+        W = np.ascontiguousarray(self.pack_signals(N).T)   # (N, nw): column-major (nw, N)
+        p = self.pack_params()
+        X = np.empty((N, self.nx))                          # column-major (nx, N)
+        OUT = np.empty((N, len(self.record)))               # column-major (nrec, N)
+        buf, evaluate = R.buffer()
+        for i, a in enumerate((x_init, W, p)):
+            if a.size:
+                buf.set_arg(i, memoryview(a))
+        for i, a in enumerate((X, OUT)):
+            if a.size:
+                buf.set_res(i, memoryview(a))
+        evaluate()
+        states = np.vstack([x_init[None, :], X])
+        return RawRun({r: OUT[:, i] for i, r in enumerate(self.record)}, states, self.state_index)

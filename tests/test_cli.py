@@ -1,0 +1,92 @@
+"""The command line, run as a user would run it (a subprocess: exit status, stdout, stderr)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+from toolbox.metrics import METRIC_KEYS
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "toolbox", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=300)
+
+
+def test_run_writes_metrics_timeseries_figure_and_config(tmp_path):
+    out = tmp_path / "fig5b"
+    p = _cli("run", "fig5b", "--methods", "none,fixed", "--out", str(out), cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["scenario"] == "fig5b"
+    assert list(m["methods"]) == ["none", "fixed"]
+    for meth in m["methods"].values():
+        assert set(meth) == set(METRIC_KEYS)
+    assert m["methods"]["fixed"]["rms_e"] < m["methods"]["none"]["rms_e"]
+    with open(out / "timeseries.csv") as fh:
+        rows = csv.reader(fh)
+        header = next(rows)
+        n = sum(1 for _ in rows)
+    assert header[:3] == ["t", "r", "theta_true"]
+    assert header[3:] == [f"{meth}/{s}" for meth in ("none", "fixed") for s in ("y", "e", "u", "u_ff")]
+    assert n == 10000
+    assert (out / "errors.png").stat().st_size > 10_000
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["scenarios"]["fig5b"]["hash"] and man["packages"]["casadi"]
+    # the resolved scenario reproduces the run
+    p2 = _cli("run", str(out / "scenario.toml"), "--methods", "fixed", "--out", str(tmp_path / "again"),
+              "--no-plot")
+    assert p2.returncode == 0, p2.stderr
+    again = json.loads((tmp_path / "again" / "metrics.json").read_text())
+    assert again["methods"]["fixed"] == m["methods"]["fixed"]
+
+
+def test_run_uses_scenario_method_by_default(tmp_path):
+    p = _cli("run", "fig5c_caption", "--out", str(tmp_path / "o"), "--no-plot")
+    assert p.returncode == 0, p.stderr
+    assert list(json.loads((tmp_path / "o" / "metrics.json").read_text())["methods"]) == ["fixed"]
+
+
+def test_list_and_show():
+    p = _cli("list")
+    assert p.returncode == 0
+    assert "fig5c_caption" in p.stdout and "baselines" in p.stdout
+    p = _cli("show", "fig5e")
+    assert p.returncode == 0 and "[plant.switch]" in p.stdout
+
+
+@pytest.mark.parametrize("args, pattern", [
+    (("run", "fig9"), "unknown scenario 'fig9'"),
+    (("run", "fig5b", "--methods", "fixed,magic"), "unknown feedforward 'magic'"),
+    (("run", "fig5b", "--methods", "vpm+dob"), "not implemented in this version"),
+    (("run", "fig5b", "--methods", "fixed,fixed"), "given twice"),
+    (("run", "nope.toml"), "scenario file 'nope.toml' not found"),
+    (("study", "nope"), "unknown study 'nope'"),
+])
+def test_bad_input_gives_one_error_line_and_status_2(args, pattern, tmp_path):
+    p = _cli(*args, cwd=tmp_path)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and pattern in lines[0], p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_bad_toml_files_from_the_cli(tmp_path):
+    (tmp_path / "bad.toml").write_text("Ts = 0.004\nduration = -3\n")
+    p = _cli("run", "bad.toml", cwd=tmp_path)
+    assert p.returncode == 2 and p.stderr.startswith("error: ") and "Traceback" not in p.stderr
+    (tmp_path / "broken.toml").write_text("[plant\n")
+    p = _cli("run", "broken.toml", cwd=tmp_path)
+    assert p.returncode == 2 and "malformed TOML" in p.stderr
+
+
+def test_console_script_is_declared():
+    import tomllib
+    from pathlib import Path
+
+    py = tomllib.loads((Path(__file__).resolve().parent.parent / "pyproject.toml").read_text())
+    assert py["project"]["scripts"]["vpmff"] == "toolbox.cli:main"
