@@ -218,7 +218,8 @@ BAD = [
      r"method.feedforward = 'magic'"),
     ("method not yet implemented", _set("method.feedforward", "vpm"), MethodError, r"'vpm' is not implemented"),
     ("method unknown key", _set("method.estimator2", "x"), ScenarioKeyError, r"method: unknown key 'estimator2'"),
-    ("noise negative", _set("noise", {"sigma": -1.0}), ScenarioTypeError, r"noise.sigma = -1.0: expected a number >= 0"),
+    ("noise negative", _set("noise", {"sigma": -1.0}), ScenarioTypeError,
+     r"noise.sigma = -1.0: expected a number >= 0"),
     ("noise seed float", _set("noise", {"sigma": 1.0, "seed": 1.5}), ScenarioTypeError, r"noise.seed"),
     ("model improper", _set("model", {"num": [1.0, 2.0, 3.0, 4.0], "den": [1.0, 0.5]}), ImproperModelError,
      r"model: improper"),
@@ -246,7 +247,8 @@ def test_dt_mismatch_between_models_is_refused():
     C = control.tf([1.0, -0.5], [1.0, 0.0], 0.001)
     d = _base()
     d["controller"] = C
-    with pytest.raises(SamplingTimeError, match=r"controller: sampling time dt=0.001 does not match the loop's Ts=0.004"):
+    with pytest.raises(SamplingTimeError,
+                       match=r"controller: sampling time dt=0.001 does not match the loop's Ts=0.004"):
         Scenario.from_dict(d)
 
 

@@ -201,7 +201,10 @@ def stability(tf_or_den: control.TransferFunction | Sequence[float]) -> tuple[st
     culprits : ndarray
         The poles that decided the classification (empty for ``stable``).
     """
-    den = coefficients(tf_or_den)[1] if isinstance(tf_or_den, control.TransferFunction) else np.asarray(tf_or_den, float)
+    if isinstance(tf_or_den, control.TransferFunction):
+        den = coefficients(tf_or_den)[1]
+    else:
+        den = np.asarray(tf_or_den, float)
     poles = np.roots(den) if den.size > 1 else np.zeros(0, complex)
     mags = np.abs(poles)
     outside = poles[mags > 1.0 + UNSTABLE_POLE_TOL]

@@ -46,7 +46,9 @@ def startup(duration: float = 40.0) -> dict[str, Any]:
     fit = fit_alternating_decay(res.u_ff, sc.Ts, 0.0, 5.0)
     steady = float(np.max(np.abs(res.u_ff[res.t > duration - 2 * np.pi])))  # the mode is gone by then
     ref = sc.reference.as_dict()  # sine reference: the smooth part of u_ff is |P^-1| * amplitude
-    steady_theory = float(ref["amplitude"] * abs(F(np.exp(1j * ref["omega"] * sc.Ts)))) if sc.reference.kind == "sine" else None
+    steady_theory = None
+    if sc.reference.kind == "sine":
+        steady_theory = float(ref["amplitude"] * abs(F(np.exp(1j * ref["omega"] * sc.Ts))))
     return {
         "scenario": sc.name,
         "inverse_preview_d": d,
@@ -98,8 +100,9 @@ def main(out: str | Path = "results/baselines", config: Config = Config()) -> di
     write(results, Path(out), config)
     print((Path(out) / "table.md").read_text())
     s = results["startup"]
+    pole = s["slow_pole"]
     print(f"start-up: peak |u_ff| = {s['u_ff_peak']:.4g} at k = {s['u_ff_peak_k']}; inverse pole "
-          f"z = {s['slow_pole']['z'][0]:.6g} (zeta = {s['slow_pole']['zeta']:.3g}, tau = {s['slow_pole']['tau']:.4g} s); "
+          f"z = {pole['z'][0]:.6g} (zeta = {pole['zeta']:.3g}, tau = {pole['tau']:.4g} s); "
           f"measured tau = {s['measured_envelope_fit_0_5s']['tau']:.4g} s; the mode stays above the steady "
           f"u_ff amplitude {s['u_ff_steady_amplitude']:.3g} for {s['time_until_mode_below_steady_amplitude']:.3g} s")
     print(f"wrote {out}/table.csv, table.md, startup.json, manifest.json")
