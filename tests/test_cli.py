@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from toolbox.metrics import METRIC_KEYS
+from toolbox.metrics import METRIC_KEYS, THETA_METRIC_KEYS
 
 
 def _cli(*args, cwd=None):
@@ -24,15 +24,15 @@ def test_run_writes_metrics_timeseries_figure_and_config(tmp_path):
     m = json.loads((out / "metrics.json").read_text())
     assert m["scenario"] == "fig5b"
     assert list(m["methods"]) == ["none", "fixed"]
-    for meth in m["methods"].values():
-        assert set(meth) == set(METRIC_KEYS)
+    for meth in m["methods"].values():  # fig5b estimates theta (seek, observing): identification metrics too
+        assert set(meth) == set(METRIC_KEYS) | set(THETA_METRIC_KEYS)
     assert m["methods"]["fixed"]["rms_e"] < m["methods"]["none"]["rms_e"]
     with open(out / "timeseries.csv") as fh:
         rows = csv.reader(fh)
         header = next(rows)
         n = sum(1 for _ in rows)
     assert header[:3] == ["t", "r", "theta_true"]
-    assert header[3:] == [f"{meth}/{s}" for meth in ("none", "fixed") for s in ("y", "e", "u", "u_ff")]
+    assert header[3:] == [f"{meth}/{s}" for meth in ("none", "fixed") for s in ("y", "e", "u", "u_ff", "theta_hat")]
     assert n == 10000
     assert (out / "errors.png").stat().st_size > 10_000
     man = json.loads((out / "manifest.json").read_text())
@@ -43,6 +43,16 @@ def test_run_writes_metrics_timeseries_figure_and_config(tmp_path):
     assert p2.returncode == 0, p2.stderr
     again = json.loads((tmp_path / "again" / "metrics.json").read_text())
     assert again["methods"]["fixed"] == m["methods"]["fixed"]
+
+
+def test_estimator_option(tmp_path):
+    p = _cli("run", "fig4c", "--methods", "none", "--estimator", "closed_form", "--out", str(tmp_path / "o"),
+             "--no-plot")
+    assert p.returncode == 0, p.stderr
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())["methods"]["none"]
+    assert 0.3 < m["at_bound_fraction"] < 0.5  # rule (42) leaves [0.8, 1.4] about 40 % of the time
+    p = _cli("run", "fig4c", "--estimator", "magic")
+    assert p.returncode == 2 and "estimator 'magic'" in p.stderr
 
 
 def test_run_uses_scenario_method_by_default(tmp_path):

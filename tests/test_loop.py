@@ -130,7 +130,9 @@ def test_rolled_function_is_one_mapaccum_call():
 def test_named_initial_state_and_state_trajectory():
     sc = paper.scenario("fig5b").with_values({"duration": 1.0})
     loop = build_loop(sc, "none")
-    assert set(loop.state_index) == {"plant.lti", "controller.x"}
+    assert set(loop.state_index) == {"plant.lti", "qs.model", "estimator.theta", "controller.x"}
+    assert set(build_loop(sc.with_values({"method.estimator": None}), "none").state_index) == {
+        "plant.lti", "controller.x"}
     res = simulate(sc, "none", x0={"plant.lti": [0.5, 0.5, 0.0, 0.0]})
     assert res.state("plant.lti").shape == (sc.N + 1, 4)
     assert res.y[0] == pytest.approx(sc.theta()[0] * (1.992 * 0.5 - 0.992 * 0.5))

@@ -1,6 +1,6 @@
 """Command line: ``python -m toolbox`` or ``vpmff``.
 
-    python -m toolbox run SCENARIO [--out DIR] [--methods none,fixed]
+    python -m toolbox run SCENARIO [--out DIR] [--methods none,fixed] [--estimator seek]
     python -m toolbox list
     python -m toolbox show SCENARIO
     python -m toolbox study NAME [--out DIR]
@@ -31,7 +31,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     methods = parse_methods(args.methods) if args.methods else [None]
     results = {}
     for m in methods:
-        r = simulate(sc, m)
+        r = simulate(sc, m, estimator=args.estimator)
         results[r.method.name] = r
     out = Path(args.out) if args.out else Path("results") / sc.name
     paths = write_run(out, results, plot=not args.no_plot)
@@ -82,6 +82,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", help="built-in scenario name or .toml file")
     r.add_argument("--out", help="output directory (default results/NAME)")
     r.add_argument("--methods", help="comma-separated FF[:INVERSE][+dob] names (default: the scenario's [method])")
+    r.add_argument("--estimator", help="seek | closed_form | qp | rls (default: the scenario's [method] estimator)")
     r.add_argument("--no-plot", action="store_true", help="skip the PNG")
     r.set_defaults(func=_cmd_run)
     lst = sub.add_parser("list", help="list built-in scenarios and studies")

@@ -10,9 +10,12 @@ from collections.abc import Mapping
 
 import numpy as np
 
-__all__ = ["METRIC_KEYS", "tracking_metrics"]
+__all__ = ["METRIC_KEYS", "THETA_METRIC_KEYS", "AT_BOUND_TOL", "tracking_metrics", "theta_metrics"]
 
 METRIC_KEYS = ("rms_e", "max_abs_e", "rms_e_after_1s", "max_abs_e_after_1s", "max_abs_u", "rms_u", "max_abs_u_ff")
+THETA_METRIC_KEYS = ("rms_theta_error", "rms_theta_error_vs_clipped", "at_bound_fraction", "mean_estimator_steps")
+#: theta_hat counts as at a bound within this distance (the estimators clip exactly, so any tiny value works).
+AT_BOUND_TOL = 1e-12
 
 
 def _rms(x: np.ndarray) -> float:
@@ -36,3 +39,21 @@ def tracking_metrics(signals: Mapping[str, np.ndarray], Ts: float) -> dict[str, 
         "rms_u": _rms(u),
         "max_abs_u_ff": _max_abs(u_ff),
     }
+
+
+def theta_metrics(theta_hat: np.ndarray, theta_true: np.ndarray, bounds, steps: np.ndarray | None = None
+                  ) -> dict[str, float]:
+    """Identification metrics: RMS of theta_hat - theta_true, and against clip(theta_true, lo, hi)
+    (the best any estimator within the bounds can do); the share of samples at a bound (a
+    model-validity diagnostic: theta outside the range, or y not explained by theta P); the
+    mean number of J evaluations per sample."""
+    th, tt = np.asarray(theta_hat), np.asarray(theta_true)
+    at = (np.abs(th - bounds.lo) <= AT_BOUND_TOL) | (np.abs(th - bounds.hi) <= AT_BOUND_TOL)
+    out = {
+        "rms_theta_error": _rms(th - tt),
+        "rms_theta_error_vs_clipped": _rms(th - np.clip(tt, bounds.lo, bounds.hi)),
+        "at_bound_fraction": float(np.mean(at)),
+    }
+    if steps is not None:
+        out["mean_estimator_steps"] = float(np.mean(steps))
+    return out

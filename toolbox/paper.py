@@ -77,7 +77,7 @@ def _base(name: str, description: str, theta: dict[str, Any], disturbance: dict[
         "disturbance": disturbance or {"kind": "none"},
         "reference": {"kind": "sine", "amplitude": R_AMPLITUDE, "omega": R_OMEGA},
         "controller": {"kind": "pd", "kp": KP, "kd": KD},
-        "method": {"feedforward": "fixed", "inverse": "exact"},
+        "method": {"feedforward": "fixed", "inverse": "exact", "estimator": "seek", "bounds": list(THETA_BOUNDS)},
     }
 
 

@@ -39,6 +39,7 @@ from typing import Any
 import control
 import numpy as np
 
+from .estimators import ESTIMATORS, Bounds, EstimatorSettings
 from .errors import (
     ScenarioError,
     ScenarioFileNotFoundError,
@@ -48,6 +49,7 @@ from .errors import (
 from .methods import FEEDFORWARDS, parse_method
 from .plant import THETA_ACTS_ON, check_plant_models
 from .signals import DISTURBANCE_KINDS, REFERENCE_KINDS, THETA_KINDS, Rule, disturbance_signal, theta_signal
+from .vpm import DEFAULT_QS_INPUT, QS_INPUTS
 from .systems import DISCRETIZE_METHODS, as_tf, check_dt, check_stable, coefficients, discretize
 
 __all__ = [
@@ -66,7 +68,7 @@ __all__ = [
 GRID_TOL = 1e-9
 
 _TOP_KEYS = ("name", "description", "Ts", "duration", "plant", "model", "disturbance", "reference",
-             "controller", "method", "noise")
+             "controller", "method", "estimator", "noise")
 _LTI_KEYS = ("num", "den", "continuous", "discretize", "tf")
 
 
@@ -214,14 +216,40 @@ class ControllerSpec:
 
 @dataclass(frozen=True)
 class MethodConfig:
-    """The ``[method]`` table: the default method of the scenario."""
+    """The ``[method]`` table: the default method of the scenario, and how theta is estimated.
+
+    ``estimator`` (seek | closed_form | qp | rls, or None) with ``bounds`` (Assumption 1)
+    and ``qs_input`` (:mod:`toolbox.vpm`).  Until the VPM feedforward exists the estimator
+    observes the loop's signals without feeding back.
+    """
 
     feedforward: str = "fixed"
     inverse: str = "exact"
+    estimator: str | None = None
+    bounds: Bounds | None = None
+    qs_input: str = DEFAULT_QS_INPUT
+
+    def __post_init__(self) -> None:
+        if self.estimator is not None:
+            if self.estimator not in ESTIMATORS:
+                raise ScenarioKeyError(f"method.estimator = {self.estimator!r}: expected one of {', '.join(ESTIMATORS)}")
+            if self.bounds is None:
+                raise ScenarioKeyError("method: an estimator needs bounds = [lo, hi] (Assumption 1)")
+        if self.qs_input not in QS_INPUTS:
+            raise ScenarioKeyError(f"method.qs_input = {self.qs_input!r}: expected one of {', '.join(QS_INPUTS)}")
 
     @property
     def method_name(self) -> str:
         return self.feedforward
+
+    def to_table(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"feedforward": self.feedforward, "inverse": self.inverse}
+        if self.estimator is not None:
+            out["estimator"] = self.estimator
+        if self.bounds is not None:
+            out["bounds"] = [self.bounds.lo, self.bounds.hi]
+        out["qs_input"] = self.qs_input
+        return out
 
 
 @dataclass(frozen=True)
@@ -254,6 +282,7 @@ class Scenario:
     method: MethodConfig = field(default_factory=MethodConfig)
     noise: NoiseSpec | None = None
     model: LTISpec | None = None
+    estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
     description: str = ""
     base_dir: Path | None = field(default=None, compare=False, repr=False)
 
@@ -342,7 +371,9 @@ class Scenario:
         d["disturbance"] = rule(self.disturbance)
         d["reference"] = rule(self.reference)
         d["controller"] = self.controller.to_table()
-        d["method"] = {"feedforward": self.method.feedforward, "inverse": self.method.inverse}
+        d["method"] = self.method.to_table()
+        if self.estimator != EstimatorSettings():
+            d["estimator"] = self.estimator.to_table()
         if self.noise is not None:
             d["noise"] = {"sigma": self.noise.sigma, "seed": self.noise.seed}
         return d
@@ -433,11 +464,22 @@ class Scenario:
             controller = ControllerSpec("tf", model=LTISpec.read(c, "controller", Ts))
 
         mt = _table(data.get("method", {}), "method")
-        _no_unknown(mt, "method", ("feedforward", "inverse"))
+        _no_unknown(mt, "method", ("feedforward", "inverse", "estimator", "bounds", "qs_input"))
         ff = _string(mt.get("feedforward", "fixed"), "method.feedforward", FEEDFORWARDS)
         inv = _string(mt.get("inverse", "exact"), "method.inverse")
         parse_method(ff if ff == "none" else f"{ff}:{inv}")  # refuses what this version cannot run
-        method = MethodConfig(ff, inv)
+        est = mt.get("estimator")
+        if est is not None:
+            est = _string(est, "method.estimator", ESTIMATORS)
+        bounds = None
+        if "bounds" in mt:
+            b = mt["bounds"]
+            if isinstance(b, (str, bytes, Mapping)) or not hasattr(b, "__len__") or len(b) != 2:
+                raise ScenarioTypeError(f"method.bounds: expected [lo, hi], got {b!r}")
+            bounds = Bounds(_number(b[0], "method.bounds[0]"), _number(b[1], "method.bounds[1]"))
+        qs = _string(mt.get("qs_input", DEFAULT_QS_INPUT), "method.qs_input", QS_INPUTS)
+        method = MethodConfig(ff, inv, est, bounds, qs)
+        est_settings = EstimatorSettings.from_table(data.get("estimator", {}))
 
         noise = None
         if "noise" in data:
@@ -451,8 +493,8 @@ class Scenario:
             noise = NoiseSpec(_number(nt["sigma"], "noise.sigma", nonnegative=True), int(seed))
 
         return cls(name=name, Ts=Ts, duration=duration, plant=plant, reference=ref, controller=controller,
-                   disturbance=dist, method=method, noise=noise, model=model, description=description,
-                   base_dir=base)
+                   disturbance=dist, method=method, noise=noise, model=model, estimator=est_settings,
+                   description=description, base_dir=base)
 
     def with_values(self, values: Mapping[str, Any]) -> Scenario:
         """A copy with dotted keys set, e.g. ``{"plant.theta.amplitude": 0.2}``; validated again."""

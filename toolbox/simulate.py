@@ -16,19 +16,23 @@ from typing import Any
 import numpy as np
 
 from .blocks import LTIBlock, Reference, Sum
-from .errors import SimulationError
+from .errors import ScenarioKeyError, SimulationError
+from .estimators import ESTIMATORS
 from .feedforward import FixedFeedforward, ZeroFeedforward
 from .loop import Loop
 from .methods import Method, parse_method
-from .metrics import tracking_metrics
+from .metrics import theta_metrics, tracking_metrics
 from .plant import VariableGainPlant
 from .scenario import Scenario, load_scenario
 from .signals import reference_signal
+from .vpm import EstimatorBlock, IdentificationSystem
 
 __all__ = ["RECORDED", "Result", "build_loop", "simulate", "simulate_methods"]
 
 #: Signals every run records (each of shape (N,)).
 RECORDED = ("r", "theta_true", "y", "y_meas", "e", "e_meas", "u", "u_fb", "u_ff", "d")
+#: Recorded besides when theta is estimated.
+ESTIMATOR_RECORDED = ("phi", "theta_hat", "estimator_steps")
 
 
 def _method(scenario: Scenario, method: str | Method | None) -> Method:
@@ -38,13 +42,26 @@ def _method(scenario: Scenario, method: str | Method | None) -> Method:
     return m
 
 
-def build_loop(scenario: Scenario, method: str | Method | None = None) -> Loop:
-    """The blocks of Fig. 1 for ``scenario`` and ``method``, evaluated in this order:
+def _estimator(scenario: Scenario, estimator: str | None) -> str | None:
+    est = estimator if estimator is not None else scenario.method.estimator
+    if est is not None:
+        if est not in ESTIMATORS:
+            raise ScenarioKeyError(f"estimator {est!r}: expected one of {', '.join(ESTIMATORS)}")
+        if scenario.method.bounds is None:
+            raise ScenarioKeyError(f"estimator {est!r}: the scenario has no [method] bounds = [lo, hi]")
+    return est
 
-    reference -> plant output (y, y_meas, d) -> e = r - y, e_meas = r - y_meas ->
-    controller C[e_meas] = u_fb -> feedforward u_ff -> u = u_fb + u_ff -> updates.
+
+def build_loop(scenario: Scenario, method: str | Method | None = None, estimator: str | None = None) -> Loop:
+    """The blocks of Fig. 1 (and QS of Fig. 2) for ``scenario`` and ``method``, evaluated in this order:
+
+    reference -> plant output (y, y_meas, d) -> QS (phi) -> estimator (theta_hat) ->
+    e = r - y, e_meas = r - y_meas -> controller C[e_meas] = u_fb -> feedforward u_ff ->
+    u = u_fb + u_ff -> updates.  The estimator (``estimator`` or the scenario's
+    ``[method] estimator``) observes without feeding back until the VPM feedforward exists.
     """
     m = _method(scenario, method)
+    est = _estimator(scenario, estimator)
     inverse = m.inverse or scenario.method.inverse
     if m.feedforward == "fixed":
         if inverse != "exact":  # parse_method refuses the others; kept for the scenario key
@@ -70,16 +87,25 @@ def build_loop(scenario: Scenario, method: str | Method | None = None) -> Loop:
         switch_model=scenario.switch_tf,
         switch_k=scenario.switch_k,
     )
+    ident: tuple = ()
+    if est is not None:
+        ident = (
+            IdentificationSystem(model=scenario.model_tf, qs_input=scenario.method.qs_input,
+                                 controller=scenario.controller_tf),
+            EstimatorBlock(kind=est, settings=scenario.estimator, bounds=scenario.method.bounds,
+                           guard=scenario.estimator.guard_for(ref.values[:N])),
+        )
     blocks = (
         ref,
         plant,
+        *ident,
         Sum("error", "e", ((1.0, "r"), (-1.0, "y"))),
         Sum("error_meas", "e_meas", ((1.0, "r"), (-1.0, "y_meas"))),
         LTIBlock("controller", scenario.controller_tf, "e_meas", "u_fb"),
         ff,
         Sum("input", "u", ((1.0, "u_fb"), (1.0, "u_ff"))),
     )
-    return Loop(blocks, RECORDED)
+    return Loop(blocks, RECORDED + (ESTIMATOR_RECORDED if est is not None else ()))
 
 
 @dataclass(frozen=True)
@@ -88,6 +114,7 @@ class Result:
 
     scenario: Scenario
     method: Method
+    estimator: str | None
     t: np.ndarray = field(repr=False)
     signals: Mapping[str, np.ndarray] = field(repr=False)
     loop: Loop = field(repr=False)
@@ -110,8 +137,18 @@ class Result:
         return self.states[:, idx[name]]
 
     @property
+    def name(self) -> str:
+        """The method name as written (the key in metrics.json)."""
+        return self.method.name
+
+    @property
     def metrics(self) -> dict[str, float]:
-        return tracking_metrics(self.signals, self.scenario.Ts)
+        """Tracking metrics; with an estimator also the identification metrics."""
+        out = tracking_metrics(self.signals, self.scenario.Ts)
+        if "theta_hat" in self.signals:
+            out.update(theta_metrics(self.signals["theta_hat"], self.signals["theta_true"],
+                                     self.scenario.method.bounds, self.signals["estimator_steps"]))
+        return out
 
 
 def _check_finite(signals: Mapping[str, np.ndarray], Ts: float) -> None:
@@ -128,7 +165,7 @@ def _check_finite(signals: Mapping[str, np.ndarray], Ts: float) -> None:
         )
 
 
-def simulate(scenario: Scenario | str, method: str | Method | None = None, *,
+def simulate(scenario: Scenario | str, method: str | Method | None = None, *, estimator: str | None = None,
              x0: Mapping[str, Any] | None = None) -> Result:
     """Simulate ``scenario`` (a Scenario, built-in name or .toml path) with ``method``.
 
@@ -137,6 +174,8 @@ def simulate(scenario: Scenario | str, method: str | Method | None = None, *,
     scenario : Scenario or str
     method : str or Method, optional
         ``FF[:INVERSE][+dob]`` (:mod:`toolbox.methods`); default: the scenario's ``[method]``.
+    estimator : str, optional
+        seek | closed_form | qp | rls; default: the scenario's ``[method] estimator`` (maybe none).
     x0 : mapping, optional
         Initial values of named states, e.g. ``{"plant.lti": [...]}``; the rest start at rest.
 
@@ -147,17 +186,19 @@ def simulate(scenario: Scenario | str, method: str | Method | None = None, *,
     """
     sc = load_scenario(scenario)
     m = _method(sc, method)
-    loop = build_loop(sc, m)
+    est = _estimator(sc, estimator)
+    loop = build_loop(sc, m, est)
     raw = loop.run(sc.N, x0)
     _check_finite(raw.signals, sc.Ts)
-    return Result(scenario=sc, method=m, t=sc.t, signals=raw.signals, loop=loop, states=raw.states)
+    return Result(scenario=sc, method=m, estimator=est, t=sc.t, signals=raw.signals, loop=loop, states=raw.states)
 
 
-def simulate_methods(scenario: Scenario | str, methods: Iterable[str | Method]) -> dict[str, Result]:
+def simulate_methods(scenario: Scenario | str, methods: Iterable[str | Method],
+                     estimator: str | None = None) -> dict[str, Result]:
     """Run several methods on one scenario; keys are the method names as written."""
     sc = load_scenario(scenario)
     out: dict[str, Result] = {}
     for m in methods:
         mm = m if isinstance(m, Method) else parse_method(m)
-        out[mm.name] = simulate(sc, mm)
+        out[mm.name] = simulate(sc, mm, estimator=estimator)
     return out

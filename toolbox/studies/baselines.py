@@ -21,7 +21,7 @@ import numpy as np
 from .. import paper
 from ..analysis import fit_alternating_decay, pole_info
 from ..feedforward import exact_inverse
-from ..metrics import METRIC_KEYS
+from ..metrics import METRIC_KEYS, THETA_METRIC_KEYS
 from ..output import manifest
 from ..simulate import simulate
 
@@ -80,14 +80,16 @@ def run(config: Config = Config()) -> dict[str, Any]:
 
 def write(results: dict[str, Any], out: Path, config: Config) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    cols = ["case", "method", *METRIC_KEYS]
+    keys = [k for k in (*METRIC_KEYS, *THETA_METRIC_KEYS) if any(k in row for row in results["rows"])]
+    cols = ["case", "method", *keys]
     with open(out / "table.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=cols)
+        w = csv.DictWriter(fh, fieldnames=cols, restval="")
         w.writeheader()
         w.writerows(results["rows"])
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for row in results["rows"]:
-        lines.append("| " + " | ".join([row["case"], row["method"]] + [f"{row[k]:.4g}" for k in METRIC_KEYS]) + " |")
+        vals = [f"{row[k]:.4g}" if k in row else "" for k in keys]
+        lines.append("| " + " | ".join([row["case"], row["method"], *vals]) + " |")
     (out / "table.md").write_text("\n".join(lines) + "\n")
     (out / "startup.json").write_text(json.dumps(results["startup"], indent=2) + "\n")
     cfg = {"cases": list(config.cases), "methods": list(config.methods), "duration": config.duration}

@@ -1,0 +1,442 @@
+"""The theta estimators of the variable parameter model (Section III): one algorithm, two back ends.
+
+Every estimator maps ``(y(k), phi(k), theta(k-1), bounds, settings) -> (theta(k), diagnostics)``
+with the identification error of eq. (10), ``eps = y - theta * phi``, and the cost of
+eqs. (12)/(18), ``J = eps^2 / 2``.  Each algorithm is written once against a small
+operations shim (:data:`NUMPY` or :data:`CASADI`) and so exists both as numpy code
+(:func:`run_numpy`, one Python call per sample) and as a CasADi SX graph (inside the
+rolled loop, fixed iteration counts unrolled with ``if_else``).  The two agree to
+rounding (a test checks 1e-12 over whole runs).
+
+Estimators
+----------
+``seek``
+    Algorithm 1 with (18)-(20).  **Initial value** (the paragraph before (20)): theta(k-1)
+    and ``m`` values within the bounds are tested and the one of least J is the start
+    theta(k-1) + theta_opt(k); every ``h`` samples the ``m`` tested values are replaced by
+    seeded random values in the bounds, and (18) keeps them only if they are better.
+    **Steps**: up to ``n_max`` evaluations of J within one control period; the increment
+    of step j is ``xi_j = kappa * s_j`` with a sign s_j (the paper's sign-function form of
+    (19)), the cumulative increment xi = sum xi_j obeys ``|xi| <= xi_max`` (the paper's
+    phi, renamed so it is not confused with the regressor; exceeding it ends the seek),
+    iterates are projected onto [lo, hi], the seek stops when ``|eps_j| < delta`` or
+    after ``n_max`` evaluations, and theta(k) is the argmin_j J of all evaluated
+    iterates (18).
+
+    *Our reading of (19)*, ``dxi_j = kappa * eps_j * deps_j``: taken as the derivative
+    with respect to theta, ``deps/dtheta = -phi`` and ``eps * deps = dJ/dtheta``, so with
+    kappa > 0 the law as printed *climbs* J.  ``update = "gradient_sign"`` (default) uses
+    the descent direction ``s_j = -sign(eps_j * deps_j/dtheta) = sign(eps_j * phi)``.
+    ``update = "difference_sign"`` reads the dot as the change between steps,
+    ``deps_j = eps_j - eps_{j-1}``: the direction is kept while |eps| falls and reversed
+    when ``eps_j * deps_j > 0`` (|eps| grew), an extremum-seeking probe that needs no
+    sign of phi; the first probe goes up.  Both descend J (tests).
+``closed_form``
+    ``theta = clip(y / phi, lo, hi)``.
+``qp``
+    The exact constrained problem ``min 1/2 sum_i (y_i - theta phi_i)^2 + rho/2 (theta - theta(k-1))^2``
+    s.t. ``lo <= theta <= hi`` over the last ``window`` samples (window = 1: this sample).
+    A 1-D convex QP over an interval: its solution is the clipped unconstrained
+    minimiser ``clip((sum phi y + rho theta(k-1)) / (sum phi^2 + rho), lo, hi)``, which is
+    what runs in the loop; :class:`CvxpyQP` and :class:`OsqpQP` solve the same problem
+    numerically (the certificates and the per-call cost comparison).
+``rls``
+    Recursive least squares with forgetting factor ``forgetting`` on ``y = theta phi``,
+    projected on the bounds after each update; the covariance starts at ``p0`` and is
+    capped at ``p_max`` (with lambda < 1 and phi = 0 it would grow as lambda^-k).  The
+    traditional one-step adaptive identification the paper says the multi-step seek beats.
+
+The guard
+---------
+y / phi is ill-conditioned where the output crosses zero: a noise sample or a small
+unmodelled input becomes an arbitrary ratio.  Every estimator therefore **holds
+theta(k-1)** while the regressor is small, ``|phi| < guard`` (for ``qp`` with a window:
+``sqrt(sum phi_i^2) < guard``).  The guard is an absolute output level; by default
+``1e-3 * max|r|`` (the scenario's reference scale): at the paper's r = 1.4 sin(t) that
+holds theta on 0.06 % of the samples, and keeps the ratio's error below 7 % for noise
+sigma = 1e-4.  ``guard = 0`` disables it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .errors import ScenarioError, ScenarioKeyError, ScenarioTypeError
+
+__all__ = [
+    "ESTIMATORS",
+    "SEEK_UPDATES",
+    "Bounds",
+    "SeekSettings",
+    "QPSettings",
+    "RLSSettings",
+    "EstimatorSettings",
+    "NUMPY",
+    "CASADI",
+    "estimator_step",
+    "seek_candidates",
+    "run_numpy",
+    "CvxpyQP",
+    "OsqpQP",
+    "qp_kkt_residual",
+]
+
+ESTIMATORS = ("seek", "closed_form", "qp", "rls")
+SEEK_UPDATES = ("gradient_sign", "difference_sign")
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """The constraint of Assumption 1, theta in [lo, hi], with 0 < lo < hi (F(z, theta) divides by theta)."""
+
+    lo: float
+    hi: float
+
+    def __post_init__(self) -> None:
+        lo, hi = self.lo, self.hi
+        for name, v in (("lower", lo), ("upper", hi)):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v):
+                raise ScenarioTypeError(f"theta bounds: {name} bound {v!r} is not a finite number")
+        if not lo < hi:
+            raise ScenarioError(f"theta bounds: lower {lo!r} must be < upper {hi!r} (an empty or inverted range)")
+        if lo <= 0:
+            raise ScenarioError(
+                f"theta bounds: lower {lo!r} must be > 0 (the feedforward F(z) / theta divides by theta)"
+            )
+
+    def clip(self, theta: np.ndarray) -> np.ndarray:
+        return np.clip(theta, self.lo, self.hi)
+
+
+@dataclass(frozen=True)
+class SeekSettings:
+    """Algorithm 1 (see the module docstring); defaults documented per field."""
+
+    n_max: int = 20          # evaluations of J per control period (N_max)
+    kappa: float = 1e-3      # step of the sign-based update (19): precision kappa/2
+    delta: float = 1e-9      # stop when |eps_j| < delta (output units)
+    xi_max: float = 0.05     # |sum of increments| per period (the paper's phi)
+    m: int = 7               # values tested for the initial value theta(k-1) + theta_opt(k)
+    h: int = 250             # every h samples the m tested values are random (0: never)
+    seed: int = 0            # of those random values
+    update: str = "gradient_sign"
+
+    def __post_init__(self) -> None:
+        _int(self.n_max, "estimator.seek.n_max", 1)
+        _int(self.m, "estimator.seek.m", 0)
+        _int(self.h, "estimator.seek.h", 0)
+        _int(self.seed, "estimator.seek.seed", 0)
+        _pos(self.kappa, "estimator.seek.kappa")
+        _pos(self.xi_max, "estimator.seek.xi_max")
+        _pos(self.delta, "estimator.seek.delta", allow_zero=True)
+        if self.update not in SEEK_UPDATES:
+            raise ScenarioKeyError(f"estimator.seek.update = {self.update!r}: expected one of {', '.join(SEEK_UPDATES)}")
+
+
+@dataclass(frozen=True)
+class QPSettings:
+    rho: float = 0.0         # weight on theta - theta(k-1)
+    window: int = 1          # samples in the least-squares window (W)
+
+    def __post_init__(self) -> None:
+        _pos(self.rho, "estimator.qp.rho", allow_zero=True)
+        _int(self.window, "estimator.qp.window", 1)
+
+
+@dataclass(frozen=True)
+class RLSSettings:
+    forgetting: float = 0.9    # lambda in (0, 1]: memory of about 1/(1 - lambda) samples
+    p0: float = 100.0          # initial covariance
+    p_max: float = 1e6         # covariance cap (anti-windup)
+
+    def __post_init__(self) -> None:
+        f = self.forgetting
+        if isinstance(f, bool) or not isinstance(f, (int, float)) or not (0.0 < f <= 1.0):
+            raise ScenarioTypeError(f"estimator.rls.forgetting = {f!r}: expected a number in (0, 1]")
+        _pos(self.p0, "estimator.rls.p0")
+        _pos(self.p_max, "estimator.rls.p_max")
+
+
+def _int(v: Any, where: str, minimum: int) -> None:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < minimum:
+        raise ScenarioTypeError(f"{where} = {v!r}: expected an integer >= {minimum}")
+
+
+def _pos(v: Any, where: str, allow_zero: bool = False) -> None:
+    ok = not isinstance(v, bool) and isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v)
+    if not ok or v < 0 or (v == 0 and not allow_zero):
+        raise ScenarioTypeError(f"{where} = {v!r}: expected a finite number {'>=' if allow_zero else '>'} 0")
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """The ``[estimator]`` table: the guard and one sub-table per estimator."""
+
+    guard: float | None = None   # None: 1e-3 * max|r| of the scenario
+    seek: SeekSettings = field(default_factory=SeekSettings)
+    qp: QPSettings = field(default_factory=QPSettings)
+    rls: RLSSettings = field(default_factory=RLSSettings)
+
+    def __post_init__(self) -> None:
+        if self.guard is not None:
+            _pos(self.guard, "estimator.guard", allow_zero=True)
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any]) -> EstimatorSettings:
+        if not isinstance(table, Mapping):
+            raise ScenarioTypeError(f"estimator: expected a table, got {table!r}")
+        kinds = {"seek": SeekSettings, "qp": QPSettings, "rls": RLSSettings}
+        for k in table:
+            if k not in ("guard", *kinds):
+                raise ScenarioKeyError(f"estimator: unknown key {k!r}; expected guard, seek, qp, rls")
+        sub = {}
+        for name, klass in kinds.items():
+            t = table.get(name, {})
+            if not isinstance(t, Mapping):
+                raise ScenarioTypeError(f"estimator.{name}: expected a table, got {t!r}")
+            allowed = [f.name for f in fields(klass)]
+            for k in t:
+                if k not in allowed:
+                    raise ScenarioKeyError(f"estimator.{name}: unknown key {k!r}; expected one of {', '.join(allowed)}")
+            sub[name] = klass(**t)
+        return cls(guard=table.get("guard"), **sub)
+
+    def to_table(self) -> dict[str, Any]:
+        out: dict[str, Any] = {} if self.guard is None else {"guard": self.guard}
+        for name in ("seek", "qp", "rls"):
+            obj = getattr(self, name)
+            out[name] = {f.name: getattr(obj, f.name) for f in fields(obj)}
+        return out
+
+    def guard_for(self, reference: np.ndarray) -> float:
+        return self.guard if self.guard is not None else 1e-3 * float(np.max(np.abs(reference)))
+
+
+# ---------------------------------------------------------------------------- the operations shim
+class _Ops:
+    """Scalar operations the algorithms use; numpy floats or CasADi SX."""
+
+    def __init__(self, where, fmin, fmax, fabs, sign, land, lor, lnot, sqrt):
+        self.where, self.fmin, self.fmax, self.fabs, self.sign = where, fmin, fmax, fabs, sign
+        self.land, self.lor, self.lnot, self.sqrt = land, lor, lnot, sqrt
+
+    def clip(self, x, lo, hi):
+        return self.fmin(self.fmax(x, lo), hi)
+
+
+NUMPY = _Ops(where=lambda c, a, b: a if c else b, fmin=min, fmax=max, fabs=abs,
+             sign=lambda x: float(np.sign(x)), land=lambda a, b: bool(a and b), lor=lambda a, b: bool(a or b),
+             lnot=lambda a: not a, sqrt=math.sqrt)
+CASADI = _Ops(where=ca.if_else, fmin=ca.fmin, fmax=ca.fmax, fabs=ca.fabs, sign=ca.sign,
+              land=ca.logic_and, lor=ca.logic_or, lnot=ca.logic_not, sqrt=ca.sqrt)
+
+
+def _state_layout(kind: str, settings: EstimatorSettings) -> tuple[tuple[str, int], ...]:
+    if kind == "rls":
+        return (("P", 1),)
+    if kind == "qp" and settings.qp.window > 1:
+        return (("py", settings.qp.window - 1), ("pp", settings.qp.window - 1))
+    return ()
+
+
+def estimator_step(ops: _Ops, kind: str, settings: EstimatorSettings, y, phi, theta_prev, lo, hi, guard,
+                   state: Mapping[str, Any], candidates: Sequence[Any]) -> tuple[Any, dict[str, Any], dict[str, Any]]:
+    """One sample of estimator ``kind``: returns (theta(k), next state, diagnostics).
+
+    ``state`` holds the estimator's own memory (RLS covariance, LS window) besides
+    theta(k-1); ``candidates`` are the seek's m tested initial values at k.
+    """
+    small = ops.fabs(phi) < guard
+    if kind == "closed_form":
+        safe = ops.where(small, 1.0, phi)
+        theta = ops.where(small, theta_prev, ops.clip(y / safe, lo, hi))
+        return theta, {}, {"steps": ops.where(small, 0.0, 1.0)}
+    if kind == "qp":
+        q = settings.qp
+        py, pp = phi * y, phi * phi
+        new_state = {}
+        if q.window > 1:
+            hist_py, hist_pp = state["py"], state["pp"]
+            spy = py + _sum(ops, hist_py)
+            spp = pp + _sum(ops, hist_pp)
+            small = ops.sqrt(spp) < guard
+            new_state = {"py": _shift(hist_py, py), "pp": _shift(hist_pp, pp)}
+        else:
+            spy, spp = py, pp
+        den = spp + q.rho
+        safe = ops.where(small, 1.0, den)
+        theta = ops.where(small, theta_prev, ops.clip((spy + q.rho * theta_prev) / safe, lo, hi))
+        return theta, new_state, {"steps": ops.where(small, 0.0, 1.0)}
+    if kind == "rls":
+        r = settings.rls
+        P = state["P"]
+        den = r.forgetting + phi * phi * P
+        K = P * phi / den
+        upd = ops.clip(theta_prev + K * (y - theta_prev * phi), lo, hi)
+        P_new = ops.fmin((P - K * phi * P) / r.forgetting, r.p_max)
+        return ops.where(small, theta_prev, upd), {"P": P_new}, {"steps": ops.where(small, 0.0, 1.0)}
+    if kind == "seek":
+        theta, steps = _seek(ops, settings.seek, y, phi, theta_prev, lo, hi, candidates)
+        return ops.where(small, theta_prev, theta), {}, {"steps": ops.where(small, 0.0, steps)}
+    raise ScenarioKeyError(f"estimator {kind!r}: expected one of {', '.join(ESTIMATORS)}")
+
+
+def _sum(ops, hist):
+    if isinstance(hist, ca.SX):
+        return ca.sum1(hist)
+    return float(np.sum(hist))
+
+
+def _shift(hist, new):
+    if isinstance(hist, ca.SX):
+        return ca.vertcat(new, hist[:-1]) if hist.numel() > 1 else ca.SX(new)
+    return np.concatenate([[new], hist[:-1]])
+
+
+def _seek(ops: _Ops, s: SeekSettings, y, phi, theta_prev, lo, hi, candidates):
+    def cost(th):
+        e = y - th * phi
+        return 0.5 * e * e, e
+
+    # initial value theta(k-1) + theta_opt(k): argmin of J over theta(k-1) and the m tested values
+    start = theta_prev
+    J_start, _ = cost(theta_prev)
+    for c in candidates:
+        Jc, _ = cost(c)
+        better = Jc < J_start
+        start, J_start = ops.where(better, c, start), ops.where(better, Jc, J_start)
+    th = start
+    J, eps = cost(th)
+    best_th, best_J = th, J
+    done = ops.fabs(eps) < s.delta
+    xi = 0.0
+    steps = 1.0
+    direction = 1.0        # difference_sign: the first probe goes up
+    eps_prev = eps
+    for _ in range(s.n_max - 1):
+        if s.update == "gradient_sign":
+            step = s.kappa * ops.sign(eps * phi)          # -kappa * sign(dJ/dtheta)
+        else:
+            grew = eps * (eps - eps_prev) > 0              # eps * deps > 0: |eps| grew, turn back
+            direction = ops.where(grew, -direction, direction)
+            step = s.kappa * direction
+        xi_new = xi + step
+        over = ops.fabs(xi_new) > s.xi_max
+        active = ops.land(ops.lnot(done), ops.lnot(over))
+        th_new = ops.clip(start + xi_new, lo, hi)
+        J_new, eps_new = cost(th_new)
+        better = ops.land(active, J_new < best_J)
+        best_th, best_J = ops.where(better, th_new, best_th), ops.where(better, J_new, best_J)
+        eps_prev = ops.where(active, eps, eps_prev)
+        xi, th, eps = ops.where(active, xi_new, xi), ops.where(active, th_new, th), ops.where(active, eps_new, eps)
+        steps = steps + ops.where(active, 1.0, 0.0)
+        done = ops.lor(done, ops.lor(over, ops.land(active, ops.fabs(eps_new) < s.delta)))
+    return best_th, steps
+
+
+def seek_candidates(s: SeekSettings, N: int) -> np.ndarray:
+    """Fractions in [0, 1] of the m tested values at each k, shape (m, N): an even grid, and at
+    every h-th sample (k = h, 2h, ...) seeded uniform random values.  The value is lo + frac (hi - lo)."""
+    if s.m == 0:
+        return np.zeros((0, N))
+    grid = np.linspace(0.0, 1.0, s.m) if s.m > 1 else np.array([0.5])
+    out = np.repeat(grid[:, None], N, axis=1)
+    if s.h > 0:
+        ks = np.arange(s.h, N, s.h)
+        out[:, ks] = np.random.default_rng(s.seed).uniform(0.0, 1.0, size=(s.m, ks.size))
+    return out
+
+
+def run_numpy(kind: str, settings: EstimatorSettings, y: np.ndarray, phi: np.ndarray, bounds: Bounds,
+              guard: float, theta0: float = 1.0) -> dict[str, np.ndarray]:
+    """The estimator over a recorded (y, phi) trajectory, one numpy call per sample (open loop)."""
+    N = len(y)
+    state: dict[str, Any] = {name: (np.full(n, 0.0) if n > 1 or name != "P" else settings.rls.p0)
+                             for name, n in _state_layout(kind, settings)}
+    cand = seek_candidates(settings.seek, N) if kind == "seek" else np.zeros((0, N))
+    lo, hi = float(bounds.lo), float(bounds.hi)
+    theta, steps = np.empty(N), np.empty(N)
+    prev = float(theta0)
+    for k in range(N):
+        cs = [lo + f * (hi - lo) for f in cand[:, k]]
+        th, state, diag = estimator_step(NUMPY, kind, settings, float(y[k]), float(phi[k]), prev, lo, hi, guard,
+                                         state, cs)
+        theta[k], steps[k] = th, diag["steps"]
+        prev = th
+    return {"theta_hat": theta, "steps": steps}
+
+
+# ---------------------------------------------------------------------------- numerical QP solvers
+class CvxpyQP:
+    """The ``qp`` problem as a cvxpy DPP problem built once (Parameters), solved with OSQP.
+
+    ``solve(y, phi, theta_prev)`` with arrays of the window's samples (newest first).
+    """
+
+    def __init__(self, bounds: Bounds, rho: float = 0.0, window: int = 1, eps: float = 1e-10):
+        import cvxpy as cp
+
+        self.theta = cp.Variable()
+        self.y, self.phi = cp.Parameter(window), cp.Parameter(window)
+        self.prev, self.lo, self.hi = cp.Parameter(), cp.Parameter(), cp.Parameter()
+        self.lo.value, self.hi.value = bounds.lo, bounds.hi
+        self.rho = rho
+        obj = 0.5 * cp.sum_squares(self.y - self.theta * self.phi) + 0.5 * rho * cp.square(self.theta - self.prev)
+        self.problem = cp.Problem(cp.Minimize(obj), [self.theta >= self.lo, self.theta <= self.hi])
+        if not self.problem.is_dpp():
+            raise AssertionError("the qp estimator problem must be DPP")
+        self.opts = dict(solver=cp.OSQP, eps_abs=eps, eps_rel=eps, polish=True, max_iter=100_000, warm_start=True)
+
+    def solve(self, y: Sequence[float], phi: Sequence[float], theta_prev: float) -> float:
+        self.y.value, self.phi.value = np.atleast_1d(y), np.atleast_1d(phi)
+        self.prev.value = theta_prev
+        self.problem.solve(**self.opts)
+        return float(self.theta.value)
+
+
+class OsqpQP:
+    """The ``qp`` problem with OSQP directly: set up once, changed with ``update()``, warm-started.
+
+    P = [sum phi^2 + rho] is kept structurally non-zero (an explicit entry) so that
+    ``update(Px=...)`` never changes its sparsity.
+    """
+
+    def __init__(self, bounds: Bounds, rho: float = 0.0, eps: float = 1e-10):
+        import osqp
+        import scipy.sparse as sp
+
+        self.rho = rho
+        self.solver = osqp.OSQP()
+        P = sp.csc_matrix((np.array([1.0]), np.array([0]), np.array([0, 1])), shape=(1, 1))
+        A = sp.csc_matrix(np.array([[1.0]]))
+        self.solver.setup(P, np.array([0.0]), A, np.array([bounds.lo]), np.array([bounds.hi]), eps_abs=eps,
+                          eps_rel=eps, polishing=True, verbose=False, warm_starting=True, max_iter=100_000)
+        self.last = None
+
+    def solve(self, y: Sequence[float], phi: Sequence[float], theta_prev: float) -> float:
+        y, phi = np.atleast_1d(y), np.atleast_1d(phi)
+        self.solver.update(Px=np.array([float(phi @ phi) + self.rho]),
+                           q=np.array([-(float(phi @ y) + self.rho * theta_prev)]))
+        self.last = self.solver.solve()
+        return float(self.last.x[0])
+
+
+def qp_kkt_residual(theta: float, dual: float, y: Sequence[float], phi: Sequence[float], theta_prev: float,
+                    bounds: Bounds, rho: float) -> dict[str, float]:
+    """KKT conditions of the ``qp`` problem at (theta, dual of lo <= theta <= hi in OSQP's sign convention:
+    dual > 0 on the upper bound, < 0 on the lower).  Returns the residuals of stationarity,
+    primal feasibility and complementarity."""
+    y, phi = np.atleast_1d(y), np.atleast_1d(phi)
+    grad = (float(phi @ phi) + rho) * theta - (float(phi @ y) + rho * theta_prev)
+    up, low = max(dual, 0.0), max(-dual, 0.0)
+    return {
+        "stationarity": abs(grad + up - low),
+        "primal": max(bounds.lo - theta, theta - bounds.hi, 0.0),
+        "complementarity": max(up * abs(bounds.hi - theta), low * abs(theta - bounds.lo)),
+    }

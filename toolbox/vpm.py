@@ -1,0 +1,203 @@
+"""The variable parameter model Pv(z, theta) = theta P(z) (eqs. (13), (39)) and its identification system QS (Fig. 2).
+
+QS runs the fixed model P beside the plant and gives the regressor phi(k), so that
+the model output is ``y_a(k) = theta phi(k)`` and the identification error (10) is
+``eps = y - y_a``.  Because P is strictly proper, phi(k) depends on past inputs only
+and is known at k before u(k): theta(k) can be sought within the control period and
+used by the feedforward at the same sample.
+
+What drives P inside QS (the paper leaves it open; ``[method] qs_input``):
+
+``u``
+    The measured total plant input (feedback + feedforward + DOB output): phi = P[u].
+``u_minus_ud``
+    The plant input without the DOB output: phi = P[u - u_d].  With the DOB, u_d
+    cancels the input disturbance, u - u_d is what the plant effectively receives
+    (u + d), and phi stays consistent with y.  Without a DOB it equals ``u``.
+``parallel_loop``
+    The literal Fig. 2: a parallel closed loop with its own copies of P and C, the same
+    reference and feedforward, and the estimate in its output,
+    ``u_a = C[r - theta_hat phi_a] + u_ff``, ``phi_a = P[u_a]``.
+
+With an integrating plant and a constant input disturbance d, ``u`` (without a DOB)
+drifts: y = theta P[u + d] while phi = P[u], and P[d] grows without bound
+(``toolbox.studies.estimators`` measures it).  The parallel loop sees no d but is
+closed, so its offset from y stays bounded; with a DOB, ``u_minus_ud`` removes it.
+The default is set from those measurements (:data:`DEFAULT_QS_INPUT`).
+
+Theta starts at 1 (Remark 1: theta(0) = [1 ... 1]).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+
+import control
+import numpy as np
+
+from .blocks import Block
+from .errors import AlgebraicLoopError
+from .estimators import (
+    CASADI,
+    Bounds,
+    EstimatorSettings,
+    _state_layout,
+    estimator_step,
+    seek_candidates,
+)
+from .systems import DirectForm, relative_degree
+
+__all__ = ["QS_INPUTS", "DEFAULT_QS_INPUT", "VariableParameterModel", "IdentificationSystem", "EstimatorBlock"]
+
+QS_INPUTS = ("u", "u_minus_ud", "parallel_loop")
+#: Chosen by measurement (README, closing note of the estimator issue).
+DEFAULT_QS_INPUT = "u_minus_ud"
+
+
+@dataclass(frozen=True)
+class VariableParameterModel:
+    """Pv(z, theta) = theta P(z) with theta in the bounds of Assumption 1."""
+
+    model: control.TransferFunction
+    bounds: Bounds
+
+    def tf(self, theta: float) -> control.TransferFunction:
+        """Pv at a frozen theta (eq. (39))."""
+        return theta * self.model
+
+
+@dataclass(frozen=True)
+class IdentificationSystem(Block):
+    """QS of Fig. 2: provides ``phi`` (module docstring for ``qs_input``)."""
+
+    model: control.TransferFunction = field(repr=False)
+    qs_input: str = "u"
+    controller: control.TransferFunction | None = field(default=None, repr=False)
+    name: str = "qs"
+
+    def __post_init__(self) -> None:
+        if relative_degree(self.model) < 1:
+            raise AlgebraicLoopError(
+                "model: QS needs a strictly proper model P (phi(k) must not depend on u(k)); "
+                f"relative degree is {relative_degree(self.model)}"
+            )
+        if self.qs_input == "parallel_loop" and self.controller is None:
+            raise ValueError("qs: the parallel loop needs the controller C")
+
+    @property
+    def _df(self) -> DirectForm:
+        return DirectForm.from_tf(self.model)
+
+    def state_layout(self):
+        layout = [("model", self._df.nx)]
+        if self.qs_input == "parallel_loop":
+            layout.append(("controller", DirectForm.from_tf(self.controller).nx))
+        return tuple(layout)
+
+    def params(self):
+        df = self._df
+        out = {"b": df.b, "a": df.a}
+        if self.qs_input == "parallel_loop":
+            dc = DirectForm.from_tf(self.controller)
+            out.update({"c_b": dc.b, "c_a": dc.a})
+        return out
+
+    def output(self, x, s, p):
+        return {"phi": DirectForm.output(x["model"], 0.0, p["b"], p["a"], self._df.n)}
+
+    def update(self, x, s, p):
+        n = self._df.n
+        if self.qs_input == "u":
+            v = s["u"]
+            return {"model": DirectForm.update(x["model"], v, s["phi"], n)}
+        if self.qs_input == "u_minus_ud":
+            v = s["u"] - s["u_d"] if "u_d" in s else s["u"]
+            return {"model": DirectForm.update(x["model"], v, s["phi"], n)}
+        nc = DirectForm.from_tf(self.controller).n
+        e_a = s["r"] - s["theta_hat"] * s["phi"]
+        u_fb = DirectForm.output(x["controller"], e_a, p["c_b"], p["c_a"], nc)
+        u_a = u_fb + s["u_ff"]
+        return {"model": DirectForm.update(x["model"], u_a, s["phi"], n),
+                "controller": DirectForm.update(x["controller"], e_a, u_fb, nc)}
+
+    def structure(self):
+        nc = DirectForm.from_tf(self.controller).n if self.controller is not None else None
+        return ("IdentificationSystem", self.name, self._df.n, self.qs_input, nc)
+
+
+@dataclass(frozen=True)
+class EstimatorBlock(Block):
+    """theta_hat(k) from y_meas(k) and phi(k) by one of :data:`toolbox.estimators.ESTIMATORS`.
+
+    Bounds, guard and the continuous settings (kappa, delta, xi_max, rho, forgetting,
+    p_max) are parameters of the sample Function; the iteration counts, m, the window
+    and the update rule shape the graph.
+    """
+
+    kind: str
+    settings: EstimatorSettings
+    bounds: Bounds
+    guard: float
+    theta0: float = 1.0
+    name: str = "estimator"
+
+    _CONT = {"seek": ("kappa", "delta", "xi_max"), "qp": ("rho",), "rls": ("forgetting", "p_max")}
+
+    def state_layout(self):
+        return (("theta", 1), *_state_layout(self.kind, self.settings))
+
+    def x0(self):
+        x = {"theta": np.array([self.theta0])}
+        for k, n in _state_layout(self.kind, self.settings):
+            x[k] = np.full(n, self.settings.rls.p0 if k == "P" else 0.0)
+        return x
+
+    def params(self):
+        out = {"lo": np.array([self.bounds.lo]), "hi": np.array([self.bounds.hi]), "guard": np.array([self.guard])}
+        sub = getattr(self.settings, self.kind, None)
+        for f in self._CONT.get(self.kind, ()):
+            out[f] = np.array([float(getattr(sub, f))])
+        return out
+
+    def exogenous(self):
+        return {"seek_candidates": self.settings.seek.m} if self.kind == "seek" and self.settings.seek.m else {}
+
+    def signals(self, N):
+        return {"seek_candidates": seek_candidates(self.settings.seek, N)} if self.exogenous() else {}
+
+    def _symbolic_settings(self, p):
+        ns = {}
+        for name in ("seek", "qp", "rls"):
+            sub = getattr(self.settings, name)
+            vals = {f: getattr(sub, f) for f in sub.__dataclass_fields__}
+            if name == self.kind:
+                vals.update({f: p[f] for f in self._CONT.get(name, ())})
+            ns[name] = SimpleNamespace(**vals)
+        return SimpleNamespace(**ns)
+
+    def _step(self, x, s, p):
+        lo, hi = p["lo"], p["hi"]
+        cands = []
+        if "seek_candidates" in s:
+            fr = s["seek_candidates"]
+            cands = [lo + fr[i] * (hi - lo) for i in range(fr.numel())]
+        state = {k: x[k] for k, _ in _state_layout(self.kind, self.settings)}
+        return estimator_step(CASADI, self.kind, self._symbolic_settings(p), s["y_meas"], s["phi"], x["theta"],
+                              lo, hi, p["guard"], state, cands)
+
+    def output(self, x, s, p):
+        theta, new_state, diag = self._step(x, s, p)
+        out = {"theta_hat": theta, "estimator_steps": diag["steps"]}
+        out.update({f"_estimator_state_{k}": v for k, v in new_state.items()})
+        return out
+
+    def update(self, x, s, p):
+        out = {"theta": s["theta_hat"]}
+        for k, _ in _state_layout(self.kind, self.settings):
+            out[k] = s[f"_estimator_state_{k}"]
+        return out
+
+    def structure(self):
+        st = self.settings
+        return ("EstimatorBlock", self.name, self.kind, st.seek.n_max, st.seek.m, st.seek.update, st.qp.window)
