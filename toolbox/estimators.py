@@ -18,7 +18,8 @@ Estimators
     **Steps**: up to ``n_max`` evaluations of J within one control period; the increment
     of step j is ``xi_j = kappa * s_j`` with a sign s_j (the paper's sign-function form of
     (19)), the cumulative increment xi = sum xi_j obeys ``|xi| <= xi_max`` (the paper's
-    phi, renamed so it is not confused with the regressor; exceeding it ends the seek),
+    phi, renamed so it is not confused with the regressor): a step that would exceed it is
+    saturated at +-xi_max, evaluated, and ends the seek),
     iterates are projected onto [lo, hi], the seek stops when ``|eps_j| < delta`` or
     after ``n_max`` evaluations, and theta(k) is the argmin_j J of all evaluated
     iterates (18).
@@ -326,9 +327,10 @@ def _seek(ops: _Ops, s: SeekSettings, y, phi, theta_prev, lo, hi, candidates):
             grew = eps * (eps - eps_prev) > 0              # eps * deps > 0: |eps| grew, turn back
             direction = ops.where(grew, -direction, direction)
             step = s.kappa * direction
-        xi_new = xi + step
-        over = ops.fabs(xi_new) > s.xi_max
-        active = ops.land(ops.lnot(done), ops.lnot(over))
+        raw = xi + step
+        over = ops.fabs(raw) > s.xi_max                   # the increment bound |xi| <= xi_max is reached:
+        xi_new = ops.clip(raw, -s.xi_max, s.xi_max)       # evaluate the saturated iterate, then end
+        active = ops.lnot(done)
         th_new = ops.clip(start + xi_new, lo, hi)
         J_new, eps_new = cost(th_new)
         better = ops.land(active, J_new < best_J)
@@ -391,7 +393,14 @@ class CvxpyQP:
         self.problem = cp.Problem(cp.Minimize(obj), [self.theta >= self.lo, self.theta <= self.hi])
         if not self.problem.is_dpp():
             raise AssertionError("the qp estimator problem must be DPP")
-        self.opts = dict(solver=cp.OSQP, eps_abs=eps, eps_rel=eps, polish=True, max_iter=100_000, warm_start=True)
+        # cvxpy's canonical form carries an auxiliary variable per residual, so the solution sits on active
+        # equality constraints and OSQP's polish (a regularised KKT solve) needs more refinement steps
+        # than its default 3 to reach 1e-7 when phi is small (measured: 6e-6 off at phi = 6e-3 with 3)
+        self.opts = dict(solver=cp.OSQP, eps_abs=eps, eps_rel=eps, polishing=True, polish_refine_iter=20,
+                         max_iter=100_000, warm_start=True)
+
+    def set_bounds(self, bounds: Bounds) -> None:
+        self.lo.value, self.hi.value = bounds.lo, bounds.hi
 
     def solve(self, y: Sequence[float], phi: Sequence[float], theta_prev: float) -> float:
         self.y.value, self.phi.value = np.atleast_1d(y), np.atleast_1d(phi)
@@ -403,8 +412,11 @@ class CvxpyQP:
 class OsqpQP:
     """The ``qp`` problem with OSQP directly: set up once, changed with ``update()``, warm-started.
 
-    P = [sum phi^2 + rho] is kept structurally non-zero (an explicit entry) so that
-    ``update(Px=...)`` never changes its sparsity.
+    The objective is divided by its curvature c = sum phi^2 + rho before it reaches OSQP
+    (P = [1], q = -(sum phi y + rho theta_prev) / c: the same minimiser).  Without that,
+    OSQP's stopping test on the dual residual, eps, bounds the error in theta only by
+    eps / c, which at phi = 1e-3 is 1e-4.  :attr:`dual` is reported for the unscaled
+    problem (OSQP's sign convention: > 0 on the upper bound, < 0 on the lower).
     """
 
     def __init__(self, bounds: Bounds, rho: float = 0.0, eps: float = 1e-10):
@@ -413,17 +425,24 @@ class OsqpQP:
 
         self.rho = rho
         self.solver = osqp.OSQP()
-        P = sp.csc_matrix((np.array([1.0]), np.array([0]), np.array([0, 1])), shape=(1, 1))
+        P = sp.csc_matrix(np.array([[1.0]]))
         A = sp.csc_matrix(np.array([[1.0]]))
         self.solver.setup(P, np.array([0.0]), A, np.array([bounds.lo]), np.array([bounds.hi]), eps_abs=eps,
                           eps_rel=eps, polishing=True, verbose=False, warm_starting=True, max_iter=100_000)
         self.last = None
+        self.dual = float("nan")
+
+    def set_bounds(self, bounds: Bounds) -> None:
+        self.solver.update(l=np.array([bounds.lo]), u=np.array([bounds.hi]))
 
     def solve(self, y: Sequence[float], phi: Sequence[float], theta_prev: float) -> float:
         y, phi = np.atleast_1d(y), np.atleast_1d(phi)
-        self.solver.update(Px=np.array([float(phi @ phi) + self.rho]),
-                           q=np.array([-(float(phi @ y) + self.rho * theta_prev)]))
-        self.last = self.solver.solve()
+        c = float(phi @ phi) + self.rho
+        if not c > 0:
+            raise ValueError("qp: sum phi^2 + rho = 0, the problem has no curvature (the in-loop guard holds theta)")
+        self.solver.update(q=np.array([-(float(phi @ y) + self.rho * theta_prev) / c]))
+        self.last = self.solver.solve(raise_error=True)
+        self.dual = float(self.last.y[0]) * c
         return float(self.last.x[0])
 
 
