@@ -38,3 +38,17 @@ def test_readme_python_example_runs():
     assert blocks, "README has no Python example"
     for code in blocks:
         exec(compile(code, "README.md", "exec"), {})
+
+
+def test_estimators_study_short(tmp_path):
+    from toolbox.studies import estimators
+
+    cfg = estimators.Config(cases=("fig4a", "fig4b", "fig4c", "fig4d"), loops=("fixed",), noise_sigmas=(1e-5,),
+                            duration=4.0, cost_samples=200, cost_repeat=1)
+    res = estimators.main(tmp_path, cfg)
+    for name in ("table.csv", "table.md", "noise.csv", "costs.json", "fig4.png", "manifest.json"):
+        assert (tmp_path / name).is_file()
+    rows = {(r["case"], r["estimator"]): r for r in res["rows"]}
+    assert rows[("fig4b", "closed_form")]["rms_theta_error"] < 1e-3
+    assert set(res["costs"]["estimators"]) == {v[0] for v in estimators.VARIANTS}
+    assert res["drift"]["u"]["rms_theta_error_per_quarter"][-1] > res["drift"]["u"]["rms_theta_error_per_quarter"][0]

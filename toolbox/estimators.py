@@ -60,7 +60,10 @@ sigma = 1e-4.  ``guard = 0`` disables it.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -85,6 +88,7 @@ __all__ = [
     "run_numpy",
     "CvxpyQP",
     "OsqpQP",
+    "quiet_c_stdout",
     "qp_kkt_residual",
 ]
 
@@ -417,6 +421,10 @@ class OsqpQP:
     OSQP's stopping test on the dual residual, eps, bounds the error in theta only by
     eps / c, which at phi = 1e-3 is 1e-4.  :attr:`dual` is reported for the unscaled
     problem (OSQP's sign convention: > 0 on the upper bound, < 0 on the lower).
+
+    OSQP 1.x prints "Polishing not needed ..." to the C stdout on every solve with an
+    inactive bound, whatever ``verbose`` says (osqp/osqp#785); wrap long loops in
+    :func:`quiet_c_stdout`.
     """
 
     def __init__(self, bounds: Bounds, rho: float = 0.0, eps: float = 1e-10):
@@ -444,6 +452,21 @@ class OsqpQP:
         self.last = self.solver.solve(raise_error=True)
         self.dual = float(self.last.y[0]) * c
         return float(self.last.x[0])
+
+
+@contextlib.contextmanager
+def quiet_c_stdout():
+    """Silence what C libraries print to file descriptor 1 (see :class:`OsqpQP`)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
 
 
 def qp_kkt_residual(theta: float, dual: float, y: Sequence[float], phi: Sequence[float], theta_prev: float,

@@ -19,6 +19,11 @@ The schema (a public contract: keys may be added, these keep working)::
     [reference]                      # sine | multisine | scurve | table
     [controller]                     # pd (kp, kd; eq. (37)) | tf (num, den)
     [method]                         # feedforward = "none" | "fixed" (default "fixed"); inverse = "exact"
+                                     # estimator = "seek" | "closed_form" | "qp" | "rls" (optional)
+                                     # bounds = [lo, hi] (required with an estimator; 0 < lo < hi)
+                                     # qs_input = "u" | "u_minus_ud" | "parallel_loop" (toolbox.vpm)
+    [estimator]                      # optional: guard, and [estimator.seek] / .qp / .rls settings
+                                     # (toolbox.estimators; defaults documented there)
     [noise]                          # optional: sigma >= 0, seed (int, default 0): measurement noise on y
 
 Table files (``file = "theta.csv"``) are one numeric column with an optional header
