@@ -58,7 +58,7 @@ def test_estimator_option(tmp_path):
 def test_run_uses_scenario_method_by_default(tmp_path):
     p = _cli("run", "fig5c_caption", "--out", str(tmp_path / "o"), "--no-plot")
     assert p.returncode == 0, p.stderr
-    assert list(json.loads((tmp_path / "o" / "metrics.json").read_text())["methods"]) == ["fixed"]
+    assert list(json.loads((tmp_path / "o" / "metrics.json").read_text())["methods"]) == ["vpm+dob"]
 
 
 def test_list_and_show():
@@ -72,7 +72,7 @@ def test_list_and_show():
 @pytest.mark.parametrize("args, pattern", [
     (("run", "fig9"), "unknown scenario 'fig9'"),
     (("run", "fig5b", "--methods", "fixed,magic"), "unknown feedforward 'magic'"),
-    (("run", "fig5b", "--methods", "vpm+dob"), "not implemented in this version"),
+    (("run", "fig5b", "--methods", "mvpm+dob"), "not implemented in this version"),
     (("run", "fig5b", "--methods", "fixed,fixed"), "given twice"),
     (("run", "nope.toml"), "scenario file 'nope.toml' not found"),
     (("study", "nope"), "unknown study 'nope'"),

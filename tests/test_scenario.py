@@ -216,7 +216,7 @@ BAD = [
     ("controller pd unknown key", _set("controller.ki", 1.0), ScenarioKeyError, r"controller: unknown key 'ki'"),
     ("method unknown feedforward", _set("method.feedforward", "magic"), ScenarioKeyError,
      r"method.feedforward = 'magic'"),
-    ("method not yet implemented", _set("method.feedforward", "vpm"), MethodError, r"'vpm' is not implemented"),
+    ("method not yet implemented", _set("method.feedforward", "mvpm"), MethodError, r"'mvpm' is not implemented"),
     ("method unknown key", _set("method.estimator2", "x"), ScenarioKeyError, r"method: unknown key 'estimator2'"),
     ("noise negative", _set("noise", {"sigma": -1.0}), ScenarioTypeError,
      r"noise.sigma = -1.0: expected a number >= 0"),

@@ -72,6 +72,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import ScenarioError, ScenarioKeyError, ScenarioTypeError
+from .systems import shift_window
 
 __all__ = [
     "ESTIMATORS",
@@ -271,7 +272,7 @@ def estimator_step(ops: _Ops, kind: str, settings: EstimatorSettings, y, phi, th
             spy = py + _sum(ops, hist_py)
             spp = pp + _sum(ops, hist_pp)
             small = ops.sqrt(spp) < guard
-            new_state = {"py": _shift(hist_py, py), "pp": _shift(hist_pp, pp)}
+            new_state = {"py": shift_window(hist_py, py), "pp": shift_window(hist_pp, pp)}
         else:
             spy, spp = py, pp
         den = spp + q.rho
@@ -296,12 +297,6 @@ def _sum(ops, hist):
     if isinstance(hist, ca.SX):
         return ca.sum1(hist)
     return float(np.sum(hist))
-
-
-def _shift(hist, new):
-    if isinstance(hist, ca.SX):
-        return ca.vertcat(new, hist[:-1]) if hist.numel() > 1 else ca.SX(new)
-    return np.concatenate([[new], hist[:-1]])
 
 
 def _seek(ops: _Ops, s: SeekSettings, y, phi, theta_prev, lo, hi, candidates):

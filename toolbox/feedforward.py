@@ -22,9 +22,10 @@ import numpy as np
 
 from .blocks import Block, LTIBlock
 from .errors import ModelError, UnstableModelError
-from .systems import coefficients, relative_degree, split_zeros
+from .systems import DirectForm, coefficients, relative_degree, split_zeros
 
-__all__ = ["INVERSES", "exact_inverse", "FixedFeedforward", "ZeroFeedforward"]
+__all__ = ["INVERSES", "INVERSE_ORDERS", "Q_PLACEMENTS", "DEFAULT_INVERSE_ORDER", "exact_inverse",
+           "FixedFeedforward", "ZeroFeedforward", "ThetaModel", "VPMFeedforward"]
 
 #: Inverse kinds a method may name (``fixed:exact``); ``exact`` is implemented here.
 INVERSES = ("exact",)
@@ -89,3 +90,131 @@ class ZeroFeedforward(Block):
 
     def output(self, x, s, p):
         return {"u_ff": ca.SX(0.0)}
+
+
+# ---------------------------------------------------------------------------- Fig. 3: F(z, theta)
+#: Where 1/theta enters the inverse: "pre" F[r / theta] (exact when theta acts on the plant
+#: output, y = theta P[u]), "post" F[r] / theta (exact when theta acts on the input).
+INVERSE_ORDERS = ("pre", "post")
+#: Where the Q filter of (22) acts: on the estimate (theta_m = Q[theta_hat]) or on u_ff.
+Q_PLACEMENTS = ("theta", "u_ff")
+#: Chosen by measurement (README; the paper study's ablation).
+DEFAULT_INVERSE_ORDER = "pre"
+
+
+@dataclass(frozen=True)
+class ThetaModel(Block):
+    """The theta the feedforward and the DOB use, ``theta_m``.
+
+    ``source``: ``"estimate"``, theta_m = Q[theta_hat] (Q started at rest at 1, so that
+    theta_m(0) = 1), or theta_hat itself when Q acts on u_ff (``q`` is None);
+    ``"oracle"``, the true theta, previewed ``oracle_preview`` samples (``values`` holds
+    theta_true(k + preview)): the upper bound any estimator can reach; ``"one"``: 1
+    (the fixed model).
+    """
+
+    source: str
+    q: control.TransferFunction | None = field(default=None, repr=False)
+    values: np.ndarray | None = field(default=None, repr=False)
+    name: str = "theta_model"
+
+    def _n(self) -> int:
+        return DirectForm.from_tf(self.q).n if self.q is not None else 0
+
+    def state_layout(self):
+        return (("q", 2 * self._n()),) if self.source == "estimate" and self.q is not None else ()
+
+    def x0(self):
+        return {k: np.ones(n) for k, n in self.state_layout()}  # at rest at theta = 1
+
+    def params(self):
+        if self.source == "estimate" and self.q is not None:
+            df = DirectForm.from_tf(self.q)
+            return {"b": df.b, "a": df.a}
+        return {}
+
+    def exogenous(self):
+        return {"theta_oracle": 1} if self.source == "oracle" else {}
+
+    def signals(self, N):
+        return {"theta_oracle": np.asarray(self.values[:N], float)[None, :]} if self.source == "oracle" else {}
+
+    def output(self, x, s, p):
+        if self.source == "one":
+            return {"theta_m": ca.SX(1.0)}
+        if self.source == "oracle":
+            return {"theta_m": s["theta_oracle"]}
+        if self.q is None:
+            return {"theta_m": s["theta_hat"]}
+        return {"theta_m": DirectForm.output(x["q"], s["theta_hat"], p["b"], p["a"], self._n())}
+
+    def update(self, x, s, p):
+        if self.source == "estimate" and self.q is not None:
+            return {"q": DirectForm.update(x["q"], s["theta_hat"], s["theta_m"], self._n())}
+        return {}
+
+    def structure(self):
+        return ("ThetaModel", self.name, self.source, self._n())
+
+
+@dataclass(frozen=True)
+class VPMFeedforward(Block):
+    """F(z, theta) = F(z) f^-1(theta) (eq. (21)) with F = z^-d M^-1 on r(k + d).
+
+    ``order = "pre"``: u_ff = F[r(k+d) / theta_m(k)]; ``"post"``: u_ff = F[r(k+d)] / theta_m(k).
+    With theta on the plant output (y = theta P[u]) the exact inverse is P^-1[r / theta], but
+    at the preview sample: u_ff(k) needs theta(k + d).  Using theta_m(k) leaves a residual
+    proportional to the change of theta over d samples (the oracle with ``oracle_preview = d``
+    removes it).  With theta on the input, "post" with theta(k) is exact.  ``q_uff``: the Q of
+    (22) on u_ff instead of on theta.
+    """
+
+    F: control.TransferFunction = field(repr=False)
+    preview: int
+    order: str = DEFAULT_INVERSE_ORDER
+    q_uff: control.TransferFunction | None = field(default=None, repr=False)
+    name: str = "feedforward"
+
+    def __post_init__(self) -> None:
+        if self.order not in INVERSE_ORDERS:
+            raise ModelError(f"inverse_order = {self.order!r}: expected one of {', '.join(INVERSE_ORDERS)}")
+
+    @classmethod
+    def from_model(cls, model, order=DEFAULT_INVERSE_ORDER, q_uff=None, name="model") -> VPMFeedforward:
+        F, d = exact_inverse(model, name)
+        return cls(F=F, preview=d, order=order, q_uff=q_uff)
+
+    def _dfs(self):
+        return DirectForm.from_tf(self.F), (DirectForm.from_tf(self.q_uff) if self.q_uff is not None else None)
+
+    def state_layout(self):
+        dF, dq = self._dfs()
+        return (("F", dF.nx),) + ((("q", dq.nx),) if dq is not None else ())
+
+    def params(self):
+        dF, dq = self._dfs()
+        out = {"b": dF.b, "a": dF.a}
+        if dq is not None:
+            out.update({"q_b": dq.b, "q_a": dq.a})
+        return out
+
+    def output(self, x, s, p):
+        dF, dq = self._dfs()
+        r = s["r_window"][self.preview]
+        v = r / s["theta_m"] if self.order == "pre" else r
+        f = DirectForm.output(x["F"], v, p["b"], p["a"], dF.n)
+        g = f if self.order == "pre" else f / s["theta_m"]
+        out = {"_ff_in": v, "_ff_raw": f, "_ff_pre_q": g}
+        out["u_ff"] = DirectForm.output(x["q"], g, p["q_b"], p["q_a"], dq.n) if dq is not None else g
+        return out
+
+    def update(self, x, s, p):
+        dF, dq = self._dfs()
+        out = {"F": DirectForm.update(x["F"], s["_ff_in"], s["_ff_raw"], dF.n)}
+        if dq is not None:
+            out["q"] = DirectForm.update(x["q"], s["_ff_pre_q"], s["u_ff"], dq.n)
+        return out
+
+    def structure(self):
+        dF, dq = self._dfs()
+        return ("VPMFeedforward", self.name, dF.n, self.preview, self.order, dq.n if dq is not None else None)

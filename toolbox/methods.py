@@ -1,8 +1,10 @@
 """Method names: ``FF[:INVERSE][+dob]``.
 
-``FF`` is the feedforward (none | fixed | vpm | mvpm | oracle), ``INVERSE`` the
-inverse it uses (``exact`` for now), ``+dob`` adds the disturbance observer of
-Fig. 3.  Without ``:INVERSE`` the scenario's ``[method] inverse`` applies.  The
+``FF`` is the feedforward: ``none``; ``fixed``, the traditional fixed-model inverse
+(Fig. 1); ``vpm``, F(z, theta) with the estimated theta (Fig. 3); ``oracle``, F(z, theta)
+with the true theta (the bound any estimator can reach); ``mvpm`` (a multi-parameter
+VPM, not yet implemented).  ``INVERSE`` is the inverse it uses (``exact`` for now),
+``+dob`` adds the disturbance observer of Fig. 3 (built on Pv = theta_m P).  Without ``:INVERSE`` the scenario's ``[method] inverse`` applies.  The
 name as written is the key of the method in ``metrics.json`` and in the columns of
 ``timeseries.csv``.
 """
@@ -20,7 +22,7 @@ __all__ = ["FEEDFORWARDS", "IMPLEMENTED_FEEDFORWARDS", "Method", "parse_method",
 #: Every feedforward the grammar knows (later issues implement the rest).
 FEEDFORWARDS = ("none", "fixed", "vpm", "mvpm", "oracle")
 #: The feedforwards this version can run.
-IMPLEMENTED_FEEDFORWARDS = ("none", "fixed")
+IMPLEMENTED_FEEDFORWARDS = ("none", "fixed", "vpm", "oracle")
 _FUTURE_INVERSES = ("zpetc", "zmetc", "npz_ignore")
 _GRAMMAR = re.compile(r"^(?P<ff>[a-z_]+)(?::(?P<inv>[a-z_]+))?(?P<dob>\+dob)?$")
 
@@ -66,8 +68,6 @@ def parse_method(text: str) -> Method:
                               f"available: {', '.join(INVERSES)}")
         if inv not in INVERSES:
             raise MethodError(f"method {text!r}: unknown inverse {inv!r}; expected one of {', '.join(INVERSES)}")
-    if dob:
-        raise MethodError(f"method {text!r}: the disturbance observer (+dob) is not implemented in this version")
     return Method(ff, inv, dob)
 
 

@@ -77,7 +77,9 @@ def _base(name: str, description: str, theta: dict[str, Any], disturbance: dict[
         "disturbance": disturbance or {"kind": "none"},
         "reference": {"kind": "sine", "amplitude": R_AMPLITUDE, "omega": R_OMEGA},
         "controller": {"kind": "pd", "kp": KP, "kd": KD},
-        "method": {"feedforward": "fixed", "inverse": "exact", "estimator": "seek", "bounds": list(THETA_BOUNDS)},
+        # the paper's proposed method: VPM feedforward with the DOB (Fig. 3), theta by the seek
+        "method": {"feedforward": "vpm", "dob": True, "inverse": "exact", "estimator": "seek",
+                   "bounds": list(THETA_BOUNDS)},
     }
 
 

@@ -31,7 +31,7 @@ from .blocks import Block
 from .errors import AlgebraicLoopError, ModelError
 from .systems import DirectForm, relative_degree
 
-__all__ = ["THETA_ACTS_ON", "VariableGainPlant", "check_plant_models"]
+__all__ = ["THETA_ACTS_ON", "VariableGainPlant", "Actuator", "check_plant_models"]
 
 THETA_ACTS_ON = ("output", "input")
 
@@ -170,3 +170,48 @@ class VariableGainPlant(Block):
     def structure(self):
         return ("VariableGainPlant", self.name, self.n, self.theta_acts_on,
                 self.feedback_disturbance is not None, self.noise is not None, self.switch_model is not None)
+
+
+@dataclass(frozen=True)
+class Actuator(Block):
+    """Optional actuator limits (``[actuator] limit, rate_limit``): u = sat(u_cmd).
+
+    ``limit`` bounds |u|; ``rate_limit`` bounds |u(k) - u(k-1)| / Ts (units per second,
+    u(-1) = 0).  Everything downstream (the plant, QS, the DOB) sees the applied u, which
+    is the DOB's anti-windup: it never mistakes the saturation for a disturbance.
+    """
+
+    Ts: float
+    limit: float | None = None
+    rate_limit: float | None = None
+    name: str = "actuator"
+
+    def __post_init__(self) -> None:
+        for what, v in (("limit", self.limit), ("rate_limit", self.rate_limit)):
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise ModelError(f"actuator.{what} = {v!r}: expected a number > 0")
+
+    def state_layout(self):
+        return (("u_prev", 1),) if self.rate_limit is not None else ()
+
+    def params(self):
+        out = {}
+        if self.limit is not None:
+            out["limit"] = np.array([self.limit])
+        if self.rate_limit is not None:
+            out["max_step"] = np.array([self.rate_limit * self.Ts])
+        return out
+
+    def output(self, x, s, p):
+        u = s["u_cmd"]
+        if self.rate_limit is not None:
+            u = ca.fmin(ca.fmax(u, x["u_prev"] - p["max_step"]), x["u_prev"] + p["max_step"])
+        if self.limit is not None:
+            u = ca.fmin(ca.fmax(u, -p["limit"]), p["limit"])
+        return {"u": u}
+
+    def update(self, x, s, p):
+        return {"u_prev": s["u"]} if self.rate_limit is not None else {}
+
+    def structure(self):
+        return ("Actuator", self.name, self.limit is not None, self.rate_limit is not None)

@@ -18,12 +18,17 @@ The schema (a public contract: keys may be added, these keep working)::
     [disturbance]                    # optional; none | constant | sine | output_cosine | table
     [reference]                      # sine | multisine | scurve | table
     [controller]                     # pd (kp, kd; eq. (37)) | tf (num, den)
-    [method]                         # feedforward = "none" | "fixed" (default "fixed"); inverse = "exact"
+    [method]                         # feedforward = "none" | "fixed" | "vpm" | "oracle" (default "fixed")
+                                     # inverse = "exact"; dob = true | false (Fig. 3's DOB)
+                                     # q_filter, q_d_filter = {num, den} | {kind = "butterworth", order,
+                                     #   cutoff_hz} (default eq. (44)); q_on = "theta" | "u_ff"
+                                     # inverse_order = "pre" | "post"; oracle_preview = 0 (samples)
                                      # estimator = "seek" | "closed_form" | "qp" | "rls" (optional)
                                      # bounds = [lo, hi] (required with an estimator; 0 < lo < hi)
                                      # qs_input = "u" | "u_minus_ud" | "parallel_loop" (toolbox.vpm)
     [estimator]                      # optional: guard, and [estimator.seek] / .qp / .rls settings
                                      # (toolbox.estimators; defaults documented there)
+    [actuator]                       # optional: limit, rate_limit (> 0): saturation with DOB anti-windup
     [noise]                          # optional: sigma >= 0, seed (int, default 0): measurement noise on y
 
 Table files (``file = "theta.csv"``) are one numeric column with an optional header
@@ -45,6 +50,8 @@ import control
 import numpy as np
 
 from .estimators import ESTIMATORS, Bounds, EstimatorSettings
+from .feedforward import DEFAULT_INVERSE_ORDER, INVERSE_ORDERS, Q_PLACEMENTS
+from .filters import PAPER_Q, FilterSpec
 from .errors import (
     ScenarioError,
     ScenarioFileNotFoundError,
@@ -64,6 +71,7 @@ __all__ = [
     "PlantSpec",
     "ControllerSpec",
     "MethodConfig",
+    "ActuatorSpec",
     "NoiseSpec",
     "Scenario",
     "load_scenario",
@@ -73,7 +81,7 @@ __all__ = [
 GRID_TOL = 1e-9
 
 _TOP_KEYS = ("name", "description", "Ts", "duration", "plant", "model", "disturbance", "reference",
-             "controller", "method", "estimator", "noise")
+             "controller", "method", "estimator", "actuator", "noise")
 _LTI_KEYS = ("num", "den", "continuous", "discretize", "tf")
 
 
@@ -221,18 +229,27 @@ class ControllerSpec:
 
 @dataclass(frozen=True)
 class MethodConfig:
-    """The ``[method]`` table: the default method of the scenario, and how theta is estimated.
+    """The ``[method]`` table: the scenario's own method, how theta is estimated, the filters.
 
+    ``feedforward`` and ``dob`` make the default method name (``vpm+dob``...).
     ``estimator`` (seek | closed_form | qp | rls, or None) with ``bounds`` (Assumption 1)
-    and ``qs_input`` (:mod:`toolbox.vpm`).  Until the VPM feedforward exists the estimator
-    observes the loop's signals without feeding back.
+    and ``qs_input`` (:mod:`toolbox.vpm`).  ``q_filter`` (Q of (22)) and ``q_d_filter``
+    (Q_d of Fig. 3) default to eq. (44); ``q_on`` puts Q on theta (default) or on u_ff;
+    ``inverse_order`` is where 1/theta enters F and the DOB's Pv^-1 (:mod:`toolbox.feedforward`);
+    ``oracle_preview`` is how many samples ahead the ``oracle`` reads theta.
     """
 
     feedforward: str = "fixed"
     inverse: str = "exact"
+    dob: bool = False
     estimator: str | None = None
     bounds: Bounds | None = None
     qs_input: str = DEFAULT_QS_INPUT
+    q_filter: FilterSpec = PAPER_Q
+    q_d_filter: FilterSpec = PAPER_Q
+    q_on: str = "theta"
+    inverse_order: str = DEFAULT_INVERSE_ORDER
+    oracle_preview: int = 0
 
     def __post_init__(self) -> None:
         if self.estimator is not None:
@@ -242,19 +259,36 @@ class MethodConfig:
                 raise ScenarioKeyError("method: an estimator needs bounds = [lo, hi] (Assumption 1)")
         if self.qs_input not in QS_INPUTS:
             raise ScenarioKeyError(f"method.qs_input = {self.qs_input!r}: expected one of {', '.join(QS_INPUTS)}")
+        if self.q_on not in Q_PLACEMENTS:
+            raise ScenarioKeyError(f"method.q_on = {self.q_on!r}: expected one of {', '.join(Q_PLACEMENTS)}")
+        if self.inverse_order not in INVERSE_ORDERS:
+            raise ScenarioKeyError(
+                f"method.inverse_order = {self.inverse_order!r}: expected one of {', '.join(INVERSE_ORDERS)}")
+        if isinstance(self.oracle_preview, bool) or not isinstance(self.oracle_preview, int) or self.oracle_preview < 0:
+            raise ScenarioTypeError(f"method.oracle_preview = {self.oracle_preview!r}: expected an integer >= 0")
 
     @property
     def method_name(self) -> str:
-        return self.feedforward
+        return self.feedforward + ("+dob" if self.dob else "")
 
     def to_table(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"feedforward": self.feedforward, "inverse": self.inverse}
+        out: dict[str, Any] = {"feedforward": self.feedforward, "inverse": self.inverse, "dob": self.dob}
         if self.estimator is not None:
             out["estimator"] = self.estimator
         if self.bounds is not None:
             out["bounds"] = [self.bounds.lo, self.bounds.hi]
-        out["qs_input"] = self.qs_input
+        out.update({"qs_input": self.qs_input, "q_filter": self.q_filter.to_table(),
+                    "q_d_filter": self.q_d_filter.to_table(), "q_on": self.q_on,
+                    "inverse_order": self.inverse_order, "oracle_preview": self.oracle_preview})
         return out
+
+
+@dataclass(frozen=True)
+class ActuatorSpec:
+    """``[actuator]``: optional |u| <= limit and |du/dt| <= rate_limit (toolbox.plant.Actuator)."""
+
+    limit: float | None = None
+    rate_limit: float | None = None
 
 
 @dataclass(frozen=True)
@@ -288,6 +322,7 @@ class Scenario:
     noise: NoiseSpec | None = None
     model: LTISpec | None = None
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
+    actuator: ActuatorSpec | None = None
     description: str = ""
     base_dir: Path | None = field(default=None, compare=False, repr=False)
 
@@ -345,6 +380,16 @@ class Scenario:
     def controller_tf(self) -> control.TransferFunction:
         return self.controller.tf(self.Ts)
 
+    @property
+    def q_tf(self) -> control.TransferFunction:
+        """Q of eq. (22) (default (44))."""
+        return self.method.q_filter.tf(self.Ts, "method.q_filter")
+
+    @property
+    def q_d_tf(self) -> control.TransferFunction:
+        """Q_d of the DOB (default (44))."""
+        return self.method.q_d_filter.tf(self.Ts, "method.q_d_filter")
+
     def theta(self) -> np.ndarray:
         return theta_signal(self.plant.theta, self.N, self.Ts)
 
@@ -379,6 +424,9 @@ class Scenario:
         d["method"] = self.method.to_table()
         if self.estimator != EstimatorSettings():
             d["estimator"] = self.estimator.to_table()
+        if self.actuator is not None:
+            d["actuator"] = {k: v for k, v in (("limit", self.actuator.limit),
+                                               ("rate_limit", self.actuator.rate_limit)) if v is not None}
         if self.noise is not None:
             d["noise"] = {"sigma": self.noise.sigma, "seed": self.noise.seed}
         return d
@@ -469,7 +517,8 @@ class Scenario:
             controller = ControllerSpec("tf", model=LTISpec.read(c, "controller", Ts))
 
         mt = _table(data.get("method", {}), "method")
-        _no_unknown(mt, "method", ("feedforward", "inverse", "estimator", "bounds", "qs_input"))
+        _no_unknown(mt, "method", ("feedforward", "inverse", "dob", "estimator", "bounds", "qs_input", "q_filter",
+                                   "q_d_filter", "q_on", "inverse_order", "oracle_preview"))
         ff = _string(mt.get("feedforward", "fixed"), "method.feedforward", FEEDFORWARDS)
         inv = _string(mt.get("inverse", "exact"), "method.inverse")
         parse_method(ff if ff == "none" else f"{ff}:{inv}")  # refuses what this version cannot run
@@ -483,7 +532,23 @@ class Scenario:
                 raise ScenarioTypeError(f"method.bounds: expected [lo, hi], got {b!r}")
             bounds = Bounds(_number(b[0], "method.bounds[0]"), _number(b[1], "method.bounds[1]"))
         qs = _string(mt.get("qs_input", DEFAULT_QS_INPUT), "method.qs_input", QS_INPUTS)
-        method = MethodConfig(ff, inv, est, bounds, qs)
+        filters = {}
+        for key in ("q_filter", "q_d_filter"):
+            if key in mt:
+                filters[key] = FilterSpec.from_table(mt[key], f"method.{key}")
+                filters[key].tf(Ts, f"method.{key}")  # proper, stable, unit DC gain: checked now
+        method = MethodConfig(
+            ff, inv, _bool(mt.get("dob", False), "method.dob"), est, bounds, qs, **filters,
+            q_on=_string(mt.get("q_on", "theta"), "method.q_on", Q_PLACEMENTS),
+            inverse_order=_string(mt.get("inverse_order", DEFAULT_INVERSE_ORDER), "method.inverse_order",
+                                  INVERSE_ORDERS),
+            oracle_preview=mt.get("oracle_preview", 0))
+        actuator = None
+        if "actuator" in data:
+            at = _table(data["actuator"], "actuator")
+            _no_unknown(at, "actuator", ("limit", "rate_limit"))
+            actuator = ActuatorSpec(
+                *(_number(at[k], f"actuator.{k}", positive=True) if k in at else None for k in ("limit", "rate_limit")))
         est_settings = EstimatorSettings.from_table(data.get("estimator", {}))
 
         noise = None
@@ -499,7 +564,7 @@ class Scenario:
 
         return cls(name=name, Ts=Ts, duration=duration, plant=plant, reference=ref, controller=controller,
                    disturbance=dist, method=method, noise=noise, model=model, estimator=est_settings,
-                   description=description, base_dir=base)
+                   actuator=actuator, description=description, base_dir=base)
 
     def with_values(self, values: Mapping[str, Any]) -> Scenario:
         """A copy with dotted keys set, e.g. ``{"plant.theta.amplitude": 0.2}``; validated again."""

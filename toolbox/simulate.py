@@ -18,13 +18,14 @@ import numpy as np
 from .blocks import LTIBlock, Reference, Sum
 from .errors import ScenarioKeyError, SimulationError
 from .estimators import ESTIMATORS
-from .feedforward import FixedFeedforward, ZeroFeedforward
+from .dob import DisturbanceObserver
+from .feedforward import FixedFeedforward, ThetaModel, VPMFeedforward, ZeroFeedforward
 from .loop import Loop
 from .methods import Method, parse_method
 from .metrics import theta_metrics, tracking_metrics
-from .plant import VariableGainPlant
+from .plant import Actuator, VariableGainPlant
 from .scenario import Scenario, load_scenario
-from .signals import reference_signal
+from .signals import reference_signal, theta_signal
 from .vpm import EstimatorBlock, IdentificationSystem
 
 __all__ = ["RECORDED", "Result", "build_loop", "simulate", "simulate_methods"]
@@ -53,23 +54,45 @@ def _estimator(scenario: Scenario, estimator: str | None) -> str | None:
 
 
 def build_loop(scenario: Scenario, method: str | Method | None = None, estimator: str | None = None) -> Loop:
-    """The blocks of Fig. 1 (and QS of Fig. 2) for ``scenario`` and ``method``, evaluated in this order:
+    """The blocks of Fig. 1 / Fig. 3 (with QS of Fig. 2) for ``scenario`` and ``method``, in this order:
 
     reference -> plant output (y, y_meas, d) -> QS (phi) -> estimator (theta_hat) ->
-    e = r - y, e_meas = r - y_meas -> controller C[e_meas] = u_fb -> feedforward u_ff ->
-    u = u_fb + u_ff -> updates.  The estimator (``estimator`` or the scenario's
-    ``[method] estimator``) observes without feeding back until the VPM feedforward exists.
+    theta_m (Q[theta_hat], the oracle's theta, or 1) -> e = r - y, e_meas = r - y_meas ->
+    controller C[e_meas] = u_fb -> feedforward u_ff -> DOB u_d -> u = u_fb + u_ff + u_d
+    (-> actuator limits) -> updates.
+
+    ``fixed`` uses the fixed model (theta_m = 1 in the DOB); ``vpm`` needs an estimator
+    (``estimator`` or the scenario's ``[method] estimator``); with ``none`` or ``fixed`` an
+    estimator only observes.
     """
     m = _method(scenario, method)
     est = _estimator(scenario, estimator)
-    inverse = m.inverse or scenario.method.inverse
+    cfg = scenario.method
+    if m.feedforward == "vpm" and est is None:
+        raise ScenarioKeyError(f"method {m.name!r}: vpm needs an estimator ([method] estimator or --estimator)")
+    inverse = m.inverse or cfg.inverse
+    if inverse != "exact":  # parse_method refuses the others; kept for the scenario key
+        raise SimulationError(f"inverse {inverse!r} is not implemented")
+    model_name = "model" if scenario.model else "plant (as the model)"
+    N = scenario.N
+    theta_blocks: tuple = ()
     if m.feedforward == "fixed":
-        if inverse != "exact":  # parse_method refuses the others; kept for the scenario key
-            raise SimulationError(f"inverse {inverse!r} is not implemented")
-        ff = FixedFeedforward.from_model(scenario.model_tf, "model" if scenario.model else "plant (as the model)")
+        ff = FixedFeedforward.from_model(scenario.model_tf, model_name)
+    elif m.feedforward in ("vpm", "oracle"):
+        q_uff = scenario.q_tf if cfg.q_on == "u_ff" else None
+        ff = VPMFeedforward.from_model(scenario.model_tf, cfg.inverse_order, q_uff, model_name)
     else:
         ff = ZeroFeedforward()
-    N = scenario.N
+    if m.feedforward == "vpm":
+        theta_blocks = (ThetaModel("estimate", q=scenario.q_tf if cfg.q_on == "theta" else None),)
+    elif m.feedforward == "oracle":
+        theta_all = theta_signal(scenario.plant.theta, N + cfg.oracle_preview, scenario.Ts) \
+            if scenario.plant.theta.kind != "table" or cfg.oracle_preview == 0 else None
+        if theta_all is None:
+            raise ScenarioKeyError("oracle_preview > 0 needs a theta rule that extends past the run (not a table)")
+        theta_blocks = (ThetaModel("oracle", values=theta_all[cfg.oracle_preview:]),)
+    elif m.dob:
+        theta_blocks = (ThetaModel("one"),)
     ref = Reference("reference", reference_signal(scenario.reference, N, ff.preview, scenario.Ts), ff.preview)
     dist = scenario.disturbance
     fb_dist = None
@@ -90,22 +113,33 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
     ident: tuple = ()
     if est is not None:
         ident = (
-            IdentificationSystem(model=scenario.model_tf, qs_input=scenario.method.qs_input,
-                                 controller=scenario.controller_tf),
-            EstimatorBlock(kind=est, settings=scenario.estimator, bounds=scenario.method.bounds,
+            IdentificationSystem(model=scenario.model_tf, qs_input=cfg.qs_input, controller=scenario.controller_tf),
+            EstimatorBlock(kind=est, settings=scenario.estimator, bounds=cfg.bounds,
                            guard=scenario.estimator.guard_for(ref.values[:N])),
         )
+    dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order),) \
+        if m.dob else ()
+    terms = ((1.0, "u_fb"), (1.0, "u_ff")) + (((1.0, "u_d"),) if m.dob else ())
+    act = scenario.actuator
+    if act is not None:
+        tail = (Sum("input", "u_cmd", terms), Actuator(scenario.Ts, act.limit, act.rate_limit))
+    else:
+        tail = (Sum("input", "u", terms),)
     blocks = (
         ref,
         plant,
         *ident,
+        *theta_blocks,
         Sum("error", "e", ((1.0, "r"), (-1.0, "y"))),
         Sum("error_meas", "e_meas", ((1.0, "r"), (-1.0, "y_meas"))),
         LTIBlock("controller", scenario.controller_tf, "e_meas", "u_fb"),
         ff,
-        Sum("input", "u", ((1.0, "u_fb"), (1.0, "u_ff"))),
+        *dob,
+        *tail,
     )
-    return Loop(blocks, RECORDED + (ESTIMATOR_RECORDED if est is not None else ()))
+    record = RECORDED + (ESTIMATOR_RECORDED if est is not None else ())
+    record += (("theta_m",) if theta_blocks else ()) + (("u_d",) if m.dob else ()) + (("u_cmd",) if act else ())
+    return Loop(blocks, record)
 
 
 @dataclass(frozen=True)

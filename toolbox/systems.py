@@ -51,6 +51,7 @@ __all__ = [
     "split_zeros",
     "discretize",
     "DirectForm",
+    "shift_window",
     "casadi_step",
 ]
 
@@ -329,6 +330,14 @@ class DirectForm:
         if n == 0:
             return ca.SX(0, 1) if isinstance(u, ca.SX) else ca.DM(0, 1)
         return ca.vertcat(y, x[: n - 1], u, x[n: 2 * n - 1])
+
+
+def shift_window(hist: Any, new: Any) -> Any:
+    """A delay line: ``[new, hist[0], ..., hist[-2]]`` (CasADi SX or numpy)."""
+    if isinstance(hist, ca.SX) or isinstance(new, ca.SX):
+        hist = ca.SX(hist)
+        return ca.vertcat(new, hist[:-1]) if hist.numel() > 1 else ca.SX(new)
+    return np.concatenate([[new], np.asarray(hist)[:-1]])
 
 
 def casadi_step(tf: control.TransferFunction, name: str = "lti") -> ca.Function:

@@ -19,11 +19,26 @@ What drives P inside QS (the paper leaves it open; ``[method] qs_input``):
     reference and feedforward, and the estimate in its output,
     ``u_a = C[r - theta_hat phi_a] + u_ff``, ``phi_a = P[u_a]``.
 
-With an integrating plant and a constant input disturbance d, ``u`` (without a DOB)
-drifts: y = theta P[u + d] while phi = P[u], and P[d] grows without bound
-(``toolbox.studies.estimators`` measures it).  The parallel loop sees no d but is
-closed, so its offset from y stays bounded; with a DOB, ``u_minus_ud`` removes it.
-The default is set from those measurements (:data:`DEFAULT_QS_INPUT`).
+Measured (``python -m toolbox study paper``; seek, ``vpm+dob`` loop, 40 s):
+
+* ``u`` identifies theta to the seek's precision wherever the plant input is fully
+  measured (Fig. 4(a)-(c): RMS 2.9e-4 against theta, or the bound), but an unmeasured
+  input disturbance biases it: with an integrating plant and a constant d, phi = P[u]
+  misses P[d], which grows without bound (0.2 after 40 s for d = 0.01), and theta_hat
+  drifts (Fig. 4(d): RMS 0.16).
+* ``u_minus_ud`` removes that drift only if u_d cancels nothing but d.  It also cancels
+  the model error theta - theta_m, and then u - u_d ~ P^-1[y / theta_m] below the Q_d
+  bandwidth: any theta_m explains y, theta is weakly identifiable and wanders (Fig. 4(b):
+  RMS 0.048 with no disturbance at all; Fig. 4(d): 0.052).
+* ``parallel_loop`` with the DOB removes the bias of a constant disturbance at constant
+  theta (theta = 1 with (43): RMS 1.4e-5), since the DOB makes the real loop behave like
+  the disturbance-free parallel one; with a varying theta the same effect makes theta
+  weakly identifiable (Fig. 4(b): 0.14).  It gives the lowest tracking errors, but with
+  the DOB doing the work.
+
+No choice removes the bias while theta varies.  The default is ``u``: the only one that
+identifies theta correctly when the model structure holds (the paper's Fig. 4(a)-(c)),
+which is what the estimators are for; the others are one key away.
 
 Theta starts at 1 (Remark 1: theta(0) = [1 ... 1]).
 """
@@ -51,8 +66,8 @@ from .systems import DirectForm, relative_degree
 __all__ = ["QS_INPUTS", "DEFAULT_QS_INPUT", "VariableParameterModel", "IdentificationSystem", "EstimatorBlock"]
 
 QS_INPUTS = ("u", "u_minus_ud", "parallel_loop")
-#: Chosen by measurement (README, closing note of the estimator issue).
-DEFAULT_QS_INPUT = "u_minus_ud"
+#: Chosen by measurement (module docstring).
+DEFAULT_QS_INPUT = "u"
 
 
 @dataclass(frozen=True)
