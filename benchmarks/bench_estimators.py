@@ -14,7 +14,8 @@ from toolbox.studies.estimators import Config, costs
 def main() -> None:
     c = costs(Config(cost_samples=2000, cost_repeat=5))
     est = c["estimators"]
-    print(f"# rolled Fig. 4(b) loop, N = {c['N']}, without estimator: {c['rolled_loop_without_estimator_s'] * 1e3:.2f} ms")
+    base_ms = c["rolled_loop_without_estimator_s"] * 1e3
+    print(f"# rolled Fig. 4(b) loop, N = {c['N']}, without estimator: {base_ms:.2f} ms")
     print(f"{'estimator':<16} {'loop x':>8} {'in-loop us/sample':>18} {'numpy us/call':>14}")
     for name, v in est.items():
         print(f"{name:<16} {v['rolled_loop_ratio_to_no_estimator']:8.2f} {v['in_loop_casadi_us_per_sample']:18.3f}"

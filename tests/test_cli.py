@@ -36,7 +36,7 @@ def test_run_writes_metrics_timeseries_figure_and_config(tmp_path):
     assert n == 10000
     assert (out / "errors.png").stat().st_size > 10_000
     man = json.loads((out / "manifest.json").read_text())
-    assert man["scenarios"]["fig5b"]["hash"] and man["packages"]["casadi"]
+    assert man["scenarios"][0]["name"] == "fig5b" and man["scenarios"][0]["hash"] and man["packages"]["casadi"]
     # the resolved scenario reproduces the run
     p2 = _cli("run", str(out / "scenario.toml"), "--methods", "fixed", "--out", str(tmp_path / "again"),
               "--no-plot")

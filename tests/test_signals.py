@@ -47,8 +47,7 @@ def test_scurve_respects_limits_and_reaches_the_target(D, V, A, J, dwell):
     t = np.arange(0, 2 * (T_move + dwell) + 10 * dt, dt)
     p = scurve_move(t, D, V, A, J, dwell)
     assert p[0] == 0.0
-    k_end = int(np.floor(T_move / dt))
-    assert p[k_end] == pytest.approx(D, rel=1e-6, abs=1e-9 * D)
+    assert scurve_move(np.array([T_move]), D, V, A, J, dwell)[0] == pytest.approx(D, rel=1e-9)
     v = np.diff(p) / dt
     a = np.diff(v) / dt
     assert np.max(np.abs(v)) <= V * (1 + 1e-3) + 1e-9

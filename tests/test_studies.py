@@ -21,7 +21,7 @@ def test_baselines_study_short(tmp_path):
     for name in ("table.csv", "table.md", "startup.json", "manifest.json"):
         assert (tmp_path / name).is_file()
     man = json.loads((tmp_path / "manifest.json").read_text())
-    assert man["config"]["duration"] == 8.0 and set(man["scenarios"]) == {"fig5b", "fig5e"}
+    assert man["config"]["duration"] == 8.0 and {e["name"] for e in man["scenarios"]} == {"fig5b", "fig5e"}
     s = res["startup"]
     assert s["slow_pole"]["tau"] == pytest.approx(s["measured_envelope_fit_0_5s"]["tau"], rel=1e-3)
     assert s["u_ff_steady_amplitude"] == pytest.approx(s["u_ff_steady_amplitude_theory"], rel=1e-4)
@@ -52,3 +52,52 @@ def test_estimators_study_short(tmp_path):
     assert rows[("fig4b", "closed_form")]["rms_theta_error"] < 1e-3
     assert set(res["costs"]["estimators"]) == {v[0] for v in estimators.VARIANTS}
     assert res["drift"]["u"]["rms_theta_error_per_quarter"][-1] > res["drift"]["u"]["rms_theta_error_per_quarter"][0]
+
+
+def test_paper_study_short(tmp_path):
+    from toolbox.studies import paper as paper_study
+
+    cfg = paper_study.Config(cases=("fig4b", "fig5b", "fig5d"), estimators=("seek", "closed_form"), duration=4.0,
+                             ablation=False)
+    res = paper_study.main(tmp_path, cfg)
+    for name in ("fig4.png", "fig5.png", "table.csv", "table.md", "manifest.json"):
+        assert (tmp_path / name).is_file()
+    import csv as _csv
+
+    with open(tmp_path / "table.csv") as fh:
+        header = next(_csv.reader(fh))
+    assert header == list(paper_study.TABLE_COLUMNS)
+    rows = res["rows"]
+    methods = {(r["case"], r["method"], r["estimator"]) for r in rows}
+    for m in ("none", "fixed", "fixed+dob", "oracle", "oracle+dob"):
+        assert ("fig5b", m, "") in methods
+    for est in ("seek", "closed_form"):
+        assert ("fig5b", "vpm+dob", est) in methods
+    fixed = next(r for r in rows if r["case"] == "fig5b" and r["method"] == "fixed")
+    assert fixed["rms_theta_error"] == "" and fixed["estimator"] == ""
+    assert "Fair comparison" in (tmp_path / "table.md").read_text()
+
+
+def _readme_fair_rows():
+    text = (ROOT / "README.md").read_text()
+    block = text.split("<!-- paper-table:start -->", 1)[1].split("<!-- paper-table:end -->", 1)[0]
+    lines = [ln for ln in block.splitlines() if ln.startswith("| ")]
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    return {cells[0]: dict(zip(header, cells)) for cells in
+            ([c.strip() for c in ln.strip("|").split("|")] for ln in lines[1:])}
+
+
+@pytest.mark.parametrize("case", ["fig5b", "fig5e"])
+def test_readme_numbers_come_from_the_code(case):
+    """The README's fair-comparison table is regenerated from the paper study; recompute two rows."""
+    from toolbox import paper, simulate
+
+    rows = _readme_fair_rows()
+    assert case in rows, "README table missing: run the paper study and studies/update_readme.py"
+    sc = paper.scenario(case)
+    plain = sc.with_values({"method.estimator": None})
+    fresh = {"none": simulate(plain, "none"), "fixed": simulate(plain, "fixed"),
+             "fixed+dob": simulate(plain, "fixed+dob"), "vpm+dob (seek)": simulate(sc, "vpm+dob", estimator="seek"),
+             "oracle+dob": simulate(plain, "oracle+dob")}
+    for col, res in fresh.items():
+        assert float(rows[case][col]) == pytest.approx(res.metrics["rms_e"], rel=5e-4), col

@@ -142,7 +142,8 @@ class SeekSettings:
         _pos(self.xi_max, "estimator.seek.xi_max")
         _pos(self.delta, "estimator.seek.delta", allow_zero=True)
         if self.update not in SEEK_UPDATES:
-            raise ScenarioKeyError(f"estimator.seek.update = {self.update!r}: expected one of {', '.join(SEEK_UPDATES)}")
+            raise ScenarioKeyError(
+                f"estimator.seek.update = {self.update!r}: expected one of {', '.join(SEEK_UPDATES)}")
 
 
 @dataclass(frozen=True)

@@ -4,9 +4,9 @@
 (Fig. 1); ``vpm``, F(z, theta) with the estimated theta (Fig. 3); ``oracle``, F(z, theta)
 with the true theta (the bound any estimator can reach); ``mvpm`` (a multi-parameter
 VPM, not yet implemented).  ``INVERSE`` is the inverse it uses (``exact`` for now),
-``+dob`` adds the disturbance observer of Fig. 3 (built on Pv = theta_m P).  Without ``:INVERSE`` the scenario's ``[method] inverse`` applies.  The
-name as written is the key of the method in ``metrics.json`` and in the columns of
-``timeseries.csv``.
+``+dob`` adds the disturbance observer of Fig. 3 (built on Pv = theta_m P).  Without
+``:INVERSE`` the scenario's ``[method] inverse`` applies.  The name as written is the key
+of the method in ``metrics.json`` and in the columns of ``timeseries.csv``.
 """
 
 from __future__ import annotations

@@ -12,7 +12,8 @@ import numpy as np
 
 __all__ = ["METRIC_KEYS", "THETA_METRIC_KEYS", "AT_BOUND_TOL", "tracking_metrics", "theta_metrics"]
 
-METRIC_KEYS = ("rms_e", "max_abs_e", "rms_e_after_1s", "max_abs_e_after_1s", "max_abs_u", "rms_u", "max_abs_u_ff")
+METRIC_KEYS = ("rms_e", "max_abs_e", "rms_e_after_1s", "max_abs_e_after_1s", "max_abs_u", "rms_u", "max_abs_u_ff",
+               "rms_u_after_1s", "max_abs_u_ff_after_1s")
 THETA_METRIC_KEYS = ("rms_theta_error", "rms_theta_error_vs_clipped", "at_bound_fraction", "mean_estimator_steps")
 #: theta_hat counts as at a bound within this distance (the estimators clip exactly, so any tiny value works).
 AT_BOUND_TOL = 1e-12
@@ -38,6 +39,9 @@ def tracking_metrics(signals: Mapping[str, np.ndarray], Ts: float) -> dict[str, 
         "max_abs_u": _max_abs(u),
         "rms_u": _rms(u),
         "max_abs_u_ff": _max_abs(u_ff),
+        # past the start-up transient of the inverse: the control effort a method keeps asking for
+        "rms_u_after_1s": _rms(u[late]),
+        "max_abs_u_ff_after_1s": _max_abs(u_ff[late]),
     }
 
 

@@ -49,6 +49,17 @@ def _git_commit() -> str | None:
         return None
 
 
+def _scenario_entries(scenarios: Sequence[Scenario]) -> list[dict[str, Any]]:
+    out, seen = [], set()
+    for s in scenarios:
+        h = scenario_hash(s)
+        if h not in seen:
+            seen.add(h)
+            out.append({"name": s.name, "hash": h, "noise_seed": s.noise.seed if s.noise else None,
+                        "seek_seed": s.estimator.seek.seed})
+    return out
+
+
 def manifest(scenarios: Sequence[Scenario], extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Versions, source commit, command line, and per-scenario hash and seeds."""
     versions = {}
@@ -63,9 +74,7 @@ def manifest(scenarios: Sequence[Scenario], extra: Mapping[str, Any] | None = No
         "platform": platform.platform(),
         "packages": versions,
         "git_commit": _git_commit(),
-        "scenarios": {
-            s.name: {"hash": scenario_hash(s), "noise_seed": s.noise.seed if s.noise else None} for s in scenarios
-        },
+        "scenarios": _scenario_entries(scenarios),
         **(extra or {}),
     }
 

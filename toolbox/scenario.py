@@ -49,20 +49,20 @@ from typing import Any
 import control
 import numpy as np
 
-from .estimators import ESTIMATORS, Bounds, EstimatorSettings
-from .feedforward import DEFAULT_INVERSE_ORDER, INVERSE_ORDERS, Q_PLACEMENTS
-from .filters import PAPER_Q, FilterSpec
 from .errors import (
     ScenarioError,
     ScenarioFileNotFoundError,
     ScenarioKeyError,
     ScenarioTypeError,
 )
+from .estimators import ESTIMATORS, Bounds, EstimatorSettings
+from .feedforward import DEFAULT_INVERSE_ORDER, INVERSE_ORDERS, Q_PLACEMENTS
+from .filters import PAPER_Q, FilterSpec
 from .methods import FEEDFORWARDS, parse_method
 from .plant import THETA_ACTS_ON, check_plant_models
 from .signals import DISTURBANCE_KINDS, REFERENCE_KINDS, THETA_KINDS, Rule, disturbance_signal, theta_signal
-from .vpm import DEFAULT_QS_INPUT, QS_INPUTS
 from .systems import DISCRETIZE_METHODS, as_tf, check_dt, check_stable, coefficients, discretize
+from .vpm import DEFAULT_QS_INPUT, QS_INPUTS
 
 __all__ = [
     "GRID_TOL",
@@ -254,7 +254,8 @@ class MethodConfig:
     def __post_init__(self) -> None:
         if self.estimator is not None:
             if self.estimator not in ESTIMATORS:
-                raise ScenarioKeyError(f"method.estimator = {self.estimator!r}: expected one of {', '.join(ESTIMATORS)}")
+                raise ScenarioKeyError(
+                    f"method.estimator = {self.estimator!r}: expected one of {', '.join(ESTIMATORS)}")
             if self.bounds is None:
                 raise ScenarioKeyError("method: an estimator needs bounds = [lo, hi] (Assumption 1)")
         if self.qs_input not in QS_INPUTS:

@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 
 from .blocks import LTIBlock, Reference, Sum
+from .dob import DisturbanceObserver
 from .errors import ScenarioKeyError, SimulationError
 from .estimators import ESTIMATORS
-from .dob import DisturbanceObserver
 from .feedforward import FixedFeedforward, ThetaModel, VPMFeedforward, ZeroFeedforward
 from .loop import Loop
 from .methods import Method, parse_method

@@ -14,7 +14,7 @@ from ..errors import ScenarioKeyError
 
 __all__ = ["STUDIES", "get_study"]
 
-_NAMES = ("baselines", "estimators")
+_NAMES = ("paper", "baselines", "estimators")
 
 
 def _load() -> dict[str, ModuleType]:

@@ -219,7 +219,8 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
           "\n# Robustness to measurement noise (fig4b, fixed loop)\n", _md(results["noise"]),
           "\n# qs_input under a constant input disturbance 0.01 (theta = 1): rms theta error per quarter\n",
           "```\n" + json.dumps(results["drift"], indent=2) + "\n```\n",
-          "\n# Per-call cost (this machine, one process)\n", "```\n" + json.dumps(results["costs"], indent=2) + "\n```\n"]
+          "\n# Per-call cost (this machine, one process)\n",
+          "```\n" + json.dumps(results["costs"], indent=2) + "\n```\n"]
     (out / "table.md").write_text("".join(md))
     (out / "costs.json").write_text(json.dumps(results["costs"], indent=2) + "\n")
     plot(results["traces"], out / "fig4.png", config.cases)

@@ -1,0 +1,173 @@
+"""Fig. 3: the VPM feedforward F(z, theta) (21)-(22), the DOB (26)-(27), and the claims (24), (31)-(32)
+and the paper's headline, each checked against an independent computation."""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+import pytest
+
+from toolbox import Scenario, paper, simulate
+from toolbox.dob import DisturbanceObserver
+from toolbox.errors import ModelError, ScenarioError, UnstableModelError
+from toolbox.filters import FilterSpec
+
+#: Exact inverse with the true theta: rounding only (~1e-12 of max|r| here).
+EXACT_RTOL = 1e-6
+#: Two exact computations of one LTI response (toolbox vs python-control).
+LTI_RTOL = 1e-9
+
+
+def _sc(name="fig5b", **values):
+    return paper.scenario(name).with_values(values)
+
+
+def test_dob_rejects_a_constant_input_disturbance_at_steady_state():
+    """With u* = the total plant input ((27)), u_d -> -d and e -> 0; without the DOB e -> -d/kp."""
+    sc = _sc(**{"plant.theta": {"kind": "constant", "value": 1.0}, "disturbance": {"kind": "constant", "value": 0.05},
+                "method.estimator": None})
+    late = sc.t > 30.0
+    plain = simulate(sc, "fixed")
+    dob = simulate(sc, "fixed+dob")
+    assert np.max(np.abs(plain.e[late])) == pytest.approx(0.05 / paper.KP, rel=1e-3)
+    assert np.max(np.abs(dob.e[late])) < 1e-8
+    assert dob.u_d[-1] == pytest.approx(-0.05, rel=1e-8)  # sign: u_d is added, estimating -d
+
+
+def test_eq24_constant_theta_oracle_is_exact_for_both_placements():
+    """(24) assumes theta constant: with the true theta != 1 in F(z, theta) and no disturbance the error
+    vanishes (for a constant theta both orders are exact, whichever side theta acts on)."""
+    for acts in ("output", "input"):
+        for order in ("pre", "post"):
+            sc = _sc(**{"plant.theta": {"kind": "constant", "value": 1.25}, "plant.theta_acts_on": acts,
+                        "method.inverse_order": order})
+            res = simulate(sc, "oracle")
+            assert np.max(np.abs(res.e)) <= EXACT_RTOL * np.max(np.abs(res.r)), (acts, order)
+
+
+def test_eq24_time_varying_theta_needs_the_matching_order_and_a_preview_on_the_output():
+    """With a varying theta the cancellation of (24) needs F[r/theta] evaluated at the previewed sample when
+    theta acts on the output (u_ff(k) feeds y(k+1) = theta(k+1) P[u](k+1)), and F[r]/theta(k) when it
+    acts on the input.  Without the theta preview the output case keeps a residual of the order of
+    the change of theta over one sample."""
+    out_pre = simulate(_sc(**{"method.inverse_order": "pre"}), "oracle")
+    out_pre_preview = simulate(_sc(**{"method.inverse_order": "pre", "method.oracle_preview": 1}), "oracle")
+    in_post = simulate(_sc(**{"plant.theta_acts_on": "input", "method.inverse_order": "post"}), "oracle")
+    out_post = simulate(_sc(**{"method.inverse_order": "post"}), "oracle")
+    rmax = np.max(np.abs(out_pre.r))
+    assert np.max(np.abs(out_pre_preview.e)) <= EXACT_RTOL * rmax
+    assert np.max(np.abs(in_post.e)) <= EXACT_RTOL * rmax
+    residual = np.max(np.abs(out_pre.e))
+    dtheta = np.max(np.abs(np.diff(out_pre.theta_true)))  # 0.1 * Ts = 4e-4 per sample
+    assert 1e-6 < residual < 10 * dtheta * rmax
+    assert np.max(np.abs(out_post.e)) > 10 * residual  # the wrong order is much worse
+
+
+def test_eq31_eq32_error_is_minus_H_DE_times_d():
+    """(31)-(32): exact model (the oracle, constant theta), input disturbance, no DOB:
+    e = -H_DE d with H_DE = Pv / (1 + Pv C), computed independently with python-control."""
+    theta = 1.2
+    sc = _sc(**{"plant.theta": {"kind": "constant", "value": theta},
+                "disturbance": {"kind": "sine", "amplitude": 0.05, "omega": 7.0, "phase": 0.4},
+                "duration": 10.0})
+    res = simulate(sc, "oracle")
+    Pv = theta * sc.plant_tf
+    H_DE = control.feedback(Pv, sc.controller_tf)
+    e_ref = -control.forced_response(H_DE, T=res.t, U=res.d).outputs
+    assert np.max(np.abs(res.e - e_ref)) <= LTI_RTOL * np.max(np.abs(e_ref))
+
+
+def test_paper_headline_vpm_dob_beats_fixed_in_every_fig5_case():
+    """Section V-B: the proposed method (vpm+dob, seek) has a lower RMS error than the traditional fixed
+    feedforward in every Fig. 5 case.  Margin from the runs: the closest case is fig5c_caption
+    (1.8e-3 against 2.3e-3), so vpm+dob <= 0.9 x fixed."""
+    for case in ("fig5a", "fig5b", "fig5c", "fig5d", "fig5e", "fig5c_caption", "fig5d_caption"):
+        sc = paper.scenario(case)
+        proposed = simulate(sc, "vpm+dob").metrics["rms_e"]
+        traditional = simulate(sc, "fixed").metrics["rms_e"]
+        assert proposed <= 0.9 * traditional, (case, proposed, traditional)
+
+
+def test_fig4ab_identified_theta_follows_actual_in_the_vpm_dob_loop():
+    for case in ("fig4a", "fig4b"):
+        m = simulate(paper.scenario(case), "vpm+dob").metrics
+        assert m["rms_theta_error"] < 1e-3, (case, m["rms_theta_error"])
+
+
+def test_parallel_loop_with_dob_removes_the_constant_disturbance_bias_at_constant_theta():
+    """The measurement behind the qs_input default (toolbox.vpm): theta = 1 with the disturbance (43).
+    With qs_input = u the estimate drifts with P[d]; the parallel loop of Fig. 2 with the DOB does not."""
+    sc = paper.scenario("fig5c_caption")
+    err = {qs: simulate(sc.with_values({"method.qs_input": qs}), "vpm+dob").metrics["rms_theta_error"]
+           for qs in ("u", "parallel_loop")}
+    assert err["u"] > 0.05
+    assert err["parallel_loop"] < 1e-3
+
+
+def test_dob_on_a_plant_with_unstable_zeros_needs_an_approximate_inverse():
+    P = control.tf([1.0, 1.5], [1.0, -1.5, 0.56], 0.01)  # zero at -1.5
+    Qd = FilterSpec("butterworth", order=2, cutoff_hz=10.0).tf(0.01)
+    with pytest.raises(UnstableModelError, match=r"DOB: .*zeros -1\.5 .*supply an approximate inverse"):
+        DisturbanceObserver(model=P, q_d=Qd)
+    # an approximate inverse (here: the zero reflected inside, the NPZ-ignore idea) is accepted
+    approx = control.tf([1.0, -1.5, 0.56], [2.5, 0.0], 0.01)
+    DisturbanceObserver(model=P, q_d=Qd, inverse=approx, inverse_delay=1)
+
+
+def test_q_filters_butterworth_gives_eq44_and_bad_filters_are_refused():
+    q = FilterSpec("butterworth", order=2, cutoff_hz=62.5).tf(paper.TS)
+    np.testing.assert_allclose(q.num[0][0], paper.Q_NUM, atol=5e-5)
+    np.testing.assert_allclose(q.den[0][0], paper.Q_DEN, atol=5e-5)
+    sc = paper.scenario("fig5b")
+    with pytest.raises(ModelError, match=r"method.q_filter: DC gain Q\(1\) = 0.5"):
+        sc.with_values({"method.q_filter": {"num": [0.5], "den": [1.0]}})
+    with pytest.raises(ModelError, match=r"method.q_d_filter: .*unstable|method.q_d_filter: poles"):
+        sc.with_values({"method.q_d_filter": {"num": [-0.2], "den": [1.0, -1.2]}})
+    with pytest.raises(ModelError, match=r"cutoff_hz = 200.0 must be below the Nyquist"):
+        sc.with_values({"method.q_filter": {"kind": "butterworth", "order": 2, "cutoff_hz": 200.0}})
+    with pytest.raises(ScenarioError, match=r"method.q_filter: unknown key 'cutoff'"):
+        sc.with_values({"method.q_filter": {"kind": "butterworth", "order": 2, "cutoff": 20.0}})
+    # a designed filter in the scenario runs
+    res = simulate(sc.with_values({"duration": 2.0, "method.q_d_filter":
+                                   {"kind": "butterworth", "order": 2, "cutoff_hz": 20.0}}), "vpm+dob")
+    assert np.isfinite(res.metrics["rms_e"])
+
+
+def test_q_on_u_ff_alternative_and_theta_m_starts_at_one():
+    sc = _sc(duration=8.0)
+    a = simulate(sc, "vpm")
+    b = simulate(sc.with_values({"method.q_on": "u_ff"}), "vpm")
+    assert a.theta_m[0] == pytest.approx(a.theta_hat[0] * paper.Q_NUM[0] / 1.0 + sum(paper.Q_NUM[1:]) -
+                                         sum(paper.Q_DEN[1:]), abs=1e-3)
+    assert np.isfinite(b.metrics["rms_e"]) and b.metrics["rms_e"] < 0.01
+    assert not np.allclose(a.u_ff, b.u_ff)
+
+
+def test_actuator_limits_hold_and_the_dob_does_not_wind_up():
+    """With |u| <= 20 the start-up demand of the inverse (~700) is cut; tracking recovers afterwards.
+    (The seek is left out on purpose: its theta_hat moves in steps of kappa, which F = z^-1 P^-1 turns
+    into a u_ff ringing of about 75 at the inverse's lightly damped mode near Nyquist, invisible in
+    e but enough to keep a limit of 20 saturated: the paper study reports it.)"""
+    sc = _sc(**{"actuator": {"limit": 20.0}, "method.estimator": "closed_form"})
+    for m in ("fixed", "fixed+dob", "vpm+dob"):
+        res = simulate(sc, m)
+        assert np.max(np.abs(res.u)) <= 20.0 + 1e-12
+        assert np.max(np.abs(res.u_cmd)) > 20.0  # the start-up demand of the inverse (~700) is cut
+        # once the inverse's mode has decayed below the limit (~5 s) tracking recovers, through the slow
+        # closed-loop pole of PD + integrator (s^2 + 12 s + 4: tau = 2.9 s)
+        late = res.t > 30.0
+        unlimited = simulate(sc.with_values({"actuator": {}}), m).metrics["rms_e"]
+        assert np.sqrt(np.mean(res.e[late] ** 2)) < 2 * unlimited + 1e-3, m
+    rate = simulate(_sc(**{"actuator": {"rate_limit": 5000.0}}), "fixed+dob")
+    assert np.max(np.abs(np.diff(rate.u))) <= 5000.0 * paper.TS * (1 + 1e-12)
+    with pytest.raises(ScenarioError, match=r"actuator.limit = -1.0"):
+        _sc(**{"actuator": {"limit": -1.0}})
+
+
+def test_vpm_needs_an_estimator():
+    d = paper.scenario_dict("fig5b")
+    del d["method"]["estimator"]
+    sc = Scenario.from_dict(d)
+    with pytest.raises(ScenarioError, match=r"vpm needs an estimator"):
+        simulate(sc, "vpm")
+    assert np.isfinite(simulate(sc, "vpm", estimator="closed_form").metrics["rms_e"])
