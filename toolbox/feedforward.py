@@ -1,4 +1,5 @@
-"""Feedforward controllers F(z): the traditional fixed-model inverse (Solutions 1 and 2).
+"""Feedforward controllers: the fixed-model inverse (Fig. 1, Solutions 1 and 2) and the
+variable-parameter-model feedforward F(z, theta) = F(z) f^-1(theta) of Fig. 3 (eqs. (21)-(22)).
 
 * Solution 1, eq. (4): ``F = P^-1`` when P is biproper (relative degree 0).
 * Solution 2, eqs. (6)-(7): ``F = z^-d P^-1`` driven by the reference previewed
@@ -10,6 +11,13 @@ of F.  A zero on or outside the circle makes the exact inverse unstable; ZPETC
 (Solution 3, eq. (8)) handles that case.  A zero close to the circle (the paper's
 plant (36) has one at z = -0.99724) is cancelable but gives F a lightly damped,
 sign-alternating mode that rings in u_ff at start-up.
+
+F(z, theta) (:class:`VPMFeedforward`) divides by theta_m, the estimate filtered by Q
+(:class:`ThetaModel`); see :data:`INVERSE_ORDERS` for where the division sits.  The
+default ``"pre"`` was chosen by measurement (the paper study's ablation): with theta on
+the plant output, F[r/theta] is exact given theta at the previewed sample, while F[r]/theta
+leaves an error of the size of the theta variation itself (Fig. 5(b), vpm with the closed
+form: RMS 8.1e-5 for "pre" against 1.9e-2 for "post").
 """
 
 from __future__ import annotations

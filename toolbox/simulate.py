@@ -86,10 +86,9 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
     if m.feedforward == "vpm":
         theta_blocks = (ThetaModel("estimate", q=scenario.q_tf if cfg.q_on == "theta" else None),)
     elif m.feedforward == "oracle":
-        theta_all = theta_signal(scenario.plant.theta, N + cfg.oracle_preview, scenario.Ts) \
-            if scenario.plant.theta.kind != "table" or cfg.oracle_preview == 0 else None
-        if theta_all is None:
+        if scenario.plant.theta.kind == "table" and cfg.oracle_preview > 0:
             raise ScenarioKeyError("oracle_preview > 0 needs a theta rule that extends past the run (not a table)")
+        theta_all = theta_signal(scenario.plant.theta, N + cfg.oracle_preview, scenario.Ts)
         theta_blocks = (ThetaModel("oracle", values=theta_all[cfg.oracle_preview:]),)
     elif m.dob:
         theta_blocks = (ThetaModel("one"),)
