@@ -1,19 +1,34 @@
-"""Analysis helpers: discrete poles as physical modes, and measured mode decay.
+"""Frequency-domain analysis of the loop of Fig. 3 (python-control), and discrete poles as modes.
 
-The exact inverse of the paper's plant (36) has its pole at the plant zero
-z = -0.99724: a mode that alternates sign every sample and decays slowly.  These
-helpers state what such a pole means (damping ratio, time constant) and measure
-what a simulation shows of it, so the two can be compared.
+The linear part of the loop is assembled with ``control.interconnect`` from the *same
+block objects the simulator rolls* (``toolbox.simulate.build_loop``): each block's
+``lti(op)`` gives its python-control systems with theta frozen at the operating point
+``op`` (``theta`` of the plant, ``theta_m`` of the model, ``switched`` for P'), named by
+the loop's signal names, so nothing is retyped by hand.
+
+* :func:`disturbance_to_error`: H_DE (no DOB) and H'_DE (with the DOB), from the input
+  disturbance ``d_ext`` to ``e`` (eqs. (28), (32)).
+* :func:`eq28_gap`: |H'_DE - H_DE (1 - z^-p Q_d)| / |H_DE| over frequency; zero to
+  rounding when model = plant (the DOB turns d into (1 - z^-p Q_d) d), and the measured
+  gap under model mismatch.
+* :func:`closed_loop_poles`, :func:`dob_inner_loop_poles`: robust stability over a grid.
+* :func:`pole_info`, :func:`fit_alternating_decay`: the exact inverse of the paper's plant
+  (36) has its pole at the plant zero z = -0.99724, a sign-alternating mode that decays
+  slowly; these state what such a pole means and measure what a simulation shows of it.
 """
 
 from __future__ import annotations
 
 import cmath
 import math
+from collections.abc import Mapping, Sequence
+from typing import Any
 
+import control
 import numpy as np
 
-__all__ = ["pole_info", "fit_alternating_decay"]
+__all__ = ["pole_info", "fit_alternating_decay", "frequency_grid", "loop_systems", "disturbance_to_error",
+           "eq28_gap", "closed_loop_poles", "dob_inner_loop_poles", "stability_margin", "freq_response"]
 
 
 def pole_info(z: complex, Ts: float) -> dict[str, float]:
@@ -50,3 +65,99 @@ def fit_alternating_decay(u: np.ndarray, Ts: float, t_start: float = 0.0, t_end:
     resid = np.log(env[keep]) - (slope * t[keep] + intercept)
     return {"c": float(math.exp(intercept)), "tau": float(-1.0 / slope) if slope < 0 else math.inf,
             "fit_rms_log_residual": float(np.sqrt(np.mean(resid ** 2)))}
+
+
+# ---------------------------------------------------------------------------- loop in python-control
+def frequency_grid(Ts: float, n: int = 400, w_min: float = 1e-3) -> np.ndarray:
+    """A log grid from ``w_min`` rad/s to the Nyquist frequency pi/Ts."""
+    return np.logspace(np.log10(w_min), np.log10(np.pi / Ts), n)
+
+
+def freq_response(sys: control.LTI, w: np.ndarray, Ts: float) -> np.ndarray:
+    """Complex response of a discrete SISO system at e^{j w Ts}."""
+    return np.asarray(sys(np.exp(1j * np.asarray(w) * Ts))).reshape(-1)
+
+
+def loop_systems(loop, op: Mapping[str, Any]) -> list:
+    """Every block's python-control systems at the operating point ``op`` (blocks' ``lti``)."""
+    out = []
+    for b in loop.blocks:
+        out.extend(b.lti(op))
+    return out
+
+
+def _interconnect(systems: list, inputs: Sequence[str], outputs: Sequence[str]) -> control.StateSpace:
+    sys = control.interconnect(systems, inplist=list(inputs), outlist=list(outputs), check_unused=False)
+    return control.ss(sys.A, sys.B, sys.C, sys.D, sys.dt)
+
+
+def disturbance_to_error(scenario, method: str = "fixed", theta: float = 1.0, theta_m: float = 1.0,
+                         switched: bool = False) -> control.StateSpace:
+    """The transfer function from the input disturbance to the tracking error e = r - y.
+
+    ``method`` without ``+dob`` gives H_DE, with it H'_DE.  ``theta`` is the plant's frozen
+    gain, ``theta_m`` the model's (in the DOB's Pv = theta_m P); ``switched`` uses P'.
+    """
+    from .simulate import build_loop
+
+    loop = build_loop(scenario.with_values({"method.estimator": None}), method)
+    op = {"theta": theta, "theta_m": theta_m, "switched": switched}
+    return _interconnect(loop_systems(loop, op), ["d_ext"], ["e"])
+
+
+def eq28_gap(scenario, w: np.ndarray, theta: float = 1.0, theta_m: float = 1.0, switched: bool = False,
+             method: str = "fixed") -> dict[str, np.ndarray]:
+    """The two sides of eq. (28) and their gaps over ``w``.
+
+    Returns H_DE, H'_DE and the prediction H_DE (1 - z^-p Q_d) (p: the DOB's delay, 1 for
+    the paper's plant), the complex relative gap |H'_DE - pred| / |H_DE| and the magnitude
+    gap | |H'_DE| - |pred| | / |H_DE|.  All three use the same, true plant.
+    """
+    H = freq_response(disturbance_to_error(scenario, method, theta, theta_m, switched), w, scenario.Ts)
+    Hd = freq_response(disturbance_to_error(scenario, method + "+dob", theta, theta_m, switched), w, scenario.Ts)
+    from .simulate import build_loop
+
+    dob = next(b for b in build_loop(scenario.with_values({"method.estimator": None}), method + "+dob").blocks
+               if b.name == "dob")
+    z = np.exp(1j * w * scenario.Ts)
+    pred = H * (1.0 - z ** (-dob.inverse_delay) * freq_response(scenario.q_d_tf, w, scenario.Ts))
+    return {"w": w, "H_DE": H, "H_DE_dob": Hd, "prediction": pred,
+            "complex_gap": np.abs(Hd - pred) / np.abs(H),
+            "magnitude_gap": np.abs(np.abs(Hd) - np.abs(pred)) / np.abs(H)}
+
+
+def closed_loop_poles(scenario, method: str = "fixed", theta: float = 1.0, theta_m: float = 1.0,
+                      switched: bool = False) -> np.ndarray:
+    """Poles of the whole linear loop (plant, controller, DOB if ``+dob``) at the operating point."""
+    from .simulate import build_loop
+
+    loop = build_loop(scenario.with_values({"method.estimator": None}), method)
+    op = {"theta": theta, "theta_m": theta_m, "switched": switched}
+    return np.asarray(_interconnect(loop_systems(loop, op), ["d_ext"], ["e"]).poles())
+
+
+def dob_inner_loop_poles(scenario, theta: float = 1.0, theta_m: float = 1.0, switched: bool = False,
+                         method: str = "fixed+dob") -> np.ndarray:
+    """Poles of the DOB's inner loop: plant and DOB closed through u = u_c + u_d, without C."""
+    from .blocks import Sum
+    from .simulate import build_loop
+
+    loop = build_loop(scenario.with_values({"method.estimator": None}), method)
+    op = {"theta": theta, "theta_m": theta_m, "switched": switched}
+    keep = [b for b in loop.blocks if b.name in ("plant", "dob")]
+    systems = [s for b in keep for s in b.lti(op)] + Sum("inner", "u", ((1.0, "u_c"), (1.0, "u_d"))).lti(op)
+    return np.asarray(_interconnect(systems, ["u_c"], ["y"]).poles())
+
+
+def stability_margin(poles: np.ndarray, exclude: Sequence[complex] = (), tol: float = 1e-6) -> float:
+    """1 - max |p| over ``poles`` (positive when all are strictly inside the unit circle),
+    leaving out poles within ``tol`` of ``exclude``.
+
+    The DOB's inner loop makes the plant behave like its model, so it keeps the model's own
+    poles on the circle (the paper's integrator); pass them as ``exclude`` to measure what
+    the DOB adds.
+    """
+    p = np.asarray(poles, complex)
+    for x in exclude:
+        p = p[np.abs(p - x) > tol]
+    return float(1.0 - np.max(np.abs(p))) if p.size else 1.0

@@ -69,6 +69,12 @@ class Block:
     def structure(self) -> tuple:
         return (type(self).__name__, self.name)
 
+    def lti(self, op: Mapping[str, Any]) -> list:
+        """python-control systems of this block with theta frozen at ``op``, named by the loop's
+        signal names, for ``control.interconnect`` (:mod:`toolbox.analysis`).  ``[]`` for blocks
+        outside the linear disturbance path (the reference, the estimator, the feedforward)."""
+        return []
+
 
 @dataclass(frozen=True)
 class LTIBlock(Block):
@@ -109,6 +115,11 @@ class LTIBlock(Block):
     def structure(self) -> tuple:
         return ("LTIBlock", self.name, self.df.n, self.input, self.index, self.output_name)
 
+    def lti(self, op):
+        if self.index:  # a previewed reference input: not on the disturbance path
+            return []
+        return [control.ss(self.tf, inputs=self.input, outputs=self.output_name, name=self.name)]
+
 
 @dataclass(frozen=True)
 class Sum(Block):
@@ -123,6 +134,14 @@ class Sum(Block):
 
     def structure(self) -> tuple:
         return ("Sum", self.name, self.output_name, self.terms)
+
+    def lti(self, op):
+        names = []
+        for sign, sig in self.terms:
+            if sign not in (1.0, -1.0):
+                raise ValueError(f"{self.name}: only +-1 terms have an LTI form, got {sign}")
+            names.append(sig if sign > 0 else f"-{sig}")
+        return [control.summing_junction(names, self.output_name, name=self.name)]
 
 
 @dataclass(frozen=True)

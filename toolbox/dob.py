@@ -51,6 +51,7 @@ class DisturbanceObserver(Block):
     order: str = DEFAULT_INVERSE_ORDER
     inverse: control.TransferFunction | None = field(default=None, repr=False)
     inverse_delay: int | None = None
+    zero_radius: float = 1.0
     name: str = "dob"
 
     def __post_init__(self) -> None:
@@ -58,10 +59,11 @@ class DisturbanceObserver(Block):
             raise ModelError(f"inverse_order = {self.order!r}: expected one of {', '.join(INVERSE_ORDERS)}")
         if self.inverse is None:
             try:
-                inv, d = exact_inverse(self.model, "model")
+                inv, d = exact_inverse(self.model, "model", self.zero_radius)
             except UnstableModelError as exc:
                 raise UnstableModelError(
-                    f"DOB: {exc}; a DOB needs a stable z^-d Pv^-1: supply an approximate inverse (inverse=...)"
+                    f"DOB: {exc}; a DOB needs a stable z^-d Pv^-1: supply an approximate inverse (inverse=..., "
+                    "or [method] inverse = 'zpetc')"
                 ) from None
             object.__setattr__(self, "inverse", inv)
             object.__setattr__(self, "inverse_delay", d)
@@ -111,6 +113,17 @@ class DisturbanceObserver(Block):
         if self.order == "post":
             out["theta_delay"] = shift_window(x["theta_delay"], s["theta_m"])
         return out
+
+    def lti(self, op):
+        """u_d = Q_d [z^-p u - G_c y_meas / theta_m] at frozen ``op["theta_m"]``."""
+        th = float(op.get("theta_m", 1.0))
+        p = self.inverse_delay
+        delay = control.tf([1.0], [1.0] + [0.0] * p, self.inverse.dt)
+        n = self.name
+        return [control.ss(self.inverse * (1.0 / th), inputs="y_meas", outputs="_dob_est", name=f"{n}_inverse"),
+                control.ss(delay, inputs="u", outputs="_dob_u_delayed", name=f"{n}_delay"),
+                control.summing_junction(["_dob_u_delayed", "-_dob_est"], "_dob_w", name=f"{n}_w"),
+                control.ss(self.q_d, inputs="_dob_w", outputs="u_d", name=f"{n}_q_d")]
 
     def structure(self):
         di, dq = self._dfs

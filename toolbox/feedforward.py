@@ -32,14 +32,20 @@ from .blocks import Block, LTIBlock
 from .errors import ModelError, UnstableModelError
 from .systems import DirectForm, coefficients, relative_degree, split_zeros
 
-__all__ = ["INVERSES", "INVERSE_ORDERS", "Q_PLACEMENTS", "DEFAULT_INVERSE_ORDER", "exact_inverse",
+__all__ = ["INVERSES", "INVERSE_ORDERS", "Q_PLACEMENTS", "DEFAULT_INVERSE_ORDER", "DEFAULT_ZERO_RADIUS",
+           "exact_inverse", "approximate_inverse",
            "FixedFeedforward", "ZeroFeedforward", "ThetaModel", "VPMFeedforward"]
 
-#: Inverse kinds a method may name (``fixed:exact``); ``exact`` is implemented here.
-INVERSES = ("exact",)
+#: Inverse kinds a method may name (``fixed:zpetc``...).
+INVERSES = ("exact", "zpetc", "zmetc", "npz_ignore")
+#: Zeros with |z| < radius are cancelable (default 1.0: those strictly inside the unit circle).
+DEFAULT_ZERO_RADIUS = 1.0
+#: An uncancelable zero this close to the unit circle cannot be mirrored by ZMETC.
+ZMETC_CIRCLE_TOL = 1e-9
 
 
-def exact_inverse(model: control.TransferFunction, name: str = "model") -> tuple[control.TransferFunction, int]:
+def exact_inverse(model: control.TransferFunction, name: str = "model",
+                  radius: float = DEFAULT_ZERO_RADIUS) -> tuple[control.TransferFunction, int]:
     """The preview inverse ``z^-d P^-1`` (eq. (7)) and its preview ``d``.
 
     Returns
@@ -52,21 +58,82 @@ def exact_inverse(model: control.TransferFunction, name: str = "model") -> tuple
     Raises
     ------
     UnstableModelError
-        ``model`` has zeros on or outside the unit circle.
+        ``model`` has zeros that are not cancelable (|z| >= ``radius``; by default on or
+        outside the unit circle).
     """
     num, den = coefficients(model)
     if not np.any(num):
         raise ModelError(f"{name}: numerator is identically zero; a model with zero gain has no inverse")
-    _, unc = split_zeros(model, 1.0)
+    _, unc = split_zeros(model, radius)
     if unc.size:
         zs = ", ".join(f"{z:.6g}" for z in unc)
+        where = "on or outside the unit circle" if radius == 1.0 else f"at |z| >= zero_radius = {radius}"
         raise UnstableModelError(
-            f"{name}: zeros {zs} lie on or outside the unit circle, so the exact inverse z^-d P^-1 "
-            "would be unstable; expected a minimum-phase model (use an approximate inverse such as ZPETC)"
+            f"{name}: zeros {zs} lie {where}, so the exact inverse z^-d P^-1 would be unstable or ring; "
+            "expected cancelable zeros only (use an approximate inverse: inverse = 'zpetc', 'zmetc' or 'npz_ignore')"
         )
     d = relative_degree(model)
     F = control.tf(den, np.concatenate([num, np.zeros(d)]), model.dt)
     return F, d
+
+
+def _tf_from_zinv(n: np.ndarray, d: np.ndarray, dt: float) -> control.TransferFunction:
+    """N(z^-1) / D(z^-1) as a transfer function in descending powers of z."""
+    L = max(n.size, d.size)
+    return control.tf(np.concatenate([n, np.zeros(L - n.size)]), np.concatenate([d, np.zeros(L - d.size)]), dt)
+
+
+def approximate_inverse(model: control.TransferFunction, kind: str = "zpetc", radius: float = DEFAULT_ZERO_RADIUS,
+                        name: str = "model") -> tuple[control.TransferFunction, int]:
+    """A causal (approximate) inverse G_c of ``model`` and its preview p: u_ff(k) = G_c[r](k + p).
+
+    With P(z^-1) = z^-d B^a(z^-1) B^u(z^-1) / A(z^-1) (Tomizuka 1987), B^u holding the zeros
+    with |z| >= ``radius`` (s of them, B^u monic in z^-1) and B^u*(z^-1) = z^-s B^u(z) its
+    coefficient-reversed polynomial:
+
+    ``exact``      G_c = A / B,                                 p = d   (only if s = 0)
+    ``zpetc``      G_c = A B^u* / (B^a [B^u(1)]^2),             p = d + s   (eq. (8))
+    ``zmetc``      G_c = A / (B^a B^u*),                        p = d   (zeros strictly off the circle)
+    ``npz_ignore`` G_c = A / (B^a B^u(1)),                      p = d
+
+    Then z^p G_c P is ``1``, ``|B^u(e^jw)|^2 / B^u(1)^2`` (real, non-negative: zero phase
+    error), ``B^u / B^u*`` (all-pass: zero magnitude error) and ``B^u / B^u(1)`` respectively,
+    each of unit DC gain.  The poles of G_c are the cancelable zeros (and, for ZMETC, the
+    mirrored ones 1/z_j), so G_c is stable whenever the cancelable zeros are inside the circle.
+    """
+    if kind not in INVERSES:
+        raise ModelError(f"inverse = {kind!r}: expected one of {', '.join(INVERSES)}")
+    if not radius > 0:
+        raise ModelError(f"zero_radius = {radius!r}: expected a number > 0")
+    if kind == "exact":
+        return exact_inverse(model, name, radius)
+    num, den = coefficients(model)
+    d = relative_degree(model)
+    zeros = np.roots(num) if num.size > 1 else np.zeros(0, complex)
+    unc = zeros[np.abs(zeros) >= radius]
+    canc = zeros[np.abs(zeros) < radius]
+    if np.any(np.abs(canc) >= 1.0):
+        raise UnstableModelError(f"{name}: zero_radius = {radius} > 1 would cancel zeros outside the unit circle")
+    Bu = np.real(np.poly(unc)) if unc.size else np.array([1.0])
+    Ba = num[0] * (np.real(np.poly(canc)) if canc.size else np.array([1.0]))
+    s, Bu1 = unc.size, float(np.sum(Bu))
+    if Bu1 == 0.0:
+        raise UnstableModelError(f"{name}: a zero at z = 1 gives the model zero DC gain; it has no inverse of unit "
+                                 "DC gain")
+    Bu_star = Bu[::-1]
+    if kind == "zpetc":
+        return _tf_from_zinv(np.polymul(den, Bu_star) / Bu1 ** 2, Ba, model.dt), d + s
+    if kind == "npz_ignore":
+        return _tf_from_zinv(den / Bu1, Ba, model.dt), d
+    near = unc[np.abs(np.abs(unc) - 1.0) <= ZMETC_CIRCLE_TOL]
+    inside = unc[np.abs(unc) < 1.0]
+    if near.size or inside.size:
+        bad = np.concatenate([near, inside])
+        raise UnstableModelError(
+            f"{name}: ZMETC mirrors uncancelable zeros to 1/z; zeros {', '.join(f'{z:.6g}' for z in bad)} are on or "
+            "inside the unit circle, so the mirror would be marginal or unstable; use zpetc or npz_ignore"
+        )
+    return _tf_from_zinv(den, np.polymul(Ba, Bu_star), model.dt), d
 
 
 @dataclass(frozen=True)
@@ -80,8 +147,9 @@ class FixedFeedforward(LTIBlock):
     index: int = 0
 
     @classmethod
-    def from_model(cls, model: control.TransferFunction, name: str = "model") -> FixedFeedforward:
-        F, d = exact_inverse(model, name)
+    def from_model(cls, model: control.TransferFunction, name: str = "model", inverse: str = "exact",
+                   radius: float = DEFAULT_ZERO_RADIUS) -> FixedFeedforward:
+        F, d = approximate_inverse(model, inverse, radius, name)
         return cls(tf=F, index=d)
 
     @property
@@ -188,8 +256,10 @@ class VPMFeedforward(Block):
             raise ModelError(f"inverse_order = {self.order!r}: expected one of {', '.join(INVERSE_ORDERS)}")
 
     @classmethod
-    def from_model(cls, model, order=DEFAULT_INVERSE_ORDER, q_uff=None, name="model") -> VPMFeedforward:
-        F, d = exact_inverse(model, name)
+    def from_model(cls, model, order=DEFAULT_INVERSE_ORDER, q_uff=None, name="model", inverse: str = "exact",
+                   radius: float = DEFAULT_ZERO_RADIUS) -> VPMFeedforward:
+        """F(z, theta) = G_c(z) / theta (Solution 3 when ``inverse`` is an approximate inverse)."""
+        F, d = approximate_inverse(model, inverse, radius, name)
         return cls(F=F, preview=d, order=order, q_uff=q_uff)
 
     def _dfs(self):

@@ -3,7 +3,7 @@
 ``FF`` is the feedforward: ``none``; ``fixed``, the traditional fixed-model inverse
 (Fig. 1); ``vpm``, F(z, theta) with the estimated theta (Fig. 3); ``oracle``, F(z, theta)
 with the true theta (the bound any estimator can reach); ``mvpm`` (a multi-parameter
-VPM, not yet implemented).  ``INVERSE`` is the inverse it uses (``exact`` for now),
+VPM, not yet implemented).  ``INVERSE`` is the inverse it uses (exact | zpetc | zmetc | npz_ignore),
 ``+dob`` adds the disturbance observer of Fig. 3 (built on Pv = theta_m P).  Without
 ``:INVERSE`` the scenario's ``[method] inverse`` applies.  The name as written is the key
 of the method in ``metrics.json`` and in the columns of ``timeseries.csv``.
@@ -23,7 +23,6 @@ __all__ = ["FEEDFORWARDS", "IMPLEMENTED_FEEDFORWARDS", "Method", "parse_method",
 FEEDFORWARDS = ("none", "fixed", "vpm", "mvpm", "oracle")
 #: The feedforwards this version can run.
 IMPLEMENTED_FEEDFORWARDS = ("none", "fixed", "vpm", "oracle")
-_FUTURE_INVERSES = ("zpetc", "zmetc", "npz_ignore")
 _GRAMMAR = re.compile(r"^(?P<ff>[a-z_]+)(?::(?P<inv>[a-z_]+))?(?P<dob>\+dob)?$")
 
 
@@ -63,9 +62,6 @@ def parse_method(text: str) -> Method:
     if inv is not None:
         if ff == "none":
             raise MethodError(f"method {text!r}: feedforward 'none' takes no inverse")
-        if inv in _FUTURE_INVERSES:
-            raise MethodError(f"method {text!r}: inverse {inv!r} is not implemented in this version; "
-                              f"available: {', '.join(INVERSES)}")
         if inv not in INVERSES:
             raise MethodError(f"method {text!r}: unknown inverse {inv!r}; expected one of {', '.join(INVERSES)}")
     return Method(ff, inv, dob)

@@ -167,6 +167,15 @@ class VariableGainPlant(Block):
             out["y_prev"] = s["y"]
         return out
 
+    def lti(self, op):
+        """y = theta P (u + d_ext) at frozen ``op["theta"]`` (P' if ``op["switched"]``); y_meas = y.
+        The output-dependent part of (43) and the noise are outside the LTI model."""
+        P = self.switch_model if op.get("switched") and self.switch_model is not None else self.model
+        th = float(op.get("theta", 1.0))
+        return [control.summing_junction(["u", "d_ext"], "_plant_v", name=f"{self.name}_input"),
+                control.ss(th * P, inputs="_plant_v", outputs="y", name=self.name),
+                control.summing_junction(["y"], "y_meas", name=f"{self.name}_sensor")]
+
     def structure(self):
         return ("VariableGainPlant", self.name, self.n, self.theta_acts_on,
                 self.feedback_disturbance is not None, self.noise is not None, self.switch_model is not None)
@@ -212,6 +221,9 @@ class Actuator(Block):
 
     def update(self, x, s, p):
         return {"u_prev": s["u"]} if self.rate_limit is not None else {}
+
+    def lti(self, op):  # unsaturated
+        return [control.summing_junction(["u_cmd"], "u", name=self.name)]
 
     def structure(self):
         return ("Actuator", self.name, self.limit is not None, self.rate_limit is not None)

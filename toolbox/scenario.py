@@ -19,7 +19,9 @@ The schema (a public contract: keys may be added, these keep working)::
     [reference]                      # sine | multisine | scurve | table
     [controller]                     # pd (kp, kd; eq. (37)) | tf (num, den)
     [method]                         # feedforward = "none" | "fixed" | "vpm" | "oracle" (default "fixed")
-                                     # inverse = "exact"; dob = true | false (Fig. 3's DOB)
+                                     # inverse = "exact" | "zpetc" | "zmetc" | "npz_ignore"; zero_radius
+                                     #   (zeros with |z| < radius are cancelable, default 1.0)
+                                     # dob = true | false (Fig. 3's DOB)
                                      # q_filter, q_d_filter = {num, den} | {kind = "butterworth", order,
                                      #   cutoff_hz} (default eq. (44)); q_on = "theta" | "u_ff"
                                      # inverse_order = "pre" | "post"; oracle_preview = 0 (samples)
@@ -56,7 +58,7 @@ from .errors import (
     ScenarioTypeError,
 )
 from .estimators import ESTIMATORS, Bounds, EstimatorSettings
-from .feedforward import DEFAULT_INVERSE_ORDER, INVERSE_ORDERS, Q_PLACEMENTS
+from .feedforward import DEFAULT_INVERSE_ORDER, DEFAULT_ZERO_RADIUS, INVERSE_ORDERS, INVERSES, Q_PLACEMENTS
 from .filters import PAPER_Q, FilterSpec
 from .methods import FEEDFORWARDS, parse_method
 from .plant import THETA_ACTS_ON, check_plant_models
@@ -250,8 +252,14 @@ class MethodConfig:
     q_on: str = "theta"
     inverse_order: str = DEFAULT_INVERSE_ORDER
     oracle_preview: int = 0
+    zero_radius: float = DEFAULT_ZERO_RADIUS
 
     def __post_init__(self) -> None:
+        if self.inverse not in INVERSES:
+            raise ScenarioKeyError(f"method.inverse = {self.inverse!r}: expected one of {', '.join(INVERSES)}")
+        if not (isinstance(self.zero_radius, (int, float)) and not isinstance(self.zero_radius, bool)
+                and 0 < self.zero_radius <= 1.0):
+            raise ScenarioTypeError(f"method.zero_radius = {self.zero_radius!r}: expected a number in (0, 1]")
         if self.estimator is not None:
             if self.estimator not in ESTIMATORS:
                 raise ScenarioKeyError(
@@ -280,7 +288,8 @@ class MethodConfig:
             out["bounds"] = [self.bounds.lo, self.bounds.hi]
         out.update({"qs_input": self.qs_input, "q_filter": self.q_filter.to_table(),
                     "q_d_filter": self.q_d_filter.to_table(), "q_on": self.q_on,
-                    "inverse_order": self.inverse_order, "oracle_preview": self.oracle_preview})
+                    "inverse_order": self.inverse_order, "oracle_preview": self.oracle_preview,
+                    "zero_radius": self.zero_radius})
         return out
 
 
@@ -519,9 +528,9 @@ class Scenario:
 
         mt = _table(data.get("method", {}), "method")
         _no_unknown(mt, "method", ("feedforward", "inverse", "dob", "estimator", "bounds", "qs_input", "q_filter",
-                                   "q_d_filter", "q_on", "inverse_order", "oracle_preview"))
+                                   "q_d_filter", "q_on", "inverse_order", "oracle_preview", "zero_radius"))
         ff = _string(mt.get("feedforward", "fixed"), "method.feedforward", FEEDFORWARDS)
-        inv = _string(mt.get("inverse", "exact"), "method.inverse")
+        inv = _string(mt.get("inverse", "exact"), "method.inverse", INVERSES)
         parse_method(ff if ff == "none" else f"{ff}:{inv}")  # refuses what this version cannot run
         est = mt.get("estimator")
         if est is not None:
@@ -543,7 +552,8 @@ class Scenario:
             q_on=_string(mt.get("q_on", "theta"), "method.q_on", Q_PLACEMENTS),
             inverse_order=_string(mt.get("inverse_order", DEFAULT_INVERSE_ORDER), "method.inverse_order",
                                   INVERSE_ORDERS),
-            oracle_preview=mt.get("oracle_preview", 0))
+            oracle_preview=mt.get("oracle_preview", 0),
+            zero_radius=_number(mt.get("zero_radius", DEFAULT_ZERO_RADIUS), "method.zero_radius"))
         actuator = None
         if "actuator" in data:
             at = _table(data["actuator"], "actuator")

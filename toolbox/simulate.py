@@ -19,7 +19,7 @@ from .blocks import LTIBlock, Reference, Sum
 from .dob import DisturbanceObserver
 from .errors import ScenarioKeyError, SimulationError
 from .estimators import ESTIMATORS
-from .feedforward import FixedFeedforward, ThetaModel, VPMFeedforward, ZeroFeedforward
+from .feedforward import FixedFeedforward, ThetaModel, VPMFeedforward, ZeroFeedforward, approximate_inverse
 from .loop import Loop
 from .methods import Method, parse_method
 from .metrics import theta_metrics, tracking_metrics
@@ -71,16 +71,15 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
     if m.feedforward == "vpm" and est is None:
         raise ScenarioKeyError(f"method {m.name!r}: vpm needs an estimator ([method] estimator or --estimator)")
     inverse = m.inverse or cfg.inverse
-    if inverse != "exact":  # parse_method refuses the others; kept for the scenario key
-        raise SimulationError(f"inverse {inverse!r} is not implemented")
     model_name = "model" if scenario.model else "plant (as the model)"
     N = scenario.N
     theta_blocks: tuple = ()
     if m.feedforward == "fixed":
-        ff = FixedFeedforward.from_model(scenario.model_tf, model_name)
+        ff = FixedFeedforward.from_model(scenario.model_tf, model_name, inverse, cfg.zero_radius)
     elif m.feedforward in ("vpm", "oracle"):
         q_uff = scenario.q_tf if cfg.q_on == "u_ff" else None
-        ff = VPMFeedforward.from_model(scenario.model_tf, cfg.inverse_order, q_uff, model_name)
+        ff = VPMFeedforward.from_model(scenario.model_tf, cfg.inverse_order, q_uff, model_name, inverse,
+                                       cfg.zero_radius)
     else:
         ff = ZeroFeedforward()
     if m.feedforward == "vpm":
@@ -116,8 +115,14 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
             EstimatorBlock(kind=est, settings=scenario.estimator, bounds=cfg.bounds,
                            guard=scenario.estimator.guard_for(ref.values[:N])),
         )
-    dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order),) \
-        if m.dob else ()
+    dob: tuple = ()
+    if m.dob:  # the DOB's z^-p Pv^-1 is the same (approximate) inverse as the feedforward's
+        if inverse == "exact":
+            dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order),)
+        else:
+            G, p = approximate_inverse(scenario.model_tf, inverse, cfg.zero_radius, model_name)
+            dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order,
+                                       inverse=G, inverse_delay=p),)
     terms = ((1.0, "u_fb"), (1.0, "u_ff")) + (((1.0, "u_d"),) if m.dob else ())
     act = scenario.actuator
     if act is not None:
