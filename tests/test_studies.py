@@ -101,3 +101,28 @@ def test_readme_numbers_come_from_the_code(case):
              "oracle+dob": simulate(plain, "oracle+dob")}
     for col, res in fresh.items():
         assert float(rows[case][col]) == pytest.approx(res.metrics["rms_e"], rel=5e-4), col
+
+
+def test_dob_claim_study_short(tmp_path):
+    from toolbox.studies import dob_claim
+
+    res = dob_claim.main(tmp_path, dob_claim.Config(ratios=(0.8, 1.0, 1.4), n_freq=120))
+    for name in ("gap.csv", "stability.csv", "table.md", "dob_claim.png", "startup.json", "manifest.json"):
+        assert (tmp_path / name).is_file()
+    gaps = {r["case"]: r for r in res["gaps"]}
+    assert gaps["theta/theta_m = 1"]["max_gap"] < 1e-9
+    assert gaps["theta/theta_m = 1.4"]["max_gap_below_10_rad_s"] < 1e-2 < gaps["theta/theta_m = 1.4"]["max_gap"]
+    assert all(r["margin_with_dob"] > 0 for r in res["stability"])
+
+
+def test_unstable_zero_study_short(tmp_path):
+    from toolbox.studies import unstable_zero
+
+    cfg = unstable_zero.Config(cases=("sine (41)",), duration=4.0)
+    res = unstable_zero.main(tmp_path, cfg)
+    zeros = sorted(z.real for z in res["zeros"])
+    assert zeros[0] < -1.0 < zeros[1] < 0  # one sampling zero outside the unit circle
+    assert "outside the unit circle" in res["exact_inverse"]
+    rows = {(r["method"], r["inverse"]): r for r in res["rows"]}
+    for inv in ("zpetc", "zmetc", "npz_ignore"):
+        assert rows[("fixed+dob", inv)]["rms_e"] < rows[("fixed", inv)]["rms_e"] < rows[("none", "")]["rms_e"]

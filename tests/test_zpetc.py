@@ -1,0 +1,130 @@
+"""ZPETC (Tomizuka 1987; the paper's eq. (8)), ZMETC and NPZ-ignore, checked by certificate."""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from toolbox import paper, simulate
+from toolbox.analysis import freq_response
+from toolbox.errors import UnstableModelError
+from toolbox.feedforward import approximate_inverse
+from toolbox.systems import stability
+
+#: zero phase: |Im(z^p G P)| relative to max |G P|, and Re >= -tiny.
+ZERO_PHASE_TOL = 1e-9
+NONNEG_TOL = 1e-12
+TS = 0.01
+
+
+def _GP(G, p, P, w):
+    z = np.exp(1j * w * TS)
+    return freq_response(G, w, TS) * freq_response(P, w, TS) * z ** p
+
+
+def test_zpetc_one_zero_at_minus_one_gives_cos_squared():
+    """One uncancelable zero at z = -1: z^p G P = |B^u|^2 / B^u(1)^2 = cos^2(w Ts / 2), real and >= 0."""
+    P = control.tf([0.5, 0.5], [1.0, -1.5, 0.56, 0.0], TS)  # zero at -1, poles 0.8, 0.7, 0
+    G, p = approximate_inverse(P, "zpetc")
+    assert p == 2 + 1  # relative degree 2, one uncancelable zero
+    w = np.linspace(1e-3, np.pi / TS, 500)
+    GP = _GP(G, p, P, w)
+    assert np.max(np.abs(GP.imag)) <= ZERO_PHASE_TOL * np.max(np.abs(GP))
+    np.testing.assert_allclose(GP.real, np.cos(w * TS / 2) ** 2, atol=1e-12)
+    assert abs(freq_response(G * P, np.array([0.0]), TS)[0] - 1.0) < 1e-12  # unit DC gain
+    assert stability(G)[0] == "stable"
+
+
+@st.composite
+def _plants(draw):
+    n = draw(st.integers(2, 5))
+    poles = [draw(st.floats(-0.9, 0.95)) for _ in range(n)]
+    m = draw(st.integers(1, n - 1))
+    zeros = []
+    for _ in range(m):
+        r = draw(st.one_of(st.floats(-0.9, 0.9), st.floats(1.1, 3.0), st.floats(-3.0, -1.1)))
+        zeros.append(r)
+    gain = draw(st.floats(0.1, 5.0))
+    return control.tf(gain * np.poly(zeros), np.poly(poles), TS), np.array(zeros)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_plants())
+def test_zpetc_certificate_on_random_plants(plant):
+    """For random stable plants with zeros inside and outside the circle: z^p G P is real and non-negative at
+    every frequency, of unit DC gain, G is stable, and p = d + (number of uncancelable zeros)."""
+    P, zeros = plant
+    assume(np.min(np.abs(np.abs(zeros) - 1.0)) > 0.05)
+    assume(np.min(np.abs(zeros - 1.0)) > 0.1)  # a zero near 1 kills the DC gain
+    G, p = approximate_inverse(P, "zpetc")
+    s = int(np.sum(np.abs(zeros) >= 1.0))
+    assert p == (len(P.den[0][0]) - len(P.num[0][0])) + s
+    w = np.linspace(0.0, np.pi / TS, 400)
+    GP = _GP(G, p, P, w)
+    scale = np.max(np.abs(GP))
+    assert np.max(np.abs(GP.imag)) <= ZERO_PHASE_TOL * scale
+    assert np.min(GP.real) >= -NONNEG_TOL * scale
+    assert GP[0].real == pytest.approx(1.0, abs=1e-9)
+    assert stability(G)[0] == "stable"
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_plants())
+def test_zmetc_and_npz_ignore_certificates(plant):
+    """ZMETC: |z^p G P| = 1 at every frequency (zero magnitude error). NPZ-ignore: z^p G P = B^u / B^u(1).
+    Both of unit DC gain and stable."""
+    P, zeros = plant
+    assume(np.min(np.abs(np.abs(zeros) - 1.0)) > 0.05)
+    assume(np.min(np.abs(zeros - 1.0)) > 0.1)
+    w = np.linspace(0.0, np.pi / TS, 300)
+    G, p = approximate_inverse(P, "zmetc")
+    GP = _GP(G, p, P, w)
+    np.testing.assert_allclose(np.abs(GP), 1.0, atol=1e-9)
+    assert stability(G)[0] == "stable"
+    G, p = approximate_inverse(P, "npz_ignore")
+    unc = zeros[np.abs(zeros) >= 1.0]
+    z = np.exp(1j * w * TS)
+    Bu = np.prod([1 - zj / z for zj in unc], axis=0) if unc.size else np.ones_like(z)
+    Bu1 = np.prod([1 - zj for zj in unc]) if unc.size else 1.0
+    np.testing.assert_allclose(_GP(G, p, P, w), Bu / Bu1, atol=1e-9 * np.max(np.abs(Bu / Bu1)))
+
+
+def test_exact_inverse_where_every_zero_is_cancelable_and_radius():
+    P = paper.scenario("fig5b").plant_tf
+    for kind in ("exact", "zpetc", "zmetc", "npz_ignore"):
+        G, p = approximate_inverse(P, kind)  # zero -0.997 is cancelable at radius 1: all are the exact inverse
+        np.testing.assert_allclose(freq_response(G * P, np.array([0.3, 3.0]), paper.TS),
+                                   np.exp(-1j * np.array([0.3, 3.0]) * paper.TS * p), atol=1e-9)
+    with pytest.raises(UnstableModelError, match=r"zeros -0.997243 lie at \|z\| >= zero_radius = 0.99"):
+        approximate_inverse(P, "exact", radius=0.99)
+    G, p = approximate_inverse(P, "zpetc", radius=0.99)  # the lightly damped zero is no longer cancelled
+    assert p == 2 and np.max(np.abs(G.poles())) < 1e-12  # an FIR filter: no ringing mode
+    with pytest.raises(UnstableModelError, match=r"ZMETC mirrors"):
+        approximate_inverse(P, "zmetc", radius=0.99)
+
+
+def test_fixed_and_vpm_with_zpetc_in_the_loop():
+    """Solution 3 in the loop: with zero_radius below the paper's zero, ZPETC removes the ringing of the
+    exact inverse (max |u_ff| after 1 s drops from about 350 to the steady 3.14) at the same tracking error."""
+    sc = paper.scenario("fig5b").with_values({"method.zero_radius": 0.99})
+    exact = simulate(paper.scenario("fig5b"), "fixed").metrics
+    z = simulate(sc, "fixed:zpetc").metrics
+    assert z["max_abs_u_ff_after_1s"] < 3.2 < exact["max_abs_u_ff_after_1s"] / 50
+    assert z["rms_e"] == pytest.approx(exact["rms_e"], rel=0.01)
+    v = simulate(sc, "vpm:zpetc+dob").metrics
+    assert v["rms_e"] < 2e-4
+
+
+def test_dob_uses_the_same_approximate_inverse():
+    """The DOB with a ZPETC inverse still rejects a constant input disturbance (G P has unit DC gain)."""
+    sc = paper.scenario("fig5b").with_values({
+        "method.zero_radius": 0.99, "method.estimator": None, "plant.theta": {"kind": "constant", "value": 1.0},
+        "disturbance": {"kind": "constant", "value": 0.05}})
+    res = simulate(sc, "fixed:zpetc+dob")
+    assert np.max(np.abs(res.e[res.t > 30])) < 1e-6
+    # u_d also carries a little of the reference path, since z^p G P is not 1 at 1 rad/s: average it out
+    tail = res.t > res.t[-1] - 4 * 2 * np.pi
+    assert np.mean(res.u_d[tail]) == pytest.approx(-0.05, rel=1e-3)
