@@ -126,3 +126,15 @@ def test_unstable_zero_study_short(tmp_path):
     rows = {(r["method"], r["inverse"]): r for r in res["rows"]}
     for inv in ("zpetc", "zmetc", "npz_ignore"):
         assert rows[("fixed+dob", inv)]["rms_e"] < rows[("fixed", inv)]["rms_e"] < rows[("none", "")]["rms_e"]
+
+
+def test_ilc_study_short(tmp_path):
+    from toolbox.studies import ilc
+
+    res = ilc.main(tmp_path, ilc.Config(cases=("fig5b",), trials=3, duration=4.0))
+    for name in ("repetitive.csv", "nonrepetitive.csv", "table.md", "trials.png", "manifest.json"):
+        assert (tmp_path / name).is_file()
+    rep = res["repetitive"]["fig5b"]
+    assert rep["fixed+ilc:inverse"][-1] < rep["fixed+ilc:inverse"][0]
+    non = res["nonrepetitive"]["reference frequency"]
+    assert non["fixed+ilc:inverse"][-1] > 10 * rep["fixed+ilc:inverse"][-1]  # learning the wrong task

@@ -33,7 +33,7 @@ import numpy as np
 
 from .systems import DirectForm
 
-__all__ = ["Block", "LTIBlock", "Sum", "Reference"]
+__all__ = ["Block", "LTIBlock", "Sum", "Reference", "ILCInput"]
 
 Sym = Any  # casadi.SX
 
@@ -171,3 +171,23 @@ class Reference(Block):
 
     def structure(self) -> tuple:
         return ("Reference", self.name, self.preview)
+
+
+@dataclass(frozen=True)
+class ILCInput(Block):
+    """A learned feedforward input u_ilc(k), added to the plant input (toolbox.ilc)."""
+
+    values: np.ndarray = field(repr=False)
+    name: str = "ilc"
+
+    def exogenous(self) -> dict[str, int]:
+        return {"u_ilc": 1}
+
+    def signals(self, N: int) -> dict[str, np.ndarray]:
+        return {"u_ilc": np.asarray(self.values[:N], float)[None, :]}
+
+    def output(self, x, s, p):
+        return {}
+
+    def lti(self, op):
+        return []

@@ -4,7 +4,9 @@
 (Fig. 1); ``vpm``, F(z, theta) with the estimated theta (Fig. 3); ``oracle``, F(z, theta)
 with the true theta (the bound any estimator can reach); ``mvpm`` (a multi-parameter
 VPM, not yet implemented).  ``INVERSE`` is the inverse it uses (exact | zpetc | zmetc | npz_ignore),
-``+dob`` adds the disturbance observer of Fig. 3 (built on Pv = theta_m P).  Without
+``+dob`` adds the disturbance observer of Fig. 3 (built on Pv = theta_m P).  ILC
+(:mod:`toolbox.ilc`): ``ilc:LAW`` learns from zero, ``FF[...]+ilc[:LAW]`` on top of FF, LAW in
+inverse | ptype | norm_optimal (default: the scenario's ``[ilc] law``).  Without
 ``:INVERSE`` the scenario's ``[method] inverse`` applies.  The name as written is the key
 of the method in ``metrics.json`` and in the columns of ``timeseries.csv``.
 """
@@ -20,23 +22,36 @@ from .feedforward import INVERSES
 __all__ = ["FEEDFORWARDS", "IMPLEMENTED_FEEDFORWARDS", "Method", "parse_method", "parse_methods"]
 
 #: Every feedforward the grammar knows (later issues implement the rest).
-FEEDFORWARDS = ("none", "fixed", "vpm", "mvpm", "oracle")
+FEEDFORWARDS = ("none", "fixed", "vpm", "mvpm", "oracle", "ilc")
 #: The feedforwards this version can run.
-IMPLEMENTED_FEEDFORWARDS = ("none", "fixed", "vpm", "oracle")
-_GRAMMAR = re.compile(r"^(?P<ff>[a-z_]+)(?::(?P<inv>[a-z_]+))?(?P<dob>\+dob)?$")
+IMPLEMENTED_FEEDFORWARDS = ("none", "fixed", "vpm", "oracle", "ilc")
+ILC_LAWS = ("inverse", "ptype", "norm_optimal")
+_GRAMMAR = re.compile(r"^(?P<ff>[a-z_]+)(?::(?P<inv>[a-z_]+))?(?P<dob>\+dob)?(?P<ilc>\+ilc(?::(?P<law>[a-z_]+))?)?$")
 
 
 @dataclass(frozen=True)
 class Method:
-    """A parsed method name."""
+    """A parsed method name.  ``ilc``: None (no ILC), "" (the scenario's ``[ilc] law``) or a law."""
 
     feedforward: str
     inverse: str | None = None
     dob: bool = False
+    ilc: str | None = None
 
     @property
     def name(self) -> str:
-        return self.feedforward + (f":{self.inverse}" if self.inverse else "") + ("+dob" if self.dob else "")
+        if self.feedforward == "ilc":
+            return "ilc" + (f":{self.ilc}" if self.ilc else "") + ("+dob" if self.dob else "")
+        out = self.feedforward + (f":{self.inverse}" if self.inverse else "") + ("+dob" if self.dob else "")
+        if self.ilc is not None:
+            out += "+ilc" + (f":{self.ilc}" if self.ilc else "")
+        return out
+
+    def without_ilc(self) -> Method:
+        """The loop each ILC trial runs (ILC from zero: no other feedforward)."""
+        if self.feedforward == "ilc":
+            return Method("none", None, self.dob)
+        return Method(self.feedforward, self.inverse, self.dob)
 
     def __str__(self) -> str:
         return self.name
@@ -52,6 +67,15 @@ def parse_method(text: str) -> Method:
             f"method {text!r}: expected FF[:INVERSE][+dob] with FF one of {', '.join(FEEDFORWARDS)}"
         )
     ff, inv, dob = m.group("ff"), m.group("inv"), bool(m.group("dob"))
+    ilc = None
+    if m.group("ilc"):
+        if ff == "ilc":
+            raise MethodError(f"method {text!r}: 'ilc' already names the learning; write ilc:LAW or FF+ilc")
+        ilc = m.group("law") or ""
+    if ff == "ilc":
+        ilc, inv = inv or "", None
+    if ilc and ilc not in ILC_LAWS:
+        raise MethodError(f"method {text!r}: unknown ILC law {ilc!r}; expected one of {', '.join(ILC_LAWS)}")
     if ff not in FEEDFORWARDS:
         raise MethodError(f"method {text!r}: unknown feedforward {ff!r}; expected one of {', '.join(FEEDFORWARDS)}")
     if ff not in IMPLEMENTED_FEEDFORWARDS:
@@ -64,7 +88,7 @@ def parse_method(text: str) -> Method:
             raise MethodError(f"method {text!r}: feedforward 'none' takes no inverse")
         if inv not in INVERSES:
             raise MethodError(f"method {text!r}: unknown inverse {inv!r}; expected one of {', '.join(INVERSES)}")
-    return Method(ff, inv, dob)
+    return Method(ff, inv, dob, ilc)
 
 
 def parse_methods(text: str) -> list[Method]:

@@ -89,7 +89,9 @@ def write_run(out_dir: str | Path, results: Mapping[str, Result], plot: bool = T
     first = next(iter(results.values()))
     sc = first.scenario
     paths = {}
-    metrics = {"scenario": sc.name, "methods": {name: r.metrics for name, r in results.items()}}
+    metrics = {"scenario": sc.name,
+               "methods": {name: {**r.metrics, **({"trials": r.trials} if r.trials is not None else {})}
+                           for name, r in results.items()}}
     paths["metrics"] = out / "metrics.json"
     paths["metrics"].write_text(json.dumps(metrics, indent=2) + "\n")
 

@@ -31,6 +31,7 @@ The schema (a public contract: keys may be added, these keep working)::
     [estimator]                      # optional: guard, and [estimator.seek] / .qp / .rls settings
                                      # (toolbox.estimators; defaults documented there)
     [actuator]                       # optional: limit, rate_limit (> 0): saturation with DOB anti-windup
+    [ilc]                            # optional: law, trials, gamma, lead, q_filter, ... (toolbox.ilc)
     [noise]                          # optional: sigma >= 0, seed (int, default 0): measurement noise on y
 
 Table files (``file = "theta.csv"``) are one numeric column with an optional header
@@ -60,6 +61,7 @@ from .errors import (
 from .estimators import ESTIMATORS, Bounds, EstimatorSettings
 from .feedforward import DEFAULT_INVERSE_ORDER, DEFAULT_ZERO_RADIUS, INVERSE_ORDERS, INVERSES, Q_PLACEMENTS
 from .filters import PAPER_Q, FilterSpec
+from .ilc import ILCSettings
 from .methods import FEEDFORWARDS, parse_method
 from .plant import THETA_ACTS_ON, check_plant_models
 from .signals import DISTURBANCE_KINDS, REFERENCE_KINDS, THETA_KINDS, Rule, disturbance_signal, theta_signal
@@ -83,7 +85,7 @@ __all__ = [
 GRID_TOL = 1e-9
 
 _TOP_KEYS = ("name", "description", "Ts", "duration", "plant", "model", "disturbance", "reference",
-             "controller", "method", "estimator", "actuator", "noise")
+             "controller", "method", "estimator", "actuator", "ilc", "noise")
 _LTI_KEYS = ("num", "den", "continuous", "discretize", "tf")
 
 
@@ -333,6 +335,7 @@ class Scenario:
     model: LTISpec | None = None
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
     actuator: ActuatorSpec | None = None
+    ilc: ILCSettings = field(default_factory=ILCSettings)
     description: str = ""
     base_dir: Path | None = field(default=None, compare=False, repr=False)
 
@@ -434,6 +437,8 @@ class Scenario:
         d["method"] = self.method.to_table()
         if self.estimator != EstimatorSettings():
             d["estimator"] = self.estimator.to_table()
+        if self.ilc != ILCSettings():
+            d["ilc"] = self.ilc.to_table()
         if self.actuator is not None:
             d["actuator"] = {k: v for k, v in (("limit", self.actuator.limit),
                                                ("rate_limit", self.actuator.rate_limit)) if v is not None}
@@ -575,7 +580,8 @@ class Scenario:
 
         return cls(name=name, Ts=Ts, duration=duration, plant=plant, reference=ref, controller=controller,
                    disturbance=dist, method=method, noise=noise, model=model, estimator=est_settings,
-                   actuator=actuator, description=description, base_dir=base)
+                   actuator=actuator, ilc=ILCSettings.from_table(data.get("ilc", {})), description=description,
+                   base_dir=base)
 
     def with_values(self, values: Mapping[str, Any]) -> Scenario:
         """A copy with dotted keys set, e.g. ``{"plant.theta.amplitude": 0.2}``; validated again."""

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .blocks import LTIBlock, Reference, Sum
+from .blocks import ILCInput, LTIBlock, Reference, Sum
 from .dob import DisturbanceObserver
 from .errors import ScenarioKeyError, SimulationError
 from .estimators import ESTIMATORS
@@ -53,7 +53,8 @@ def _estimator(scenario: Scenario, estimator: str | None) -> str | None:
     return est
 
 
-def build_loop(scenario: Scenario, method: str | Method | None = None, estimator: str | None = None) -> Loop:
+def build_loop(scenario: Scenario, method: str | Method | None = None, estimator: str | None = None,
+               u_ilc: np.ndarray | None = None) -> Loop:
     """The blocks of Fig. 1 / Fig. 3 (with QS of Fig. 2) for ``scenario`` and ``method``, in this order:
 
     reference -> plant output (y, y_meas, d) -> QS (phi) -> estimator (theta_hat) ->
@@ -63,9 +64,11 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
 
     ``fixed`` uses the fixed model (theta_m = 1 in the DOB); ``vpm`` needs an estimator
     (``estimator`` or the scenario's ``[method] estimator``); with ``none`` or ``fixed`` an
-    estimator only observes.
+    estimator only observes.  ``u_ilc`` (N samples) is a learned input added to u (ILC).
     """
     m = _method(scenario, method)
+    if m.ilc is not None:
+        raise SimulationError(f"method {m.name!r} learns over trials: use simulate() or toolbox.ilc.run_trials")
     est = _estimator(scenario, estimator)
     cfg = scenario.method
     if m.feedforward == "vpm" and est is None:
@@ -123,7 +126,9 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
             G, p = approximate_inverse(scenario.model_tf, inverse, cfg.zero_radius, model_name)
             dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order,
                                        inverse=G, inverse_delay=p),)
-    terms = ((1.0, "u_fb"), (1.0, "u_ff")) + (((1.0, "u_d"),) if m.dob else ())
+    terms = ((1.0, "u_fb"), (1.0, "u_ff")) + (((1.0, "u_d"),) if m.dob else ()) + \
+        (((1.0, "u_ilc"),) if u_ilc is not None else ())
+    learned = (ILCInput(np.asarray(u_ilc, float)),) if u_ilc is not None else ()
     act = scenario.actuator
     if act is not None:
         tail = (Sum("input", "u_cmd", terms), Actuator(scenario.Ts, act.limit, act.rate_limit))
@@ -139,10 +144,12 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
         LTIBlock("controller", scenario.controller_tf, "e_meas", "u_fb"),
         ff,
         *dob,
+        *learned,
         *tail,
     )
     record = RECORDED + (ESTIMATOR_RECORDED if est is not None else ())
     record += (("theta_m",) if theta_blocks else ()) + (("u_d",) if m.dob else ()) + (("u_cmd",) if act else ())
+    record += ("u_ilc",) if u_ilc is not None else ()
     return Loop(blocks, record)
 
 
@@ -157,6 +164,7 @@ class Result:
     signals: Mapping[str, np.ndarray] = field(repr=False)
     loop: Loop = field(repr=False)
     states: np.ndarray = field(repr=False)
+    trials: list | None = field(default=None, repr=False)   # ILC: per-trial metrics
 
     def __getattr__(self, name: str) -> np.ndarray:
         signals = self.__dict__.get("signals", {})
@@ -204,7 +212,7 @@ def _check_finite(signals: Mapping[str, np.ndarray], Ts: float) -> None:
 
 
 def simulate(scenario: Scenario | str, method: str | Method | None = None, *, estimator: str | None = None,
-             x0: Mapping[str, Any] | None = None) -> Result:
+             x0: Mapping[str, Any] | None = None, u_ilc: np.ndarray | None = None) -> Result:
     """Simulate ``scenario`` (a Scenario, built-in name or .toml path) with ``method``.
 
     Parameters
@@ -216,6 +224,10 @@ def simulate(scenario: Scenario | str, method: str | Method | None = None, *, es
         seek | closed_form | qp | rls; default: the scenario's ``[method] estimator`` (maybe none).
     x0 : mapping, optional
         Initial values of named states, e.g. ``{"plant.lti": [...]}``; the rest start at rest.
+    u_ilc : ndarray, optional
+        A learned feedforward input added to u.  For an ILC method (``ilc:LAW``, ``FF+ilc``) the
+        trials of :func:`toolbox.ilc.run_trials` run and the last trial is returned, with the
+        per-trial metrics in ``Result.trials``.
 
     Raises
     ------
@@ -224,8 +236,18 @@ def simulate(scenario: Scenario | str, method: str | Method | None = None, *, es
     """
     sc = load_scenario(scenario)
     m = _method(sc, method)
+    if m.ilc is not None:
+        from dataclasses import replace
+
+        from .ilc import run_trials
+
+        ilc = run_trials(sc, m)
+        last = ilc.last
+        return replace(last, method=m, trials=ilc.metrics)
     est = _estimator(sc, estimator)
-    loop = build_loop(sc, m, est)
+    if u_ilc is not None and np.shape(u_ilc) != (sc.N,):
+        raise SimulationError(f"u_ilc has shape {np.shape(u_ilc)}; expected ({sc.N},)")
+    loop = build_loop(sc, m, est, u_ilc)
     raw = loop.run(sc.N, x0)
     _check_finite(raw.signals, sc.Ts)
     return Result(scenario=sc, method=m, estimator=est, t=sc.t, signals=raw.signals, loop=loop, states=raw.states)

@@ -1,0 +1,108 @@
+"""Iterative learning control (toolbox.ilc): convergence claims, the condition, divergence detection."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+from toolbox import paper, simulate
+from toolbox.errors import MethodError, ScenarioError
+from toolbox.ilc import ILCConvergenceError, ILCConvergenceWarning, ILCSettings, convergence_bound, run_trials
+
+#: one-trial convergence of the exact model-inverse ILC: rounding only (2.6e-13 measured)
+ONE_TRIAL_RTOL = 1e-8
+
+
+def _sc(**values):
+    return paper.scenario("fig5b").with_values({"method.estimator": None, **values})
+
+
+def test_model_inverse_ilc_converges_in_one_trial_with_the_exact_model():
+    """L = T^-1 = P^-1 + C with preview, Q = 1, exact model: e_2(k) = 0 for k >= d (d = 1)."""
+    sc = _sc(**{"plant.theta": {"kind": "constant", "value": 1.0}, "ilc": {"q_filter": "none"}})
+    res = run_trials(sc, "ilc:inverse", trials=2)
+    assert res.bound["sup"] < 1e-9 and res.bound["holds"]
+    e2 = res.trials[1].e
+    assert np.max(np.abs(e2[1:])) <= ONE_TRIAL_RTOL * np.max(np.abs(res.trials[0].e))
+
+
+def test_ptype_meeting_the_condition_decreases_the_error_every_trial():
+    sc = _sc()
+    s = ILCSettings(law="ptype")
+    b = convergence_bound(sc, s)
+    assert b["holds"] and b["sup"] < 1.0
+    res = run_trials(sc, "ilc:ptype", trials=8)
+    norms = np.array([m["norm_e"] for m in res.metrics])
+    assert np.all(np.diff(norms) < 0), norms
+    assert not res.diverged
+
+
+def test_a_one_step_shift_cannot_meet_the_condition():
+    """The paper's loop lags about 109 degrees at 5 rad/s: L = gamma z^1 violates sup |Q (1 - L T)| < 1."""
+    b = convergence_bound(_sc(), ILCSettings(law="ptype", lead=1))
+    assert not b["holds"]
+
+
+def test_violated_condition_warns_or_raises_and_divergence_is_reported():
+    sc = _sc(**{"ilc": {"gamma": 3.0}})  # |1 - 3 L T| = 2 with L = T^-1: built to diverge
+    with pytest.warns(ILCConvergenceWarning) as rec:
+        res = run_trials(sc, "ilc:inverse", trials=10)
+    msgs = [str(w.message) for w in rec]
+    assert any("sup |Q (1 - L T)| = 2" in m for m in msgs) and any("diverging, stopped" in m for m in msgs)
+    assert res.diverged
+    assert len(res.metrics) < 10  # stopped
+    assert res.metrics[-1]["norm_e"] > 10 * res.metrics[0]["norm_e"]
+    with pytest.raises(ILCConvergenceError, match="monotonic convergence is not guaranteed"):
+        run_trials(sc.with_values({"ilc.on_violation": "error"}), "ilc:inverse")
+
+
+def test_ilc_on_top_of_fixed_feedforward_learns_the_model_mismatch():
+    sc = _sc()
+    res = run_trials(sc, "fixed+ilc:inverse", trials=4)
+    assert res.rms_e[0] == pytest.approx(simulate(sc, "fixed").metrics["rms_e"], rel=1e-12)  # trial 1: no learning
+    assert res.rms_e[-1] < 0.01 * res.rms_e[0]
+
+
+def test_norm_optimal_ilc_as_a_qp_on_the_lifted_system():
+    sc = _sc(duration=1.2, **{"plant.theta": {"kind": "constant", "value": 1.15},
+                              "ilc": {"law": "norm_optimal", "u_max": 30.0}})
+    res = run_trials(sc, "ilc", trials=4)
+    norms = np.array([m["norm_e"] for m in res.metrics])
+    assert np.all(np.diff(norms) <= 1e-12)  # monotone: the previous input is feasible
+    assert norms[-1] < 0.5 * norms[0]
+    assert np.max(np.abs(res.u_ilc)) <= 30.0 + 1e-6
+    with pytest.raises(Exception, match=r"exceeds ilc.max_samples"):
+        run_trials(_sc(**{"ilc": {"law": "norm_optimal"}}), "ilc", trials=2)
+
+
+def test_trials_can_change_theta_and_the_reference():
+    """Non-repetitive trials: what ILC learned for one theta rule is wrong for the next."""
+    sc = _sc()
+    vals = [{"plant.theta.phase": float(p)} for p in (0.0, 2.0, 4.0, 1.0)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ILCConvergenceWarning)
+        res = run_trials(sc, "fixed+ilc:inverse", trials=4, trial_values=vals)
+    rep = run_trials(sc, "fixed+ilc:inverse", trials=4)
+    assert res.rms_e[-1] > 10 * rep.rms_e[-1]
+    assert res.trials[1].theta_true[100] != res.trials[0].theta_true[100]
+
+
+def test_ilc_method_names_and_per_trial_metrics(tmp_path):
+    r = simulate(_sc(duration=8.0), "fixed+ilc:ptype")
+    assert r.method.name == "fixed+ilc:ptype" and len(r.trials) == 10
+    assert [t["trial"] for t in r.trials] == list(range(1, 11))
+    with pytest.raises(MethodError, match="unknown ILC law"):
+        simulate(_sc(), "ilc:magic")
+    with pytest.raises(ScenarioError, match=r"ilc.law = 'magic'"):
+        _sc(**{"ilc": {"law": "magic"}})
+    p = subprocess.run([sys.executable, "-m", "toolbox", "run", "fig5b", "--methods", "fixed,fixed+ilc", "--out",
+                        str(tmp_path), "--no-plot"], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    m = json.loads((tmp_path / "metrics.json").read_text())["methods"]
+    assert len(m["fixed+ilc"]["trials"]) == 10 and "trials" not in m["fixed"]
+    assert m["fixed+ilc"]["rms_e"] < m["fixed"]["rms_e"]

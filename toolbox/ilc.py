@@ -1,0 +1,355 @@
+"""Iterative learning control (ILC): the baseline the paper names but does not show (Sections I and V).
+
+ILC learns a feedforward input u_ilc over trials of the same closed loop.  The input is added at
+the plant input (u = u_fb + u_ff + u_ilc), so the loop seen from it is the process sensitivity
+
+    T(z) = P / (1 + P C)       (model P, the scenario's controller C),
+
+and with e_j the measured error of trial j the update is
+
+    u_{j+1} = Q[ u_j + L[e_j] ]                                            (Bristow et al. 2006)
+
+with a zero-phase Q (forward-backward filtering of a chosen filter, so Q(w) = |Q_f(e^jw)|^2) and a
+learning operator L, applied offline to the whole recorded trial (non-causal is allowed):
+
+``inverse``
+    L = gamma T^-1 = gamma (P^-1 + C), with P^-1 realised with its preview (the exact inverse, or
+    the scenario's approximate inverse ``[method] inverse`` where P has unstable zeros).  With the
+    exact model, Q = 1 and gamma = 1 it converges in one trial.
+``ptype``
+    L = gamma z^m: the error m samples ahead.  A one-step shift cannot meet the condition on the
+    paper's loop (T lags about 109 degrees at 5 rad/s); a lead of m = 50 samples can (gamma = 4,
+    Q a 2nd-order Butterworth at 10 Hz: sup = 0.988).
+
+At the end of a trial the last p (preview) samples of L[e] would need errors past the trial: they
+are set to zero, so the learned input never grows there (without it the model-inverse ILC with a
+Q filter diverged at the last sample, by 10x per trial, measured).
+``norm_optimal``
+    u_{j+1} = argmin w_e ||e_{j+1}||^2 + s^2 (w_du ||u_{j+1} - u_j||^2 + w_u ||u_{j+1}||^2),
+    s = ||T_lift||_2,
+    s.t. |u| <= u_max, with e_{j+1} = e_j - T_lift (u_{j+1} - u_j) on the lifted (Toeplitz) system:
+    a QP, built once in cvxpy with Parameters and solved with OSQP, for short trials.
+
+Before running, the sufficient condition for monotonic convergence in the 2-norm,
+``sup_w |Q (1 - L T)| < 1``, is evaluated with python-control on a frequency grid; when it fails
+a :class:`ILCConvergenceWarning` is issued (or :class:`ILCConvergenceError` raised, with
+``on_violation = "error"``).  During the trials a growth of ||e_j|| beyond ``divergence_factor``
+times its first value stops the run and reports ``diverged``.
+
+Every trial runs through the rolled CasADi loop (:func:`toolbox.simulate.simulate`); trials may
+change theta, the reference or the plant through per-trial scenario values.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import control
+import numpy as np
+import scipy.linalg
+import scipy.signal
+
+from .errors import ModelError, ScenarioKeyError, ScenarioTypeError, SimulationError, ToolboxError
+from .filters import FilterSpec
+
+__all__ = ["ILC_LAWS", "ILCSettings", "ILCConvergenceWarning", "ILCConvergenceError", "ILCResult",
+           "process_sensitivity", "learning_operator", "convergence_bound", "run_trials"]
+
+ILC_LAWS = ("inverse", "ptype", "norm_optimal")
+ON_VIOLATION = ("warn", "error", "ignore")
+
+
+class ILCConvergenceWarning(UserWarning):
+    """The sufficient monotonic-convergence condition sup |Q (1 - L T)| < 1 fails."""
+
+
+class ILCConvergenceError(ToolboxError, ValueError):
+    """As :class:`ILCConvergenceWarning`, with ``on_violation = "error"``."""
+
+
+@dataclass(frozen=True)
+class ILCSettings:
+    """The ``[ilc]`` table (defaults: the paper's loop meets the condition with them)."""
+
+    law: str = "inverse"
+    trials: int = 10
+    gamma: float | None = None      # learning gain; None: 4 for ptype, 1 for inverse
+    lead: int = 50                  # P-type lead m in samples (0.2 s at Ts = 4 ms)
+    q_filter: FilterSpec | None = FilterSpec("butterworth", order=2, cutoff_hz=10.0)   # None: Q = 1
+    on_violation: str = "warn"
+    divergence_factor: float = 10.0
+    weight_e: float = 1.0           # norm-optimal weights (input weights relative to ||T_lift||^2)
+    weight_du: float = 1e-3
+    weight_u: float = 0.0
+    u_max: float | None = None
+    max_samples: int = 1500         # the lifted QP is N x N
+
+    def __post_init__(self) -> None:
+        if self.law not in ILC_LAWS:
+            raise ScenarioKeyError(f"ilc.law = {self.law!r}: expected one of {', '.join(ILC_LAWS)}")
+        if self.on_violation not in ON_VIOLATION:
+            raise ScenarioKeyError(f"ilc.on_violation = {self.on_violation!r}: expected one of "
+                                   f"{', '.join(ON_VIOLATION)}")
+        for name, minimum in (("trials", 1), ("lead", 0), ("max_samples", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+                raise ScenarioTypeError(f"ilc.{name} = {v!r}: expected an integer >= {minimum}")
+        for name in ("gamma", "divergence_factor", "weight_e", "weight_du", "weight_u"):
+            v = getattr(self, name)
+            if v is None and name == "gamma":
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ScenarioTypeError(f"ilc.{name} = {v!r}: expected a finite number >= 0")
+        if self.u_max is not None and not (self.u_max > 0):
+            raise ScenarioTypeError(f"ilc.u_max = {self.u_max!r}: expected a number > 0")
+
+    @property
+    def gain(self) -> float:
+        """gamma, or the law's default (P-type: 4, which meets the condition on the paper's loop with a
+        lead of 50 samples and the default Q, sup = 0.988; inverse: 1, the one-trial inverse)."""
+        if self.gamma is not None:
+            return float(self.gamma)
+        return 4.0 if self.law == "ptype" else 1.0
+
+    @classmethod
+    def from_table(cls, table: Any) -> ILCSettings:
+        if not isinstance(table, Mapping):
+            raise ScenarioTypeError(f"ilc: expected a table, got {table!r}")
+        allowed = [f for f in cls.__dataclass_fields__]
+        for k in table:
+            if k not in allowed:
+                raise ScenarioKeyError(f"ilc: unknown key {k!r}; expected one of {', '.join(allowed)}")
+        vals = dict(table)
+        if "q_filter" in vals:
+            q = vals["q_filter"]
+            vals["q_filter"] = None if q == "none" else FilterSpec.from_table(q, "ilc.q_filter")
+        return cls(**vals)
+
+    def to_table(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for k in self.__dataclass_fields__:
+            v = getattr(self, k)
+            if k == "q_filter":
+                out[k] = "none" if v is None else v.to_table()
+            elif v is not None:
+                out[k] = v
+        return out
+
+
+# ---------------------------------------------------------------------------- operators
+def process_sensitivity(scenario, theta: float = 1.0) -> control.TransferFunction:
+    """T = theta P / (1 + theta P C): from the ILC input (at the plant input) to y, on the model."""
+    P = theta * scenario.model_tf
+    return control.feedback(P, scenario.controller_tf)
+
+
+def lfilter_tf(tf: control.TransferFunction, x: np.ndarray) -> np.ndarray:
+    """Filter ``x`` through a proper discrete ``tf`` from rest (scipy.signal.lfilter)."""
+    num, den = np.asarray(tf.num[0][0], float), np.asarray(tf.den[0][0], float)
+    num = np.concatenate([np.zeros(den.size - num.size), num])
+    return scipy.signal.lfilter(num, den, x)
+
+
+def _advance(x: np.ndarray, m: int) -> np.ndarray:
+    """x(k + m), zero past the end of the trial."""
+    if m == 0:
+        return x.copy()
+    out = np.zeros_like(x)
+    out[:-m] = x[m:]
+    return out
+
+
+def _q_filter(settings: ILCSettings, Ts: float):
+    if settings.q_filter is None:
+        return None
+    tf = settings.q_filter.tf(Ts, "ilc.q_filter")
+    num, den = np.asarray(tf.num[0][0], float), np.asarray(tf.den[0][0], float)
+    return np.concatenate([np.zeros(den.size - num.size), num]), den
+
+
+def apply_q(settings: ILCSettings, Ts: float, x: np.ndarray) -> np.ndarray:
+    """The zero-phase Q: forward then backward filtering, both from rest, the trial padded with zeros.
+
+    On the trial this is H^T H (H the lower-triangular Toeplitz matrix of the filter's impulse
+    response on the padded trial), a symmetric operator of norm <= sup |Q_f|^2 = 1, whose
+    frequency response is |Q_f(e^jw)|^2.  scipy.signal.filtfilt is not used: its odd-reflection
+    padding and steady-state initial conditions turn the learned start-up spike of an inverse
+    (u_ff(0) ~ 700 here) into a low-frequency bump, and the trials diverged with it (measured).
+    """
+    q = _q_filter(settings, Ts)
+    if q is None:
+        return x.copy()
+    b, a = q
+    # pad until the filter's impulse response has decayed to 1e-12 of its peak
+    poles = np.roots(a) if a.size > 1 else np.zeros(0)
+    rmax = float(np.max(np.abs(poles))) if poles.size else 0.0
+    pad = int(np.ceil(np.log(1e-12) / np.log(rmax))) + b.size if rmax > 0 else b.size
+    xp = np.concatenate([x, np.zeros(pad)])
+    y = scipy.signal.lfilter(b, a, xp)
+    return scipy.signal.lfilter(b, a, y[::-1])[::-1][: x.size]
+
+
+def learning_operator(scenario, settings: ILCSettings):
+    """L as a function e -> L[e] over a whole trial, and its frequency response L(w) (for the condition)."""
+    from .feedforward import approximate_inverse
+
+    Ts = scenario.Ts
+    if settings.law == "ptype":
+        g, m = settings.gain, settings.lead
+        return (lambda e: g * _advance(e, m)), (lambda w: g * np.exp(1j * w * Ts * m))
+    if settings.law == "inverse":
+        G, p = approximate_inverse(scenario.model_tf, scenario.method.inverse, scenario.method.zero_radius,
+                                   "model")
+        C = scenario.controller_tf
+        g = settings.gain
+
+        def L(e):
+            out = g * (lfilter_tf(G, _advance(e, p)) + lfilter_tf(C, e))
+            # the last p samples would need errors beyond the trial (their input reaches y only after it):
+            # nothing to learn there, and the zeros assumed past the end would make P^-1 ring
+            if p:
+                out[-p:] = 0.0
+            return out
+
+        def Lw(w):
+            z = np.exp(1j * w * Ts)
+            return g * (np.asarray(G(z)).ravel() * z ** p + np.asarray(C(z)).ravel())
+        return L, Lw
+    raise ModelError(f"ilc.law {settings.law!r} has no learning filter (norm_optimal solves a QP)")
+
+
+def convergence_bound(scenario, settings: ILCSettings, n: int = 3000) -> dict[str, Any]:
+    """sup_w |Q(w) (1 - L(w) T(w))| on a log grid to Nyquist (python-control frequency responses).
+
+    For ``norm_optimal`` the lifted update is monotone by construction (its cost includes
+    ||e_{j+1}||^2 and the previous input is feasible), so the bound is reported as 0.
+    """
+    if settings.law == "norm_optimal":
+        return {"sup": 0.0, "w_at_sup": float("nan"), "holds": True}
+    Ts = scenario.Ts
+    w = np.logspace(-3, np.log10(np.pi / Ts), n)
+    z = np.exp(1j * w * Ts)
+    T = np.asarray(process_sensitivity(scenario)(z)).ravel()
+    q = _q_filter(settings, Ts)
+    Q = np.ones_like(w) if q is None else np.abs(scipy.signal.freqz(q[0], q[1], worN=w * Ts)[1]) ** 2
+    val = Q * np.abs(1.0 - learning_operator(scenario, settings)[1](w) * T)
+    i = int(np.argmax(val))
+    return {"sup": float(val[i]), "w_at_sup": float(w[i]), "holds": bool(val[i] < 1.0)}
+
+
+class _NormOptimal:
+    """The lifted norm-optimal update as a cvxpy DPP problem, built once."""
+
+    def __init__(self, scenario, settings: ILCSettings, N: int):
+        import cvxpy as cp
+
+        if N > settings.max_samples:
+            raise ModelError(f"ilc: norm_optimal lifts the trial into an N x N problem; N = {N} exceeds "
+                             f"ilc.max_samples = {settings.max_samples} (shorten the trial or raise it)")
+        # the unit-pulse response (python-control's discrete impulse_response scales the pulse by 1/dt)
+        pulse = np.zeros(N)
+        pulse[0] = 1.0
+        h = lfilter_tf(process_sensitivity(scenario), pulse)
+        self.T = scipy.linalg.toeplitz(h, np.zeros(N))
+        # input weights are relative to ||T||^2, so that they mean the same on any plant scale
+        scale = float(np.linalg.norm(self.T, 2)) ** 2
+        self.u = cp.Variable(N)
+        self.e_prev, self.u_prev = cp.Parameter(N), cp.Parameter(N)
+        s = settings
+        e_next = self.e_prev - self.T @ (self.u - self.u_prev)
+        cost = s.weight_e * cp.sum_squares(e_next) + s.weight_du * scale * cp.sum_squares(self.u - self.u_prev)
+        if s.weight_u:
+            cost += s.weight_u * scale * cp.sum_squares(self.u)
+        cons = [cp.abs(self.u) <= s.u_max] if s.u_max is not None else []
+        self.problem = cp.Problem(cp.Minimize(cost), cons)
+
+    def __call__(self, e: np.ndarray, u: np.ndarray) -> np.ndarray:
+        import cvxpy as cp
+
+        self.e_prev.value, self.u_prev.value = e, u
+        self.problem.solve(solver=cp.OSQP, eps_abs=1e-9, eps_rel=1e-9, max_iter=200_000, warm_start=True)
+        if self.u.value is None:
+            raise SimulationError(f"ilc: the norm-optimal QP failed ({self.problem.status})")
+        return np.asarray(self.u.value)
+
+
+@dataclass(frozen=True)
+class ILCResult:
+    """The trials of one ILC run: per-trial metrics and results, the condition, divergence."""
+
+    method: str
+    trials: list = field(repr=False)          # Result per trial
+    metrics: list                             # per-trial metrics dicts
+    bound: dict
+    diverged: bool
+    u_ilc: np.ndarray = field(repr=False)     # the last learned input
+
+    @property
+    def rms_e(self) -> np.ndarray:
+        return np.array([m["rms_e"] for m in self.metrics])
+
+    @property
+    def last(self):
+        return self.trials[-1]
+
+
+def run_trials(scenario, method, trials: int | None = None, trial_values: Sequence[Mapping[str, Any]] | None = None,
+               settings: ILCSettings | None = None) -> ILCResult:
+    """Run ILC ``method`` (``ilc:LAW`` or ``FF[...]+ilc[:LAW]``) over trials.
+
+    ``trial_values[j]`` are scenario values (dotted keys) for trial j (non-repetitive tasks);
+    ``settings`` overrides the scenario's ``[ilc]`` table (``law`` is taken from the method
+    name when it names one).
+    """
+    from dataclasses import replace
+
+    from .methods import Method, parse_method
+    from .scenario import load_scenario
+    from .simulate import simulate
+
+    sc = load_scenario(scenario)
+    m = method if isinstance(method, Method) else parse_method(method)
+    if m.ilc is None:
+        raise ModelError(f"method {m.name!r} is not an ILC method (use ilc:LAW or FF+ilc)")
+    s = settings or sc.ilc
+    if m.ilc:
+        s = replace(s, law=m.ilc)
+    n_trials = trials or s.trials
+    values = list(trial_values or [])
+    bound = convergence_bound(sc, s)
+    if not bound["holds"]:
+        msg = (f"ILC {m.name}: sup |Q (1 - L T)| = {bound['sup']:.4g} >= 1 (at {bound['w_at_sup']:.4g} rad/s): "
+               "monotonic convergence is not guaranteed")
+        if s.on_violation == "error":
+            raise ILCConvergenceError(msg)
+        if s.on_violation == "warn":
+            warnings.warn(msg, ILCConvergenceWarning, stacklevel=2)
+    base = m.without_ilc()
+    u = np.zeros(sc.N)
+    results, metrics = [], []
+    solver = None
+    diverged = False
+    for j in range(n_trials):
+        sc_j = sc.with_values(values[j]) if j < len(values) and values[j] else sc
+        res = simulate(sc_j, base, u_ilc=u)
+        results.append(res)
+        mt = dict(res.metrics)
+        mt["trial"] = j + 1
+        mt["norm_e"] = float(np.linalg.norm(res.e))
+        metrics.append(mt)
+        if mt["norm_e"] > s.divergence_factor * metrics[0]["norm_e"] or not np.isfinite(mt["norm_e"]):
+            diverged = True
+            warnings.warn(f"ILC {m.name}: ||e|| grew from {metrics[0]['norm_e']:.4g} to {mt['norm_e']:.4g} by trial "
+                          f"{j + 1}: diverging, stopped", ILCConvergenceWarning, stacklevel=2)
+            break
+        e = res.e_meas
+        if s.law == "norm_optimal":
+            solver = solver or _NormOptimal(sc, s, sc.N)
+            u = solver(e, u)
+        else:
+            u = apply_q(s, sc.Ts, u + learning_operator(sc_j, s)[0](e))
+    return ILCResult(method=m.name, trials=results, metrics=metrics, bound=bound, diverged=diverged, u_ilc=u)
