@@ -4,6 +4,8 @@
     python -m toolbox list
     python -m toolbox show SCENARIO
     python -m toolbox study NAME [--out DIR]
+    python -m toolbox sweep SWEEP --out DIR [--workers N] [--dask ADDRESS] [--resume]
+    python -m toolbox plot-sweep DIR [--metric rms_e] [--x AXIS] [--y AXIS]
 
 SCENARIO is a built-in name (``list``) or a ``.toml`` file.  Bad input gives one
 line ``error: ...`` on stderr and exit status 2, never a traceback.
@@ -56,6 +58,11 @@ def _cmd_list(args: argparse.Namespace) -> int:
     print("studies (python -m toolbox study NAME):")
     for name, mod in STUDIES.items():
         print(f"  {name:<15} {mod.SUMMARY}")
+    from .sweep import BUILTIN_SWEEPS, load_sweep
+
+    print("sweeps (python -m toolbox sweep NAME --out DIR):")
+    for name in BUILTIN_SWEEPS:
+        print(f"  {name:<23} {load_sweep(name).spec.get('description', '')}")
     return 0
 
 
@@ -72,6 +79,24 @@ def _cmd_study(args: argparse.Namespace) -> int:
     mod = get_study(args.name)
     out = Path(args.out) if args.out else Path("results") / args.name
     mod.main(out)
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import load_sweep, run_sweep
+
+    sw = load_sweep(args.sweep)
+    print(f"sweep {sw.name}: {len(sw.points)} points x {len(sw.methods)} methods -> {args.out}", file=sys.stderr)
+    info = run_sweep(sw, args.out, workers=args.workers, dask=args.dask, resume=args.resume)
+    print(f"sweep {sw.name}: ran {info['ran']} points ({info['kept']} kept from before) in {info['seconds']:.1f} s, "
+          f"{info['runs_per_second']:.2f} points/s; wrote {args.out}/results.csv, sweep.json")
+    return 0
+
+
+def _cmd_plot_sweep(args: argparse.Namespace) -> int:
+    from .sweep import plot_sweep
+
+    print(f"wrote {plot_sweep(args.dir, args.metric, args.x, args.y)}")
     return 0
 
 
@@ -94,6 +119,19 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("name")
     st.add_argument("--out", help="output directory (default results/NAME)")
     st.set_defaults(func=_cmd_study)
+    sw = sub.add_parser("sweep", help="run a sweep (built-in name or .toml) into a resumable table")
+    sw.add_argument("sweep")
+    sw.add_argument("--out", required=True, help="output directory (results.csv, sweep.json)")
+    sw.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
+    sw.add_argument("--dask", default=None, help="dask.distributed scheduler address, e.g. tcp://127.0.0.1:8786")
+    sw.add_argument("--resume", action="store_true", help="run only the points missing from --out")
+    sw.set_defaults(func=_cmd_sweep)
+    ps = sub.add_parser("plot-sweep", help="heatmap of a metric over two sweep axes, one panel per method")
+    ps.add_argument("dir")
+    ps.add_argument("--metric", default="rms_e")
+    ps.add_argument("--x", default=None)
+    ps.add_argument("--y", default=None)
+    ps.set_defaults(func=_cmd_plot_sweep)
     return p
 
 

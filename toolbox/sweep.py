@@ -1,0 +1,396 @@
+"""Batch sweeps: a base scenario, axes over any scenario key, a list of methods; run on local processes or
+a Dask cluster, streamed to one tidy, resumable table.
+
+A sweep spec (TOML)::
+
+    base = "fig5b"                         # a built-in name or a scenario .toml (relative to the spec)
+    methods = ["fixed", "fixed+dob", "vpm+dob"]
+    estimator = "seek"                     # optional: for the methods that estimate theta
+    [axes]
+    "plant.theta.amplitude" = [0.0, 0.1, 0.2, 0.3]                              # a grid
+    "plant.theta.omega" = { random = "loguniform", low = 0.1, high = 10.0, n = 25, seed = 1 }
+
+The runs are the Cartesian product of the axes (a random axis contributes its n seeded samples).
+An axis is a dotted scenario key, or one of the *derived* axes of :data:`DERIVED` (declared here,
+never guessed): ``bounds_width = w`` sets ``method.bounds = [1 - w/2, 1 + w/2]``.  Every run's
+scenario is built and validated before anything runs, so a bad key or value fails at once.
+Methods that do not estimate theta run without the scenario's estimator (as in the paper study),
+so their rows carry no identification metrics.
+
+Output, in ``--out DIR``: ``sweep.json`` (the spec, its hash, the expanded points, versions) and
+``results.csv``, one row per run and method: ``point``, ``method``, the axis values, then every
+metric.  Rows are appended and flushed as runs finish; an interrupted sweep keeps every finished
+row, and ``--resume`` runs only the missing points (refusing a spec that changed).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import itertools
+import json
+import math
+import os
+import sys
+import time
+import tomllib
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ScenarioError, ScenarioFileNotFoundError, ScenarioKeyError, ScenarioTypeError
+from .metrics import METRIC_KEYS, THETA_METRIC_KEYS
+from .methods import parse_method
+
+__all__ = ["DERIVED", "Sweep", "load_sweep", "run_sweep", "read_results", "plot_sweep", "BUILTIN_SWEEPS"]
+
+#: Derived axes: name -> (function of the value giving scenario values, description).
+DERIVED: dict[str, tuple[Callable[[float], dict[str, Any]], str]] = {
+    "bounds_width": (lambda w: {"method.bounds": [1.0 - w / 2.0, 1.0 + w / 2.0]},
+                     "theta bounds [1 - w/2, 1 + w/2]"),
+}
+RANDOM_KINDS = ("uniform", "loguniform")
+_SPEC_KEYS = ("base", "methods", "estimator", "axes", "name", "description")
+#: Built-in sweeps shipped as package data (and copied in studies/sweeps/).
+BUILTIN_SWEEPS = ("theta_map", "disturbance_bounds_map")
+_COLUMNS_FIXED = ("point", "method")
+
+
+def _axis_values(key: str, spec: Any) -> list[Any]:
+    where = f"axes.{key!r}"
+    if isinstance(spec, Mapping):
+        allowed = ("random", "low", "high", "n", "seed")
+        for k in spec:
+            if k not in allowed:
+                raise ScenarioKeyError(f"{where}: unknown key {k!r}; expected {', '.join(allowed)}")
+        for k in allowed:
+            if k not in spec:
+                raise ScenarioKeyError(f"{where}: missing required key {k!r} for a random axis")
+        kind = spec["random"]
+        if kind not in RANDOM_KINDS:
+            raise ScenarioKeyError(f"{where}.random = {kind!r}: expected one of {', '.join(RANDOM_KINDS)}")
+        lo, hi, n, seed = spec["low"], spec["high"], spec["n"], spec["seed"]
+        for name, v in (("low", lo), ("high", hi)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ScenarioTypeError(f"{where}.{name} = {v!r}: expected a finite number")
+        if not lo < hi:
+            raise ScenarioError(f"{where}: low = {lo!r} must be < high = {hi!r}")
+        if kind == "loguniform" and lo <= 0:
+            raise ScenarioError(f"{where}: a loguniform axis needs low > 0, got {lo!r}")
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ScenarioTypeError(f"{where}.n = {n!r}: expected an integer >= 1")
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ScenarioTypeError(f"{where}.seed = {seed!r}: expected an integer >= 0")
+        rng = np.random.default_rng(seed)
+        vals = rng.uniform(lo, hi, n) if kind == "uniform" else np.exp(rng.uniform(np.log(lo), np.log(hi), n))
+        return [float(v) for v in vals]
+    if isinstance(spec, (list, tuple)):
+        if not spec:
+            raise ScenarioTypeError(f"{where}: expected at least one value")
+        return list(spec)
+    raise ScenarioTypeError(f"{where}: expected a list of values or a random table, got {spec!r}")
+
+
+def _scenario_values(point: Mapping[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, val in point.items():
+        if key in DERIVED:
+            out.update(DERIVED[key][0](val))
+        else:
+            out[key] = val
+    return out
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated sweep: the base scenario (as a dict), methods, axes and the expanded points."""
+
+    name: str
+    base: dict
+    base_dir: str | None
+    methods: tuple[str, ...]
+    estimator: str | None
+    axes: dict
+    points: tuple[dict, ...]
+    spec: dict
+
+    @property
+    def spec_hash(self) -> str:
+        return hashlib.sha256(json.dumps(self.spec, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+    @classmethod
+    def from_dict(cls, spec: Mapping[str, Any], base_dir: str | Path | None = None, name: str = "sweep") -> Sweep:
+        from . import paper
+        from .scenario import Scenario
+
+        if not isinstance(spec, Mapping):
+            raise ScenarioTypeError(f"sweep: expected a table, got {spec!r}")
+        for k in spec:
+            if k not in _SPEC_KEYS:
+                raise ScenarioKeyError(f"sweep: unknown key {k!r}; expected one of {', '.join(_SPEC_KEYS)}")
+        for k in ("base", "methods", "axes"):
+            if k not in spec:
+                raise ScenarioKeyError(f"sweep: missing required key {k!r}")
+        base_ref = spec["base"]
+        if not isinstance(base_ref, str):
+            raise ScenarioTypeError(f"sweep.base: expected a built-in name or a .toml path, got {base_ref!r}")
+        if base_ref in paper.SCENARIOS:
+            base, bdir = paper.scenario(base_ref).to_dict(), None
+        else:
+            path = Path(base_dir or ".") / base_ref
+            if not path.is_file():
+                raise ScenarioFileNotFoundError(f"sweep.base: scenario {base_ref!r} is neither a built-in name "
+                                                f"({', '.join(paper.SCENARIOS)}) nor a file")
+            sc = Scenario.from_toml(path)
+            base, bdir = sc.to_dict(resolve_files=True), str(path.parent.resolve())
+        methods = spec["methods"]
+        if isinstance(methods, str) or not isinstance(methods, (list, tuple)) or not methods:
+            raise ScenarioTypeError(f"sweep.methods: expected a non-empty list of method names, got {methods!r}")
+        for m in methods:
+            if parse_method(m).ilc is not None:
+                raise ScenarioError(f"sweep.methods: {m!r} learns over trials; sweeps run single-run methods")
+        est = spec.get("estimator")
+        axes_spec = spec["axes"]
+        if not isinstance(axes_spec, Mapping) or not axes_spec:
+            raise ScenarioTypeError("sweep.axes: expected a table with at least one axis")
+        axes = {k: _axis_values(k, v) for k, v in axes_spec.items()}
+        keys = list(axes)
+        points = tuple(dict(zip(keys, combo)) for combo in itertools.product(*(axes[k] for k in keys)))
+        sweep = cls(name=str(spec.get("name", name)), base=base, base_dir=bdir, methods=tuple(methods), estimator=est,
+                    axes=axes, points=points, spec=dict(spec))
+        # build every run's scenario now: a bad key or value fails before anything runs (an unknown key
+        # is refused by the scenario schema, naming it)
+        base_sc = Scenario.from_dict(base, base_dir=bdir)
+        for i, p in enumerate(points):
+            try:
+                base_sc.with_values(_scenario_values(p))
+            except ScenarioError as exc:
+                raise type(exc)(f"sweep point {i} {p}: {exc}") from None
+        return sweep
+
+    def scenario(self, point: Mapping[str, Any]):
+        from .scenario import Scenario
+
+        return Scenario.from_dict(self.base, base_dir=self.base_dir).with_values(_scenario_values(point))
+
+
+def load_sweep(spec: str | Path) -> Sweep:
+    """A built-in sweep name (:data:`BUILTIN_SWEEPS`) or a sweep .toml file."""
+    text = str(spec)
+    if text in BUILTIN_SWEEPS:
+        from importlib.resources import files
+
+        data = tomllib.loads(files("toolbox").joinpath("sweeps", f"{text}.toml").read_text())
+        return Sweep.from_dict(data, None, text)
+    path = Path(text)
+    if not path.is_file():
+        raise ScenarioFileNotFoundError(f"sweep {text!r} is neither a built-in sweep ({', '.join(BUILTIN_SWEEPS)}) "
+                                        "nor a file")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
+    return Sweep.from_dict(data, path.parent, path.stem)
+
+
+# ---------------------------------------------------------------------------- running
+def _columns(sweep: Sweep) -> list[str]:
+    return [*_COLUMNS_FIXED, *sweep.axes, *METRIC_KEYS, *THETA_METRIC_KEYS]
+
+
+def run_point(base: dict, base_dir: str | None, point: dict, methods: Sequence[str], estimator: str | None,
+              index: int) -> list[dict[str, Any]]:
+    """One sweep point, every method: the rows of results.csv.  A top-level function, so that local
+    process pools and Dask workers can run it."""
+    from .scenario import Scenario
+    from .simulate import simulate
+
+    sc = Scenario.from_dict(base, base_dir=base_dir).with_values(_scenario_values(point))
+    rows = []
+    for name in methods:
+        m = parse_method(name)
+        estimates = m.feedforward == "vpm"
+        s = sc if estimates else sc.with_values({"method.estimator": None})
+        metrics = simulate(s, m, estimator=estimator if estimates else None).metrics
+        rows.append({"point": index, "method": name, **point, **metrics})
+    return rows
+
+
+def read_results(out: str | Path) -> list[dict[str, Any]]:
+    """The finished rows of ``results.csv`` (an incomplete last line, from a kill, is dropped)."""
+    path = Path(out) / "results.csv"
+    if not path.is_file():
+        return []
+    rows = []
+    with open(path, newline="") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = next(reader)
+        except StopIteration:
+            return []
+        for cells in reader:
+            if len(cells) != len(header):
+                continue
+            row = {}
+            for k, v in zip(header, cells):
+                try:
+                    row[k] = float(v) if k != "method" else v
+                except ValueError:
+                    row[k] = v
+            row["point"] = int(row["point"])
+            rows.append(row)
+    return rows
+
+
+class _Progress:
+    """tqdm on a terminal, plain log lines (every 10 % or 10 s) otherwise."""
+
+    def __init__(self, total: int, done: int, stream=sys.stderr):
+        self.total, self.done, self.stream = total, done, stream
+        self.t0, self.last_log, self.started = time.perf_counter(), 0.0, done
+        self.bar = None
+        if getattr(stream, "isatty", lambda: False)():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=done, unit="run", file=stream, smoothing=0.1)
+
+    def update(self) -> None:
+        self.done += 1
+        if self.bar is not None:
+            self.bar.update(1)
+            return
+        now = time.perf_counter() - self.t0
+        step = max(1, self.total // 10)
+        if self.done == self.total or (self.done - self.started) % step == 0 or now - self.last_log > 10:
+            rate = (self.done - self.started) / now if now > 0 else float("nan")
+            eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+            print(f"sweep: {self.done}/{self.total} runs, {rate:.2f} runs/s, ETA {eta:.0f} s", file=self.stream)
+            self.last_log = now
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, dask: str | None = None,
+              resume: bool = False, progress: bool = True) -> dict[str, Any]:
+    """Run ``sweep`` into ``out``; returns counts and the runs per second of this call.
+
+    ``workers``: local processes (default: all cores; 1 runs in this process).  ``dask``: the
+    address of a dask.distributed scheduler (``tcp://host:port``) instead.
+    """
+    from .output import manifest
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta_path, res_path = out / "sweep.json", out / "results.csv"
+    meta = {"name": sweep.name, "spec": sweep.spec, "spec_hash": sweep.spec_hash, "axes": sweep.axes,
+            "methods": list(sweep.methods), "n_points": len(sweep.points)}
+    if res_path.exists() and not resume:
+        raise ScenarioError(f"{res_path} exists: pass --resume to continue it, or choose another --out")
+    if resume and meta_path.exists():
+        old = json.loads(meta_path.read_text())
+        if old.get("spec_hash") != sweep.spec_hash:
+            raise ScenarioError(f"--resume: {meta_path} holds another sweep (spec hash {old.get('spec_hash')} != "
+                                f"{sweep.spec_hash}); expected the same spec")
+    meta_path.write_text(json.dumps({**meta, "manifest": manifest([sweep.scenario(sweep.points[0])])}, indent=2,
+                                    default=str) + "\n")
+    done_rows = read_results(out) if resume else []
+    by_point: dict[int, set] = {}
+    for r in done_rows:
+        by_point.setdefault(r["point"], set()).add(r["method"])
+    finished = {p for p, ms in by_point.items() if ms >= set(sweep.methods)}
+    todo = [i for i in range(len(sweep.points)) if i not in finished]
+    columns = _columns(sweep)
+    # rewrite the kept rows (drops a partial line and half-finished points), then append
+    with open(res_path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=columns, restval="")
+        w.writeheader()
+        w.writerows([r for r in done_rows if r["point"] in finished])
+    bar = _Progress(len(sweep.points), len(finished)) if progress else None
+    t0 = time.perf_counter()
+    args = [(sweep.base, sweep.base_dir, sweep.points[i], sweep.methods, sweep.estimator, i) for i in todo]
+    with open(res_path, "a", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=columns, restval="")
+
+        def emit(rows):
+            writer.writerows(rows)
+            fh.flush()
+            os.fsync(fh.fileno())
+            if bar:
+                bar.update()
+
+        if dask:
+            from dask.distributed import Client
+            from dask.distributed import as_completed as dask_completed
+
+            with Client(dask) as client:
+                futures = [client.submit(run_point, *a, pure=False) for a in args]
+                for fut in dask_completed(futures):
+                    emit(fut.result())
+        elif (workers or os.cpu_count() or 1) <= 1:
+            for a in args:
+                emit(run_point(*a))
+        else:
+            with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
+                futures = [pool.submit(run_point, *a) for a in args]
+                for fut in as_completed(futures):
+                    emit(fut.result())
+    if bar:
+        bar.close()
+    elapsed = time.perf_counter() - t0
+    return {"points": len(sweep.points), "ran": len(todo), "kept": len(finished), "seconds": elapsed,
+            "runs_per_second": len(todo) / elapsed if elapsed > 0 and todo else float("nan")}
+
+
+def plot_sweep(out: str | Path, metric: str = "rms_e", x: str | None = None, y: str | None = None,
+               path: str | Path | None = None) -> Path:
+    """Heatmap of ``metric`` over two axes (mean over the others), one panel per method."""
+    from matplotlib.colors import LogNorm
+    from matplotlib.figure import Figure
+
+    out = Path(out)
+    meta = json.loads((out / "sweep.json").read_text())
+    axes = list(meta["axes"])
+    if len(axes) < 2 and (x is None or y is None):
+        raise ScenarioError(f"plot-sweep: the sweep has {len(axes)} axis; a heatmap needs two")
+    x, y = x or axes[0], y or axes[1]
+    for a in (x, y):
+        if a not in axes:
+            raise ScenarioKeyError(f"plot-sweep: unknown axis {a!r}; expected one of {', '.join(axes)}")
+    rows = read_results(out)
+    if not rows:
+        raise ScenarioError(f"plot-sweep: {out / 'results.csv'} has no finished rows")
+    if metric not in rows[0]:
+        raise ScenarioKeyError(f"plot-sweep: unknown metric {metric!r}")
+    methods = meta["methods"]
+    xs, ys = sorted({r[x] for r in rows}), sorted({r[y] for r in rows})
+    fig = Figure(figsize=(4.2 * len(methods), 3.6), layout="constrained")
+    axs = np.atleast_1d(fig.subplots(1, len(methods)))
+    grids = []
+    for m in methods:
+        g = np.full((len(ys), len(xs)), np.nan)
+        for i, yv in enumerate(ys):
+            for j, xv in enumerate(xs):
+                vals = [r[metric] for r in rows if r["method"] == m and r[x] == xv and r[y] == yv
+                        and isinstance(r[metric], float)]
+                if vals:
+                    g[i, j] = float(np.mean(vals))
+        grids.append(g)
+    finite = np.concatenate([g[np.isfinite(g) & (g > 0)] for g in grids])
+    norm = LogNorm(vmin=finite.min(), vmax=finite.max()) if finite.size else None
+    for ax, m, g in zip(axs, methods, grids):
+        im = ax.pcolormesh(np.arange(len(xs) + 1), np.arange(len(ys) + 1), g, norm=norm, shading="flat")
+        ax.set_xticks(np.arange(len(xs)) + 0.5, [f"{v:.3g}" for v in xs], rotation=90, fontsize="x-small")
+        ax.set_yticks(np.arange(len(ys)) + 0.5, [f"{v:.3g}" for v in ys], fontsize="x-small")
+        ax.set_xlabel(x)
+        ax.set_title(m, fontsize="small")
+    axs[0].set_ylabel(y)
+    fig.colorbar(im, ax=list(axs), label=metric)
+    target = Path(path) if path else out / f"heatmap_{metric}.png"
+    fig.savefig(target, dpi=110)
+    return target
