@@ -5,7 +5,8 @@
 
 Replaces the block between the markers ``<!-- paper-table:start -->`` and
 ``<!-- paper-table:end -->`` with the fair-comparison table of ``results/paper/table.csv``,
-and names the commit and the command beside it.  ``tests/test_studies.py`` recomputes two
+names the commit and the command beside it, and copies the main job's ``fig5.png`` to
+``docs/fig5.png`` (the picture in the README).  ``tests/test_studies.py`` recomputes two
 rows of it, so a stale README fails the tests.
 """
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -45,7 +47,10 @@ def main(results_dir: str = "results/paper", readme: str = "README.md") -> None:
     head, rest = text.split(START, 1)
     _, tail = rest.split(END, 1)
     path.write_text(head + body + tail)
-    print(f"updated {readme} from {results_dir}")
+    docs = path.parent / "docs"
+    docs.mkdir(exist_ok=True)
+    shutil.copyfile(res / "fig5.png", docs / "fig5.png")
+    print(f"updated {readme} and docs/fig5.png from {results_dir}")
 
 
 if __name__ == "__main__":

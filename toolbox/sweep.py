@@ -43,8 +43,8 @@ from typing import Any
 import numpy as np
 
 from .errors import ScenarioError, ScenarioFileNotFoundError, ScenarioKeyError, ScenarioTypeError
-from .metrics import METRIC_KEYS, THETA_METRIC_KEYS
 from .methods import parse_method
+from .metrics import METRIC_KEYS, THETA_METRIC_KEYS
 
 __all__ = ["DERIVED", "Sweep", "load_sweep", "run_sweep", "read_results", "plot_sweep", "BUILTIN_SWEEPS"]
 
