@@ -98,7 +98,15 @@ def _plants(draw):
 @given(plant=_plants(), kp=st.floats(0.0, 0.5), ki=st.floats(-0.3, 0.3),
        th=st.floats(0.5, 1.5), acts=st.sampled_from(["output", "input"]))
 def test_random_plants_match_plain_loop(plant, kp, ki, th, acts):
+    """Random plants and controllers whose frozen-theta closed loop is stable (an unstable loop amplifies
+    the two implementations' different rounding exponentially, which says nothing about either)."""
+    import control
+    from hypothesis import assume
+
     num, den = plant
+    for g in (min(th, 2 - th), max(th, 2 - th)):
+        cl = control.feedback(g * control.tf(num, den, 0.01) * control.tf([kp, ki], [1.0, -0.5], 0.01), 1)
+        assume(np.max(np.abs(cl.poles())) < 0.999)
     sc = Scenario.from_dict({
         "Ts": 0.01, "duration": 2.0,
         "plant": {"num": num, "den": den, "theta_acts_on": acts,
