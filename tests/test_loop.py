@@ -106,7 +106,7 @@ def test_random_plants_match_plain_loop(plant, kp, ki, th, acts):
     num, den = plant
     for g in (min(th, 2 - th), max(th, 2 - th)):
         cl = control.feedback(g * control.tf(num, den, 0.01) * control.tf([kp, ki], [1.0, -0.5], 0.01), 1)
-        assume(np.max(np.abs(cl.poles())) < 0.999)
+        assume(np.max(np.abs(cl.poles()), initial=0.0) < 0.999)
     sc = Scenario.from_dict({
         "Ts": 0.01, "duration": 2.0,
         "plant": {"num": num, "den": den, "theta_acts_on": acts,
