@@ -94,6 +94,7 @@ def _plants(draw):
     return list(gain * np.poly(zeros)) if m else [gain], list(np.poly(poles))
 
 
+@pytest.mark.filterwarnings("ignore::scipy.signal.BadCoefficients")  # control.feedback with C = 0
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(plant=_plants(), kp=st.floats(0.0, 0.5), ki=st.floats(-0.3, 0.3),
        th=st.floats(0.5, 1.5), acts=st.sampled_from(["output", "input"]))
