@@ -6,6 +6,8 @@
     python -m toolbox study NAME [--out DIR]
     python -m toolbox sweep SWEEP --out DIR [--workers N] [--dask ADDRESS] [--resume]
     python -m toolbox plot-sweep DIR [--metric rms_e] [--x AXIS] [--y AXIS]
+    python -m toolbox codegen SCENARIO --out DIR [--method vpm+dob]
+    python -m toolbox --compiled ...   (the rolled loop as generated C)
 
 SCENARIO is a built-in name (``list``) or a ``.toml`` file.  Bad input gives one
 line ``error: ...`` on stderr and exit status 2, never a traceback.
@@ -93,6 +95,18 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_codegen(args: argparse.Namespace) -> int:
+    from .codegen import generate
+    from .scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    gen = generate(sc, args.out, args.method or sc.method.method_name, args.estimator)
+    print(f"wrote {gen.directory}/vpmff_controller.h, vpmff_controller.c, controller_step.c/.h, harness.c "
+          f"(state {gen.nx}, inputs {gen.nw}, parameters {gen.np_}, outputs {', '.join(gen.outputs)}); build with "
+          f"cc -O2 -o harness harness.c vpmff_controller.c controller_step.c -lm")
+    return 0
+
+
 def _cmd_plot_sweep(args: argparse.Namespace) -> int:
     from .sweep import plot_sweep
 
@@ -102,6 +116,8 @@ def _cmd_plot_sweep(args: argparse.Namespace) -> int:
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m toolbox", description=__doc__.split("\n\n")[0])
+    p.add_argument("--compiled", action="store_true",
+                   help="run the rolled loop as generated C (cached; falls back to the VM without a compiler)")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="simulate a scenario with one or more methods")
     r.add_argument("scenario", help="built-in scenario name or .toml file")
@@ -126,6 +142,12 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--dask", default=None, help="dask.distributed scheduler address, e.g. tcp://127.0.0.1:8786")
     sw.add_argument("--resume", action="store_true", help="run only the points missing from --out")
     sw.set_defaults(func=_cmd_sweep)
+    cg = sub.add_parser("codegen", help="write the per-sample controller as C (.c/.h, a harness)")
+    cg.add_argument("scenario")
+    cg.add_argument("--out", required=True)
+    cg.add_argument("--method", default=None, help="default: the scenario's [method] (e.g. vpm+dob)")
+    cg.add_argument("--estimator", default=None)
+    cg.set_defaults(func=_cmd_codegen)
     ps = sub.add_parser("plot-sweep", help="heatmap of a metric over two sweep axes, one panel per method")
     ps.add_argument("dir")
     ps.add_argument("--metric", default="rms_e")
@@ -137,6 +159,13 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.compiled:
+        import os
+
+        from . import loop
+
+        loop.DEFAULT_COMPILED = True
+        os.environ["VPMFF_COMPILED"] = "1"  # and in sweep worker processes
     try:
         return args.func(args)
     except ToolboxError as exc:

@@ -18,8 +18,15 @@ so a new run with other numbers (theta rules, gains, coefficients) reuses them.
 
 from __future__ import annotations
 
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -28,10 +35,71 @@ import numpy as np
 from .blocks import Block
 from .errors import ModelError
 
-__all__ = ["Loop", "RawRun", "clear_cache"]
+__all__ = ["Loop", "RawRun", "clear_cache", "compile_function", "CompilerWarning", "cache_dir", "DEFAULT_COMPILED"]
 
-# structure key -> {"step": Function, N: rolled Function}
+# structure key -> {"step": Function, N: rolled Function, ("compiled", N): compiled rolled Function}
 _CACHE: dict[tuple, dict[Any, ca.Function]] = {}
+#: simulate() compiles the rolled loop when this is true (``VPMFF_COMPILED=1`` or the CLI's ``--compiled``).
+DEFAULT_COMPILED = os.environ.get("VPMFF_COMPILED", "") == "1"
+#: Flags of the system C compiler for the generated loop (part of the cache key).
+CFLAGS = ("-O2", "-fPIC", "-shared")
+_WARNED: set[str] = set()
+
+
+class CompilerWarning(UserWarning):
+    """No C compiler (or the compile failed): the CasADi virtual machine runs instead."""
+
+
+def cache_dir() -> Path:
+    """Where compiled loops are kept: ``$VPMFF_CACHE_DIR`` or ``~/.cache/vpmff``."""
+    return Path(os.environ.get("VPMFF_CACHE_DIR") or Path.home() / ".cache" / "vpmff")
+
+
+def _compiler() -> str | None:
+    cc = os.environ.get("CC")
+    if cc and shutil.which(cc):
+        return cc
+    for name in ("cc", "gcc", "clang"):
+        if shutil.which(name):
+            return name
+    return None
+
+
+def compile_function(fn: ca.Function) -> ca.Function:
+    """``fn`` generated as C, compiled with the system compiler and loaded with ``casadi.external``.
+
+    The shared library is cached on disk under a SHA-256 of the generated source, the CasADi
+    version and the flags, so a second run (in any process) pays no compile.  Without a compiler,
+    or if compiling fails, ``fn`` itself (the virtual machine) is returned, with one
+    :class:`CompilerWarning` per reason.
+    """
+    cc = _compiler()
+    if cc is None:
+        if "none" not in _WARNED:
+            _WARNED.add("none")
+            warnings.warn("no C compiler found (set CC, or install cc/gcc/clang): running the CasADi VM instead",
+                          CompilerWarning, stacklevel=3)
+        return fn
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator(fn.name() + ".c", {"with_header": False})
+        cg.add(fn)
+        src_path = Path(cg.generate(tmp + os.sep))
+        src = src_path.read_bytes()
+        key = hashlib.sha256(src + ca.__version__.encode() + " ".join((cc, *CFLAGS)).encode()).hexdigest()[:24]
+        target = cache_dir() / f"{fn.name()}_{key}.so"
+        if not target.is_file():
+            target.parent.mkdir(parents=True, exist_ok=True)
+            partial = target.with_suffix(f".{os.getpid()}.tmp")
+            proc = subprocess.run([cc, *CFLAGS, str(src_path), "-o", str(partial), "-lm"], capture_output=True,
+                                  text=True)
+            if proc.returncode != 0:
+                if "fail" not in _WARNED:
+                    _WARNED.add("fail")
+                    warnings.warn(f"compiling the loop with {cc} failed ({proc.stderr.strip()[:200]}): running the "
+                                  "CasADi VM instead", CompilerWarning, stacklevel=3)
+                return fn
+            os.replace(partial, target)  # atomic: parallel workers never load a half-written library
+    return ca.external(fn.name(), str(target))
 
 
 def clear_cache() -> None:
@@ -163,13 +231,18 @@ class Loop:
             entry["step"] = self._build()
         return entry["step"]
 
-    def rolled(self, N: int) -> ca.Function:
+    def rolled(self, N: int, compiled: bool = False) -> ca.Function:
         """``(x0, W[nw x N], p) -> (X[nx x N], OUT[nrec x N])``; column k of X is x(k+1).
 
         ``mapaccum`` rolls the sample Function over the horizon; ``p`` is one column,
-        the same at every sample.
+        the same at every sample.  ``compiled``: the same Function as generated C
+        (:func:`compile_function`), identical results.
         """
         entry = _CACHE.setdefault(self.key, {})
+        if compiled:
+            if ("compiled", N) not in entry:
+                entry[("compiled", N)] = compile_function(self.rolled(N))
+            return entry[("compiled", N)]
         if N not in entry:
             F = self.step()
             acc = F.mapaccum("loop_acc", N)
@@ -206,13 +279,14 @@ class Loop:
                 W[:, idx[k]] = np.asarray(v, float).T
         return W.T
 
-    def run(self, N: int, x0: Mapping[str, Any] | None = None) -> RawRun:
+    def run(self, N: int, x0: Mapping[str, Any] | None = None, compiled: bool | None = None) -> RawRun:
         """Roll the loop over N samples and return the recorded signals and the states.
 
         The rolled Function is evaluated through a CasADi ``FunctionBuffer`` on numpy
         memory: no conversion to and from ``DM`` (which costs as much as the loop).
+        ``compiled``: use the generated-C loop (default :data:`DEFAULT_COMPILED`).
         """
-        R = self.rolled(N)
+        R = self.rolled(N, DEFAULT_COMPILED if compiled is None else compiled)
         x_init = self.pack_x0(x0)
         W = np.ascontiguousarray(self.pack_signals(N).T)   # (N, nw): column-major (nw, N)
         p = self.pack_params()

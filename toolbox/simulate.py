@@ -212,7 +212,8 @@ def _check_finite(signals: Mapping[str, np.ndarray], Ts: float) -> None:
 
 
 def simulate(scenario: Scenario | str, method: str | Method | None = None, *, estimator: str | None = None,
-             x0: Mapping[str, Any] | None = None, u_ilc: np.ndarray | None = None) -> Result:
+             x0: Mapping[str, Any] | None = None, u_ilc: np.ndarray | None = None,
+             compiled: bool | None = None) -> Result:
     """Simulate ``scenario`` (a Scenario, built-in name or .toml path) with ``method``.
 
     Parameters
@@ -228,6 +229,9 @@ def simulate(scenario: Scenario | str, method: str | Method | None = None, *, es
         A learned feedforward input added to u.  For an ILC method (``ilc:LAW``, ``FF+ilc``) the
         trials of :func:`toolbox.ilc.run_trials` run and the last trial is returned, with the
         per-trial metrics in ``Result.trials``.
+    compiled : bool, optional
+        Run the rolled loop as generated C (cached on disk; the VM with a warning when no C
+        compiler is found).  Default: ``toolbox.loop.DEFAULT_COMPILED`` (``VPMFF_COMPILED=1``).
 
     Raises
     ------
@@ -248,7 +252,7 @@ def simulate(scenario: Scenario | str, method: str | Method | None = None, *, es
     if u_ilc is not None and np.shape(u_ilc) != (sc.N,):
         raise SimulationError(f"u_ilc has shape {np.shape(u_ilc)}; expected ({sc.N},)")
     loop = build_loop(sc, m, est, u_ilc)
-    raw = loop.run(sc.N, x0)
+    raw = loop.run(sc.N, x0, compiled)
     _check_finite(raw.signals, sc.Ts)
     return Result(scenario=sc, method=m, estimator=est, t=sc.t, signals=raw.signals, loop=loop, states=raw.states)
 

@@ -1,0 +1,101 @@
+"""The compiled rolled loop and the generated C controller against the CasADi VM simulation."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from toolbox import codegen, paper, simulate
+from toolbox.loop import compile_function
+
+#: compiled and VM evaluate the same expression graph: identical here; the issue's bound is 1e-12
+COMPILED_TOL = 1e-12
+HAS_CC = any(shutil.which(c) for c in ("cc", "gcc", "clang"))
+needs_cc = pytest.mark.skipif(not HAS_CC, reason="no C compiler (cc, gcc or clang) on this machine")
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("VPMFF_CACHE_DIR", str(tmp_path / "cache"))
+
+
+@needs_cc
+@pytest.mark.parametrize("case, method", [("fig5b", "vpm+dob"), ("fig5d", "fixed:zpetc+dob"), ("fig5e", "vpm")])
+def test_compiled_loop_matches_the_vm(case, method):
+    sc = paper.scenario(case).with_values({"method.zero_radius": 0.99} if "zpetc" in method else {})
+    vm = simulate(sc, method)
+    c = simulate(sc, method, compiled=True)
+    for name, v in vm.signals.items():
+        assert np.max(np.abs(c.signals[name] - v)) <= COMPILED_TOL * max(1.0, np.max(np.abs(v))), name
+
+
+@needs_cc
+def test_compiled_loop_is_cached_on_disk(tmp_path):
+    import time
+
+    from toolbox.loop import clear_cache
+
+    clear_cache()  # forget the in-process Functions: the disk cache is what is tested
+    sc = paper.scenario("fig5b")
+    simulate(sc, "vpm+dob", compiled=True)
+    libs = list((tmp_path / "cache").glob("*.so"))
+    assert len(libs) == 1
+    mtime = libs[0].stat().st_mtime
+    time.sleep(0.01)
+    # another process finds the same library and compiles nothing
+    code = ("import toolbox; toolbox.simulate(toolbox.paper.scenario('fig5b'), 'vpm+dob', compiled=True)")
+    subprocess.run([sys.executable, "-c", code], check=True, env={**__import__("os").environ})
+    assert [p.stat().st_mtime for p in (tmp_path / "cache").glob("*.so")] == [mtime]
+
+
+def test_no_compiler_falls_back_to_the_vm_with_one_warning(monkeypatch):
+    import toolbox.loop as L
+
+    monkeypatch.setattr(L, "_compiler", lambda: None)
+    monkeypatch.setattr(L, "_WARNED", set())
+    import casadi as ca
+
+    x = ca.SX.sym("x")
+    f = ca.Function("f_nocc", [x], [2 * x])
+    with pytest.warns(L.CompilerWarning, match="no C compiler"):
+        g = compile_function(f)
+    assert g is f
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        compile_function(f)  # once only
+
+
+@needs_cc
+def test_generated_c_controller_reproduces_the_simulation(tmp_path):
+    """Fig. 5(d), vpm+dob with the 20-step seek: the generated C controller, fed the recorded measurements,
+    reproduces every controller signal of the simulation to 1e-12 over 10,000 samples."""
+    sc = paper.scenario("fig5d")
+    res = simulate(sc, "vpm+dob")
+    gen = codegen.generate(sc, tmp_path / "c", "vpm+dob")
+    codegen.replay_inputs(res, gen).astype("<f8").tofile(tmp_path / "in.bin")
+    exe = codegen.compile_harness(gen)
+    p = subprocess.run([str(exe), str(tmp_path / "in.bin"), str(tmp_path / "out.bin"), "3"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "ns per step" in p.stdout
+    out = np.fromfile(tmp_path / "out.bin").reshape(-1, len(gen.outputs))
+    assert out.shape[0] == sc.N
+    for i, name in enumerate(gen.outputs):
+        ref = res.signals[name]
+        assert np.max(np.abs(out[:, i] - ref)) <= COMPILED_TOL * max(1.0, np.max(np.abs(ref))), name
+
+
+def test_codegen_cli_and_refusals(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "toolbox", "codegen", "fig5b", "--out", str(tmp_path / "g")],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "g" / "vpmff_controller.h").read_text().count("VPMFF_IN_Y_MEAS") >= 1
+    p = subprocess.run([sys.executable, "-m", "toolbox", "codegen", "fig5b", "--out", str(tmp_path / "o"),
+                        "--method", "oracle"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "oracle reads the true theta" in p.stderr
