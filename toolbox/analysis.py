@@ -27,7 +27,7 @@ from typing import Any
 import control
 import numpy as np
 
-__all__ = ["pole_info", "fit_alternating_decay", "frequency_grid", "loop_systems", "disturbance_to_error",
+__all__ = ["check_dob_stability", "pole_info", "fit_alternating_decay", "frequency_grid", "loop_systems", "disturbance_to_error",
            "eq28_gap", "closed_loop_poles", "dob_inner_loop_poles", "stability_margin", "freq_response"]
 
 
@@ -86,6 +86,17 @@ def loop_systems(loop, op: Mapping[str, Any]) -> list:
     return out
 
 
+def _analysis_loop(scenario, method: str):
+    """The simulator's loop for ``method``; the estimator is irrelevant at a frozen theta (it has no LTI
+    form), so it is dropped, except that vpm needs one to build (any: the closed form)."""
+    from .methods import parse_method
+    from .simulate import build_loop
+
+    if parse_method(method).feedforward == "vpm":
+        return build_loop(scenario, method, "closed_form")
+    return build_loop(scenario.with_values({"method.estimator": None}), method)
+
+
 def _interconnect(systems: list, inputs: Sequence[str], outputs: Sequence[str]) -> control.StateSpace:
     sys = control.interconnect(systems, inplist=list(inputs), outlist=list(outputs), check_unused=False)
     return control.ss(sys.A, sys.B, sys.C, sys.D, sys.dt)
@@ -98,9 +109,7 @@ def disturbance_to_error(scenario, method: str = "fixed", theta: float = 1.0, th
     ``method`` without ``+dob`` gives H_DE, with it H'_DE.  ``theta`` is the plant's frozen
     gain, ``theta_m`` the model's (in the DOB's Pv = theta_m P); ``switched`` uses P'.
     """
-    from .simulate import build_loop
-
-    loop = build_loop(scenario.with_values({"method.estimator": None}), method)
+    loop = _analysis_loop(scenario, method)
     op = {"theta": theta, "theta_m": theta_m, "switched": switched}
     return _interconnect(loop_systems(loop, op), ["d_ext"], ["e"])
 
@@ -115,10 +124,7 @@ def eq28_gap(scenario, w: np.ndarray, theta: float = 1.0, theta_m: float = 1.0, 
     """
     H = freq_response(disturbance_to_error(scenario, method, theta, theta_m, switched), w, scenario.Ts)
     Hd = freq_response(disturbance_to_error(scenario, method + "+dob", theta, theta_m, switched), w, scenario.Ts)
-    from .simulate import build_loop
-
-    dob = next(b for b in build_loop(scenario.with_values({"method.estimator": None}), method + "+dob").blocks
-               if b.name == "dob")
+    dob = next(b for b in _analysis_loop(scenario, method + "+dob").blocks if b.name == "dob")
     z = np.exp(1j * w * scenario.Ts)
     pred = H * (1.0 - z ** (-dob.inverse_delay) * freq_response(scenario.q_d_tf, w, scenario.Ts))
     return {"w": w, "H_DE": H, "H_DE_dob": Hd, "prediction": pred,
@@ -129,9 +135,7 @@ def eq28_gap(scenario, w: np.ndarray, theta: float = 1.0, theta_m: float = 1.0, 
 def closed_loop_poles(scenario, method: str = "fixed", theta: float = 1.0, theta_m: float = 1.0,
                       switched: bool = False) -> np.ndarray:
     """Poles of the whole linear loop (plant, controller, DOB if ``+dob``) at the operating point."""
-    from .simulate import build_loop
-
-    loop = build_loop(scenario.with_values({"method.estimator": None}), method)
+    loop = _analysis_loop(scenario, method)
     op = {"theta": theta, "theta_m": theta_m, "switched": switched}
     return np.asarray(_interconnect(loop_systems(loop, op), ["d_ext"], ["e"]).poles())
 
@@ -140,9 +144,8 @@ def dob_inner_loop_poles(scenario, theta: float = 1.0, theta_m: float = 1.0, swi
                          method: str = "fixed+dob") -> np.ndarray:
     """Poles of the DOB's inner loop: plant and DOB closed through u = u_c + u_d, without C."""
     from .blocks import Sum
-    from .simulate import build_loop
 
-    loop = build_loop(scenario.with_values({"method.estimator": None}), method)
+    loop = _analysis_loop(scenario, method)
     op = {"theta": theta, "theta_m": theta_m, "switched": switched}
     keep = [b for b in loop.blocks if b.name in ("plant", "dob")]
     systems = [s for b in keep for s in b.lti(op)] + Sum("inner", "u", ((1.0, "u_c"), (1.0, "u_d"))).lti(op)
@@ -161,3 +164,44 @@ def stability_margin(poles: np.ndarray, exclude: Sequence[complex] = (), tol: fl
     for x in exclude:
         p = p[np.abs(p - x) > tol]
     return float(1.0 - np.max(np.abs(p))) if p.size else 1.0
+
+
+_DOB_CHECKED: dict = {}
+
+
+def check_dob_stability(scenario, method) -> list[tuple[float, complex]]:
+    """Warn (StabilityWarning, naming theta and the pole) when the loop with the DOB is unstable at some
+    frozen theta in the bounds; theta_m = 1 for fixed models, theta_m = theta for vpm and oracle (the
+    matched model they aim at).  Cached per loop design, so sweeps over signals pay it once.  Returns
+    the unstable (theta, pole) pairs."""
+    import warnings
+
+    from .errors import StabilityWarning
+    from .methods import Method, parse_method
+
+    m = method if isinstance(method, Method) else parse_method(method)
+    if not m.dob:
+        return []
+    cfg = scenario.method
+    bounds = cfg.bounds
+    key = (scenario.Ts, scenario.plant.model, scenario.plant.switch, scenario.model, scenario.controller,
+           cfg.q_d_filter, m.inverse or cfg.inverse, cfg.zero_radius, cfg.inverse_order, bounds, m.feedforward)
+    if key in _DOB_CHECKED:
+        return _DOB_CHECKED[key]
+    thetas = np.linspace(bounds.lo, bounds.hi, 7) if bounds is not None else np.array([1.0])
+    name = m.without_ilc().name
+    bad = []
+    for theta in thetas:
+        theta_m = theta if m.feedforward in ("vpm", "oracle") else 1.0
+        for switched in ([False, True] if scenario.plant.switch is not None else [False]):
+            poles = closed_loop_poles(scenario, name, theta=float(theta), theta_m=float(theta_m), switched=switched)
+            worst = poles[np.argmax(np.abs(poles))] if len(poles) else 0.0
+            if abs(worst) > 1.0 + 1e-9:
+                bad.append((float(theta), complex(worst)))
+    if bad:
+        theta, pole = bad[0]
+        warnings.warn(f"{scenario.name}: the closed loop with the DOB ({name}) is unstable at theta = {theta:.4g}: "
+                      f"pole {pole:.6g} (|p| = {abs(pole):.6g}); {len(bad)} unstable grid point(s) in the bounds",
+                      StabilityWarning, stacklevel=3)
+    _DOB_CHECKED[key] = bad
+    return bad

@@ -22,6 +22,7 @@ __all__ = [
     "ScenarioFileNotFoundError",
     "MethodError",
     "SimulationError",
+    "StabilityWarning",
 ]
 
 
@@ -81,3 +82,7 @@ class MethodError(ToolboxError, ValueError):
 
 class SimulationError(ToolboxError, RuntimeError):
     """A simulation produced a non-finite signal or could not be run."""
+
+
+class StabilityWarning(UserWarning):
+    """A frozen-theta closed loop is unstable somewhere inside the theta bounds."""

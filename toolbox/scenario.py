@@ -213,12 +213,16 @@ class PlantSpec:
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """C(z): ``pd`` is eq. (37), ``C = kp + kd (z - 1) / (Ts z)``; ``tf`` any proper model."""
+    """C(z): ``pd`` is eq. (37), ``C = kp + kd (z - 1) / (Ts z)``; ``tf`` any proper model.
+
+    ``allow_unstable_loop``: simulate even if the nominal closed loop (theta = 1) is unstable.
+    """
 
     kind: str
     kp: float | None = None
     kd: float | None = None
     model: LTISpec | None = None
+    allow_unstable_loop: bool = False
 
     def tf(self, Ts: float) -> control.TransferFunction:
         if self.kind == "pd":
@@ -226,9 +230,10 @@ class ControllerSpec:
         return self.model.tf(Ts)
 
     def to_table(self) -> dict[str, Any]:
+        extra = {"allow_unstable_loop": True} if self.allow_unstable_loop else {}
         if self.kind == "pd":
-            return {"kind": "pd", "kp": self.kp, "kd": self.kd}
-        return {"kind": "tf", **self.model.to_table()}
+            return {"kind": "pd", "kp": self.kp, "kd": self.kd, **extra}
+        return {"kind": "tf", **self.model.to_table(), **extra}
 
 
 @dataclass(frozen=True)
@@ -361,6 +366,41 @@ class Scenario:
         # tables are read (and their lengths checked) now, not half-way through a batch
         self.theta()
         self.disturbance_exogenous()
+        self._check_loop_stability()
+
+    def _check_loop_stability(self) -> None:
+        """The frozen-theta loop theta P C / (1 + theta P C): refused when unstable at theta = 1 (unless
+        ``[controller] allow_unstable_loop``), a StabilityWarning naming theta and the pole when unstable
+        somewhere in the bounds (without the DOB; :func:`toolbox.analysis.check_dob_stability` adds it)."""
+        import warnings
+
+        from .errors import StabilityWarning, UnstableModelError
+        from .systems import stability
+
+        C = self.controller_tf
+        cn, cd = coefficients(C)
+        plants = [("P", self.plant_tf)] + ([("P'", self.switch_tf)] if self.switch_tf is not None else [])
+        for label, P in plants:
+            pn, pd = coefficients(P)
+
+            def char(theta, pn=pn, pd=pd):
+                return np.polyadd(np.polymul(pd, cd), theta * np.polymul(pn, cn))
+
+            kind, poles = stability(char(1.0))
+            if kind == "unstable" and not self.controller.allow_unstable_loop:
+                raise UnstableModelError(
+                    f"controller: the nominal closed loop with {label} (theta = 1) is unstable, poles "
+                    f"{', '.join(f'{p:.6g}' for p in poles)}; expected a stabilising controller (or set "
+                    "[controller] allow_unstable_loop = true)")
+            if self.method.bounds is not None:
+                for theta in np.linspace(self.method.bounds.lo, self.method.bounds.hi, 13):
+                    kind, poles = stability(char(theta))
+                    if kind == "unstable":
+                        worst = poles[np.argmax(np.abs(poles))]
+                        warnings.warn(f"{self.name}: the closed loop with {label} is unstable at theta = {theta:.4g} "
+                                      f"inside the bounds: pole {worst:.6g} (|p| = {abs(worst):.6g})",
+                                      StabilityWarning, stacklevel=4)
+                        break
 
     # -- derived ---------------------------------------------------------------------
     @property
@@ -521,15 +561,19 @@ class Scenario:
         if "kind" not in c:
             raise ScenarioKeyError("controller: missing required key 'kind' (pd or tf)")
         ckind = _string(c["kind"], "controller.kind", ("pd", "tf"))
+        allow_loop = _bool(c.get("allow_unstable_loop", False), "controller.allow_unstable_loop")
         if ckind == "pd":
-            _no_unknown(c, "controller", ("kind", "kp", "kd"))
+            _no_unknown(c, "controller", ("kind", "kp", "kd", "allow_unstable_loop"))
             for k in ("kp", "kd"):
                 if k not in c:
                     raise ScenarioKeyError(f"controller: missing required key {k!r} for kind 'pd'")
-            controller = ControllerSpec("pd", _number(c["kp"], "controller.kp"), _number(c["kd"], "controller.kd"))
+            controller = ControllerSpec("pd", _number(c["kp"], "controller.kp"), _number(c["kd"], "controller.kd"),
+                                        allow_unstable_loop=allow_loop)
         else:
-            _no_unknown(c, "controller", ("kind", *_LTI_KEYS))
-            controller = ControllerSpec("tf", model=LTISpec.read(c, "controller", Ts))
+            _no_unknown(c, "controller", ("kind", *_LTI_KEYS, "allow_unstable_loop"))
+            cspec = {k: v for k, v in c.items() if k != "allow_unstable_loop"}
+            controller = ControllerSpec("tf", model=LTISpec.read(cspec, "controller", Ts),
+                                        allow_unstable_loop=allow_loop)
 
         mt = _table(data.get("method", {}), "method")
         _no_unknown(mt, "method", ("feedforward", "inverse", "dob", "estimator", "bounds", "qs_input", "q_filter",

@@ -249,6 +249,10 @@ def simulate(scenario: Scenario | str, method: str | Method | None = None, *, es
         last = ilc.last
         return replace(last, method=m, trials=ilc.metrics)
     est = _estimator(sc, estimator)
+    if m.dob:
+        from .analysis import check_dob_stability
+
+        check_dob_stability(sc, m)
     if u_ilc is not None and np.shape(u_ilc) != (sc.N,):
         raise SimulationError(f"u_ilc has shape {np.shape(u_ilc)}; expected ({sc.N},)")
     loop = build_loop(sc, m, est, u_ilc)
