@@ -138,3 +138,14 @@ def test_ilc_study_short(tmp_path):
     assert rep["fixed+ilc:inverse"][-1] < rep["fixed+ilc:inverse"][0]
     non = res["nonrepetitive"]["reference frequency"]
     assert non["fixed+ilc:inverse"][-1] > 10 * rep["fixed+ilc:inverse"][-1]  # learning the wrong task
+
+
+def test_long_run_study_short(tmp_path):
+    from toolbox.studies import long_run
+
+    res = long_run.main(tmp_path, long_run.Config(duration=80.0, window=5000))
+    inv = res["invariants"]
+    assert inv["non_finite"] == 0 and inv["theta_outside_bounds"] == 0
+    d = res["phi_drift"]
+    assert not d["u"]["bounded"]  # phi = P[u] misses P[d]: grows without bound
+    assert d["u_minus_ud"]["bounded"]

@@ -27,8 +27,9 @@ from typing import Any
 import control
 import numpy as np
 
-__all__ = ["check_dob_stability", "pole_info", "fit_alternating_decay", "frequency_grid", "loop_systems", "disturbance_to_error",
-           "eq28_gap", "closed_loop_poles", "dob_inner_loop_poles", "stability_margin", "freq_response"]
+__all__ = ["check_dob_stability", "pole_info", "fit_alternating_decay", "frequency_grid", "loop_systems",
+           "disturbance_to_error", "eq28_gap", "closed_loop_poles", "dob_inner_loop_poles", "stability_margin",
+           "freq_response"]
 
 
 def pole_info(z: complex, Ts: float) -> dict[str, float]:

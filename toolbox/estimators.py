@@ -364,7 +364,7 @@ def run_numpy(kind: str, settings: EstimatorSettings, y: np.ndarray, phi: np.nda
     cand = seek_candidates(settings.seek, N) if kind == "seek" else np.zeros((0, N))
     lo, hi = float(bounds.lo), float(bounds.hi)
     theta, steps = np.empty(N), np.empty(N)
-    prev = float(theta0)
+    prev = float(np.clip(theta0, lo, hi))
     for k in range(N):
         cs = [lo + f * (hi - lo) for f in cand[:, k]]
         th, state, diag = estimator_step(NUMPY, kind, settings, float(y[k]), float(phi[k]), prev, lo, hi, guard,

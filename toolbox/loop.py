@@ -41,6 +41,8 @@ __all__ = ["Loop", "RawRun", "clear_cache", "compile_function", "CompilerWarning
 _CACHE: dict[tuple, dict[Any, ca.Function]] = {}
 #: simulate() compiles the rolled loop when this is true (``VPMFF_COMPILED=1`` or the CLI's ``--compiled``).
 DEFAULT_COMPILED = os.environ.get("VPMFF_COMPILED", "") == "1"
+#: Samples per evaluation of the rolled Function (longer runs are chained, the state carried over).
+CHUNK = 10_000
 #: Flags of the system C compiler for the generated loop (part of the cache key).
 CFLAGS = ("-O2", "-fPIC", "-shared")
 _WARNED: set[str] = set()
@@ -286,19 +288,27 @@ class Loop:
         memory: no conversion to and from ``DM`` (which costs as much as the loop).
         ``compiled``: use the generated-C loop (default :data:`DEFAULT_COMPILED`).
         """
-        R = self.rolled(N, DEFAULT_COMPILED if compiled is None else compiled)
+        use_c = DEFAULT_COMPILED if compiled is None else compiled
         x_init = self.pack_x0(x0)
         W = np.ascontiguousarray(self.pack_signals(N).T)   # (N, nw): column-major (nw, N)
         p = self.pack_params()
         X = np.empty((N, self.nx))                          # column-major (nx, N)
         OUT = np.empty((N, len(self.record)))               # column-major (nrec, N)
-        buf, evaluate = R.buffer()
-        for i, a in enumerate((x_init, W, p)):
-            if a.size:
-                buf.set_arg(i, memoryview(a))
-        for i, a in enumerate((X, OUT)):
-            if a.size:
-                buf.set_res(i, memoryview(a))
-        evaluate()
+        # long runs go in chunks of CHUNK samples, the state carried across: building a mapaccum of
+        # 10^5 samples takes ~10 s, evaluating it 0.3 s, so one chunk Function serves any length
+        x_k = x_init
+        for start in range(0, N, CHUNK):
+            n = min(CHUNK, N - start)
+            buf, evaluate = self.rolled(n, use_c).buffer()
+            args = (np.ascontiguousarray(x_k), W[start:start + n], p)  # kept alive until evaluate()
+            results = (X[start:start + n], OUT[start:start + n])
+            for i, a in enumerate(args):
+                if a.size:
+                    buf.set_arg(i, memoryview(a))
+            for i, a in enumerate(results):
+                if a.size:
+                    buf.set_res(i, memoryview(a))
+            evaluate()
+            x_k = X[start + n - 1] if self.nx else x_k
         states = np.vstack([x_init[None, :], X])
         return RawRun({r: OUT[:, i] for i, r in enumerate(self.record)}, states, self.state_index)

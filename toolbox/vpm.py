@@ -36,11 +36,14 @@ Measured (``python -m toolbox study paper``; seek, ``vpm+dob`` loop, 40 s):
   weakly identifiable (Fig. 4(b): 0.14).  It gives the lowest tracking errors, but with
   the DOB doing the work.
 
-No choice removes the bias while theta varies.  The default is ``u``: the only one that
+No choice removes the bias while theta varies.  Over 10^6 samples with (43)
+(``python -m toolbox study long_run``) the gap |y / theta - phi| of ``u`` grows without bound
+(1.95 in the first 10^5 samples, 19.5 in the last), while ``u_minus_ud`` (0.030) and
+``parallel_loop`` (0.15-0.17) stay bounded.  The default is ``u``: the only one that
 identifies theta correctly when the model structure holds (the paper's Fig. 4(a)-(c)),
 which is what the estimators are for; the others are one key away.
 
-Theta starts at 1 (Remark 1: theta(0) = [1 ... 1]).
+Theta starts at 1 (Remark 1: theta(0) = [1 ... 1]), clipped into the bounds when they exclude 1.
 """
 
 from __future__ import annotations
@@ -163,7 +166,8 @@ class EstimatorBlock(Block):
         return (("theta", 1), *_state_layout(self.kind, self.settings))
 
     def x0(self):
-        x = {"theta": np.array([self.theta0])}
+        # Remark 1 starts theta at 1; inside the bounds, which may exclude 1
+        x = {"theta": np.array([float(np.clip(self.theta0, self.bounds.lo, self.bounds.hi))])}
         for k, n in _state_layout(self.kind, self.settings):
             x[k] = np.full(n, self.settings.rls.p0 if k == "P" else 0.0)
         return x

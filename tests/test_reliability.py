@@ -1,0 +1,77 @@
+"""Runtime guards, invariants, determinism and the long run (issue: reliability)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from toolbox import paper, simulate
+from toolbox.errors import SimulationError, StabilityWarning
+
+
+def test_a_non_finite_signal_stops_the_run_naming_the_sample_and_signal():
+    sc = paper.scenario("fig5b").with_values({
+        "plant.den": [1.0, -2.5, 1.5], "plant.allow_unstable": True, "controller.kp": 0.0, "controller.kd": 0.0,
+        "controller.allow_unstable_loop": True, "method.estimator": None})
+    with pytest.raises(SimulationError, match=r"signal '\w+' became (inf|-inf|nan) at sample k = \d+ \(t = [\d.]+ s\)"):
+        simulate(sc, "fixed")
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(lo=st.floats(0.3, 1.3), width=st.floats(0.05, 1.0), amp=st.floats(0.0, 0.8), omega=st.floats(0.1, 20.0),
+       est=st.sampled_from(["seek", "closed_form", "qp", "rls"]), sigma=st.sampled_from([0.0, 1e-4]),
+       dist=st.sampled_from([0.0, 0.02]))
+def test_theta_hat_always_stays_inside_the_bounds(lo, width, amp, omega, est, sigma, dist):
+    sc = paper.scenario("fig5b").with_values({
+        "duration": 2.0, "method.bounds": [lo, lo + width],
+        "plant.theta": {"kind": "sine", "offset": 1.0, "amplitude": amp, "omega": omega},
+        "noise": {"sigma": sigma, "seed": 3}, "disturbance": {"kind": "constant", "value": dist}})
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", StabilityWarning)
+        res = simulate(sc, "vpm+dob", estimator=est)
+    assert np.all(res.theta_hat >= lo) and np.all(res.theta_hat <= lo + width)
+    assert np.all(np.isfinite(res.e))
+
+
+def test_phi_near_zero_holds_theta():
+    """At the zero crossings of the output (|phi| < guard) every estimator holds theta(k-1)."""
+    sc = paper.scenario("fig5b")
+    for est in ("seek", "closed_form", "qp", "rls"):
+        res = simulate(sc, "vpm+dob", estimator=est)
+        guard = sc.estimator.guard_for(res.r)
+        small = np.flatnonzero(np.abs(res.phi) < guard)
+        small = small[small > 0]
+        assert small.size > 0
+        np.testing.assert_array_equal(res.theta_hat[small], res.theta_hat[small - 1])
+        assert np.all(res.estimator_steps[small] == 0)
+
+
+def test_same_scenario_and_seed_give_bit_identical_metrics():
+    sc = paper.scenario("fig5d").with_values({"noise": {"sigma": 1e-5, "seed": 11},
+                                              "estimator": {"seek": {"h": 50, "seed": 5}}})
+    a, b = simulate(sc, "vpm+dob").metrics, simulate(sc, "vpm+dob").metrics
+    assert a == b
+    c = simulate(sc.with_values({"noise.seed": 12}), "vpm+dob").metrics
+    assert c["rms_e"] != a["rms_e"]  # the seed matters
+
+
+@pytest.mark.slow
+def test_long_run_of_a_million_samples():
+    """10^6 samples of fig5b (4000 s) with vpm+dob and the seek: no NaN, theta within the bounds, the error
+    bounded, and no drift of the metrics between the first and the last 10^5 samples."""
+    sc = paper.scenario("fig5b").with_values({"duration": 4000.0})
+    assert sc.N == 1_000_000
+    res = simulate(sc, "vpm+dob")
+    assert np.all(np.isfinite(res.e)) and np.all(np.isfinite(res.u))
+    assert np.all((res.theta_hat >= 0.8) & (res.theta_hat <= 1.4))
+    first, last = res.e[100_000:200_000], res.e[-100_000:]  # skip the start-up in the first window
+    rf, rl = np.sqrt(np.mean(first ** 2)), np.sqrt(np.mean(last ** 2))
+    assert np.max(np.abs(res.e)) < 0.01
+    assert rl == pytest.approx(rf, rel=0.05)
+    tf = np.sqrt(np.mean((res.theta_hat - res.theta_true)[100_000:200_000] ** 2))
+    tl = np.sqrt(np.mean((res.theta_hat - res.theta_true)[-100_000:] ** 2))
+    assert tl == pytest.approx(tf, rel=0.05)
