@@ -75,3 +75,42 @@ def test_long_run_of_a_million_samples():
     tf = np.sqrt(np.mean((res.theta_hat - res.theta_true)[100_000:200_000] ** 2))
     tl = np.sqrt(np.mean((res.theta_hat - res.theta_true)[-100_000:] ** 2))
     assert tl == pytest.approx(tf, rel=0.05)
+
+
+@st.composite
+def _loops(draw):
+    n = draw(st.integers(1, 3))
+    poles = [draw(st.floats(-0.9, 0.99)) for _ in range(n)]
+    m = draw(st.integers(0, n - 1))
+    zeros = [draw(st.floats(-0.9, 0.9)) for _ in range(m)]
+    num = list(draw(st.floats(0.05, 2.0)) * (np.poly(zeros) if m else np.array([1.0])))
+    kp, kd = draw(st.floats(0.0, 1.0)), draw(st.floats(0.0, 0.2))
+    return num, list(np.poly(poles)), kp, kd
+
+
+@pytest.mark.filterwarnings("ignore::scipy.signal.BadCoefficients")
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_loops(), st.floats(0.5, 1.5))
+def test_random_lti_loops_match_python_control(loop, theta):
+    """Random stable plants and PD controllers, frozen theta, no feedforward: the rolled loop equals
+    python-control's forced_response of theta P C / (1 + theta P C)."""
+    import control
+    from hypothesis import assume
+
+    from toolbox import Scenario
+
+    num, den, kp, kd = loop
+    Ts = 0.01
+    P = control.tf(num, den, Ts)
+    C = control.tf([kp + kd / Ts, -kd / Ts], [1.0, 0.0], Ts)
+    T = control.feedback(theta * P * C, 1)
+    assume(np.max(np.abs(T.poles()), initial=0.0) < 0.995)
+    # the nominal loop (theta = 1) must be stable too, or the scenario is refused (tested elsewhere)
+    assume(np.max(np.abs(control.feedback(P * C, 1).poles()), initial=0.0) < 1.0)
+    sc = Scenario.from_dict({"Ts": Ts, "duration": 3.0, "plant": {"num": num, "den": den,
+                                                                    "theta": {"kind": "constant", "value": theta}},
+                             "reference": {"kind": "multisine", "amplitudes": [1.0, 0.3], "omegas": [2.0, 9.0]},
+                             "controller": {"kind": "pd", "kp": kp, "kd": kd}})
+    res = simulate(sc, "none")
+    ref = control.forced_response(T, T=res.t, U=res.r).outputs
+    assert np.max(np.abs(res.y - ref)) <= 1e-9 * max(np.max(np.abs(ref)), 1e-12)
