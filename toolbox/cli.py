@@ -7,6 +7,7 @@
     python -m toolbox sweep SWEEP --out DIR [--workers N] [--dask ADDRESS] [--resume]
     python -m toolbox plot-sweep DIR [--metric rms_e] [--x AXIS] [--y AXIS]
     python -m toolbox codegen SCENARIO --out DIR [--method vpm+dob]
+    python -m toolbox design SPEC.toml --out DIR
     python -m toolbox --compiled ...   (the rolled loop as generated C)
 
 SCENARIO is a built-in name (``list``) or a ``.toml`` file.  Bad input gives one
@@ -107,6 +108,38 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_design(args: argparse.Namespace) -> int:
+    import json
+    import tomllib
+
+    from .design import run_spec
+    from .errors import ScenarioError, ScenarioFileNotFoundError
+
+    path = Path(args.spec)
+    if not path.is_file():
+        raise ScenarioFileNotFoundError(f"design spec {str(path)!r} not found")
+    try:
+        spec = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
+    out = run_spec(spec, path.parent)
+    r = out["result"]
+    res = {"parameters": r.names, "initial": r.initial.tolist(), "optimum": r.optimum.tolist(),
+           "train_before": r.train_before, "train_after": r.train_after, "test_before": r.test_before,
+           "test_after": r.test_after, "max_pole_radius_after": r.radius_after, "ipopt_status": r.ipopt_status,
+           "iterations": r.iterations, "outer": out.get("outer"), "spec": spec}
+    d = Path(args.out)
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "design.json").write_text(json.dumps(res, indent=2, default=str) + "\n")
+    def fmt(v):
+        return "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
+
+    print(f"design: {', '.join(r.names)} = {fmt(r.initial)} -> {fmt(r.optimum)} ({r.ipopt_status}, {r.iterations} "
+          f"iterations); RMS e on train {fmt(r.train_before)} -> {fmt(r.train_after)}, held out "
+          f"{fmt(r.test_before)} -> {fmt(r.test_after)}; max pole radius {r.radius_after:.6f}; wrote {d}/design.json")
+    return 0
+
+
 def _cmd_plot_sweep(args: argparse.Namespace) -> int:
     from .sweep import plot_sweep
 
@@ -148,6 +181,10 @@ def _parser() -> argparse.ArgumentParser:
     cg.add_argument("--method", default=None, help="default: the scenario's [method] (e.g. vpm+dob)")
     cg.add_argument("--estimator", default=None)
     cg.set_defaults(func=_cmd_codegen)
+    de = sub.add_parser("design", help="tune smooth design parameters by IPOPT over training scenarios")
+    de.add_argument("spec")
+    de.add_argument("--out", required=True)
+    de.set_defaults(func=_cmd_design)
     ps = sub.add_parser("plot-sweep", help="heatmap of a metric over two sweep axes, one panel per method")
     ps.add_argument("dir")
     ps.add_argument("--metric", default="rms_e")

@@ -1,0 +1,337 @@
+"""Design by optimisation: gradients through the rolled loop, and tuning by NLP (CasADi + IPOPT).
+
+The rolled loop is one CasADi expression of its design parameters, so a tracking cost over a whole
+run has an exact gradient by algorithmic differentiation (reverse mode through ``mapaccum``).  The
+*smooth* design parameters are mapped into the loop's parameter vector symbolically:
+
+``kp``, ``kd``
+    the PD controller (37): its numerator is [kp + kd/Ts, -kd/Ts] (a ``pd`` controller);
+``q_cutoff_hz``, ``q_d_cutoff_hz``
+    the cutoff of Q (22) and of Q_d, each a 2nd-order Butterworth (the paper's (44) is the one at
+    62.5 Hz), through the closed form of scipy.signal.butter's bilinear design with prewarping:
+    K = tan(pi fc Ts), b = [K^2, 2 K^2, K^2] / n, a = [2 (K^2 - 1), 1 - sqrt(2) K + K^2] / n,
+    n = 1 + sqrt(2) K + K^2;
+``rho``
+    the weight of the ``qp`` estimator.
+
+The cost is ``RMS(e) + u_weight * RMS(u)`` over the run (e = r - y with the true output).
+Integer or non-smooth settings (the filter order, N_max, kappa, the guard, the bounds) act through
+clip, sign and argmin: their derivative is zero or undefined almost everywhere.  Tune them by an
+outer derivative-free search (:func:`grid_search`), as :func:`tune` does around its NLP.
+
+:func:`tune` minimises the mean cost over training scenarios with IPOPT (``nlpsol``, shipped with
+casadi) subject to box bounds and a stability constraint: the largest closed-loop pole radius, with
+the DOB if the method has one, over theta on a grid of the bounds, must not exceed ``radius``.  That
+constraint is evaluated with python-control (:mod:`toolbox.analysis`) inside a CasADi Callback
+(finite-difference derivatives), and checked again afterwards.  The result is validated on
+held-out scenarios that the optimiser did not see.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .errors import ScenarioError, ScenarioKeyError
+
+__all__ = ["SMOOTH_PARAMETERS", "butter2", "cost_function", "gradient", "apply_design", "tune", "grid_search",
+           "TuneResult"]
+
+SMOOTH_PARAMETERS = ("kp", "kd", "q_cutoff_hz", "q_d_cutoff_hz", "rho")
+
+
+def butter2(fc, Ts):
+    """2nd-order digital Butterworth low-pass (scipy.signal.butter(2, fc, fs=1/Ts)), symbolic in fc:
+    the numerator b (3) and the denominator's a (2), normalised by den[0] (the DirectForm layout)."""
+    K = ca.tan(math.pi * fc * Ts)
+    n = 1 + math.sqrt(2.0) * K + K * K
+    b = ca.vertcat(K * K, 2 * K * K, K * K) / n
+    a = ca.vertcat(2 * (K * K - 1), 1 - math.sqrt(2.0) * K + K * K) / n
+    return b, a
+
+
+def _current(scenario, name: str) -> float:
+    cfg = scenario.method
+    if name in ("kp", "kd"):
+        if scenario.controller.kind != "pd":
+            raise ScenarioKeyError(
+                f"design: {name!r} needs a pd controller, the scenario has {scenario.controller.kind!r}")
+        return float(getattr(scenario.controller, name))
+    if name in ("q_cutoff_hz", "q_d_cutoff_hz"):
+        spec = cfg.q_filter if name == "q_cutoff_hz" else cfg.q_d_filter
+        if spec.kind == "butterworth" and spec.order == 2:
+            return float(spec.cutoff_hz)
+        # the paper's (44) is the 62.5 Hz design at Ts = 4 ms; other coefficient filters have no cutoff
+        from .filters import PAPER_Q
+
+        if spec == PAPER_Q and abs(scenario.Ts - 0.004) < 1e-12:
+            return 62.5
+        key = "method.q_filter" if name == "q_cutoff_hz" else "method.q_d_filter"
+        raise ScenarioKeyError(f"design: {name!r} needs {key} = {{kind = 'butterworth', order = 2, cutoff_hz}}")
+    if name == "rho":
+        return float(scenario.estimator.qp.rho)
+    raise ScenarioKeyError(f"design: {name!r} is not a smooth parameter ({', '.join(SMOOTH_PARAMETERS)}); tune "
+                           "non-smooth settings by grid_search (the spec's [outer] table)")
+
+
+def _parameter_vector(loop, scenario, names: Sequence[str], d: ca.MX) -> ca.MX:
+    p0 = loop.pack_params()
+    idx = loop.param_index
+    pe = [ca.MX(v) for v in p0]
+
+    def need(key, why):
+        if key not in idx:
+            raise ScenarioKeyError(f"design: {why} is not part of this loop (no {key!r}); check the method")
+        return idx[key]
+
+    for i, name in enumerate(names):
+        if name == "kp" or name == "kd":
+            sl = need("controller.b", "the PD controller")
+            kp = d[names.index("kp")] if "kp" in names else _current(scenario, "kp")
+            kd = d[names.index("kd")] if "kd" in names else _current(scenario, "kd")
+            pe[sl.start] = kp + kd / scenario.Ts
+            pe[sl.start + 1] = -kd / scenario.Ts
+        elif name in ("q_cutoff_hz", "q_d_cutoff_hz"):
+            bkey, akey = ("theta_model.b", "theta_model.a") if name == "q_cutoff_hz" else ("dob.qd_b", "dob.qd_a")
+            bs, as_ = need(bkey, "Q on theta" if name == "q_cutoff_hz" else "the DOB's Q_d"), need(akey, name)
+            b, a = butter2(d[i], scenario.Ts)
+            for j in range(3):
+                pe[bs.start + j] = b[j]
+            for j in range(2):
+                pe[as_.start + j] = a[j]
+        elif name == "rho":
+            sl = need("estimator.rho", "the qp estimator's rho")
+            pe[sl.start] = d[i]
+        else:
+            raise ScenarioKeyError(f"design: unknown parameter {name!r}; smooth parameters: "
+                                   f"{', '.join(SMOOTH_PARAMETERS)}")
+    return ca.vertcat(*pe)
+
+
+def cost_function(scenario, method: str, names: Sequence[str], u_weight: float = 0.0,
+                  estimator: str | None = None) -> ca.Function:
+    """``J(d) -> (cost, gradient)`` for the design vector d (values of ``names``) on ``scenario``."""
+    from .simulate import build_loop
+
+    names = list(names)
+    for n in names:
+        if n not in SMOOTH_PARAMETERS:
+            raise ScenarioKeyError(f"design: {n!r} is not a smooth parameter ({', '.join(SMOOTH_PARAMETERS)}); "
+                                   "tune it by grid_search")
+    loop = build_loop(scenario, method, estimator)
+    N = scenario.N
+    d = ca.MX.sym("d", len(names))
+    X, OUT = loop.rolled(N)(ca.DM(loop.pack_x0()), ca.DM(loop.pack_signals(N)), _parameter_vector(loop, scenario,
+                                                                                                    names, d))
+    e = OUT[loop.record.index("e"), :]
+    J = ca.sqrt(ca.sumsqr(e) / N)
+    if u_weight:
+        J = J + u_weight * ca.sqrt(ca.sumsqr(OUT[loop.record.index("u"), :]) / N)
+    return ca.Function("design_cost", [d], [J, ca.gradient(J, d)], ["d"], ["J", "grad"])
+
+
+def gradient(scenario, method: str, names: Sequence[str], values: Sequence[float] | None = None,
+             u_weight: float = 0.0, estimator: str | None = None) -> dict[str, Any]:
+    """The cost and its AD gradient at ``values`` (default: the scenario's own)."""
+    vals = np.asarray(values if values is not None else [_current(scenario, n) for n in names], float)
+    J, g = cost_function(scenario, method, names, u_weight, estimator)(vals)
+    return {"names": list(names), "values": vals, "cost": float(J), "gradient": np.asarray(g).ravel()}
+
+
+def apply_design(scenario, names: Sequence[str], values: Sequence[float]):
+    """The scenario with the design values written into its keys (filters as Butterworth designs)."""
+    upd: dict[str, Any] = {}
+    for n, v in zip(names, values):
+        v = float(v)
+        if n in ("kp", "kd"):
+            upd[f"controller.{n}"] = v
+        elif n == "q_cutoff_hz":
+            upd["method.q_filter"] = {"kind": "butterworth", "order": 2, "cutoff_hz": v}
+        elif n == "q_d_cutoff_hz":
+            upd["method.q_d_filter"] = {"kind": "butterworth", "order": 2, "cutoff_hz": v}
+        elif n == "rho":
+            upd["estimator"] = {**scenario.estimator.to_table(), "qp": {**scenario.estimator.to_table()["qp"],
+                                                                         "rho": v}}
+        else:
+            raise ScenarioKeyError(f"design: unknown parameter {n!r}")
+    return scenario.with_values(upd)
+
+
+def _max_pole_radius(scenario, method: str) -> float:
+    from .analysis import closed_loop_poles
+
+    bounds = scenario.method.bounds
+    thetas = np.linspace(bounds.lo, bounds.hi, 5) if bounds is not None else [1.0]
+    worst = 0.0
+    fixed_model = not method.startswith(("vpm", "oracle"))
+    for th in thetas:
+        poles = closed_loop_poles(scenario, method.split("+ilc")[0], theta=float(th),
+                                  theta_m=1.0 if fixed_model else float(th))
+        worst = max(worst, float(np.max(np.abs(poles))) if len(poles) else 0.0)
+    return worst
+
+
+class _RadiusCallback(ca.Callback):
+    """max closed-loop pole radius of a design (python-control), for IPOPT; derivatives by finite differences."""
+
+    def __init__(self, scenario, method, names):
+        ca.Callback.__init__(self)
+        self.scenario, self.method, self.names = scenario, method, list(names)
+        self.construct("pole_radius", {"enable_fd": True, "fd_method": "central"})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(len(self.names), 1)
+
+    def eval(self, arg):
+        d = np.asarray(arg[0]).ravel()
+        return [_max_pole_radius(apply_design(self.scenario, self.names, d), self.method)]
+
+
+@dataclass
+class TuneResult:
+    names: list
+    initial: np.ndarray
+    optimum: np.ndarray
+    train_before: list
+    train_after: list
+    test_before: list
+    test_after: list
+    radius_after: float
+    ipopt_status: str
+    iterations: int
+    outer: dict = field(default_factory=dict)
+
+
+def _costs(scenarios, method, names, values, u_weight, estimator):
+    return [gradient(s, method, names, values, u_weight, estimator)["cost"] for s in scenarios]
+
+
+def tune(train: Sequence, test: Sequence, method: str, names: Sequence[str],
+         box: Mapping[str, tuple[float, float]], radius: float = 0.9995, u_weight: float = 0.0,
+         estimator: str | None = None, max_iter: int = 30) -> TuneResult:
+    """Minimise the mean cost over ``train`` by IPOPT in the box, subject to the pole radius <= ``radius``;
+    report the cost on ``train`` and on the held-out ``test`` before and after."""
+    if not train:
+        raise ScenarioError("design: at least one training scenario is needed")
+    names = list(names)
+    x0 = np.array([_current(train[0], n) for n in names])
+    d = ca.MX.sym("d", len(names))
+    costs = [cost_function(s, method, names, u_weight, estimator) for s in train]
+    scale = np.array([float(c(x0)[0]) for c in costs])
+    scale[scale <= 0] = 1.0
+    obj = sum(c(d)[0] / s for c, s in zip(costs, scale)) / len(costs)   # each scenario's cost relative to its start
+    rad = _RadiusCallback(train[0], method, names)
+    lbx = [box[n][0] for n in names]
+    ubx = [box[n][1] for n in names]
+    for n, lo, hi, v in zip(names, lbx, ubx, x0):
+        if not lo < hi:
+            raise ScenarioError(f"design: box for {n!r} is [{lo}, {hi}]; expected lo < hi")
+    x0 = np.clip(x0, lbx, ubx)
+    solver = ca.nlpsol("tune", "ipopt", {"x": d, "f": obj, "g": rad(d)},
+                       {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": max_iter,
+                        "ipopt.hessian_approximation": "limited-memory", "ipopt.sb": "yes",
+                        "ipopt.bound_relax_factor": 0.0})  # the box is the box: no relaxation past it
+    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=-np.inf, ubg=radius)
+    xopt = np.asarray(sol["x"]).ravel()
+    stats = solver.stats()
+    after_sc = [apply_design(s, names, xopt) for s in train]
+    radius_after = _max_pole_radius(after_sc[0], method)  # python-control, afterwards
+    return TuneResult(
+        names=names, initial=x0, optimum=xopt,
+        train_before=_costs(train, method, names, x0, u_weight, estimator),
+        train_after=_costs(train, method, names, xopt, u_weight, estimator),
+        test_before=_costs(test, method, names, x0, u_weight, estimator),
+        test_after=_costs(test, method, names, xopt, u_weight, estimator),
+        radius_after=radius_after, ipopt_status=str(stats.get("return_status")),
+        iterations=int(stats.get("iter_count", -1)))
+
+
+def grid_search(scenarios: Sequence, method: str, grid: Mapping[str, Sequence[Any]],
+                estimator: str | None = None) -> dict[str, Any]:
+    """Derivative-free search of non-smooth settings (dotted scenario keys or sweep-derived axes such as
+    ``bounds_width``): the mean RMS error over ``scenarios`` at every grid point; returns the best."""
+    import itertools
+
+    from .simulate import simulate
+    from .sweep import _scenario_values
+
+    keys = list(grid)
+    rows = []
+    for combo in itertools.product(*(grid[k] for k in keys)):
+        point = dict(zip(keys, combo))
+        vals = _scenario_values(point)
+        cost = float(np.mean([simulate(s.with_values(vals), method, estimator=estimator).metrics["rms_e"]
+                              for s in scenarios]))
+        rows.append({**point, "mean_rms_e": cost})
+    best = min(rows, key=lambda r: r["mean_rms_e"])
+    return {"rows": rows, "best": best}
+
+
+_SPEC_KEYS = ("method", "parameters", "box", "train", "test", "radius", "u_weight", "max_iter", "values", "outer",
+              "estimator")
+
+
+def run_spec(spec: Mapping[str, Any], base_dir=None) -> dict[str, Any]:
+    """A design spec (TOML; ``python -m toolbox design SPEC.toml --out DIR``)::
+
+        method = "fixed+dob"
+        parameters = ["kd", "q_d_cutoff_hz"]
+        train = ["fig5b", "fig5d"]          # built-in names or scenario files
+        test = ["fig5a", "fig5e"]           # held out: the optimiser never sees them
+        radius = 0.9995                     # max closed-loop pole radius over theta in the bounds
+        [box]
+        kd = [5.0, 20.0]
+        q_d_cutoff_hz = [2.0, 100.0]
+        [values]                            # set on every scenario first (e.g. a Butterworth Q_d to tune)
+        "method.q_d_filter" = {kind = "butterworth", order = 2, cutoff_hz = 62.5}
+        [outer]                             # optional derivative-free grid over non-smooth settings, first
+        bounds_width = [0.4, 0.6]
+    """
+    from pathlib import Path
+
+    from .scenario import load_scenario
+
+    for k in spec:
+        if k not in _SPEC_KEYS:
+            raise ScenarioKeyError(f"design: unknown key {k!r}; expected one of {', '.join(_SPEC_KEYS)}")
+    for k in ("method", "parameters", "box", "train"):
+        if k not in spec:
+            raise ScenarioKeyError(f"design: missing required key {k!r}")
+    values = dict(spec.get("values", {}))
+
+    def load(name):
+        p = Path(base_dir or ".") / name
+        sc = load_scenario(str(p) if p.suffix == ".toml" else name)
+        return sc.with_values(values) if values else sc
+
+    train = [load(n) for n in spec["train"]]
+    test = [load(n) for n in spec.get("test", [])]
+    names = list(spec["parameters"])
+    for n in names:
+        if n not in spec["box"]:
+            raise ScenarioKeyError(f"design.box: missing the box of {n!r}")
+    method, est = spec["method"], spec.get("estimator")
+    out: dict[str, Any] = {}
+    if spec.get("outer"):
+        gs = grid_search(train, method, spec["outer"], est)
+        best = {k: v for k, v in gs["best"].items() if k != "mean_rms_e"}
+        from .sweep import _scenario_values
+
+        train = [s.with_values(_scenario_values(best)) for s in train]
+        test = [s.with_values(_scenario_values(best)) for s in test]
+        out["outer"] = gs
+    res = tune(train, test, method, names, {n: tuple(spec["box"][n]) for n in names},
+               float(spec.get("radius", 0.9995)), float(spec.get("u_weight", 0.0)), est, int(spec.get("max_iter", 30)))
+    out["result"] = res
+    return out
