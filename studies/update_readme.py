@@ -18,7 +18,8 @@ import shutil
 import sys
 from pathlib import Path
 
-from toolbox.studies.paper import _md, fair_comparison
+from toolbox.output import markdown_table
+from toolbox.studies.paper import fair_comparison
 
 START, END = "<!-- paper-table:start -->", "<!-- paper-table:end -->"
 
@@ -39,7 +40,7 @@ def main(results_dir: str = "results/paper", readme: str = "README.md") -> None:
     body = (f"{START}\n_From `python -m toolbox study paper` at commit `{man.get('git_commit')}` "
             f"(casadi {man['packages'].get('casadi')}, python-control {man['packages'].get('control')}); "
             "RMS of e = r - y over 40 s, no noise; the seek's random restarts use seed 0._\n\n"
-            + _md(fair) + END)
+            + markdown_table(fair) + END)
     path = Path(readme)
     text = path.read_text()
     if START not in text or END not in text:

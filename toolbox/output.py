@@ -23,11 +23,32 @@ import numpy as np
 from .scenario import Scenario
 from .simulate import Result
 
-__all__ = ["scenario_hash", "manifest", "write_run", "TIMESERIES_SIGNALS"]
+__all__ = ["scenario_hash", "manifest", "write_run", "TIMESERIES_SIGNALS", "markdown_table", "write_csv"]
 
 #: Per-method columns of timeseries.csv (those that exist for the method).
 TIMESERIES_SIGNALS = ("y", "e", "u", "u_ff", "u_d", "theta_hat")
 _PACKAGES = ("vpmff-toolbox", "casadi", "control", "numpy", "scipy", "cvxpy", "osqp", "matplotlib")
+
+
+def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """Rows of one shape as a Markdown table (floats to 4 significant digits)."""
+    if not rows:
+        return ""
+    cols = list(rows[0])
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        lines.append("| " + " | ".join(f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c]) for c in cols) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> None:
+    """Rows of one shape as CSV (the columns of the first row)."""
+    import csv
+
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]), restval="")
+        w.writeheader()
+        w.writerows(rows)
 
 
 def scenario_hash(scenario: Scenario) -> str:

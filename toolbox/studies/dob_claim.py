@@ -14,7 +14,6 @@ Writes ``gap.csv``, ``stability.csv``, ``table.md``, ``dob_claim.png``, ``startu
 
 from __future__ import annotations
 
-import csv
 import json
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -25,7 +24,7 @@ import numpy as np
 
 from .. import paper
 from ..analysis import closed_loop_poles, dob_inner_loop_poles, eq28_gap, frequency_grid, stability_margin
-from ..output import manifest
+from ..output import manifest, markdown_table, write_csv
 from .baselines import startup
 
 SUMMARY = "eq. (28) H'_DE = H_DE (1 - z^-1 Q_d): gap under mismatch, robust stability, the inverse's mode"
@@ -66,12 +65,6 @@ def run(config: Config = Config()) -> dict[str, Any]:
             "scenarios": [paper.scenario("fig5b"), paper.scenario("fig5e")]}
 
 
-def _md(rows):
-    cols = list(rows[0])
-    out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for r in rows:
-        out.append("| " + " | ".join(f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c]) for c in cols) + " |")
-    return "\n".join(out) + "\n"
 
 
 def plot(results: dict[str, Any], path: Path) -> None:
@@ -97,14 +90,12 @@ def plot(results: dict[str, Any], path: Path) -> None:
 
 def write(results: dict[str, Any], out: Path, config: Config) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    for name, rows in (("gap.csv", results["gaps"]), ("stability.csv", results["stability"])):
-        with open(out / name, "w", newline="") as fh:
-            wr = csv.DictWriter(fh, fieldnames=list(rows[0]))
-            wr.writeheader()
-            wr.writerows(rows)
+    write_csv(out / "gap.csv", results["gaps"])
+    write_csv(out / "stability.csv", results["stability"])
     s = results["startup"]
-    md = ["# Eq. (28): magnitude gap | |H'_DE| - |H_DE (1 - z^-1 Q_d)| | / |H_DE|\n\n", _md(results["gaps"]),
-          "\n# Robust stability (1 - max |pole|)\n\n", _md(results["stability"]),
+    md = ["# Eq. (28): magnitude gap | |H'_DE| - |H_DE (1 - z^-1 Q_d)| | / |H_DE|\n\n",
+          markdown_table(results["gaps"]),
+          "\n# Robust stability (1 - max |pole|)\n\n", markdown_table(results["stability"]),
           f"\n# The inverse's pole at the plant zero\n\nz = {s['slow_pole']['z'][0]:.6g}, damping ratio "
           f"{s['slow_pole']['zeta']:.3g}, time constant {s['slow_pole']['tau']:.4g} s (measured in u_ff: "
           f"{s['measured_envelope_fit_0_5s']['tau']:.4g} s); u_ff starts at {s['u_ff_peak']:.4g} against a steady "

@@ -16,7 +16,6 @@ Writes ``table.csv``, ``table.md``, ``noise.csv``, ``costs.json``, ``fig4.png`` 
 
 from __future__ import annotations
 
-import csv
 import json
 import time
 from collections.abc import Sequence
@@ -29,7 +28,7 @@ import numpy as np
 from .. import paper
 from ..estimators import CvxpyQP, OsqpQP, quiet_c_stdout, run_numpy
 from ..metrics import THETA_METRIC_KEYS
-from ..output import manifest
+from ..output import manifest, markdown_table, write_csv
 from ..scenario import Scenario
 from ..simulate import build_loop, simulate
 
@@ -171,19 +170,8 @@ def run(config: Config = Config()) -> dict[str, Any]:
             "scenarios": used}
 
 
-def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
 
 
-def _md(rows: list[dict[str, Any]]) -> str:
-    cols = list(rows[0])
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for r in rows:
-        lines.append("| " + " | ".join(f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c]) for c in cols) + " |")
-    return "\n".join(lines) + "\n"
 
 
 def plot(traces: dict, path: Path, cases: Sequence[str], bounds=paper.THETA_BOUNDS) -> None:
@@ -213,10 +201,10 @@ def plot(traces: dict, path: Path, cases: Sequence[str], bounds=paper.THETA_BOUN
 
 def write(results: dict[str, Any], out: Path, config: Config) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    _write_csv(out / "table.csv", results["rows"])
-    _write_csv(out / "noise.csv", results["noise"])
-    md = ["# Fig. 4 cases: identification by estimator and loop\n", _md(results["rows"]),
-          "\n# Robustness to measurement noise (fig4b, fixed loop)\n", _md(results["noise"]),
+    write_csv(out / "table.csv", results["rows"])
+    write_csv(out / "noise.csv", results["noise"])
+    md = ["# Fig. 4 cases: identification by estimator and loop\n", markdown_table(results["rows"]),
+          "\n# Robustness to measurement noise (fig4b, fixed loop)\n", markdown_table(results["noise"]),
           "\n# qs_input under a constant input disturbance 0.01 (theta = 1): rms theta error per quarter\n",
           "```\n" + json.dumps(results["drift"], indent=2) + "\n```\n",
           "\n# Per-call cost (this machine, one process)\n",

@@ -12,7 +12,6 @@ Writes ``repetitive.csv``, ``nonrepetitive.csv``, ``table.md``, ``trials.png`` a
 
 from __future__ import annotations
 
-import csv
 import json
 import warnings
 from collections.abc import Sequence
@@ -24,7 +23,7 @@ import numpy as np
 
 from .. import paper
 from ..ilc import ILCConvergenceWarning, run_trials
-from ..output import manifest
+from ..output import manifest, write_csv
 from ..simulate import simulate
 
 SUMMARY = "ILC (inverse, P-type, on top of fixed) vs vpm+dob over repetitive and non-repetitive trials"
@@ -138,11 +137,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
     out.mkdir(parents=True, exist_ok=True)
     for name, block, key in (("repetitive.csv", results["repetitive"], "case"),
                              ("nonrepetitive.csv", results["nonrepetitive"], "task")):
-        rows = _rows(block, key)
-        with open(out / name, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+        write_csv(out / name, _rows(block, key))
     warns = sorted({w for b in (results["repetitive"], results["nonrepetitive"]) for r in b.values()
                     for w in r["_warnings"]})
     md = ["# Repetitive trials: RMS e at trial 1 / trial 10 (mean of trials 2-10)\n\n",

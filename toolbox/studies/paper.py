@@ -14,7 +14,6 @@ and ``manifest.json`` (versions, commit, scenario hashes and seeds).
 
 from __future__ import annotations
 
-import csv
 import json
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -24,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from .. import paper
-from ..output import manifest
+from ..output import manifest, markdown_table, write_csv
 from ..scenario import Scenario
 from ..simulate import simulate
 
@@ -131,21 +130,8 @@ def fair_comparison(rows: list[dict[str, Any]], cases: Sequence[str]) -> list[di
     return out
 
 
-def _md(rows: list[dict[str, Any]]) -> str:
-    if not rows:
-        return ""
-    cols = list(rows[0])
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for r in rows:
-        lines.append("| " + " | ".join(f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c]) for c in cols) + " |")
-    return "\n".join(lines) + "\n"
 
 
-def _csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
 
 
 def _legend(axes, **kw) -> None:
@@ -208,13 +194,13 @@ def plot_fig5(traces: dict, path: Path) -> None:
 def write(results: dict[str, Any], out: Path, config: Config) -> None:
     out.mkdir(parents=True, exist_ok=True)
     rows = results["rows"]
-    _csv(out / "table.csv", rows)
+    write_csv(out / "table.csv", rows)
     fair = fair_comparison(rows, config.cases)
-    md = ["# Fair comparison: RMS tracking error (40 s)\n\n", _md(fair),
-          "\n# Every case x method x estimator\n\n", _md(rows)]
+    md = ["# Fair comparison: RMS tracking error (40 s)\n\n", markdown_table(fair),
+          "\n# Every case x method x estimator\n\n", markdown_table(rows)]
     if results.get("ablation"):
-        _csv(out / "ablation.csv", results["ablation"])
-        md += ["\n# Ablations behind the defaults\n\n", _md(results["ablation"])]
+        write_csv(out / "ablation.csv", results["ablation"])
+        md += ["\n# Ablations behind the defaults\n\n", markdown_table(results["ablation"])]
     (out / "table.md").write_text("".join(md))
     plot_fig4(results["traces"], out / "fig4.png")
     plot_fig5(results["traces"], out / "fig5.png")
@@ -226,7 +212,7 @@ def main(out: str | Path = "results/paper", config: Config = Config()) -> dict[s
     results = run(config)
     write(results, Path(out), config)
     fair = fair_comparison(results["rows"], config.cases)
-    print(_md(fair))
+    print(markdown_table(fair))
     print(f"wrote {out}/fig4.png, fig5.png, table.csv, table.md, ablation.csv, manifest.json")
     return results
 

@@ -13,7 +13,6 @@ Writes ``table.csv``, ``table.md``, ``errors.png``, ``zeros.json`` and ``manifes
 
 from __future__ import annotations
 
-import csv
 import json
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -24,7 +23,7 @@ import numpy as np
 
 from .. import paper
 from ..errors import ToolboxError
-from ..output import manifest
+from ..output import manifest, markdown_table, write_csv
 from ..scenario import Scenario
 from ..simulate import simulate
 
@@ -94,12 +93,6 @@ def run(config: Config = Config()) -> dict[str, Any]:
             "plant": {"num": list(sc0.plant.model.num), "den": list(sc0.plant.model.den)}}
 
 
-def _md(rows):
-    cols = list(rows[0])
-    out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for r in rows:
-        out.append("| " + " | ".join(f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c]) for c in cols) + " |")
-    return "\n".join(out) + "\n"
 
 
 def plot(traces: dict, path: Path) -> None:
@@ -123,14 +116,11 @@ def plot(traces: dict, path: Path) -> None:
 
 def write(results: dict[str, Any], out: Path, config: Config) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    with open(out / "table.csv", "w", newline="") as fh:
-        wr = csv.DictWriter(fh, fieldnames=list(results["rows"][0]))
-        wr.writeheader()
-        wr.writerows(results["rows"])
+    write_csv(out / "table.csv", results["rows"])
     zs = ", ".join(f"{z.real:.4g}" + (f"{z.imag:+.4g}j" if abs(z.imag) > 1e-12 else "") for z in results["zeros"])
     head = (f"Plant K/(s(s+2)(tau s+1)), tau = {config.tau} s, ZOH at Ts = {paper.TS} s: zeros {zs}.\n"
             f"Exact inverse: {results['exact_inverse']}.\n\n")
-    (out / "table.md").write_text(head + _md(results["rows"]))
+    (out / "table.md").write_text(head + markdown_table(results["rows"]))
     (out / "zeros.json").write_text(json.dumps({"zeros": [[z.real, z.imag] for z in results["zeros"]],
                                                 "plant": results["plant"]}, indent=2) + "\n")
     plot(results["traces"], out / "errors.png")
