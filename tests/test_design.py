@@ -108,3 +108,60 @@ def test_design_cli(tmp_path):
     p = subprocess.run([sys.executable, "-m", "toolbox", "design", str(f), "--out", str(tmp_path / "o2")],
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 2 and "not a smooth parameter" in p.stderr
+
+
+def _uz_plant():
+    from toolbox.studies import unstable_zero as uz
+
+    return uz.scenario(uz.Config(duration=2.0), "sine (41)")
+
+
+def test_fir_inverse_is_optimal_has_unit_dc_gain_and_beats_zpetc_in_band():
+    """The FIR inverse of the unstable-zero servo: unit DC gain (its integrator factored out), no feasible
+    perturbation lowers the objective (optimality of the equality-constrained least squares), and in
+    the design band its error |z^p G P - 1| is below ZPETC's (which is optimal only in phase)."""
+    from toolbox.analysis import freq_response
+    from toolbox.feedforward import approximate_inverse
+
+    sc = _uz_plant()
+    P, Ts = sc.plant_tf, sc.Ts
+    out = design.fir_inverse(P, taps=30, preview=10, w_max=300.0)
+    G, p = out["tf"], out["preview"]
+    # DC: P = num / ((z - 1) den~) and h = (1 - z^-1) * h~, so the DC gain is num(1) / den'(1) * sum(h~)
+    from toolbox.systems import coefficients
+
+    num, den = coefficients(P)
+    h_tilde = np.cumsum(out["h"])[:-1]
+    assert abs(np.polyval(num, 1.0) / np.polyval(np.polyder(den), 1.0) * np.sum(h_tilde) - 1.0) < 1e-9
+    w = out["w"]
+    z = np.exp(1j * w * Ts)
+    err_fir = np.abs(freq_response(G * P, w, Ts) * z ** p - 1)
+    Gz, pz = approximate_inverse(P, "zpetc")
+    err_z = np.abs(freq_response(Gz * P, w, Ts) * z ** pz - 1)
+    assert np.sqrt(np.mean(err_fir ** 2)) < 0.01 * np.sqrt(np.mean(err_z ** 2))
+    # optimality: random perturbations along the constraint (sum of h~ fixed) never lower the objective
+
+    def objective(h):
+        Gh = np.polyval(h[::-1], 1 / z)  # sum h_i z^-i
+        return float(np.sum(np.abs(np.asarray(P(z)).ravel() * Gh * z ** p - 1) ** 2))
+
+    base = objective(out["h"])
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        d = rng.standard_normal(29)
+        d -= d.mean()
+        dh = np.convolve([1.0, -1.0], d) * 1e-3 * np.max(np.abs(out["h"]))
+        assert objective(out["h"] + dh) >= base * (1 - 1e-9)
+
+
+def test_fir_inverse_qp_respects_a_bound_on_u_ff():
+    from toolbox.signals import reference_signal
+
+    sc = _uz_plant()
+    r = reference_signal(sc.reference, sc.N, 8, sc.Ts)
+    free = design.fir_inverse(sc.plant_tf, taps=20, preview=8, w_max=200.0, u_max=1e6, reference=r)
+    peak = np.max(np.abs(np.convolve(r, free["h"])[8: 8 + sc.N]))
+    bounded = design.fir_inverse(sc.plant_tf, taps=20, preview=8, w_max=200.0, u_max=0.5 * peak, reference=r)
+    u = np.convolve(r, bounded["h"])[8: 8 + sc.N]
+    assert np.max(np.abs(u)) <= 0.5 * peak * (1 + 1e-5)
+    assert "QP" in bounded["status"] and bounded["objective"] >= free["objective"]

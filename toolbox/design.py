@@ -335,3 +335,82 @@ def run_spec(spec: Mapping[str, Any], base_dir=None) -> dict[str, Any]:
                float(spec.get("radius", 0.9995)), float(spec.get("u_weight", 0.0)), est, int(spec.get("max_iter", 30)))
     out["result"] = res
     return out
+
+
+# ---------------------------------------------------------------------------- optimal FIR inverse
+def fir_inverse(model, taps: int, preview: int, w_max: float | None = None, n_freq: int = 400,
+                u_max: float | None = None, reference: np.ndarray | None = None) -> dict[str, Any]:
+    """The FIR feedforward with ``taps`` taps and ``preview`` samples of preview that minimises the
+    tracking error over a frequency grid, as a QP (cvxpy, solved with OSQP):
+
+        min_h  sum_k |P(e^jw_k) H(e^jw_k) e^(j w_k p) - 1|^2,   w_k on (0, w_max],
+        s.t.   unit DC gain, and |u_ff| <= u_max on ``reference`` (if given),
+
+    with H(z) = sum_i h_i z^-i and u_ff(k) = H[r](k + p).  Integrators of the model (poles at z = 1)
+    are factored out: H = (1 - z^-1)^q H~, so that P H stays finite at DC and the DC gain is exactly 1.
+    For plants with unstable zeros this is the optimal causal-with-preview alternative to ZPETC, ZMETC
+    and NPZ-ignore.  Returns the filter (``tf``, descending powers of z), the preview, the coefficients
+    and the objective.
+    """
+    import control
+    import cvxpy as cp
+
+    from .errors import ModelError
+    from .systems import coefficients
+
+    if isinstance(taps, bool) or not isinstance(taps, int) or taps < 1:
+        raise ModelError(f"fir: taps = {taps!r}: expected an integer >= 1")
+    if isinstance(preview, bool) or not isinstance(preview, int) or preview < 0:
+        raise ModelError(f"fir: preview = {preview!r}: expected an integer >= 0")
+    Ts = model.dt
+    num, den = coefficients(model)
+    poles = np.roots(den) if den.size > 1 else np.zeros(0)
+    at_one = np.abs(poles - 1.0) < 1e-6
+    q = int(np.sum(at_one))
+    if taps <= q:
+        raise ModelError(f"fir: {taps} taps cannot hold the model's {q} integrator zero(s); expected taps > {q}")
+    w_max = w_max if w_max is not None else 0.5 * np.pi / Ts
+    if not 0 < w_max <= np.pi / Ts:
+        raise ModelError(f"fir: w_max = {w_max!r} rad/s: expected 0 < w_max <= pi/Ts = {np.pi / Ts:.6g}")
+    den_t = np.real(np.poly(poles[~at_one])) * den[0] if (~at_one).any() else np.array([den[0]])
+    Pt = control.tf(num, den_t, Ts)                    # P = Pt / (z - 1)^q = Pt / (z^q (1 - z^-1)^q)
+    w = np.linspace(w_max / n_freq, w_max, n_freq)
+    z = np.exp(1j * w * Ts)
+    Ptw = np.asarray(Pt(z)).ravel() / z ** q
+    m = taps - q
+    A = (Ptw * z ** preview)[:, None] * np.exp(-1j * np.outer(w * Ts, np.arange(m)))
+    scale = 1.0 / np.median(np.abs(Ptw))               # h~ = scale * x: a well-scaled problem
+    Ar, Ai = np.real(A) * scale, np.imag(A) * scale
+    M = np.vstack([Ar, Ai])
+    b = np.concatenate([np.ones(n_freq), np.zeros(n_freq)])
+    dc = float(np.real(np.asarray(Pt(1.0)).ravel()[0]))
+    c = np.full(m, dc * scale)                          # unit DC gain: c . x = 1
+    diff = np.poly(np.ones(q)) if q else np.array([1.0])  # (1 - z^-1)^q
+    # without the |u_ff| bound the QP is an equality-constrained least-squares problem: solve its KKT
+    # system exactly (OSQP stalls on it: the FIR basis over a band-limited grid is ill-conditioned)
+    K = np.block([[2 * M.T @ M, c[:, None]], [c[None, :], np.zeros((1, 1))]])
+    sol = np.linalg.lstsq(K, np.concatenate([2 * M.T @ b, [1.0]]), rcond=None)[0]
+    xv, status = sol[:m], "optimal (KKT solve)"
+    if u_max is not None:
+        if reference is None:
+            raise ModelError("fir: u_max needs the reference the bound applies to")
+        r = np.asarray(reference, float)
+        # u_ff(k) = sum_i h_i r(k + p - i), h = conv(diff, h~): a linear map of x
+        Hmap = np.column_stack([np.convolve(diff, np.eye(m)[j]) for j in range(m)])   # taps x m
+        rp = np.concatenate([np.zeros(taps - 1), r])
+        R = np.lib.stride_tricks.sliding_window_view(rp, taps)[:, ::-1][preview: r.size]  # rows: k = 0..N-1
+        U = R @ Hmap * scale
+        if np.max(np.abs(U @ xv)) > u_max:  # the bound is active: solve the QP
+            x = cp.Variable(m)
+            x.value = xv
+            prob = cp.Problem(cp.Minimize(cp.sum_squares(M @ x - b)), [c @ x == 1, cp.abs(U @ x) <= u_max])
+            prob.solve(solver=cp.OSQP, eps_abs=1e-8, eps_rel=1e-8, max_iter=100_000, polishing=True,
+                       polish_refine_iter=20, warm_start=True)
+            if x.value is None:
+                raise ModelError(f"fir: the QP with |u_ff| <= {u_max} failed ({prob.status})")
+            xv, status = np.asarray(x.value), f"{prob.status} (QP, |u_ff| bound active)"
+    ht = xv * scale
+    h = np.convolve(diff, ht)
+    tf = control.tf(h, np.concatenate([[1.0], np.zeros(taps - 1)]), Ts)
+    return {"tf": tf, "preview": preview, "h": h, "objective": float(np.sum((M @ xv - b) ** 2)), "status": status,
+            "w": w}
