@@ -110,18 +110,12 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 
 def _cmd_design(args: argparse.Namespace) -> int:
     import json
-    import tomllib
 
     from .design import run_spec
-    from .errors import ScenarioError, ScenarioFileNotFoundError
+    from .scenario import read_toml
 
     path = Path(args.spec)
-    if not path.is_file():
-        raise ScenarioFileNotFoundError(f"design spec {str(path)!r} not found")
-    try:
-        spec = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
+    spec = read_toml(path, "design spec")
     out = run_spec(spec, path.parent)
     r = out["result"]
     res = {"parameters": r.names, "initial": r.initial.tolist(), "optimum": r.optimum.tolist(),

@@ -70,9 +70,6 @@ def controller_loop(scenario, method: str = "vpm+dob", estimator: str | None = N
             raise SimulationError("codegen: the oracle reads the true theta, which no controller has")
         else:
             blocks.append(b)
-    produced = set()
-    for b in blocks:
-        produced |= set(b.exogenous())
     record = tuple(r for r in _CONTROLLER_OUTPUTS if r in full.record)
     return Loop(tuple(blocks), record)
 

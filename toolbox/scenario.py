@@ -79,6 +79,7 @@ __all__ = [
     "NoiseSpec",
     "Scenario",
     "load_scenario",
+    "read_toml",
 ]
 
 #: duration / Ts must be within GRID_TOL of an integer.
@@ -494,12 +495,7 @@ class Scenario:
     @classmethod
     def from_toml(cls, path: str | Path) -> Scenario:
         path = Path(path)
-        if not path.is_file():
-            raise ScenarioFileNotFoundError(f"scenario file {str(path)!r} not found")
-        try:
-            data = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
+        data = read_toml(path, "scenario file")
         data.setdefault("name", path.stem)
         return cls.from_dict(data, base_dir=path.parent.resolve())
 
@@ -640,6 +636,18 @@ class Scenario:
                 node = nxt
             node[parts[-1]] = val
         return Scenario.from_dict(d, base_dir=self.base_dir)
+
+
+def read_toml(path: str | Path, what: str) -> dict[str, Any]:
+    """A TOML file as a dict: ScenarioFileNotFoundError if missing, ScenarioError if malformed
+    (one reader for scenario, sweep and design files)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioFileNotFoundError(f"{what} {str(path)!r} not found")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
 
 
 def load_scenario(spec: str | Path | Scenario) -> Scenario:

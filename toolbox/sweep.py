@@ -190,11 +190,9 @@ def load_sweep(spec: str | Path) -> Sweep:
     if not path.is_file():
         raise ScenarioFileNotFoundError(f"sweep {text!r} is neither a built-in sweep ({', '.join(BUILTIN_SWEEPS)}) "
                                         "nor a file")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
-    return Sweep.from_dict(data, path.parent, path.stem)
+    from .scenario import read_toml
+
+    return Sweep.from_dict(read_toml(path, "sweep"), path.parent, path.stem)
 
 
 # ---------------------------------------------------------------------------- running
