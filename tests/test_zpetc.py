@@ -128,3 +128,54 @@ def test_dob_uses_the_same_approximate_inverse():
     # u_d also carries a little of the reference path, since z^p G P is not 1 at 1 rad/s: average it out
     tail = res.t > res.t[-1] - 4 * 2 * np.pi
     assert np.mean(res.u_d[tail]) == pytest.approx(-0.05, rel=1e-3)
+
+
+# ---------------------------------------------------------------------------- the optimal FIR inverse in the loop
+def _uz(duration=4.0, **values):
+    from toolbox.studies import unstable_zero as uz
+
+    sc = uz.scenario(uz.Config(duration=duration), "theta = 1").with_values({"method.estimator": None})
+    return sc.with_values(values) if values else sc
+
+
+def test_fir_inverse_key_runs_the_filter_fir_inverse_designs():
+    """``[method] inverse = "fir"``: the loop's u_ff is H[r](k + p) with H from fir_inverse (issue 10 item 3),
+    computed here independently with scipy.signal.lfilter on the previewed reference r(k + p), k >= 0
+    (the filter starts at rest: FixedFeedforward)."""
+    import scipy.signal
+
+    from toolbox.feedforward import fir_inverse
+    from toolbox.signals import reference_signal
+
+    sc = _uz(**{"method.fir": {"taps": 24, "preview": 6}})
+    res = simulate(sc, "fixed:fir")
+    out = fir_inverse(sc.plant_tf, 24, 6)
+    r = reference_signal(sc.reference, sc.N, 6, sc.Ts)
+    u_ff = scipy.signal.lfilter(out["h"], [1.0], r[6:])
+    assert np.max(np.abs(res.u_ff - u_ff)) <= 1e-9 * np.max(np.abs(u_ff))
+
+
+def test_fir_inverse_beats_zpetc_at_low_frequency_on_the_log_grid():
+    """The default log-spaced design grid weights the band where references live: at 1 rad/s the FIR
+    inverse (30 taps, 10 of preview) leaves less of the reference than ZPETC, whose gain error grows
+    as w^2 from DC (measured 9.9e-7 against 2.8e-6)."""
+    sc = _uz()
+    w = np.array([0.5, 1.0, 2.0])
+    P = sc.plant_tf
+    errs = {}
+    for kind in ("fir", "zpetc"):
+        G, p = approximate_inverse(P, kind, fir=sc.method.fir)
+        z = np.exp(1j * w * sc.Ts)
+        errs[kind] = np.abs(np.asarray(G(z)).ravel() * np.asarray(P(z)).ravel() * z ** p - 1)
+    assert np.all(errs["fir"] < errs["zpetc"])
+
+
+def test_fir_inverse_preview_is_the_dob_delay_and_zero_preview_is_refused_by_the_dob():
+    """The DOB's z^-p Pv^-1 uses the same inverse: with the FIR, p = fir.preview (>= 1 required)."""
+    from toolbox.errors import ModelError
+    from toolbox.simulate import build_loop
+
+    loop = build_loop(_uz(**{"method.fir": {"taps": 24, "preview": 6}}), "fixed:fir+dob")
+    assert [b for b in loop.blocks if b.name == "dob"][0].inverse_delay == 6
+    with pytest.raises(ModelError, match=r"DOB: delay d = 0"):
+        build_loop(_uz(**{"method.fir": {"taps": 24, "preview": 0}}), "fixed:fir+dob")

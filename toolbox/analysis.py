@@ -186,7 +186,8 @@ def check_dob_stability(scenario, method) -> list[tuple[float, complex]]:
     cfg = scenario.method
     bounds = cfg.bounds
     key = (scenario.Ts, scenario.plant.model, scenario.plant.switch, scenario.model, scenario.controller,
-           cfg.q_d_filter, m.inverse or cfg.inverse, cfg.zero_radius, cfg.inverse_order, bounds, m.feedforward)
+           cfg.q_d_filter, m.inverse or cfg.inverse, cfg.zero_radius, cfg.fir, cfg.inverse_order, bounds,
+           m.feedforward)
     if key in _DOB_CHECKED:
         return _DOB_CHECKED[key]
     thetas = np.linspace(bounds.lo, bounds.hi, 7) if bounds is not None else np.array([1.0])

@@ -120,7 +120,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
     r = out["result"]
     res = {"parameters": r.names, "initial": r.initial.tolist(), "optimum": r.optimum.tolist(),
            "train_before": r.train_before, "train_after": r.train_after, "test_before": r.test_before,
-           "test_after": r.test_after, "max_pole_radius_after": r.radius_after, "ipopt_status": r.ipopt_status,
+           "test_after": r.test_after, "max_pole_radius_after": r.radius_after,
+           "max_pole_radius_after_test": r.test_radius_after, "ipopt_status": r.ipopt_status,
            "iterations": r.iterations, "outer": out.get("outer"), "spec": spec}
     d = Path(args.out)
     d.mkdir(parents=True, exist_ok=True)
@@ -130,7 +131,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
     print(f"design: {', '.join(r.names)} = {fmt(r.initial)} -> {fmt(r.optimum)} ({r.ipopt_status}, {r.iterations} "
           f"iterations); RMS e on train {fmt(r.train_before)} -> {fmt(r.train_after)}, held out "
-          f"{fmt(r.test_before)} -> {fmt(r.test_after)}; max pole radius {r.radius_after:.6f}; wrote {d}/design.json")
+          f"{fmt(r.test_before)} -> {fmt(r.test_after)}; max pole radius {r.radius_after:.6f} "
+          f"(held out: {r.test_radius_after:.6f}); wrote {d}/design.json")
     return 0
 
 

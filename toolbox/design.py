@@ -38,9 +38,10 @@ import casadi as ca
 import numpy as np
 
 from .errors import ScenarioError, ScenarioKeyError
+from .feedforward import fir_inverse  # the optimal FIR inverse by QP lives with the other inverses
 
 __all__ = ["SMOOTH_PARAMETERS", "butter2", "cost_function", "gradient", "apply_design", "tune", "grid_search",
-           "TuneResult"]
+           "TuneResult", "fir_inverse"]
 
 SMOOTH_PARAMETERS = ("kp", "kd", "q_cutoff_hz", "q_d_cutoff_hz", "rho")
 
@@ -162,26 +163,30 @@ def apply_design(scenario, names: Sequence[str], values: Sequence[float]):
     return scenario.with_values(upd)
 
 
-def _max_pole_radius(scenario, method: str) -> float:
+def _max_pole_radius(scenarios, method: str, n_theta: int = 9) -> float:
+    """The largest closed-loop pole radius over every scenario, theta on a grid of its bounds, and
+    (where the plant switches) both P and P'."""
     from .analysis import closed_loop_poles
 
-    bounds = scenario.method.bounds
-    thetas = np.linspace(bounds.lo, bounds.hi, 5) if bounds is not None else [1.0]
     worst = 0.0
     fixed_model = not method.startswith(("vpm", "oracle"))
-    for th in thetas:
-        poles = closed_loop_poles(scenario, method.split("+ilc")[0], theta=float(th),
-                                  theta_m=1.0 if fixed_model else float(th))
-        worst = max(worst, float(np.max(np.abs(poles))) if len(poles) else 0.0)
+    for scenario in scenarios:
+        bounds = scenario.method.bounds
+        thetas = np.linspace(bounds.lo, bounds.hi, n_theta) if bounds is not None else [1.0]
+        for switched in ([False, True] if scenario.plant.switch is not None else [False]):
+            for th in thetas:
+                poles = closed_loop_poles(scenario, method.split("+ilc")[0], theta=float(th),
+                                          theta_m=1.0 if fixed_model else float(th), switched=switched)
+                worst = max(worst, float(np.max(np.abs(poles))) if len(poles) else 0.0)
     return worst
 
 
 class _RadiusCallback(ca.Callback):
     """max closed-loop pole radius of a design (python-control), for IPOPT; derivatives by finite differences."""
 
-    def __init__(self, scenario, method, names):
+    def __init__(self, scenarios, method, names):
         ca.Callback.__init__(self)
-        self.scenario, self.method, self.names = scenario, method, list(names)
+        self.scenarios, self.method, self.names = list(scenarios), method, list(names)
         self.construct("pole_radius", {"enable_fd": True, "fd_method": "central"})
 
     def get_n_in(self):
@@ -195,7 +200,7 @@ class _RadiusCallback(ca.Callback):
 
     def eval(self, arg):
         d = np.asarray(arg[0]).ravel()
-        return [_max_pole_radius(apply_design(self.scenario, self.names, d), self.method)]
+        return [_max_pole_radius([apply_design(s, self.names, d) for s in self.scenarios], self.method)]
 
 
 @dataclass
@@ -211,10 +216,8 @@ class TuneResult:
     ipopt_status: str
     iterations: int
     outer: dict = field(default_factory=dict)
-
-
-def _costs(scenarios, method, names, values, u_weight, estimator):
-    return [gradient(s, method, names, values, u_weight, estimator)["cost"] for s in scenarios]
+    #: the same radius on the held-out scenarios (not constrained: a design can fail there)
+    test_radius_after: float = float("nan")
 
 
 def tune(train: Sequence, test: Sequence, method: str, names: Sequence[str],
@@ -226,18 +229,20 @@ def tune(train: Sequence, test: Sequence, method: str, names: Sequence[str],
         raise ScenarioError("design: at least one training scenario is needed")
     names = list(names)
     x0 = np.array([_current(train[0], n) for n in names])
-    d = ca.MX.sym("d", len(names))
-    costs = [cost_function(s, method, names, u_weight, estimator) for s in train]
-    scale = np.array([float(c(x0)[0]) for c in costs])
-    scale[scale <= 0] = 1.0
-    obj = sum(c(d)[0] / s for c, s in zip(costs, scale)) / len(costs)   # each scenario's cost relative to its start
-    rad = _RadiusCallback(train[0], method, names)
     lbx = [box[n][0] for n in names]
     ubx = [box[n][1] for n in names]
-    for n, lo, hi, v in zip(names, lbx, ubx, x0):
+    for n, lo, hi in zip(names, lbx, ubx):
         if not lo < hi:
             raise ScenarioError(f"design: box for {n!r} is [{lo}, {hi}]; expected lo < hi")
     x0 = np.clip(x0, lbx, ubx)
+    d = ca.MX.sym("d", len(names))
+    costs = [cost_function(s, method, names, u_weight, estimator) for s in train]
+    test_costs = [cost_function(s, method, names, u_weight, estimator) for s in test]
+    scale = np.array([float(c(x0)[0]) for c in costs])
+    scale[scale <= 0] = 1.0
+    obj = sum(c(d)[0] / s for c, s in zip(costs, scale)) / len(costs)   # each scenario's cost relative to its start
+    # every training scenario (and P' where its plant switches) must stay inside the radius
+    rad = _RadiusCallback(train, method, names)
     solver = ca.nlpsol("tune", "ipopt", {"x": d, "f": obj, "g": rad(d)},
                        {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": max_iter,
                         "ipopt.hessian_approximation": "limited-memory", "ipopt.sb": "yes",
@@ -245,15 +250,18 @@ def tune(train: Sequence, test: Sequence, method: str, names: Sequence[str],
     sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=-np.inf, ubg=radius)
     xopt = np.asarray(sol["x"]).ravel()
     stats = solver.stats()
-    after_sc = [apply_design(s, names, xopt) for s in train]
-    radius_after = _max_pole_radius(after_sc[0], method)  # python-control, afterwards
+
+    def values(fns, x):
+        return [float(f(x)[0]) for f in fns]
+
     return TuneResult(
         names=names, initial=x0, optimum=xopt,
-        train_before=_costs(train, method, names, x0, u_weight, estimator),
-        train_after=_costs(train, method, names, xopt, u_weight, estimator),
-        test_before=_costs(test, method, names, x0, u_weight, estimator),
-        test_after=_costs(test, method, names, xopt, u_weight, estimator),
-        radius_after=radius_after, ipopt_status=str(stats.get("return_status")),
+        train_before=values(costs, x0), train_after=values(costs, xopt),
+        test_before=values(test_costs, x0), test_after=values(test_costs, xopt),
+        radius_after=_max_pole_radius([apply_design(s, names, xopt) for s in train], method),  # afterwards
+        test_radius_after=_max_pole_radius([apply_design(s, names, xopt) for s in test], method) if test else
+        float("nan"),
+        ipopt_status=str(stats.get("return_status")),
         iterations=int(stats.get("iter_count", -1)))
 
 
@@ -335,82 +343,3 @@ def run_spec(spec: Mapping[str, Any], base_dir=None) -> dict[str, Any]:
                float(spec.get("radius", 0.9995)), float(spec.get("u_weight", 0.0)), est, int(spec.get("max_iter", 30)))
     out["result"] = res
     return out
-
-
-# ---------------------------------------------------------------------------- optimal FIR inverse
-def fir_inverse(model, taps: int, preview: int, w_max: float | None = None, n_freq: int = 400,
-                u_max: float | None = None, reference: np.ndarray | None = None) -> dict[str, Any]:
-    """The FIR feedforward with ``taps`` taps and ``preview`` samples of preview that minimises the
-    tracking error over a frequency grid, as a QP (cvxpy, solved with OSQP):
-
-        min_h  sum_k |P(e^jw_k) H(e^jw_k) e^(j w_k p) - 1|^2,   w_k on (0, w_max],
-        s.t.   unit DC gain, and |u_ff| <= u_max on ``reference`` (if given),
-
-    with H(z) = sum_i h_i z^-i and u_ff(k) = H[r](k + p).  Integrators of the model (poles at z = 1)
-    are factored out: H = (1 - z^-1)^q H~, so that P H stays finite at DC and the DC gain is exactly 1.
-    For plants with unstable zeros this is the optimal causal-with-preview alternative to ZPETC, ZMETC
-    and NPZ-ignore.  Returns the filter (``tf``, descending powers of z), the preview, the coefficients
-    and the objective.
-    """
-    import control
-    import cvxpy as cp
-
-    from .errors import ModelError
-    from .systems import coefficients
-
-    if isinstance(taps, bool) or not isinstance(taps, int) or taps < 1:
-        raise ModelError(f"fir: taps = {taps!r}: expected an integer >= 1")
-    if isinstance(preview, bool) or not isinstance(preview, int) or preview < 0:
-        raise ModelError(f"fir: preview = {preview!r}: expected an integer >= 0")
-    Ts = model.dt
-    num, den = coefficients(model)
-    poles = np.roots(den) if den.size > 1 else np.zeros(0)
-    at_one = np.abs(poles - 1.0) < 1e-6
-    q = int(np.sum(at_one))
-    if taps <= q:
-        raise ModelError(f"fir: {taps} taps cannot hold the model's {q} integrator zero(s); expected taps > {q}")
-    w_max = w_max if w_max is not None else 0.5 * np.pi / Ts
-    if not 0 < w_max <= np.pi / Ts:
-        raise ModelError(f"fir: w_max = {w_max!r} rad/s: expected 0 < w_max <= pi/Ts = {np.pi / Ts:.6g}")
-    den_t = np.real(np.poly(poles[~at_one])) * den[0] if (~at_one).any() else np.array([den[0]])
-    Pt = control.tf(num, den_t, Ts)                    # P = Pt / (z - 1)^q = Pt / (z^q (1 - z^-1)^q)
-    w = np.linspace(w_max / n_freq, w_max, n_freq)
-    z = np.exp(1j * w * Ts)
-    Ptw = np.asarray(Pt(z)).ravel() / z ** q
-    m = taps - q
-    A = (Ptw * z ** preview)[:, None] * np.exp(-1j * np.outer(w * Ts, np.arange(m)))
-    scale = 1.0 / np.median(np.abs(Ptw))               # h~ = scale * x: a well-scaled problem
-    Ar, Ai = np.real(A) * scale, np.imag(A) * scale
-    M = np.vstack([Ar, Ai])
-    b = np.concatenate([np.ones(n_freq), np.zeros(n_freq)])
-    dc = float(np.real(np.asarray(Pt(1.0)).ravel()[0]))
-    c = np.full(m, dc * scale)                          # unit DC gain: c . x = 1
-    diff = np.poly(np.ones(q)) if q else np.array([1.0])  # (1 - z^-1)^q
-    # without the |u_ff| bound the QP is an equality-constrained least-squares problem: solve its KKT
-    # system exactly (OSQP stalls on it: the FIR basis over a band-limited grid is ill-conditioned)
-    K = np.block([[2 * M.T @ M, c[:, None]], [c[None, :], np.zeros((1, 1))]])
-    sol = np.linalg.lstsq(K, np.concatenate([2 * M.T @ b, [1.0]]), rcond=None)[0]
-    xv, status = sol[:m], "optimal (KKT solve)"
-    if u_max is not None:
-        if reference is None:
-            raise ModelError("fir: u_max needs the reference the bound applies to")
-        r = np.asarray(reference, float)
-        # u_ff(k) = sum_i h_i r(k + p - i), h = conv(diff, h~): a linear map of x
-        Hmap = np.column_stack([np.convolve(diff, np.eye(m)[j]) for j in range(m)])   # taps x m
-        rp = np.concatenate([np.zeros(taps - 1), r])
-        R = np.lib.stride_tricks.sliding_window_view(rp, taps)[:, ::-1][preview: r.size]  # rows: k = 0..N-1
-        U = R @ Hmap * scale
-        if np.max(np.abs(U @ xv)) > u_max:  # the bound is active: solve the QP
-            x = cp.Variable(m)
-            x.value = xv
-            prob = cp.Problem(cp.Minimize(cp.sum_squares(M @ x - b)), [c @ x == 1, cp.abs(U @ x) <= u_max])
-            prob.solve(solver=cp.OSQP, eps_abs=1e-8, eps_rel=1e-8, max_iter=100_000, polishing=True,
-                       polish_refine_iter=20, warm_start=True)
-            if x.value is None:
-                raise ModelError(f"fir: the QP with |u_ff| <= {u_max} failed ({prob.status})")
-            xv, status = np.asarray(x.value), f"{prob.status} (QP, |u_ff| bound active)"
-    ht = xv * scale
-    h = np.convolve(diff, ht)
-    tf = control.tf(h, np.concatenate([[1.0], np.zeros(taps - 1)]), Ts)
-    return {"tf": tf, "preview": preview, "h": h, "objective": float(np.sum((M @ xv - b) ** 2)), "status": status,
-            "w": w}

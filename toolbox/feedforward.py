@@ -22,22 +22,24 @@ form: RMS 8.1e-5 for "pre" against 1.9e-2 for "post").
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import casadi as ca
 import control
 import numpy as np
 
 from .blocks import Block, LTIBlock
-from .errors import ModelError, UnstableModelError
+from .errors import ModelError, ScenarioKeyError, ScenarioTypeError, UnstableModelError
 from .systems import DirectForm, coefficients, relative_degree, split_zeros
 
 __all__ = ["INVERSES", "INVERSE_ORDERS", "Q_PLACEMENTS", "DEFAULT_INVERSE_ORDER", "DEFAULT_ZERO_RADIUS",
-           "exact_inverse", "approximate_inverse",
+           "FIRSettings", "exact_inverse", "approximate_inverse", "fir_inverse",
            "FixedFeedforward", "ZeroFeedforward", "ThetaModel", "VPMFeedforward"]
 
 #: Inverse kinds a method may name (``fixed:zpetc``...).
-INVERSES = ("exact", "zpetc", "zmetc", "npz_ignore")
+INVERSES = ("exact", "zpetc", "zmetc", "npz_ignore", "fir")
 #: Zeros with |z| < radius are cancelable (default 1.0: those strictly inside the unit circle).
 DEFAULT_ZERO_RADIUS = 1.0
 #: An uncancelable zero this close to the unit circle cannot be mirrored by ZMETC.
@@ -84,7 +86,8 @@ def _tf_from_zinv(n: np.ndarray, d: np.ndarray, dt: float) -> control.TransferFu
 
 
 def approximate_inverse(model: control.TransferFunction, kind: str = "zpetc", radius: float = DEFAULT_ZERO_RADIUS,
-                        name: str = "model") -> tuple[control.TransferFunction, int]:
+                        name: str = "model", fir: FIRSettings | None = None,
+                        reference: np.ndarray | None = None) -> tuple[control.TransferFunction, int]:
     """A causal (approximate) inverse G_c of ``model`` and its preview p: u_ff(k) = G_c[r](k + p).
 
     With P(z^-1) = z^-d B^a(z^-1) B^u(z^-1) / A(z^-1) (Tomizuka 1987), B^u holding the zeros
@@ -100,6 +103,10 @@ def approximate_inverse(model: control.TransferFunction, kind: str = "zpetc", ra
     error), ``B^u / B^u*`` (all-pass: zero magnitude error) and ``B^u / B^u(1)`` respectively,
     each of unit DC gain.  The poles of G_c are the cancelable zeros (and, for ZMETC, the
     mirrored ones 1/z_j), so G_c is stable whenever the cancelable zeros are inside the circle.
+
+    ``fir``        G_c = the optimal FIR filter of :func:`fir_inverse` with the settings ``fir``
+                   (:class:`FIRSettings`; ``radius`` plays no part), p = ``fir.preview``; with
+                   ``fir.u_max`` the bound applies on ``reference`` (r(k), k = 0..N+p-1).
     """
     if kind not in INVERSES:
         raise ModelError(f"inverse = {kind!r}: expected one of {', '.join(INVERSES)}")
@@ -107,6 +114,11 @@ def approximate_inverse(model: control.TransferFunction, kind: str = "zpetc", ra
         raise ModelError(f"zero_radius = {radius!r}: expected a number > 0")
     if kind == "exact":
         return exact_inverse(model, name, radius)
+    if kind == "fir":
+        f = fir if fir is not None else FIRSettings()
+        out = fir_inverse(model, f.taps, f.preview, f.w_max, f.n_freq, f.u_max,
+                          reference if f.u_max is not None else None, f.grid, f.w_min)
+        return out["tf"], out["preview"]
     num, den = coefficients(model)
     d = relative_degree(model)
     zeros = np.roots(num) if num.size > 1 else np.zeros(0, complex)
@@ -136,9 +148,154 @@ def approximate_inverse(model: control.TransferFunction, kind: str = "zpetc", ra
     return _tf_from_zinv(den, np.polymul(Ba, Bu_star), model.dt), d
 
 
+# ---------------------------------------------------------------------------- optimal FIR inverse
+@dataclass(frozen=True)
+class FIRSettings:
+    """``[method] fir = {taps, preview, w_max, w_min, grid, n_freq, u_max}``: the optimal FIR inverse
+    (:func:`fir_inverse`).
+
+    ``taps`` (default 30) and ``preview`` (default 10 samples) size the filter; ``w_max`` [rad/s] is the
+    top of the fitted band (default pi / (2 Ts), half the Nyquist frequency: above it the inverse of
+    a servo plant only amplifies noise); ``grid`` "log" (default, from ``w_min``, default w_max / 1000)
+    or "linear"; ``n_freq`` grid points (default 400); ``u_max``, if given,
+    bounds |u_ff| on the scenario's reference (then the design is a QP).  The defaults suit the
+    unstable-zero study's plant (a stable-zero tail of a few samples, an unstable zero at -3.4
+    whose mirrored response decays by 3.4 per sample); a plant with slower zeros needs more taps.
+    """
+
+    taps: int = 30
+    preview: int = 10
+    w_max: float | None = None
+    w_min: float | None = None
+    grid: str = "log"
+    n_freq: int = 400
+    u_max: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.grid not in ("log", "linear"):
+            raise ScenarioKeyError(f"method.fir.grid = {self.grid!r}: expected 'log' or 'linear'")
+        for key, lo in (("taps", 1), ("preview", 0), ("n_freq", 10)):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+                raise ScenarioTypeError(f"method.fir.{key} = {v!r}: expected an integer >= {lo}")
+        for key in ("w_max", "w_min", "u_max"):
+            v = getattr(self, key)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating))
+                                  or not np.isfinite(v) or v <= 0):
+                raise ScenarioTypeError(f"method.fir.{key} = {v!r}: expected a finite number > 0")
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], where: str = "method.fir") -> FIRSettings:
+        if not isinstance(table, Mapping):
+            raise ScenarioTypeError(f"{where}: expected a table {{taps, preview, w_max, ...}}, got {table!r}")
+        known = tuple(cls.__dataclass_fields__)
+        for k in table:
+            if k not in known:
+                raise ScenarioKeyError(f"{where}: unknown key {k!r}; expected one of {', '.join(known)}")
+        return cls(**dict(table))
+
+    def to_table(self) -> dict[str, Any]:
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+
+def fir_inverse(model, taps: int, preview: int, w_max: float | None = None, n_freq: int = 400,
+                u_max: float | None = None, reference: np.ndarray | None = None, grid: str = "log",
+                w_min: float | None = None) -> dict[str, Any]:
+    """The FIR feedforward with ``taps`` taps and ``preview`` samples of preview that minimises the
+    tracking error over a frequency grid, as a QP (cvxpy, solved with OSQP):
+
+        min_h  sum_k |P(e^jw_k) H(e^jw_k) e^(j w_k p) - 1|^2,   w_k on [w_min, w_max],
+        s.t.   unit DC gain, and |u_ff| <= u_max on ``reference`` (if given),
+
+    with H(z) = sum_i h_i z^-i and u_ff(k) = H[r](k + p).  ``grid = "log"`` (the default) spaces the
+    w_k logarithmically from ``w_min`` (default w_max / 1000): equal weight per decade, where tracking
+    references live; ``"linear"`` spaces them evenly on (0, w_max], which spends the taps on the upper
+    band (measured on the unstable-zero study's plant with 30 taps, 10 of preview: the linear fit is
+    near-equiripple at 1e-5 and worse than ZPETC at 1 rad/s, 5.5e-6 against 2.8e-6).  Integrators of
+    the model (poles at z = 1) are factored out: H = (1 - z^-1)^q H~, so that P H stays finite at DC
+    and the DC gain is exactly 1.
+    For plants with unstable zeros this is the optimal causal-with-preview alternative to ZPETC, ZMETC
+    and NPZ-ignore.  Returns the filter (``tf``, descending powers of z), the preview, the coefficients
+    and the objective.
+    """
+    import cvxpy as cp
+
+    if isinstance(taps, bool) or not isinstance(taps, int) or taps < 1:
+        raise ModelError(f"fir: taps = {taps!r}: expected an integer >= 1")
+    if isinstance(preview, bool) or not isinstance(preview, int) or preview < 0:
+        raise ModelError(f"fir: preview = {preview!r}: expected an integer >= 0")
+    Ts = model.dt
+    num, den = coefficients(model)
+    poles = np.roots(den) if den.size > 1 else np.zeros(0)
+    at_one = np.abs(poles - 1.0) < 1e-6
+    q = int(np.sum(at_one))
+    if taps <= q:
+        raise ModelError(f"fir: {taps} taps cannot hold the model's {q} integrator zero(s); expected taps > {q}")
+    w_max = w_max if w_max is not None else 0.5 * np.pi / Ts
+    if not 0 < w_max <= np.pi / Ts:
+        raise ModelError(f"fir: w_max = {w_max!r} rad/s: expected 0 < w_max <= pi/Ts = {np.pi / Ts:.6g}")
+    den_t = np.real(np.poly(poles[~at_one])) * den[0] if (~at_one).any() else np.array([den[0]])
+    Pt = control.tf(num, den_t, Ts)                    # P = Pt / (z - 1)^q = Pt / (z^q (1 - z^-1)^q)
+    if grid not in ("log", "linear"):
+        raise ModelError(f"fir: grid = {grid!r}: expected 'log' or 'linear'")
+    if grid == "log":
+        w_min = w_min if w_min is not None else w_max / 1000.0
+        if not 0 < w_min < w_max:
+            raise ModelError(f"fir: w_min = {w_min!r} rad/s: expected 0 < w_min < w_max = {w_max:.6g}")
+        w = np.geomspace(w_min, w_max, n_freq)
+    else:
+        w = np.linspace(w_max / n_freq, w_max, n_freq)
+    z = np.exp(1j * w * Ts)
+    Ptw = np.asarray(Pt(z)).ravel() / z ** q
+    m = taps - q
+    A = (Ptw * z ** preview)[:, None] * np.exp(-1j * np.outer(w * Ts, np.arange(m)))
+    scale = 1.0 / np.median(np.abs(Ptw))               # h~ = scale * x: a well-scaled problem
+    Ar, Ai = np.real(A) * scale, np.imag(A) * scale
+    M = np.vstack([Ar, Ai])
+    b = np.concatenate([np.ones(n_freq), np.zeros(n_freq)])
+    dc = float(np.real(np.asarray(Pt(1.0)).ravel()[0]))
+    c = np.full(m, dc * scale)                          # unit DC gain: c . x = 1
+    diff = np.poly(np.ones(q)) if q else np.array([1.0])  # (1 - z^-1)^q
+    # without the |u_ff| bound the QP is an equality-constrained least-squares problem: solve its KKT
+    # system exactly (OSQP stalls on it: the FIR basis over a band-limited grid is ill-conditioned)
+    K = np.block([[2 * M.T @ M, c[:, None]], [c[None, :], np.zeros((1, 1))]])
+    sol = np.linalg.lstsq(K, np.concatenate([2 * M.T @ b, [1.0]]), rcond=None)[0]
+    xv, status = sol[:m], "optimal (KKT solve)"
+    if u_max is not None:
+        if reference is None:
+            raise ModelError("fir: u_max needs the reference the bound applies to")
+        r = np.asarray(reference, float)
+        # u_ff(k) = sum_i h_i r(k + p - i), h = conv(diff, h~): a linear map of x
+        Hmap = np.column_stack([np.convolve(diff, np.eye(m)[j]) for j in range(m)])   # taps x m
+        rp = np.concatenate([np.zeros(taps - 1), r])
+        R = np.lib.stride_tricks.sliding_window_view(rp, taps)[:, ::-1][preview: r.size]  # rows: k = 0..N-1
+        U = R @ Hmap * scale
+        if np.max(np.abs(U @ xv)) > u_max:  # the bound is active: solve the QP
+            x = cp.Variable(m)
+            x.value = xv
+            prob = cp.Problem(cp.Minimize(cp.sum_squares(M @ x - b)), [c @ x == 1, cp.abs(U @ x) <= u_max])
+            prob.solve(solver=cp.OSQP, eps_abs=1e-8, eps_rel=1e-8, max_iter=100_000, polishing=True,
+                       polish_refine_iter=20, warm_start=True)
+            if x.value is None:
+                raise ModelError(f"fir: the QP with |u_ff| <= {u_max} failed ({prob.status})")
+            xv, status = np.asarray(x.value), f"{prob.status} (QP, |u_ff| bound active)"
+    ht = xv * scale
+    h = np.convolve(diff, ht)
+    tf = control.tf(h, np.concatenate([[1.0], np.zeros(taps - 1)]), Ts)
+    return {"tf": tf, "preview": preview, "h": h, "objective": float(np.sum((M @ xv - b) ** 2)), "status": status,
+            "w": w}
+
+
 @dataclass(frozen=True)
 class FixedFeedforward(LTIBlock):
-    """u_ff = (z^-d M^-1)[r](k + d): the traditional method of Fig. 1, with model M."""
+    """u_ff = (z^-d M^-1)[r](k + d): the traditional method of Fig. 1, with model M.
+
+    The filter starts at rest and reads r(k + p) from k = 0, so r(0..p-1) never reach it: with a
+    reference that starts moving at k = 0 the first output packs the start into one kick.  That is
+    the better start for a plant at rest (measured on Fig. 5(b) with ZPETC, p = 2: pre-rolling the
+    filter over r(0..p-1) instead raised RMS e from 0.0120 to 0.0146, because the impulse that
+    matches the plant's velocity to the reference's is spent before k = 0).
+    """
 
     name: str = "feedforward"
     tf: control.TransferFunction = field(default=None, repr=False)  # type: ignore[assignment]

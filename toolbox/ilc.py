@@ -196,14 +196,17 @@ def apply_q(settings: ILCSettings, Ts: float, x: np.ndarray) -> np.ndarray:
 def learning_operator(scenario, settings: ILCSettings):
     """L as a function e -> L[e] over a whole trial, and its frequency response L(w) (for the condition)."""
     from .feedforward import approximate_inverse
+    from .signals import reference_signal
 
     Ts = scenario.Ts
     if settings.law == "ptype":
         g, m = settings.gain, settings.lead
         return (lambda e: g * _advance(e, m)), (lambda w: g * np.exp(1j * w * Ts * m))
     if settings.law == "inverse":
-        G, p = approximate_inverse(scenario.model_tf, scenario.method.inverse, scenario.method.zero_radius,
-                                   "model")
+        cfg = scenario.method
+        ref = (reference_signal(scenario.reference, scenario.N, cfg.fir.preview, Ts)
+               if cfg.inverse == "fir" and cfg.fir.u_max is not None else None)
+        G, p = approximate_inverse(scenario.model_tf, cfg.inverse, cfg.zero_radius, "model", cfg.fir, ref)
         C = scenario.controller_tf
         g = settings.gain
 

@@ -19,8 +19,10 @@ The schema (a public contract: keys may be added, these keep working)::
     [reference]                      # sine | multisine | scurve | table
     [controller]                     # pd (kp, kd; eq. (37)) | tf (num, den)
     [method]                         # feedforward = "none" | "fixed" | "vpm" | "oracle" (default "fixed")
-                                     # inverse = "exact" | "zpetc" | "zmetc" | "npz_ignore"; zero_radius
+                                     # inverse = "exact" | "zpetc" | "zmetc" | "npz_ignore" | "fir"; zero_radius
                                      #   (zeros with |z| < radius are cancelable, default 1.0)
+                                     # fir = {taps, preview, w_max, n_freq, u_max} (the optimal FIR
+                                     #   inverse, toolbox.feedforward.FIRSettings)
                                      # dob = true | false (Fig. 3's DOB)
                                      # q_filter, q_d_filter = {num, den} | {kind = "butterworth", order,
                                      #   cutoff_hz} (default eq. (44)); q_on = "theta" | "u_ff"
@@ -59,7 +61,14 @@ from .errors import (
     ScenarioTypeError,
 )
 from .estimators import ESTIMATORS, Bounds, EstimatorSettings
-from .feedforward import DEFAULT_INVERSE_ORDER, DEFAULT_ZERO_RADIUS, INVERSE_ORDERS, INVERSES, Q_PLACEMENTS
+from .feedforward import (
+    DEFAULT_INVERSE_ORDER,
+    DEFAULT_ZERO_RADIUS,
+    INVERSE_ORDERS,
+    INVERSES,
+    Q_PLACEMENTS,
+    FIRSettings,
+)
 from .filters import PAPER_Q, FilterSpec
 from .ilc import ILCSettings
 from .methods import FEEDFORWARDS, parse_method
@@ -261,6 +270,7 @@ class MethodConfig:
     inverse_order: str = DEFAULT_INVERSE_ORDER
     oracle_preview: int = 0
     zero_radius: float = DEFAULT_ZERO_RADIUS
+    fir: FIRSettings = FIRSettings()
 
     def __post_init__(self) -> None:
         if self.inverse not in INVERSES:
@@ -297,7 +307,7 @@ class MethodConfig:
         out.update({"qs_input": self.qs_input, "q_filter": self.q_filter.to_table(),
                     "q_d_filter": self.q_d_filter.to_table(), "q_on": self.q_on,
                     "inverse_order": self.inverse_order, "oracle_preview": self.oracle_preview,
-                    "zero_radius": self.zero_radius})
+                    "zero_radius": self.zero_radius, "fir": self.fir.to_table()})
         return out
 
 
@@ -573,7 +583,7 @@ class Scenario:
 
         mt = _table(data.get("method", {}), "method")
         _no_unknown(mt, "method", ("feedforward", "inverse", "dob", "estimator", "bounds", "qs_input", "q_filter",
-                                   "q_d_filter", "q_on", "inverse_order", "oracle_preview", "zero_radius"))
+                                   "q_d_filter", "q_on", "inverse_order", "oracle_preview", "zero_radius", "fir"))
         ff = _string(mt.get("feedforward", "fixed"), "method.feedforward", FEEDFORWARDS)
         inv = _string(mt.get("inverse", "exact"), "method.inverse", INVERSES)
         parse_method(ff if ff == "none" else f"{ff}:{inv}")  # refuses what this version cannot run
@@ -598,7 +608,8 @@ class Scenario:
             inverse_order=_string(mt.get("inverse_order", DEFAULT_INVERSE_ORDER), "method.inverse_order",
                                   INVERSE_ORDERS),
             oracle_preview=mt.get("oracle_preview", 0),
-            zero_radius=_number(mt.get("zero_radius", DEFAULT_ZERO_RADIUS), "method.zero_radius"))
+            zero_radius=_number(mt.get("zero_radius", DEFAULT_ZERO_RADIUS), "method.zero_radius"),
+            fir=FIRSettings.from_table(mt.get("fir", {})))
         actuator = None
         if "actuator" in data:
             at = _table(data["actuator"], "actuator")

@@ -77,12 +77,16 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
     model_name = "model" if scenario.model else "plant (as the model)"
     N = scenario.N
     theta_blocks: tuple = ()
+    inverse_args = (scenario.model_tf, inverse, cfg.zero_radius, model_name, cfg.fir)
+    if inverse == "fir" and cfg.fir.u_max is not None:  # the |u_ff| bound holds on this run's reference
+        inverse_args += (reference_signal(scenario.reference, N, cfg.fir.preview, scenario.Ts),)
+    if m.feedforward in ("fixed", "vpm", "oracle"):
+        G, p = approximate_inverse(*inverse_args)
     if m.feedforward == "fixed":
-        ff = FixedFeedforward.from_model(scenario.model_tf, model_name, inverse, cfg.zero_radius)
+        ff = FixedFeedforward(tf=G, index=p)
     elif m.feedforward in ("vpm", "oracle"):
         q_uff = scenario.q_tf if cfg.q_on == "u_ff" else None
-        ff = VPMFeedforward.from_model(scenario.model_tf, cfg.inverse_order, q_uff, model_name, inverse,
-                                       cfg.zero_radius)
+        ff = VPMFeedforward(F=G, preview=p, order=cfg.inverse_order, q_uff=q_uff)
     else:
         ff = ZeroFeedforward()
     if m.feedforward == "vpm":
@@ -123,7 +127,7 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
         if inverse == "exact":
             dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order),)
         else:
-            G, p = approximate_inverse(scenario.model_tf, inverse, cfg.zero_radius, model_name)
+            G, p = approximate_inverse(*inverse_args)
             dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order,
                                        inverse=G, inverse_delay=p),)
     terms = ((1.0, "u_fb"), (1.0, "u_ff")) + (((1.0, "u_d"),) if m.dob else ()) + \
