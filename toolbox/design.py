@@ -169,7 +169,7 @@ def _max_pole_radius(scenarios, method: str, n_theta: int = 9) -> float:
     from .analysis import closed_loop_poles
 
     worst = 0.0
-    fixed_model = not method.startswith(("vpm", "oracle"))
+    fixed_model = not method.startswith(("vpm", "mvpm", "oracle"))
     for scenario in scenarios:
         bounds = scenario.method.bounds
         thetas = np.linspace(bounds.lo, bounds.hi, n_theta) if bounds is not None else [1.0]

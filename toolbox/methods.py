@@ -2,8 +2,9 @@
 
 ``FF`` is the feedforward: ``none``; ``fixed``, the traditional fixed-model inverse
 (Fig. 1); ``vpm``, F(z, theta) with the estimated theta (Fig. 3); ``oracle``, F(z, theta)
-with the true theta (the bound any estimator can reach); ``mvpm`` (a multi-parameter
-VPM, not yet implemented).  ``INVERSE`` is the inverse it uses (exact | zpetc | zmetc | npz_ignore),
+with the true theta (the bound any estimator can reach); ``mvpm``, the multi-parameter
+VPM (:mod:`toolbox.mvpm`: a gain per numerator coefficient, its own time-varying exact inverse).
+``INVERSE`` is the inverse it uses (exact | zpetc | zmetc | npz_ignore | fir),
 ``+dob`` adds the disturbance observer of Fig. 3 (built on Pv = theta_m P).  ILC
 (:mod:`toolbox.ilc`): ``ilc:LAW`` learns from zero, ``FF[...]+ilc[:LAW]`` on top of FF, LAW in
 inverse | ptype | norm_optimal (default: the scenario's ``[ilc] law``).  Without
@@ -24,7 +25,7 @@ __all__ = ["FEEDFORWARDS", "IMPLEMENTED_FEEDFORWARDS", "Method", "parse_method",
 #: Every feedforward the grammar knows (later issues implement the rest).
 FEEDFORWARDS = ("none", "fixed", "vpm", "mvpm", "oracle", "ilc")
 #: The feedforwards this version can run.
-IMPLEMENTED_FEEDFORWARDS = ("none", "fixed", "vpm", "oracle", "ilc")
+IMPLEMENTED_FEEDFORWARDS = ("none", "fixed", "vpm", "mvpm", "oracle", "ilc")
 ILC_LAWS = ("inverse", "ptype", "norm_optimal")
 _GRAMMAR = re.compile(r"^(?P<ff>[a-z_]+)(?::(?P<inv>[a-z_]+))?(?P<dob>\+dob)?(?P<ilc>\+ilc(?::(?P<law>[a-z_]+))?)?$")
 
@@ -88,6 +89,9 @@ def parse_method(text: str) -> Method:
             raise MethodError(f"method {text!r}: feedforward 'none' takes no inverse")
         if inv not in INVERSES:
             raise MethodError(f"method {text!r}: unknown inverse {inv!r}; expected one of {', '.join(INVERSES)}")
+        if ff == "mvpm" and inv != "exact":
+            raise MethodError(f"method {text!r}: mvpm inverts Pv(z, theta) exactly, its zeros kept inside [mvpm] "
+                              "zero_radius; it takes no approximate inverse")
     return Method(ff, inv, dob, ilc)
 
 

@@ -7,9 +7,15 @@ Modelling choices the paper leaves open, made here:
   ``y(k) = theta(k) * P[u + d](k)``.  ``"input"``: ``y = P[theta (u + d)]``.  The
   two differ only while theta varies; for a constant theta both equal theta*P.
 * **The plant switch P -> P'** (Section V-B, eq. (45)): from sample
-  ``k_s = round(t_s / Ts)`` on, the difference equation uses the new coefficients
-  on the *kept* past inputs and outputs, so y stays continuous.  P' must have the
-  same denominator degree (a different order is an error).
+  ``k_s = round(t_s / Ts)`` on.  ``[plant.switch] form`` says how:
+  ``"difference_equation"`` (default): the difference equation uses the new coefficients
+  on the *kept* past inputs and outputs, so y stays continuous; P' must have the
+  same denominator degree.  The mismatch of the kept outputs excites the homogeneous
+  solution of A', and an integrator keeps it: y = P'[u] + an offset from then on.
+  ``"output_map"``: the internal dynamics run on, v = (1/A)[u + d] (the controllable
+  canonical state), and only the output map changes, y = B'(q) v: y = P'[u] as if P'
+  had acted from k = 0 (y may jump at k_s).  A numerator change of a servo (a sensor or
+  a zero that moves, the inertia unchanged) is this; it needs P' with P's denominator.
 * **The disturbance** is a torque, added to the plant input: ``u + d``.  The
   output-dependent disturbance (43) uses the *true* previous output
   ``y(k-1)`` (zero before the run), not the noisy measurement.
@@ -29,15 +35,18 @@ import numpy as np
 
 from .blocks import Block
 from .errors import AlgebraicLoopError, ModelError
-from .systems import DirectForm, relative_degree
+from .systems import DirectForm, relative_degree, shift_window
 
-__all__ = ["THETA_ACTS_ON", "VariableGainPlant", "Actuator", "check_plant_models"]
+__all__ = ["THETA_ACTS_ON", "SWITCH_FORMS", "VariableGainPlant", "Actuator", "check_plant_models"]
 
 THETA_ACTS_ON = ("output", "input")
+SWITCH_FORMS = ("difference_equation", "output_map")
 
 
-def check_plant_models(model: control.TransferFunction, switch_model: control.TransferFunction | None = None) -> None:
-    """The plant and P' must be strictly proper, and P' of the same denominator degree as P.
+def check_plant_models(model: control.TransferFunction, switch_model: control.TransferFunction | None = None,
+                       form: str | None = None) -> None:
+    """The plant and P' must be strictly proper, and P' of the same denominator degree as P (with
+    ``form = "output_map"``, the same denominator).
 
     Raises
     ------
@@ -59,6 +68,16 @@ def check_plant_models(model: control.TransferFunction, switch_model: control.Tr
                 f"plant.switch: P' has denominator degree {n1}, P has {n0}; expected the same order "
                 "(the switch keeps the past inputs and outputs of the difference equation)"
             )
+        if form is not None and form not in SWITCH_FORMS:
+            raise ModelError(f"plant.switch.form = {form!r}: expected one of {', '.join(SWITCH_FORMS)}")
+        if form == "output_map":
+            a0, a1 = DirectForm.from_tf(model).a, DirectForm.from_tf(switch_model).a
+            if not np.allclose(a0, a1, rtol=1e-9, atol=1e-12):
+                raise ModelError(
+                    f"plant.switch: form = 'output_map' changes only the numerator, but P' has denominator "
+                    f"coefficients {np.round(a1, 9).tolist()} and P {np.round(a0, 9).tolist()}; expected the same "
+                    "(or form = 'difference_equation')"
+                )
 
 
 @dataclass(frozen=True)
@@ -80,6 +99,8 @@ class VariableGainPlant(Block):
         Measurement noise added to y.
     switch_model : control.TransferFunction, optional
         P'(z), used from sample ``switch_k`` on.
+    switch_form : str
+        ``"difference_equation"`` or ``"output_map"`` (module docstring).
     """
 
     model: control.TransferFunction = field(repr=False)
@@ -90,12 +111,13 @@ class VariableGainPlant(Block):
     noise: np.ndarray | None = field(default=None, repr=False)
     switch_model: control.TransferFunction | None = field(default=None, repr=False)
     switch_k: int | None = None
+    switch_form: str = "difference_equation"
     name: str = "plant"
 
     def __post_init__(self) -> None:
         if self.theta_acts_on not in THETA_ACTS_ON:
             raise ModelError(f"plant: theta_acts_on = {self.theta_acts_on!r}; expected 'output' or 'input'")
-        check_plant_models(self.model, self.switch_model)
+        check_plant_models(self.model, self.switch_model, self.switch_form)
         if self.switch_model is not None and self.switch_k is None:
             raise ModelError("plant.switch: switch_k (the sample of the switch) is required")
 
@@ -103,8 +125,12 @@ class VariableGainPlant(Block):
     def n(self) -> int:
         return DirectForm.from_tf(self.model).n
 
+    @property
+    def _output_map(self) -> bool:
+        return self.switch_model is not None and self.switch_form == "output_map"
+
     def state_layout(self):
-        layout = [("lti", 2 * self.n)]
+        layout = [("v", self.n) if self._output_map else ("lti", 2 * self.n)]
         if self.feedback_disturbance is not None:
             layout.append(("y_prev", 1))
         return tuple(layout)
@@ -150,7 +176,10 @@ class VariableGainPlant(Block):
 
     def output(self, x, s, p):
         b, a = self._coeffs(s, p)
-        w = DirectForm.output(x["lti"], 0.0, b, a, self.n)   # strictly proper: u(k) not needed
+        if self._output_map:   # y = B(q) v with v = (1/A)[u + d] (the state): only B switches
+            w = ca.dot(b[1:], x["v"])
+        else:
+            w = DirectForm.output(x["lti"], 0.0, b, a, self.n)   # strictly proper: u(k) not needed
         y = s["theta_true"] * w if self.theta_acts_on == "output" else w
         d = s["d_ext"]
         if self.feedback_disturbance is not None:
@@ -162,7 +191,10 @@ class VariableGainPlant(Block):
         v = s["u"] + s["d"]
         if self.theta_acts_on == "input":
             v = s["theta_true"] * v
-        out = {"lti": DirectForm.update(x["lti"], v, s["plant_w"], self.n)}
+        if self._output_map:
+            out = {"v": shift_window(x["v"], v - ca.dot(p["a"], x["v"]))}
+        else:
+            out = {"lti": DirectForm.update(x["lti"], v, s["plant_w"], self.n)}
         if self.feedback_disturbance is not None:
             out["y_prev"] = s["y"]
         return out
@@ -178,7 +210,8 @@ class VariableGainPlant(Block):
 
     def structure(self):
         return ("VariableGainPlant", self.name, self.n, self.theta_acts_on,
-                self.feedback_disturbance is not None, self.noise is not None, self.switch_model is not None)
+                self.feedback_disturbance is not None, self.noise is not None, self.switch_model is not None,
+                self._output_map)
 
 
 @dataclass(frozen=True)

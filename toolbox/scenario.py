@@ -13,7 +13,8 @@ The schema (a public contract: keys may be added, these keep working)::
     theta_acts_on = "output"         # or "input" (toolbox.plant)
     allow_unstable = false           # an unstable P is refused unless true
     [plant.theta]                    # constant | line | sine | step | table (toolbox.signals); default constant 1
-    [plant.switch]                   # optional: P -> P' at `at` seconds (num/den or continuous)
+    [plant.switch]                   # optional: P -> P' at `at` seconds (num/den or continuous);
+                                     #   form = "difference_equation" | "output_map" (toolbox.plant)
     [model]                          # optional: the model the feedforward inverts (default: the nominal P)
     [disturbance]                    # optional; none | constant | sine | output_cosine | table
     [reference]                      # sine | multisine | scurve | table
@@ -34,6 +35,8 @@ The schema (a public contract: keys may be added, these keep working)::
                                      # (toolbox.estimators; defaults documented there)
     [actuator]                       # optional: limit, rate_limit (> 0): saturation with DOB anti-windup
     [ilc]                            # optional: law, trials, gamma, lead, q_filter, ... (toolbox.ilc)
+    [mvpm]                           # optional: parameters = ["b0", "b1"], bounds = [[lo, hi], ...], window,
+                                     #   rho, zero_radius (the multi-parameter VPM, toolbox.mvpm)
     [noise]                          # optional: sigma >= 0, seed (int, default 0): measurement noise on y
 
 Table files (``file = "theta.csv"``) are one numeric column with an optional header
@@ -72,7 +75,8 @@ from .feedforward import (
 from .filters import PAPER_Q, FilterSpec
 from .ilc import ILCSettings
 from .methods import FEEDFORWARDS, parse_method
-from .plant import THETA_ACTS_ON, check_plant_models
+from .mvpm import MVPMSettings
+from .plant import SWITCH_FORMS, THETA_ACTS_ON, check_plant_models
 from .signals import DISTURBANCE_KINDS, REFERENCE_KINDS, THETA_KINDS, Rule, disturbance_signal, theta_signal
 from .systems import DISCRETIZE_METHODS, as_tf, check_dt, check_stable, coefficients, discretize
 from .vpm import DEFAULT_QS_INPUT, QS_INPUTS
@@ -95,7 +99,7 @@ __all__ = [
 GRID_TOL = 1e-9
 
 _TOP_KEYS = ("name", "description", "Ts", "duration", "plant", "model", "disturbance", "reference",
-             "controller", "method", "estimator", "actuator", "ilc", "noise")
+             "controller", "method", "estimator", "actuator", "ilc", "noise", "mvpm")
 _LTI_KEYS = ("num", "den", "continuous", "discretize", "tf")
 
 
@@ -206,10 +210,11 @@ class LTISpec:
 
 @dataclass(frozen=True)
 class SwitchSpec:
-    """P -> P' at ``at`` seconds (Section V-B, eq. (45))."""
+    """P -> P' at ``at`` seconds (Section V-B, eq. (45)); ``form`` is how (:mod:`toolbox.plant`)."""
 
     at: float
     model: LTISpec
+    form: str = "difference_equation"
 
 
 @dataclass(frozen=True)
@@ -352,6 +357,7 @@ class Scenario:
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
     actuator: ActuatorSpec | None = None
     ilc: ILCSettings = field(default_factory=ILCSettings)
+    mvpm: MVPMSettings = field(default_factory=MVPMSettings)
     description: str = ""
     base_dir: Path | None = field(default=None, compare=False, repr=False)
 
@@ -365,7 +371,9 @@ class Scenario:
                 f"duration = {self.duration!r} is not a whole number of samples of Ts = {self.Ts!r} "
                 f"(duration/Ts = {ratio!r}); expected an integer within {GRID_TOL}"
             )
-        check_plant_models(self.plant_tf, self.switch_tf)
+        check_plant_models(self.plant_tf, self.switch_tf, self.plant.switch.form if self.plant.switch else None)
+        if self.mvpm != MVPMSettings() or self.method.feedforward == "mvpm":
+            self.mvpm_model()  # parameter names, bounds and zeros checked against the model now
         check_stable(self.plant_tf, "plant", self.plant.allow_unstable,
                      hint=" (set [plant] allow_unstable = true to simulate it anyway)")
         if self.plant.switch is not None:
@@ -476,6 +484,8 @@ class Scenario:
         plant["theta"] = rule(self.plant.theta)
         if self.plant.switch is not None:
             plant["switch"] = {"at": self.plant.switch.at, **self.plant.switch.model.to_table()}
+            if self.plant.switch.form != "difference_equation":
+                plant["switch"]["form"] = self.plant.switch.form
         d: dict[str, Any] = {"name": self.name}
         if self.description:
             d["description"] = self.description
@@ -490,6 +500,8 @@ class Scenario:
             d["estimator"] = self.estimator.to_table()
         if self.ilc != ILCSettings():
             d["ilc"] = self.ilc.to_table()
+        if self.mvpm != MVPMSettings():
+            d["mvpm"] = self.mvpm.to_table()
         if self.actuator is not None:
             d["actuator"] = {k: v for k, v in (("limit", self.actuator.limit),
                                                ("rate_limit", self.actuator.rate_limit)) if v is not None}
@@ -544,11 +556,12 @@ class Scenario:
             if isinstance(sw, control.TransferFunction):
                 raise ScenarioTypeError("plant.switch: expected a table with 'at' and the model P'")
             sw = _table(sw, "plant.switch")
-            _no_unknown(sw, "plant.switch", ("at", *_LTI_KEYS))
+            _no_unknown(sw, "plant.switch", ("at", "form", *_LTI_KEYS))
             if "at" not in sw:
                 raise ScenarioKeyError("plant.switch: missing required key 'at' (the switch time in seconds)")
             switch = SwitchSpec(_number(sw["at"], "plant.switch.at", nonnegative=True),
-                                LTISpec.read(sw, "plant.switch", Ts))
+                                LTISpec.read({k: v for k, v in sw.items() if k != "form"}, "plant.switch", Ts),
+                                _string(sw.get("form", "difference_equation"), "plant.switch.form", SWITCH_FORMS))
         plant = PlantSpec(p_model, theta, acts, switch, allow)
 
         model = None
@@ -631,8 +644,15 @@ class Scenario:
 
         return cls(name=name, Ts=Ts, duration=duration, plant=plant, reference=ref, controller=controller,
                    disturbance=dist, method=method, noise=noise, model=model, estimator=est_settings,
-                   actuator=actuator, ilc=ILCSettings.from_table(data.get("ilc", {})), description=description,
+                   actuator=actuator, ilc=ILCSettings.from_table(data.get("ilc", {})),
+                   mvpm=MVPMSettings.from_table(data.get("mvpm", {})), description=description,
                    base_dir=base)
+
+    def mvpm_model(self):
+        """The :class:`toolbox.mvpm.MultiParameterModel` of ``[mvpm]`` on the model the feedforward inverts."""
+        from .mvpm import MultiParameterModel
+
+        return MultiParameterModel.from_settings(self.model_tf, self.mvpm, self.method.bounds)
 
     def with_values(self, values: Mapping[str, Any]) -> Scenario:
         """A copy with dotted keys set, e.g. ``{"plant.theta.amplitude": 0.2}``; validated again."""

@@ -53,6 +53,48 @@ def _estimator(scenario: Scenario, estimator: str | None) -> str | None:
     return est
 
 
+def _plant_block(scenario: Scenario) -> VariableGainPlant:
+    """The plant of Fig. 1 with theta, the disturbance, the seeded noise and the switch P -> P'."""
+    N, dist = scenario.N, scenario.disturbance
+    fb_dist = None
+    if dist.kind == "output_cosine":
+        s = dist.as_dict()
+        fb_dist = (s["amplitude"], s["gain"])
+    noise = scenario.noise.sample(N) if scenario.noise is not None and scenario.noise.sigma > 0 else None
+    return VariableGainPlant(
+        model=scenario.plant_tf,
+        theta=scenario.theta(),
+        theta_acts_on=scenario.plant.theta_acts_on,
+        disturbance=scenario.disturbance_exogenous() if dist.kind != "none" else None,
+        feedback_disturbance=fb_dist,
+        noise=noise,
+        switch_model=scenario.switch_tf,
+        switch_k=scenario.switch_k,
+        switch_form=scenario.plant.switch.form if scenario.plant.switch is not None else "difference_equation",
+    )
+
+
+def _tail_blocks(scenario: Scenario, ff, dob: tuple, u_ilc: np.ndarray | None) -> tuple:
+    """e, e_meas, the controller, the feedforward, the DOB, a learned input and u (-> actuator)."""
+    terms = ((1.0, "u_fb"), (1.0, "u_ff")) + (((1.0, "u_d"),) if dob else ()) + \
+        (((1.0, "u_ilc"),) if u_ilc is not None else ())
+    learned = (ILCInput(np.asarray(u_ilc, float)),) if u_ilc is not None else ()
+    act = scenario.actuator
+    if act is not None:
+        tail = (Sum("input", "u_cmd", terms), Actuator(scenario.Ts, act.limit, act.rate_limit))
+    else:
+        tail = (Sum("input", "u", terms),)
+    return (
+        Sum("error", "e", ((1.0, "r"), (-1.0, "y"))),
+        Sum("error_meas", "e_meas", ((1.0, "r"), (-1.0, "y_meas"))),
+        LTIBlock("controller", scenario.controller_tf, "e_meas", "u_fb"),
+        ff,
+        *dob,
+        *learned,
+        *tail,
+    )
+
+
 def build_loop(scenario: Scenario, method: str | Method | None = None, estimator: str | None = None,
                u_ilc: np.ndarray | None = None) -> Loop:
     """The blocks of Fig. 1 / Fig. 3 (with QS of Fig. 2) for ``scenario`` and ``method``, in this order:
@@ -71,6 +113,8 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
         raise SimulationError(f"method {m.name!r} learns over trials: use simulate() or toolbox.ilc.run_trials")
     est = _estimator(scenario, estimator)
     cfg = scenario.method
+    if m.feedforward == "mvpm":
+        return _build_mvpm_loop(scenario, m, u_ilc)
     if m.feedforward == "vpm" and est is None:
         raise ScenarioKeyError(f"method {m.name!r}: vpm needs an estimator ([method] estimator or --estimator)")
     inverse = m.inverse or cfg.inverse
@@ -99,22 +143,7 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
     elif m.dob:
         theta_blocks = (ThetaModel("one"),)
     ref = Reference("reference", reference_signal(scenario.reference, N, ff.preview, scenario.Ts), ff.preview)
-    dist = scenario.disturbance
-    fb_dist = None
-    if dist.kind == "output_cosine":
-        s = dist.as_dict()
-        fb_dist = (s["amplitude"], s["gain"])
-    noise = scenario.noise.sample(N) if scenario.noise is not None and scenario.noise.sigma > 0 else None
-    plant = VariableGainPlant(
-        model=scenario.plant_tf,
-        theta=scenario.theta(),
-        theta_acts_on=scenario.plant.theta_acts_on,
-        disturbance=scenario.disturbance_exogenous() if dist.kind != "none" else None,
-        feedback_disturbance=fb_dist,
-        noise=noise,
-        switch_model=scenario.switch_tf,
-        switch_k=scenario.switch_k,
-    )
+    plant = _plant_block(scenario)
     ident: tuple = ()
     if est is not None:
         ident = (
@@ -130,29 +159,34 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
             G, p = approximate_inverse(*inverse_args)
             dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order,
                                        inverse=G, inverse_delay=p),)
-    terms = ((1.0, "u_fb"), (1.0, "u_ff")) + (((1.0, "u_d"),) if m.dob else ()) + \
-        (((1.0, "u_ilc"),) if u_ilc is not None else ())
-    learned = (ILCInput(np.asarray(u_ilc, float)),) if u_ilc is not None else ()
-    act = scenario.actuator
-    if act is not None:
-        tail = (Sum("input", "u_cmd", terms), Actuator(scenario.Ts, act.limit, act.rate_limit))
-    else:
-        tail = (Sum("input", "u", terms),)
-    blocks = (
-        ref,
-        plant,
-        *ident,
-        *theta_blocks,
-        Sum("error", "e", ((1.0, "r"), (-1.0, "y"))),
-        Sum("error_meas", "e_meas", ((1.0, "r"), (-1.0, "y_meas"))),
-        LTIBlock("controller", scenario.controller_tf, "e_meas", "u_fb"),
-        ff,
-        *dob,
-        *learned,
-        *tail,
-    )
+    blocks = (ref, plant, *ident, *theta_blocks, *_tail_blocks(scenario, ff, dob, u_ilc))
     record = RECORDED + (ESTIMATOR_RECORDED if est is not None else ())
-    record += (("theta_m",) if theta_blocks else ()) + (("u_d",) if m.dob else ()) + (("u_cmd",) if act else ())
+    record += (("theta_m",) if theta_blocks else ()) + (("u_d",) if m.dob else ()) + \
+        (("u_cmd",) if scenario.actuator else ())
+    record += ("u_ilc",) if u_ilc is not None else ()
+    return Loop(blocks, record)
+
+
+def _build_mvpm_loop(scenario: Scenario, m: Method, u_ilc: np.ndarray | None) -> Loop:
+    """The loop of Fig. 3 with the multi-parameter VPM (:mod:`toolbox.mvpm`) in place of theta P."""
+    from .mvpm import MVPMDisturbanceObserver, MVPMEstimator, MVPMFeedforward, MVPMIdentification, MVPMThetaModel
+
+    cfg, st = scenario.method, scenario.mvpm
+    if cfg.q_on != "theta":
+        raise ScenarioKeyError("mvpm filters its parameters by Q (q_on = 'theta'); q_on = 'u_ff' is not supported")
+    mpm = scenario.mvpm_model()
+    N = scenario.N
+    ff = MVPMFeedforward(mpm)
+    ref = Reference("reference", reference_signal(scenario.reference, N, ff.preview, scenario.Ts), ff.preview)
+    blocks = (ref, _plant_block(scenario),
+              MVPMIdentification(mpm, cfg.qs_input),
+              MVPMEstimator(mpm, int(st.window), float(st.rho), scenario.estimator.guard_for(ref.values[:N]),
+                            float(st.shape_rho)),
+              MVPMThetaModel(mpm, q=scenario.q_tf),
+              *_tail_blocks(scenario, ff, (MVPMDisturbanceObserver(mpm, scenario.q_d_tf),) if m.dob else (), u_ilc))
+    record = RECORDED + tuple(f"{k}_{nm}" for k in ("theta_hat", "theta_m", "phi") for nm in mpm.names) + (
+        "mvpm_at_bound", "mvpm_zero_active", "mvpm_held", "mvpm_n_active", "mvpm_projected")
+    record += (("u_d",) if m.dob else ()) + (("u_cmd",) if scenario.actuator else ())
     record += ("u_ilc",) if u_ilc is not None else ()
     return Loop(blocks, record)
 
@@ -198,6 +232,10 @@ class Result:
         if "theta_hat" in self.signals:
             out.update(theta_metrics(self.signals["theta_hat"], self.signals["theta_true"],
                                      self.scenario.method.bounds, self.signals["estimator_steps"]))
+        if "mvpm_at_bound" in self.signals:
+            from .mvpm import mvpm_metrics
+
+            out.update(mvpm_metrics(self))
         return out
 
 
