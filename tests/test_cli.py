@@ -72,7 +72,7 @@ def test_list_and_show():
 @pytest.mark.parametrize("args, pattern", [
     (("run", "fig9"), "unknown scenario 'fig9'"),
     (("run", "fig5b", "--methods", "fixed,magic"), "unknown feedforward 'magic'"),
-    (("run", "fig5b", "--methods", "mvpm+dob"), "not implemented in this version"),
+    (("run", "fig5b", "--methods", "mvpm:zpetc+dob"), "takes no approximate inverse"),
     (("run", "fig5b", "--methods", "fixed,fixed"), "given twice"),
     (("run", "nope.toml"), "scenario file 'nope.toml' not found"),
     (("study", "nope"), "unknown study 'nope'"),

@@ -149,3 +149,16 @@ def test_long_run_study_short(tmp_path):
     d = res["phi_drift"]
     assert not d["u"]["bounded"]  # phi = P[u] misses P[d]: grows without bound
     assert d["u_minus_ud"]["bounded"]
+
+
+def test_multi_vpm_study_short(tmp_path):
+    from toolbox.studies import multi_vpm
+
+    cfg = multi_vpm.Config(cases=("lead zero moves",), methods=("fixed", "vpm", "mvpm", "mvpm+dob"), duration=8.0)
+    res = multi_vpm.main(tmp_path, cfg)
+    for name in ("table.csv", "table.md", "errors.png", "parameters.png", "manifest.json"):
+        assert (tmp_path / name).is_file()
+    rows = {r["method"]: r for r in res["rows"]}
+    assert rows["mvpm"]["rms_e_after_switch"] < rows["fixed"]["rms_e_after_switch"]
+    assert rows["vpm"]["at_bound_fraction"] > rows["mvpm"]["at_bound_fraction"]
+    assert rows["mvpm"]["max_zero_radius_theta_m"] <= 0.999 + 1e-9

@@ -15,29 +15,43 @@ non-linear in theta (output error) or bias the fit with noise (equation error).
 Identification (``[mvpm]``; per sample, inside the rolled loop)
 ---------------------------------------------------------------
 y is linear in theta: ``y(k) = phi_0(k) + sum_j theta_j phi_j(k)`` with regressors
-``phi_j = (b_i z^(m-i) / A)[u]`` from one filter ``v = (1/A)[u]`` (``phi_j(k) = b_i v(k - d - i)``,
-d = n - m >= 1, known at k before u(k)), driven by the measured plant input (QS's ``u``;
-``u_minus_ud`` as in :mod:`toolbox.vpm`).  theta(k) solves the box-constrained windowed
-least-squares QP::
+``phi_j = (beta_i q_i(z) / (z^d A))[u]`` (q_i the numerator basis, below) from one filter
+``v = (1/A)[u]`` (in the z basis ``phi_j(k) = b_i v(k - d - i)``, d = n - m >= 1: known at k before
+u(k)), driven by the measured plant input (QS's ``u``; ``u_minus_ud`` as in :mod:`toolbox.vpm`).
+theta(k) solves the box-constrained windowed least-squares QP::
 
-    min  1/2 sum_{l<W} (y(k-l) - phi_0(k-l) - phi(k-l)' theta)^2 + rho/2 (tr H_W / n) |theta - theta(k-1)|^2
+    min  1/2 sum_{l<W} (y(k-l) - phi_0(k-l) - phi(k-l)' theta)^2 + rho/2 s_W |theta - theta(k-1)|^2
     s.t. lo_j <= theta_j <= hi_j,
          sgn(c_0) c_0 R^m >= sum_{i>=1} |c_i| R^(m-i)          (2^m linear inequalities)
 
-where H_W is the window's Gram matrix, so ``rho`` is relative to the data (``rho > 0`` keeps the
-QP strictly convex when the regressors are collinear, as for a slow reference, and pulls an
-unidentifiable direction to its last value).  The last constraint is sufficient (Rouche's
-theorem: |c_0 z^m| > |sum c_i z^(m-i)| on |z| = R) for every zero of the model to lie inside
-the radius R = ``zero_radius`` < 1, and exact for m = 1 (|c_1| <= R |c_0|); it keeps the frozen-theta
-inverse F(z, theta) stable.  While the window carries no signal (sqrt(tr H_W) < guard) theta
+where H_W is the window's Gram matrix and s_W = theta(k-1)' H_W theta(k-1) / |theta(k-1)|^2 its
+curvature along the current parameters (the energy of the predicted output per unit theta), so
+``rho`` is relative to the data in the direction that sets the gain (``rho > 0`` keeps the QP
+strictly convex when the regressors are collinear, as for a slow reference, and pulls an
+unidentifiable direction to its last value).  Scaling by the trace of H_W instead froze the gain
+where the coefficients nearly cancel (the study's lead plant in the z basis, b_1 = -0.98 b_0: the
+trace is the energy of the difference direction, the gain's is 10^-4 of it, and the estimate
+stayed at 1.03 while theta(k) swept 0.9 to 1.1).
+
+The numerator basis (``basis``) matters for conditioning.  In the z basis a gain scales each
+coefficient b_i of (35); where the coefficients nearly cancel (an integrating plant with a slow zero,
+B = b_0 (z - 0.98)) the DC gain is their small difference and the regressors are nearly collinear.
+The ``"delta"`` basis writes B = sum_i beta_i (z - 1)^(m-i), so beta_m = B(1) carries the DC gain by
+itself: a gain per delta coefficient is the same model family shifted to a better-conditioned
+parameterisation (see :class:`MVPMSettings` for the measurements behind the default).
+
+The last constraint (c_i the z-coefficients, linear in theta in either basis) is sufficient
+(Rouche's theorem: |c_0 z^m| > |sum c_i z^(m-i)| on |z| = R) for every zero of the model to lie
+inside the radius R = ``zero_radius`` < 1, and exact for m = 1 (|c_1| <= R |c_0|); it keeps the
+frozen-theta inverse F(z, theta) stable.  While the window carries no signal (sqrt(tr H_W) < guard) theta
 is held.
 
 The solve is CasADi's own SX graph (nothing in the loop calls Python): an **unrolled active-set
 enumeration**.  For a strictly convex QP the optimum is the equality-constrained minimiser of
 some set of at most n linearly independent active constraints, so the feasible candidate of
 least cost over every such set is the exact optimum; with n <= 3 parameters and at most 2^m + 2n
-constraints that is at most a few hundred small closed-form solves.  :func:`osqp_reference` solves the same QP
-with OSQP from Python (the check and the benchmark).
+constraints that is at most a few hundred small closed-form solves.  :func:`osqp_reference` solves
+the same QP with OSQP from Python (the check and the benchmark).
 
 Feedforward and DOB
 -------------------
@@ -89,20 +103,27 @@ class MVPMSettings:
 
     ``parameters``: names ``b0`` .. ``bm`` of the numerator coefficients of (35) that vary (default:
     all of them; at most :data:`MAX_PARAMETERS`).  ``bounds``: one ``[lo, hi]`` per parameter
-    (default: ``[method] bounds`` for each).  ``window`` W >= 1 samples (default 10: measured on
-    Fig. 5(b), mvpm RMS e 2.95e-4 with W = 10 against 1.22e-3 with W = 50, the window's lag behind a
-    varying theta; with the DOB on Fig. 5(e) W = 50 did better, 9.1e-4 against 2.1e-3), ``rho`` > 0
-    (relative), ``zero_radius`` R in (0, 1), ``shape_rho`` >= 0: a relative weight on the spread of
-    theta about its mean, (tr H_W / n) |theta - mean(theta)|^2, a prior that the numerator keeps the
+    (default: ``[method] bounds`` for each).  ``basis``: ``"delta"`` (default) or ``"z"``
+    (:class:`MultiParameterModel`).  ``window`` W >= 1 samples (default 10), ``rho`` > 0 (relative,
+    default 1e-2), ``zero_radius`` R in (0, 1), ``shape_rho`` >= 0: a relative weight on the spread of
+    theta about its mean, s_W |theta - mean(theta)|^2, a prior that the numerator keeps the
     model's shape unless the data says otherwise (default 0: none).
+
+    The defaults were chosen on the ``multi_vpm`` study (RMS e after the switch, mvpm without the
+    DOB, W in {10, 25, 50} x rho in {1e-3, 1e-2} x both bases): W = 10 is best or near it on every
+    case (the window lags a varying theta: Fig. 5(b) 2.95e-4 at W = 10, 1.23e-3 at W = 50); the z
+    basis is fragile where the coefficients nearly cancel (the lead plant, b_1 = -0.98 b_0: 1.5e-2 at
+    rho = 1e-3, 3.7e-3 at 1e-2), the delta basis is not (2.3e-3 to 3.3e-3 over the grid) and matches
+    the z basis on the paper's plant (Fig. 5(b), (e) within 1 %).
     """
 
     parameters: tuple[str, ...] | None = None
     bounds: tuple[tuple[float, float], ...] | None = None
     window: int = 10
-    rho: float = 1e-3
+    rho: float = 1e-2
     zero_radius: float = 0.999
     shape_rho: float = 0.0
+    basis: str = "delta"
 
     def __post_init__(self) -> None:
         if self.parameters is not None:
@@ -118,6 +139,8 @@ class MVPMSettings:
                 lo, hi = float(b[0]), float(b[1])
                 if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
                     raise ScenarioTypeError(f"mvpm.bounds[{j}] = [{lo}, {hi}]: expected finite lo < hi")
+        if self.basis not in BASES:
+            raise ScenarioKeyError(f"mvpm.basis = {self.basis!r}: expected one of {', '.join(BASES)}")
         if isinstance(self.window, bool) or not isinstance(self.window, (int, np.integer)) or self.window < 1:
             raise ScenarioTypeError(f"mvpm.window = {self.window!r}: expected an integer >= 1")
         if isinstance(self.rho, bool) or not isinstance(self.rho, (int, float)) or not self.rho > 0:
@@ -151,7 +174,8 @@ class MVPMSettings:
 
     def to_table(self) -> dict[str, Any]:
         out: dict[str, Any] = {"window": int(self.window), "rho": float(self.rho),
-                               "zero_radius": float(self.zero_radius), "shape_rho": float(self.shape_rho)}
+                               "zero_radius": float(self.zero_radius), "shape_rho": float(self.shape_rho),
+                               "basis": self.basis}
         if self.parameters is not None:
             out["parameters"] = list(self.parameters)
         if self.bounds is not None:
@@ -159,20 +183,37 @@ class MVPMSettings:
         return out
 
 
+#: Numerator bases: "z", B = sum_i beta_i z^(m-i) (beta_i = b_i, the coefficients of (35));
+#: "delta", B = sum_i beta_i (z - 1)^(m-i) (beta_m = B(1) sets the DC gain).
+BASES = ("z", "delta")
+
+
+def basis_matrix(basis: str, m: int) -> np.ndarray:
+    """Q with Q[l, i] = the coefficient of z^(m-l) in the i-th basis polynomial (z^(m-i) or (z - 1)^(m-i))."""
+    Q = np.zeros((m + 1, m + 1))
+    for i in range(m + 1):
+        poly = np.poly(np.ones(m - i)) if basis == "delta" else np.eye(m - i + 1)[0]
+        Q[i:, i] = poly
+    return Q
+
+
 @dataclass(frozen=True)
 class MultiParameterModel:
-    """The model P, which numerator coefficients vary (their lags in :class:`DirectForm`), and the box.
+    """The model P, the numerator basis, which basis coefficients vary, and the box.
 
-    Built by :meth:`from_settings`, which validates the names against P's numerator and the box
-    against the zero-radius constraint at theta = 1.
+    B(z) = sum_i g_i beta_i q_i(z) with q_i = z^(m-i) (``basis = "z"``: beta_i = b_i, names ``b0`` ..
+    ``bm``) or (z - 1)^(m-i) (``"delta"``: names ``beta0`` .. ``betam``), g_i = theta_j for the j-th
+    chosen coefficient and 1 otherwise.  Built by :meth:`from_settings`, which validates the names
+    against P's numerator and the box against the zero-radius constraint at theta = 1.
     """
 
     model: control.TransferFunction = field(repr=False)
     names: tuple[str, ...]
-    lags: tuple[int, ...]          # DirectForm lag of each parameter's coefficient (d + i for b_i)
+    index: tuple[int, ...]         # basis index i of each parameter
     lo: tuple[float, ...]
     hi: tuple[float, ...]
     zero_radius: float
+    basis: str = "z"
 
     @classmethod
     def from_settings(cls, model: control.TransferFunction, settings: MVPMSettings,
@@ -183,19 +224,22 @@ class MultiParameterModel:
             raise ModelError(f"mvpm: the model must be strictly proper (relative degree {d}); phi(k) must not "
                              "depend on u(k)")
         m = num.size - 1
-        all_names = tuple(f"b{i}" for i in range(m + 1))
+        prefix = "b" if settings.basis == "z" else "beta"
+        all_names = tuple(f"{prefix}{i}" for i in range(m + 1))
         names = settings.parameters if settings.parameters is not None else all_names
         for nm in names:
             if nm not in all_names:
-                raise ScenarioKeyError(f"mvpm.parameters: {nm!r} is not a numerator coefficient of the model "
-                                       f"(b0 z^m + ... + bm with m = {m}); expected names in {', '.join(all_names)} "
-                                       "(the denominator is fixed)")
+                what = "b0 z^m + ... + bm" if settings.basis == "z" else "beta0 (z-1)^m + ... + betam"
+                raise ScenarioKeyError(f"mvpm.parameters: {nm!r} is not a numerator coefficient of the model in "
+                                       f"basis {settings.basis!r} ({what} with m = {m}); expected names in "
+                                       f"{', '.join(all_names)} (the denominator is fixed)")
         if len(names) > MAX_PARAMETERS:
             raise ScenarioKeyError(f"mvpm.parameters: {len(names)} parameters; the unrolled active-set solve takes "
                                    f"at most {MAX_PARAMETERS}")
-        idx = [int(nm[1:]) for nm in names]
-        if any(num[i] == 0.0 for i in idx):
-            bad = [names[j] for j, i in enumerate(idx) if num[i] == 0.0]
+        idx = [int(nm[len(prefix):]) for nm in names]
+        beta = np.linalg.solve(basis_matrix(settings.basis, m), num)
+        if any(abs(beta[i]) <= 1e-14 * np.max(np.abs(num)) for i in idx):
+            bad = [names[j] for j, i in enumerate(idx) if abs(beta[i]) <= 1e-14 * np.max(np.abs(num))]
             raise ModelError(f"mvpm: coefficient(s) {', '.join(bad)} of the model are zero; a gain on them has no "
                              "effect")
         if settings.bounds is not None:
@@ -207,13 +251,13 @@ class MultiParameterModel:
             lo, hi = (float(default_bounds.lo),) * len(names), (float(default_bounds.hi),) * len(names)
         else:
             raise ScenarioKeyError("mvpm: no bounds; give [mvpm] bounds = [[lo, hi], ...] or [method] bounds")
-        if "b0" in names:
-            j = names.index("b0")
+        if 0 in idx:
+            j = idx.index(0)
             if lo[j] <= 0:
-                raise ScenarioTypeError(f"mvpm.bounds for b0 = [{lo[j]}, {hi[j]}]: expected lo > 0 (the leading "
-                                        "coefficient must keep its sign, or the relative degree changes)")
-        out = cls(model=model, names=tuple(names), lags=tuple(d + i for i in idx), lo=lo, hi=hi,
-                  zero_radius=float(settings.zero_radius))
+                raise ScenarioTypeError(f"mvpm.bounds for {names[j]} = [{lo[j]}, {hi[j]}]: expected lo > 0 (the "
+                                        "leading coefficient must keep its sign, or the relative degree changes)")
+        out = cls(model=model, names=tuple(names), index=tuple(idx), lo=lo, hi=hi,
+                  zero_radius=float(settings.zero_radius), basis=settings.basis)
         if zero_radius_of(out, np.clip(np.ones(len(names)), lo, hi)) >= 1.0:
             raise ModelError("mvpm: the model's zeros at theta = clip(1) lie on or outside the unit circle; the "
                              "time-varying inverse needs a minimum-phase model")
@@ -235,20 +279,48 @@ class MultiParameterModel:
     def m(self) -> int:
         return coefficients(self.model)[0].size - 1
 
+    @property
+    def Q(self) -> np.ndarray:
+        return basis_matrix(self.basis, self.m)
+
     def structure(self) -> tuple:
-        return (self.df.n, self.d, self.m, self.lags)
+        return (self.df.n, self.d, self.m, self.index, self.basis)
+
+    def beta(self, b) -> list:
+        """The basis coefficients of the (DirectForm-normalised) model numerator, for numpy or SX ``b``."""
+        Qi = np.linalg.inv(self.Q)
+        bz = [b[self.d + lag] for lag in range(self.m + 1)]
+        return [sum((Qi[i, r] * bz[r] for r in range(self.m + 1) if Qi[i, r] != 0.0), 0.0 * bz[0])
+                for i in range(self.m + 1)]
+
+    def linear_in_theta(self, w, b) -> tuple[list, Any]:
+        """sum_l w_l c_l(theta) as (coefficients on theta_j, constant), for weights w on c_0 .. c_m."""
+        beta, Q = self.beta(b), self.Q
+        row, const = [0.0] * self.n, 0.0
+        for i in range(self.m + 1):
+            a = sum((w[r] * Q[r, i] for r in range(self.m + 1) if Q[r, i] != 0.0), 0.0) * beta[i]
+            if i in self.index:
+                row[self.index.index(i)] = a
+            else:
+                const = const + a
+        return row, const
 
     def coefficients_at(self, theta, b) -> list:
-        """c_0 .. c_m (DirectForm-normalised) at theta, for numpy or SX ``theta`` and ``b``."""
-        d = self.d
-        out = []
-        for i in range(self.m + 1):
-            lag = d + i
-            c = b[lag]
-            if lag in self.lags:
-                c = c * theta[self.lags.index(lag)]
-            out.append(c)
-        return out
+        """c_0 .. c_m (z-coefficients, DirectForm-normalised) at theta, for numpy or SX ``theta`` and ``b``."""
+        beta, Q = self.beta(b), self.Q
+        g = [theta[self.index.index(i)] * beta[i] if i in self.index else beta[i] for i in range(self.m + 1)]
+        return [sum((Q[r, i] * g[i] for i in range(self.m + 1) if Q[r, i] != 0.0), 0.0 * g[0])
+                for r in range(self.m + 1)]
+
+    def regressors(self, v, b) -> tuple[list, Any]:
+        """phi_j (one per parameter) and phi_0 (the fixed part) with y = phi_0 + sum_j theta_j phi_j,
+        from the history v(k-1..k-n) of v = (1/A)[u]."""
+        beta, Q, d = self.beta(b), self.Q, self.d
+        parts = [beta[i] * sum((Q[r, i] * v[d + r - 1] for r in range(self.m + 1) if Q[r, i] != 0.0), 0.0)
+                 for i in range(self.m + 1)]
+        phi = [parts[i] for i in self.index]
+        phi0 = sum((parts[i] for i in range(self.m + 1) if i not in self.index), 0.0 * parts[0])
+        return phi, phi0
 
 
 def zero_radius_of(mpm: MultiParameterModel, theta: np.ndarray) -> float:
@@ -278,16 +350,8 @@ def _constraints(mpm: MultiParameterModel, b, lo, hi, R):
         scale = sgn * b0 * R ** m
         # row for sign pattern s:  -sgn c_0 R^m + sum_i s_i c_i R^(m-i) <= 0, each c linear in theta
         for signs in itertools.product((1.0, -1.0), repeat=m):
-            row = [0.0] * n
-            const = 0.0
-            for i in range(m + 1):
-                lag = d + i
-                w = -sgn * R ** m if i == 0 else signs[i - 1] * R ** (m - i)
-                coef = w * b[lag] / scale
-                if lag in mpm.lags:
-                    row[mpm.lags.index(lag)] = coef
-                else:
-                    const = const + coef
+            w = [(-sgn * R ** m if i == 0 else signs[i - 1] * R ** (m - i)) / scale for i in range(m + 1)]
+            row, const = mpm.linear_in_theta(w, b)
             G.append(row)
             h.append(-const)
     return G, h
@@ -366,8 +430,10 @@ def qp_matrices(mpm: MultiParameterModel, phi_win: np.ndarray, target_win: np.nd
     t = np.asarray(target_win, float).ravel()
     H0 = Phi.T @ Phi
     n = mpm.n
-    reg = rho * np.trace(H0) / n + 1e-300
-    shape = shape_rho * np.trace(H0) / n * (np.eye(n) - np.ones((n, n)) / n)
+    tp = np.asarray(theta_prev, float)
+    sw = float(tp @ H0 @ tp) / float(tp @ tp)
+    reg = rho * sw + 1e-300
+    shape = shape_rho * sw * (np.eye(n) - np.ones((n, n)) / n)
     return H0 + reg * np.eye(n) + shape, Phi.T @ t + reg * np.asarray(theta_prev, float)
 
 
@@ -386,7 +452,7 @@ def osqp_reference(mpm: MultiParameterModel, H: np.ndarray, g: np.ndarray, eps: 
     with quiet_c_stdout():
         solver.setup(P=sp.csc_matrix(np.triu(Hs)), q=-gs, A=sp.csc_matrix(Gs), l=np.full(h.size, -np.inf), u=h,
                      eps_abs=eps, eps_rel=eps, max_iter=200_000, polishing=True, verbose=False)
-        res = solver.solve()
+        res = solver.solve(raise_error=True)
     return res.x * s
 
 
@@ -411,11 +477,8 @@ class MVPMIdentification(Block):
         return {"b": df.b, "a": df.a}
 
     def output(self, x, s, p):
-        v, b = x["v"], p["b"]
-        n = self.mpm.df.n
-        phi = [b[lag] * v[lag - 1] for lag in self.mpm.lags]
-        phi0 = sum((b[lag] * v[lag - 1] for lag in range(1, n + 1) if lag not in self.mpm.lags), ca.SX(0.0))
-        out = {"mvpm_phi": ca.vertcat(*phi), "mvpm_phi0": phi0}
+        phi, phi0 = self.mpm.regressors(x["v"], p["b"])
+        out = {"mvpm_phi": ca.vertcat(*phi), "mvpm_phi0": ca.SX(phi0)}
         out.update({f"phi_{nm}": phi[j] for j, nm in enumerate(self.mpm.names)})
         return out
 
@@ -460,8 +523,10 @@ class MVPMEstimator(Block):
         Phi = ca.reshape(win_phi, n, W).T        # rows: samples k, k-1, ...
         H0 = ca.mtimes(Phi.T, Phi)
         tr = ca.trace(H0)
-        reg = p["rho"] * tr / n + 1e-300
-        H = H0 + reg * ca.SX.eye(n) + p["shape_rho"] * tr / n * (ca.SX.eye(n) - ca.SX.ones(n, n) / n)
+        tp = x["theta"]
+        sw = ca.mtimes([tp.T, H0, tp]) / ca.dot(tp, tp)
+        reg = p["rho"] * sw + 1e-300
+        H = H0 + reg * ca.SX.eye(n) + p["shape_rho"] * sw * (ca.SX.eye(n) - ca.SX.ones(n, n) / n)
         g = ca.mtimes(Phi.T, win_t) + reg * x["theta"]
         G, h = _constraints(self.mpm, p["b"], [p["lo"][j] for j in range(n)], [p["hi"][j] for j in range(n)],
                             p["R"])
@@ -649,9 +714,9 @@ def true_parameters(scenario, mpm: MultiParameterModel, theta_true: np.ndarray) 
         if den.size != den_m.size or num.size != num_m.size or not np.allclose(den / den[0], den_m / den_m[0],
                                                                                 rtol=0, atol=1e-9):
             return None
-        ratio = (num / den[0]) / (num_m / den_m[0])
-        idx = [int(nm[1:]) for nm in mpm.names]
-        out[start:] = np.outer(theta_true[start:], ratio[idx])
+        Q = mpm.Q
+        ratio = np.linalg.solve(Q, num / den[0]) / np.linalg.solve(Q, num_m / den_m[0])
+        out[start:] = np.outer(theta_true[start:], ratio[list(mpm.index)])
     return out
 
 

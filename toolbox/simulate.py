@@ -185,7 +185,7 @@ def _build_mvpm_loop(scenario: Scenario, m: Method, u_ilc: np.ndarray | None) ->
               MVPMThetaModel(mpm, q=scenario.q_tf),
               *_tail_blocks(scenario, ff, (MVPMDisturbanceObserver(mpm, scenario.q_d_tf),) if m.dob else (), u_ilc))
     record = RECORDED + tuple(f"{k}_{nm}" for k in ("theta_hat", "theta_m", "phi") for nm in mpm.names) + (
-        "mvpm_at_bound", "mvpm_zero_active", "mvpm_held", "mvpm_n_active", "mvpm_projected")
+        "mvpm_phi0", "mvpm_at_bound", "mvpm_zero_active", "mvpm_held", "mvpm_n_active", "mvpm_projected")
     record += (("u_d",) if m.dob else ()) + (("u_cmd",) if scenario.actuator else ())
     record += ("u_ilc",) if u_ilc is not None else ()
     return Loop(blocks, record)

@@ -23,7 +23,8 @@ Cases (theta sine (41) on the output in each, the plant switching P -> P' part-w
 
 Methods: ``fixed``, the single gain ``vpm`` (seek) with the paper's bounds [0.8, 1.4] and with
 bounds as wide as the multi-parameter box (a fair single gain: on Fig. 5(e) the paper's bounds, not
-the model structure, are what hurts it), ``mvpm``, and each with the DOB.  Reported per run: RMS e
+the model structure, are what hurts it), ``mvpm`` (the default delta basis) and ``mvpm`` in the z
+basis (a gain per coefficient of (35)), and each with the DOB.  Reported per run: RMS e
 (whole run and after the switch), the fraction of samples at a bound (any parameter), with the
 zero-radius constraint active, the RMS parameter error against the true theta(k) b'_i / b_i, and the
 largest model-zero radius of theta_m.
@@ -57,7 +58,8 @@ def _continuous(num, den) -> dict[str, Any]:
 
 CASES: dict[str, dict[str, Any]] = {
     "fig5e": {"base": "fig5e", "mvpm_bounds": [[0.5, 1.6], [0.3, 1.6]]},
-    "fig5e, output-map switch": {"base": "fig5e", "mvpm_bounds": [[0.5, 1.6], [0.3, 1.6]], "form": "output_map"},
+    "fig5e, output-map switch": {"base": "fig5e", "mvpm_bounds": [[0.5, 1.6], [0.3, 1.6]],
+                                 "form": "output_map"},
     "lead zero moves": {
         "plant": _continuous([1.0, 5.0], [1.0, 2.0, 0.0]), "switch": _continuous([1.0, 2.5], [1.0, 2.0, 0.0]),
         "at": 10.0, "reference": MULTISINE, "controller": {"kind": "pd", "kp": 20.0, "kd": 0.5},
@@ -66,10 +68,12 @@ CASES: dict[str, dict[str, Any]] = {
         "plant": _continuous([20.0, 60.0], np.polymul([1.0, 2.0, 0.0], [1.0, 20.0])),
         "switch": _continuous([20.0, 120.0], np.polymul([1.0, 2.0, 0.0], [1.0, 20.0])),
         "at": 10.0, "reference": MULTISINE, "controller": {"kind": "pd", "kp": 100.0, "kd": 2.0},
-        # the middle coefficient changes sign under P -> P' (theta_b1 = -0.2): its box spans zero
-        "mvpm_bounds": [[0.3, 2.5], [-1.0, 2.5], [0.3, 2.5]]},
+        # in the z basis the middle coefficient changes sign under P -> P' (theta_b1 = -0.2): its box
+        # spans zero there; in the delta basis the ratios are 1.00, 1.01, 2.0
+        "mvpm_bounds": [[0.3, 2.5], [0.3, 2.5], [0.3, 2.5]], "z_bounds": [[0.3, 2.5], [-1.0, 2.5], [0.3, 2.5]]},
 }
-METHODS = ("fixed", "vpm", "vpm (wide bounds)", "mvpm", "fixed+dob", "vpm+dob", "vpm+dob (wide bounds)", "mvpm+dob")
+METHODS = ("fixed", "vpm", "vpm (wide bounds)", "mvpm", "mvpm (z basis)", "fixed+dob", "vpm+dob",
+           "vpm+dob (wide bounds)", "mvpm+dob", "mvpm+dob (z basis)")
 
 
 @dataclass(frozen=True)
@@ -119,6 +123,9 @@ def run(config: Config = Config()) -> dict[str, Any]:
         for label in config.methods:
             method = label.split(" ")[0]
             s2 = _wide(sc) if "wide" in label else sc
+            if "z basis" in label:
+                spec = CASES[case]
+                s2 = sc.with_values({"mvpm.basis": "z", "mvpm.bounds": spec.get("z_bounds", spec["mvpm_bounds"])})
             if not method.startswith(("vpm", "mvpm")):
                 s2 = s2.with_values({"method.estimator": None})  # no estimator observing: no theta columns
             res = simulate(s2, method, estimator=config.estimator if method.startswith("vpm") else None)
