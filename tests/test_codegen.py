@@ -99,3 +99,22 @@ def test_codegen_cli_and_refusals(tmp_path):
     p = subprocess.run([sys.executable, "-m", "toolbox", "codegen", "fig5b", "--out", str(tmp_path / "o"),
                         "--method", "oracle"], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "oracle reads the true theta" in p.stderr
+
+
+@needs_cc
+def test_generated_c_controller_with_the_multi_parameter_vpm(tmp_path):
+    """mvpm+dob on Fig. 5(e) (issue 10 item 4): the in-loop active-set QP, the projection of Q[theta] and
+    the time-varying inverses as C reproduce the simulation's controller signals to 1e-12."""
+    sc = paper.scenario("fig5e").with_values({"mvpm": {"bounds": [[0.5, 1.6], [0.3, 1.6]]}})
+    res = simulate(sc, "mvpm+dob")
+    gen = codegen.generate(sc, tmp_path / "c", "mvpm+dob")
+    assert "theta_hat_beta0" in gen.outputs and "mvpm_at_bound" in gen.outputs
+    codegen.replay_inputs(res, gen).astype("<f8").tofile(tmp_path / "in.bin")
+    exe = codegen.compile_harness(gen)
+    p = subprocess.run([str(exe), str(tmp_path / "in.bin"), str(tmp_path / "out.bin"), "1"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    out = np.fromfile(tmp_path / "out.bin").reshape(-1, len(gen.outputs))
+    for i, name in enumerate(gen.outputs):
+        ref = res.signals[name]
+        assert np.max(np.abs(out[:, i] - ref)) <= COMPILED_TOL * max(1.0, np.max(np.abs(ref))), name

@@ -162,3 +162,21 @@ def test_multi_vpm_study_short(tmp_path):
     assert rows["mvpm"]["rms_e_after_switch"] < rows["fixed"]["rms_e_after_switch"]
     assert rows["vpm"]["at_bound_fraction"] > rows["mvpm"]["at_bound_fraction"]
     assert rows["mvpm"]["max_zero_radius_theta_m"] <= 0.999 + 1e-9
+
+
+def test_readme_mvpm_row_comes_from_the_code():
+    """The README's multi-parameter table: recompute the lead-plant row with the study's own code."""
+    from toolbox.studies import multi_vpm
+
+    text = (ROOT / "README.md").read_text()
+    block = text.split("<!-- mvpm-table:start -->", 1)[1].split("<!-- mvpm-table:end -->", 1)[0]
+    lines = [ln for ln in block.splitlines() if ln.startswith("| ")]
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    row = next(dict(zip(header, (c.strip() for c in ln.strip("|").split("|")))) for ln in lines
+               if ln.startswith("| lead zero moves"))
+    labels = {"fixed": "fixed", "vpm": "vpm", "vpm, wide bounds": "vpm (wide bounds)", "mvpm": "mvpm",
+              "fixed+dob": "fixed+dob", "vpm+dob": "vpm+dob", "mvpm+dob": "mvpm+dob"}
+    res = multi_vpm.run(multi_vpm.Config(cases=("lead zero moves",), methods=tuple(labels.values())))
+    fresh = {r["method"]: r["rms_e_after_switch"] for r in res["rows"]}
+    for col, label in labels.items():
+        assert float(row[col]) == pytest.approx(fresh[label], rel=5e-3), col

@@ -43,6 +43,8 @@ from .plant import VariableGainPlant
 __all__ = ["Measurement", "controller_loop", "GeneratedController", "generate", "replay_inputs", "compile_harness"]
 
 _CONTROLLER_OUTPUTS = ("u", "u_fb", "u_ff", "u_d", "theta_hat", "theta_m", "phi", "estimator_steps", "u_cmd")
+#: The multi-parameter VPM's per-parameter estimates and diagnostics (toolbox.mvpm).
+_MVPM_OUTPUT_PREFIXES = ("theta_hat_", "theta_m_", "mvpm_")
 
 
 @dataclass(frozen=True)
@@ -70,7 +72,8 @@ def controller_loop(scenario, method: str = "vpm+dob", estimator: str | None = N
             raise SimulationError("codegen: the oracle reads the true theta, which no controller has")
         else:
             blocks.append(b)
-    record = tuple(r for r in _CONTROLLER_OUTPUTS if r in full.record)
+    record = tuple(r for r in _CONTROLLER_OUTPUTS if r in full.record) + tuple(
+        r for r in full.record if r.startswith(_MVPM_OUTPUT_PREFIXES) and not r.startswith("phi_"))
     return Loop(tuple(blocks), record)
 
 
