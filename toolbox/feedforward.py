@@ -274,11 +274,20 @@ def fir_inverse(model, taps: int, preview: int, w_max: float | None = None, n_fr
             x = cp.Variable(m)
             x.value = xv
             prob = cp.Problem(cp.Minimize(cp.sum_squares(M @ x - b)), [c @ x == 1, cp.abs(U @ x) <= u_max])
-            prob.solve(solver=cp.OSQP, eps_abs=1e-8, eps_rel=1e-8, max_iter=100_000, polishing=True,
-                       polish_refine_iter=20, warm_start=True)
+            import warnings
+
+            with warnings.catch_warnings():  # an inaccurate end is reported below, in our words
+                warnings.simplefilter("ignore", UserWarning)
+                prob.solve(solver=cp.OSQP, eps_abs=1e-8, eps_rel=1e-8, max_iter=100_000, polishing=True,
+                           polish_refine_iter=20, warm_start=True)
             if x.value is None:
                 raise ModelError(f"fir: the QP with |u_ff| <= {u_max} failed ({prob.status})")
             xv, status = np.asarray(x.value), f"{prob.status} (QP, |u_ff| bound active)"
+            if prob.status != cp.OPTIMAL:
+                excess = float(np.max(np.abs(U @ xv)) / u_max - 1.0)
+                warnings.warn(f"fir: OSQP ended the |u_ff| <= {u_max:g} QP with status {prob.status!r} (the FIR "
+                              f"basis is ill-conditioned); the bound holds to {max(excess, 0.0):.1e} relative and "
+                              "the objective may be above the optimum", UserWarning, stacklevel=2)
     ht = xv * scale
     h = np.convolve(diff, ht)
     tf = control.tf(h, np.concatenate([[1.0], np.zeros(taps - 1)]), Ts)

@@ -73,6 +73,7 @@ the run reports the largest model-zero radius of theta_hat and theta_m.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -93,6 +94,8 @@ __all__ = ["mvpm_metrics", "MVPMSettings", "MultiParameterModel", "MAX_PARAMETER
 MAX_PARAMETERS = 3
 #: A parameter within this distance of a bound counts as at the bound (relative to the box width).
 AT_BOUND_TOL = 1e-9
+#: Most active sets the unrolled solve may enumerate (its SX graph grows with their number).
+MAX_ACTIVE_SETS = 2000
 #: Feasibility tolerance of a candidate (constraints are normalised to unit scale).
 FEAS_TOL = 1e-10
 
@@ -236,6 +239,12 @@ class MultiParameterModel:
         if len(names) > MAX_PARAMETERS:
             raise ScenarioKeyError(f"mvpm.parameters: {len(names)} parameters; the unrolled active-set solve takes "
                                    f"at most {MAX_PARAMETERS}")
+        n_sets = sum(math.comb(2 * len(names) + (2 ** m if m else 0), k) for k in range(len(names) + 1))
+        if n_sets > MAX_ACTIVE_SETS:
+            raise ScenarioKeyError(f"mvpm: {len(names)} parameters on a numerator of degree m = {m} give "
+                                   f"{2 * len(names)} box and {2 ** m} zero-radius constraints, {n_sets} active sets "
+                                   f"to enumerate in the loop; expected at most {MAX_ACTIVE_SETS} (fewer parameters "
+                                   "or a lower-order model)")
         idx = [int(nm[len(prefix):]) for nm in names]
         beta = np.linalg.solve(basis_matrix(settings.basis, m), num)
         if any(abs(beta[i]) <= 1e-14 * np.max(np.abs(num)) for i in idx):
@@ -431,7 +440,7 @@ def qp_matrices(mpm: MultiParameterModel, phi_win: np.ndarray, target_win: np.nd
     H0 = Phi.T @ Phi
     n = mpm.n
     tp = np.asarray(theta_prev, float)
-    sw = float(tp @ H0 @ tp) / float(tp @ tp)
+    sw = float(tp @ H0 @ tp) / (float(tp @ tp) + 1e-300)
     reg = rho * sw + 1e-300
     shape = shape_rho * sw * (np.eye(n) - np.ones((n, n)) / n)
     return H0 + reg * np.eye(n) + shape, Phi.T @ t + reg * np.asarray(theta_prev, float)
@@ -524,7 +533,7 @@ class MVPMEstimator(Block):
         H0 = ca.mtimes(Phi.T, Phi)
         tr = ca.trace(H0)
         tp = x["theta"]
-        sw = ca.mtimes([tp.T, H0, tp]) / ca.dot(tp, tp)
+        sw = ca.mtimes([tp.T, H0, tp]) / (ca.dot(tp, tp) + 1e-300)
         reg = p["rho"] * sw + 1e-300
         H = H0 + reg * ca.SX.eye(n) + p["shape_rho"] * sw * (ca.SX.eye(n) - ca.SX.ones(n, n) / n)
         g = ca.mtimes(Phi.T, win_t) + reg * x["theta"]
