@@ -15,7 +15,6 @@ from __future__ import annotations
 import shutil
 import subprocess
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -23,15 +22,7 @@ import numpy as np
 from toolbox import codegen, paper
 from toolbox.mvpm import osqp_reference, qp_matrices
 from toolbox.simulate import build_loop, simulate
-
-
-def _best(fn, repeat: int = 5) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+from toolbox.studies.estimators import best_time
 
 
 def _osqp_warm(mpm, problems, thetas) -> tuple[float, float]:
@@ -63,7 +54,7 @@ def _osqp_warm(mpm, problems, thetas) -> tuple[float, float]:
                 solver.update(Px=P.data, q=q, Ax=A.data)
                 out.append(solver.solve(raise_error=True).x * s)
 
-    t = _best(run, repeat=3)
+    t = best_time(run, repeat=3)
     return t / len(problems) * 1e6, float(np.max(np.abs(np.array(out) - thetas)))
 
 
@@ -77,7 +68,7 @@ def main() -> None:
         loop = build_loop(plain if method == "fixed+dob" else sc, method)
         for compiled in (False, True):
             loop.run(N, compiled=compiled)  # warm-up (build, compile, cache)
-            times[(method, compiled)] = _best(lambda: loop.run(N, compiled=compiled))
+            times[(method, compiled)] = best_time(lambda: loop.run(N, compiled=compiled), 5)
     base = times[("fixed+dob", False)]
     print(f"{'loop':<12} {'VM us/sample':>13} {'C us/sample':>12} {'VM x fixed+dob':>15}")
     for method in ("fixed+dob", "vpm+dob", "mvpm+dob"):
@@ -93,7 +84,7 @@ def main() -> None:
     ks = np.arange(W + 1, N, max(1, N // 500))
     problems = [qp_matrices(mpm, phi[k - W + 1:k + 1][::-1], target[k - W + 1:k + 1][::-1], th[k - 1], st.rho,
                             st.shape_rho) for k in ks]
-    t = _best(lambda: [osqp_reference(mpm, H, g) for H, g in problems], repeat=3)
+    t = best_time(lambda: [osqp_reference(mpm, H, g) for H, g in problems], repeat=3)
     osqp_us = t / len(problems) * 1e6
     warm_us, warm_err = _osqp_warm(mpm, problems, th[ks])
     in_loop_us = (times[("mvpm+dob", False)] - times[("fixed+dob", False)]) / N * 1e6

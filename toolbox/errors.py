@@ -86,3 +86,15 @@ class SimulationError(ToolboxError, RuntimeError):
 
 class StabilityWarning(UserWarning):
     """A frozen-theta closed loop is unstable somewhere inside the theta bounds."""
+
+
+def check_table_keys(table, where: str, known: tuple[str, ...]) -> None:
+    """A settings table must be a mapping with only ``known`` keys (ScenarioTypeError / ScenarioKeyError,
+    naming ``where``): one check for the settings classes below the scenario layer."""
+    from collections.abc import Mapping
+
+    if not isinstance(table, Mapping):
+        raise ScenarioTypeError(f"{where}: expected a table with keys {', '.join(known)}, got {table!r}")
+    for k in table:
+        if k not in known:
+            raise ScenarioKeyError(f"{where}: unknown key {k!r}; expected one of {', '.join(known)}")

@@ -31,7 +31,7 @@ import control
 import numpy as np
 
 from .blocks import Block, LTIBlock
-from .errors import ModelError, ScenarioKeyError, ScenarioTypeError, UnstableModelError
+from .errors import ModelError, ScenarioKeyError, ScenarioTypeError, UnstableModelError, check_table_keys
 from .systems import DirectForm, coefficients, relative_degree, split_zeros
 
 __all__ = ["INVERSES", "INVERSE_ORDERS", "Q_PLACEMENTS", "DEFAULT_INVERSE_ORDER", "DEFAULT_ZERO_RADIUS",
@@ -186,12 +186,7 @@ class FIRSettings:
 
     @classmethod
     def from_table(cls, table: Mapping[str, Any], where: str = "method.fir") -> FIRSettings:
-        if not isinstance(table, Mapping):
-            raise ScenarioTypeError(f"{where}: expected a table {{taps, preview, w_max, ...}}, got {table!r}")
-        known = tuple(cls.__dataclass_fields__)
-        for k in table:
-            if k not in known:
-                raise ScenarioKeyError(f"{where}: unknown key {k!r}; expected one of {', '.join(known)}")
+        check_table_keys(table, where, tuple(cls.__dataclass_fields__))
         return cls(**dict(table))
 
     def to_table(self) -> dict[str, Any]:

@@ -83,7 +83,7 @@ import control
 import numpy as np
 
 from .blocks import Block
-from .errors import ModelError, ScenarioKeyError, ScenarioTypeError
+from .errors import ModelError, ScenarioKeyError, ScenarioTypeError, check_table_keys
 from .systems import DirectForm, coefficients, relative_degree, shift_window
 
 __all__ = ["mvpm_metrics", "MVPMSettings", "MultiParameterModel", "MAX_PARAMETERS", "MVPMIdentification",
@@ -156,12 +156,7 @@ class MVPMSettings:
 
     @classmethod
     def from_table(cls, table: Mapping[str, Any], where: str = "mvpm") -> MVPMSettings:
-        if not isinstance(table, Mapping):
-            raise ScenarioTypeError(f"{where}: expected a table, got {table!r}")
-        known = tuple(cls.__dataclass_fields__)
-        for k in table:
-            if k not in known:
-                raise ScenarioKeyError(f"{where}: unknown key {k!r}; expected one of {', '.join(known)}")
+        check_table_keys(table, where, tuple(cls.__dataclass_fields__))
         t = dict(table)
         if "parameters" in t:
             if isinstance(t["parameters"], (str, bytes)) or not hasattr(t["parameters"], "__iter__"):

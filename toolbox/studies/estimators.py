@@ -110,7 +110,7 @@ def drift(config: Config) -> dict[str, Any]:
     return out
 
 
-def _best(fn, repeat: int) -> float:
+def best_time(fn, repeat: int) -> float:
     best = np.inf
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -130,7 +130,7 @@ def costs(config: Config) -> dict[str, Any]:
     out: dict[str, Any] = {"N": N, "numpy_samples": config.cost_samples}
 
     def rolled_time(loop) -> float:
-        return _best(lambda: loop.run(N), config.cost_repeat)
+        return best_time(lambda: loop.run(N), config.cost_repeat)
 
     base = rolled_time(build_loop(sc.with_values({"method.estimator": None}), "fixed"))
     out["rolled_loop_without_estimator_s"] = base
@@ -139,7 +139,7 @@ def costs(config: Config) -> dict[str, Any]:
     for label, est, extra in _variants(config):
         s2 = sc.with_values(extra) if extra else sc
         t_loop = rolled_time(build_loop(s2, "fixed", est))
-        t_np = _best(lambda s2=s2, est=est: run_numpy(est, s2.estimator, y[:n_np], phi[:n_np], bounds, guard),
+        t_np = best_time(lambda s2=s2, est=est: run_numpy(est, s2.estimator, y[:n_np], phi[:n_np], bounds, guard),
                      config.cost_repeat)
         per[label] = {"in_loop_casadi_us_per_sample": (t_loop - base) / N * 1e6,
                       "rolled_loop_ratio_to_no_estimator": t_loop / base,
@@ -156,8 +156,8 @@ def costs(config: Config) -> dict[str, Any]:
             prev = solver.solve([y[k]], [phi[k]], prev)
 
     with quiet_c_stdout():  # OSQP's unguarded "Polishing not needed" line (osqp/osqp#785)
-        t_cv = _best(lambda: run(cv), 1)
-        t_os = _best(lambda: run(osq), config.cost_repeat)
+        t_cv = best_time(lambda: run(cv), 1)
+        t_os = best_time(lambda: run(osq), config.cost_repeat)
     per["qp"].update({"cvxpy_osqp_us_per_solve": t_cv / len(ks) * 1e6, "osqp_direct_us_per_solve": t_os / len(ks) * 1e6,
                       "cvxpy_over_osqp_direct": t_cv / t_os})
     out["estimators"] = per
