@@ -100,6 +100,13 @@ def manifest(scenarios: Sequence[Scenario], extra: Mapping[str, Any] | None = No
     }
 
 
+def write_manifest(out: str | Path, scenarios: Sequence[Scenario], extra: Mapping[str, Any] | None = None) -> Path:
+    """``out/manifest.json``: :func:`manifest` beside a study's outputs (tuples written as lists)."""
+    path = Path(out) / "manifest.json"
+    path.write_text(json.dumps(manifest(scenarios, extra), indent=2, default=list) + "\n")
+    return path
+
+
 def write_run(out_dir: str | Path, results: Mapping[str, Result], plot: bool = True) -> dict[str, Path]:
     """Write ``metrics.json``, ``timeseries.csv``, ``errors.png``, ``scenario.toml``, ``manifest.json``.
 

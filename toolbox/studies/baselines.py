@@ -22,7 +22,7 @@ from .. import paper
 from ..analysis import fit_alternating_decay, pole_info
 from ..feedforward import exact_inverse
 from ..metrics import METRIC_KEYS, THETA_METRIC_KEYS
-from ..output import manifest
+from ..output import write_manifest
 from ..simulate import simulate
 
 SUMMARY = "every Fig. 4/5 case with no feedforward and fixed feedforward; start-up transient of P^-1"
@@ -93,8 +93,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
     (out / "table.md").write_text("\n".join(lines) + "\n")
     (out / "startup.json").write_text(json.dumps(results["startup"], indent=2) + "\n")
     cfg = {"cases": list(config.cases), "methods": list(config.methods), "duration": config.duration}
-    (out / "manifest.json").write_text(
-        json.dumps(manifest(results["scenarios"], {"study": "baselines", "config": cfg}), indent=2) + "\n")
+    write_manifest(out, results["scenarios"], {"study": "baselines", "config": cfg})
 
 
 def main(out: str | Path = "results/baselines", config: Config = Config()) -> dict[str, Any]:

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from .. import design, paper
-from ..output import manifest, markdown_table, write_csv
+from ..output import markdown_table, write_csv, write_manifest
 
 SUMMARY = "design by optimisation: AD gradient vs finite differences, IPOPT tuning (train/held out), outer grid"
 
@@ -317,9 +317,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
     (out / "table.md").write_text("".join(md))
     (out / "design.json").write_text(json.dumps(_design_json(results), indent=2, default=str) + "\n")
     plot(results, out / "design.png")
-    (out / "manifest.json").write_text(json.dumps(
-        manifest(results["scenarios"], {"study": "design", "config": asdict(config), "spec": tun["spec"]}),
-        indent=2, default=list) + "\n")
+    write_manifest(out, results["scenarios"], {"study": "design", "config": asdict(config), "spec": tun["spec"]})
 
 
 def main(out: str | Path = "results/design", config: Config = Config()) -> dict[str, Any]:

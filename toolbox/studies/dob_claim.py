@@ -24,7 +24,7 @@ import numpy as np
 
 from .. import paper
 from ..analysis import closed_loop_poles, dob_inner_loop_poles, eq28_gap, frequency_grid, stability_margin
-from ..output import manifest, markdown_table, write_csv
+from ..output import markdown_table, write_csv, write_manifest
 from .baselines import startup
 
 SUMMARY = "eq. (28) H'_DE = H_DE (1 - z^-1 Q_d): gap under mismatch, robust stability, the inverse's mode"
@@ -104,9 +104,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
     (out / "table.md").write_text("".join(md))
     (out / "startup.json").write_text(json.dumps(s, indent=2) + "\n")
     plot(results, out / "dob_claim.png")
-    (out / "manifest.json").write_text(json.dumps(
-        manifest(results["scenarios"], {"study": "dob_claim", "config": asdict(config)}), indent=2, default=list)
-        + "\n")
+    write_manifest(out, results["scenarios"], {"study": "dob_claim", "config": asdict(config)})
 
 
 def main(out: str | Path = "results/dob_claim", config: Config = Config()) -> dict[str, Any]:

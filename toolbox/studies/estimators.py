@@ -28,7 +28,7 @@ import numpy as np
 from .. import paper
 from ..estimators import CvxpyQP, OsqpQP, quiet_c_stdout, run_numpy
 from ..metrics import THETA_METRIC_KEYS
-from ..output import manifest, markdown_table, write_csv
+from ..output import markdown_table, write_csv, write_manifest
 from ..scenario import Scenario
 from ..simulate import build_loop, simulate
 
@@ -212,9 +212,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
     (out / "table.md").write_text("".join(md))
     (out / "costs.json").write_text(json.dumps(results["costs"], indent=2) + "\n")
     plot(results["traces"], out / "fig4.png", config.cases)
-    (out / "manifest.json").write_text(json.dumps(
-        manifest(results["scenarios"], {"study": "estimators", "config": asdict(config)}), indent=2, default=list)
-        + "\n")
+    write_manifest(out, results["scenarios"], {"study": "estimators", "config": asdict(config)})
 
 
 def main(out: str | Path = "results/estimators", config: Config = Config()) -> dict[str, Any]:

@@ -12,7 +12,6 @@ Writes ``repetitive.csv``, ``nonrepetitive.csv``, ``table.md``, ``trials.png`` a
 
 from __future__ import annotations
 
-import json
 import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -23,7 +22,7 @@ import numpy as np
 
 from .. import paper
 from ..ilc import ILCConvergenceWarning, run_trials
-from ..output import manifest, write_csv
+from ..output import write_csv, write_manifest
 from ..simulate import simulate
 
 SUMMARY = "ILC (inverse, P-type, on top of fixed) vs vpm+dob over repetitive and non-repetitive trials"
@@ -147,10 +146,8 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
           "\n# Warnings\n\n" + ("\n".join(f"- {w}" for w in warns) if warns else "none") + "\n"]
     (out / "table.md").write_text("".join(md))
     plot(results, out / "trials.png")
-    (out / "manifest.json").write_text(json.dumps(
-        manifest(results["scenarios"], {"study": "ilc", "config": asdict(config),
-                                        "variations": variations(config.trials, config.seed)}),
-        indent=2, default=list) + "\n")
+    write_manifest(out, results["scenarios"], {"study": "ilc", "config": asdict(config),
+                                               "variations": variations(config.trials, config.seed)})
 
 
 def main(out: str | Path = "results/ilc", config: Config = Config()) -> dict[str, Any]:

@@ -34,7 +34,6 @@ Writes ``table.csv``, ``table.md``, ``errors.png``, ``parameters.png`` and ``man
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -43,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from .. import paper
-from ..output import manifest, markdown_table, write_csv
+from ..output import markdown_table, write_csv, write_manifest
 from ..scenario import Scenario
 from ..simulate import simulate
 
@@ -199,9 +198,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
     (out / "table.md").write_text(head + markdown_table(results["rows"]))
     plot_errors(results, config, out / "errors.png")
     plot_parameters(results, config, out / "parameters.png")
-    (out / "manifest.json").write_text(json.dumps(
-        manifest(results["scenarios"], {"study": "multi_vpm", "config": asdict(config)}), indent=2,
-        default=list) + "\n")
+    write_manifest(out, results["scenarios"], {"study": "multi_vpm", "config": asdict(config)})
 
 
 def main(out: str | Path = "results/multi_vpm", config: Config = Config()) -> dict[str, Any]:

@@ -14,7 +14,6 @@ and ``manifest.json`` (versions, commit, scenario hashes and seeds).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -23,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from .. import paper
-from ..output import manifest, markdown_table, write_csv
+from ..output import markdown_table, write_csv, write_manifest
 from ..scenario import Scenario
 from ..simulate import simulate
 
@@ -204,8 +203,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
     (out / "table.md").write_text("".join(md))
     plot_fig4(results["traces"], out / "fig4.png")
     plot_fig5(results["traces"], out / "fig5.png")
-    (out / "manifest.json").write_text(json.dumps(
-        manifest(results["scenarios"], {"study": "paper", "config": asdict(config)}), indent=2, default=list) + "\n")
+    write_manifest(out, results["scenarios"], {"study": "paper", "config": asdict(config)})
 
 
 def main(out: str | Path = "results/paper", config: Config = Config()) -> dict[str, Any]:

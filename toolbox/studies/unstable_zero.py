@@ -32,7 +32,7 @@ import numpy as np
 from .. import paper
 from ..errors import ToolboxError
 from ..feedforward import approximate_inverse
-from ..output import manifest, markdown_table, write_csv
+from ..output import markdown_table, write_csv, write_manifest
 from ..scenario import Scenario
 from ..simulate import simulate
 
@@ -179,9 +179,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
                                for k, v in err.items() if k != "w"]))
     (out / "table.md").write_text(head + "\n\n" + markdown_table(results["rows"]))
     plot_inverse_error(err, out / "inverse_error.png")
-    (out / "manifest.json").write_text(json.dumps(
-        manifest(results["scenarios"], {"study": "unstable_zero", "config": asdict(config)}), indent=2,
-        default=list) + "\n")
+    write_manifest(out, results["scenarios"], {"study": "unstable_zero", "config": asdict(config)})
 
 
 def main(out: str | Path = "results/unstable_zero", config: Config = Config()) -> dict[str, Any]:
