@@ -91,6 +91,8 @@ SCENARIO_ROWS = [  # (id, scenario dict, exception, regex); also written to a TO
     ("zero radius above 1", _sc(**{"method.zero_radius": 1.5}), ScenarioTypeError, r"zero_radius = 1.5"),
     ("fir no taps", _sc(**{"method.fir": {"taps": 0}}), ScenarioTypeError, r"method.fir.taps = 0: expected an integer >= 1"),
     ("fir unknown key", _sc(**{"method.fir": {"tap": 10}}), ScenarioKeyError, r"method.fir: unknown key 'tap'"),
+    ("fir band past Nyquist", _sc(**{"method.fir": {"w_max": 1000.0}}), ScenarioTypeError,
+     r"method.fir.w_max = 1000.0 rad/s: expected at most pi/Ts"),
     ("fir bad grid", _sc(**{"method.fir": {"grid": "octave"}}), ScenarioKeyError, r"method.fir.grid = 'octave'"),
     ("mvpm unknown parameter", _sc(mvpm={"parameters": ["a1"]}), ScenarioKeyError,
      r"mvpm.parameters: 'a1' is not a numerator coefficient .*\(the denominator is fixed\)"),

@@ -215,10 +215,11 @@ def fir_inverse(model, taps: int, preview: int, w_max: float | None = None, n_fr
     """
     import cvxpy as cp
 
-    if isinstance(taps, bool) or not isinstance(taps, int) or taps < 1:
+    if isinstance(taps, bool) or not isinstance(taps, (int, np.integer)) or taps < 1:
         raise ModelError(f"fir: taps = {taps!r}: expected an integer >= 1")
-    if isinstance(preview, bool) or not isinstance(preview, int) or preview < 0:
+    if isinstance(preview, bool) or not isinstance(preview, (int, np.integer)) or preview < 0:
         raise ModelError(f"fir: preview = {preview!r}: expected an integer >= 0")
+    taps, preview = int(taps), int(preview)
     Ts = model.dt
     num, den = coefficients(model)
     poles = np.roots(den) if den.size > 1 else np.zeros(0)

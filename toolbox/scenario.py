@@ -293,6 +293,8 @@ class MethodConfig:
             raise ScenarioKeyError(f"method.qs_input = {self.qs_input!r}: expected one of {', '.join(QS_INPUTS)}")
         if self.q_on not in Q_PLACEMENTS:
             raise ScenarioKeyError(f"method.q_on = {self.q_on!r}: expected one of {', '.join(Q_PLACEMENTS)}")
+        if self.fir.w_max is not None and self.fir.w_min is not None and not self.fir.w_min < self.fir.w_max:
+            raise ScenarioTypeError(f"method.fir.w_min = {self.fir.w_min!r}: expected < w_max = {self.fir.w_max!r}")
         if self.inverse_order not in INVERSE_ORDERS:
             raise ScenarioKeyError(
                 f"method.inverse_order = {self.inverse_order!r}: expected one of {', '.join(INVERSE_ORDERS)}")
@@ -372,6 +374,10 @@ class Scenario:
                 f"(duration/Ts = {ratio!r}); expected an integer within {GRID_TOL}"
             )
         check_plant_models(self.plant_tf, self.switch_tf, self.plant.switch.form if self.plant.switch else None)
+        w_max = self.method.fir.w_max
+        if w_max is not None and w_max > math.pi / self.Ts:
+            raise ScenarioTypeError(f"method.fir.w_max = {w_max!r} rad/s: expected at most pi/Ts = "
+                                    f"{math.pi / self.Ts:.6g} (the Nyquist frequency)")
         if self.mvpm != MVPMSettings() or self.method.feedforward == "mvpm":
             self.mvpm_model()  # parameter names, bounds and zeros checked against the model now
         check_stable(self.plant_tf, "plant", self.plant.allow_unstable,

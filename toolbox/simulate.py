@@ -124,8 +124,9 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
     inverse_args = (scenario.model_tf, inverse, cfg.zero_radius, model_name, cfg.fir)
     if inverse == "fir" and cfg.fir.u_max is not None:  # the |u_ff| bound holds on this run's reference
         inverse_args += (reference_signal(scenario.reference, N, cfg.fir.preview, scenario.Ts),)
-    if m.feedforward in ("fixed", "vpm", "oracle"):
-        G, p = approximate_inverse(*inverse_args)
+    G, p = None, 0
+    if m.feedforward in ("fixed", "vpm", "oracle") or (m.dob and inverse != "exact"):
+        G, p = approximate_inverse(*inverse_args)  # once: the feedforward and the DOB share it (a FIR is a QP)
     if m.feedforward == "fixed":
         ff = FixedFeedforward(tf=G, index=p)
     elif m.feedforward in ("vpm", "oracle"):
@@ -156,7 +157,6 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
         if inverse == "exact":
             dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order),)
         else:
-            G, p = approximate_inverse(*inverse_args)
             dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order,
                                        inverse=G, inverse_delay=p),)
     blocks = (ref, plant, *ident, *theta_blocks, *_tail_blocks(scenario, ff, dob, u_ilc))
