@@ -36,7 +36,7 @@ from ..output import markdown_table, write_csv, write_manifest
 from ..scenario import Scenario
 from ..simulate import simulate
 
-SUMMARY = "ZPETC vs ZMETC vs NPZ-ignore on a servo with an unstable sampling zero (fixed, VPM, +DOB)"
+SUMMARY = "ZPETC vs ZMETC vs NPZ-ignore vs the optimal FIR inverse on a servo with an unstable sampling zero"
 
 CASES = {  # name -> (theta rule, disturbance)
     "line (40)": (paper.THETA_LINE, None),
