@@ -84,7 +84,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
-    sc = paper.scenario("fig5b").with_values({"duration": 40.0})
+    # fixed feedforward alone: the built-in fig5b also runs the seek as an observer, which the
+    # python-control and numpy versions below do not have
+    sc = paper.scenario("fig5b").with_values({"duration": 40.0, "method.estimator": None})
     assert sc.N == 10_000
 
     toolbox.loop.clear_cache()

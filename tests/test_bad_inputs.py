@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 
 import control
 import numpy as np
@@ -66,6 +67,8 @@ SCENARIO_ROWS = [  # (id, scenario dict, exception, regex); also written to a TO
      r"method.q_d_filter: DC gain Q\(1\) = 2"),
     ("Q_d unstable", _sc(**{"method.q_d_filter": {"num": [-0.5], "den": [1.0, -1.5]}}), ModelError,
      r"method.q_d_filter: unstable model"),
+    ("Q unstable", _sc(**{"method.q_filter": {"num": [-0.5], "den": [1.0, -1.5]}}), UnstableModelError,
+     r"method.q_filter: unstable model, poles 1.5"),
     ("Q on the unit circle", _sc(**{"method.q_filter": {"num": [0.0, 1.0], "den": [1.0, -1.0]}}), ModelError,
      r"poles on the unit circle|DC gain"),
     ("unstable plant", _sc(**{"plant.den": [1.0, -2.5, 1.2]}), UnstableModelError, r"allow_unstable = true"),
@@ -219,7 +222,7 @@ def test_bad_table_file(label, content, exc, pattern, tmp_path, capsys):
         Scenario.from_dict(data, base_dir=tmp_path)
     f = tmp_path / "bad.toml"
     f.write_text(tomli_w.dumps(data))
-    _cli_one_line(capsys, ["run", str(f), "--out", str(tmp_path / "o"), "--no-plot"])
+    assert re.search(pattern, _cli_one_line(capsys, ["run", str(f), "--out", str(tmp_path / "o"), "--no-plot"]))
 
 
 @pytest.mark.parametrize("row", _api_rows(), ids=[r[0] for r in _api_rows()])
@@ -237,7 +240,7 @@ def test_bad_sweep(label, spec, exc, pattern, tmp_path, capsys):
         Sweep.from_dict(spec)
     f = tmp_path / "sweep.toml"
     f.write_text(tomli_w.dumps(spec))
-    _cli_one_line(capsys, ["sweep", str(f), "--out", str(tmp_path / "o")])
+    assert re.search(pattern, _cli_one_line(capsys, ["sweep", str(f), "--out", str(tmp_path / "o")]))
     assert not (tmp_path / "o" / "results.csv").exists()
 
 

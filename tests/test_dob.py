@@ -171,3 +171,13 @@ def test_vpm_needs_an_estimator():
     with pytest.raises(ScenarioError, match=r"vpm needs an estimator"):
         simulate(sc, "vpm")
     assert np.isfinite(simulate(sc, "vpm", estimator="closed_form").metrics["rms_e"])
+
+
+def test_oracle_with_preview_and_the_dob_stays_exact():
+    """The oracle with oracle_preview = d reads theta(k + d) for F (claim (24) under a varying theta), while
+    the DOB's y(k) carries theta(k): the DOB gets the unpreviewed theta, and oracle+dob stays the bound any
+    estimator can reach (measured 1.0e-13; with the previewed theta in the DOB it was 4.75e-5)."""
+    sc = paper.scenario("fig5b").with_values({"method.oracle_preview": 1, "method.estimator": None})
+    r_max = float(np.max(np.abs(simulate(sc, "oracle").r)))
+    for m in ("oracle", "oracle+dob"):
+        assert np.max(np.abs(simulate(sc, m).e)) <= 1e-9 * r_max, m

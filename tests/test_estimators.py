@@ -211,7 +211,8 @@ def test_qs_input_u_drifts_under_a_constant_disturbance():
     d (t/2 - (1 - exp(-2t))/4) for P = 1/(s(s+2)) (P (36) is its ZOH), so theta_hat = y/phi drifts ever
     further.  The parallel loop of Fig. 2 does not remove the bias: a closed-form estimate makes
     y_a = y, so it reproduces u until theta_hat hits a bound; its error stops growing there but stays
-    large.  (With the DOB, ``u_minus_ud`` is the choice that removes it: the DOB issue tests that.)"""
+    large.  (With the DOB at constant theta, ``parallel_loop`` removes it: tests/test_dob.py; and over
+    10^6 samples ``u_minus_ud`` keeps the gap bounded: study ``long_run``.)"""
     base = paper.scenario("fig4b").with_values({
         "plant.theta": {"kind": "constant", "value": 1.0},
         "disturbance": {"kind": "constant", "value": 0.01}, "duration": 40.0})

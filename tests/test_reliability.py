@@ -114,3 +114,43 @@ def test_random_lti_loops_match_python_control(loop, theta):
     res = simulate(sc, "none")
     ref = control.forced_response(T, T=res.t, U=res.r).outputs
     assert np.max(np.abs(res.y - ref)) <= 1e-9 * max(np.max(np.abs(ref)), 1e-12)
+
+
+def test_a_loop_unstable_inside_the_bounds_warns_naming_theta_and_the_pole():
+    """Issue 9 item 2, without the DOB: a PD that is stable at theta = 1 but not at theta = 1.4 (the top
+    of the bounds) gives a StabilityWarning at construction naming that theta and the pole, checked here
+    against the pole python-control finds at theta = 1.4 (the frozen loop 1 + theta P C)."""
+    import control
+
+    from toolbox import Scenario
+
+    d = paper.scenario_dict("fig5b")
+    d["controller"] = {"kind": "pd", "kp": 145.0, "kd": 362.5}
+    with pytest.warns(StabilityWarning, match=r"unstable at theta = 1\.4 inside the bounds: pole") as rec:
+        sc = Scenario.from_dict(d)
+    msg = str(rec[0].message)
+    poles = control.feedback(1.4 * sc.plant_tf * sc.controller_tf, 1).poles()
+    worst = poles[np.argmax(np.abs(poles))]
+    assert abs(worst) > 1.0 and f"|p| = {abs(worst):.6g}" in msg
+
+
+def test_a_dob_loop_unstable_inside_the_bounds_warns_when_it_runs():
+    """Issue 9 item 2, with the DOB: the design study's tuned fixed+dob (kd = 20, Q_d at 110 Hz) on Fig. 5(e)
+    is unstable with P' at frozen theta near the top of the bounds; simulate warns naming theta and the pole."""
+    sc = paper.scenario("fig5e").with_values({
+        "duration": 8.0, "controller.kd": 20.0,
+        "method.q_d_filter": {"kind": "butterworth", "order": 2, "cutoff_hz": 110.0}})
+    with pytest.warns(StabilityWarning, match=r"with the DOB \(fixed\+dob\) is unstable at theta = [\d.]+: pole"):
+        simulate(sc.with_values({"method.estimator": None}), "fixed+dob")
+
+
+def test_an_unstable_nominal_loop_runs_when_allowed():
+    """[controller] allow_unstable_loop = true: the refused nominal loop (kp = -10) is built and simulated."""
+    import warnings
+
+    sc = paper.scenario("fig5b").with_values({"duration": 0.2, "controller.kp": -10.0,
+                                              "controller.allow_unstable_loop": True, "method.estimator": None})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", StabilityWarning)
+        res = simulate(sc, "fixed")
+    assert res.e.size == sc.N

@@ -52,6 +52,7 @@ class DisturbanceObserver(Block):
     inverse: control.TransferFunction | None = field(default=None, repr=False)
     inverse_delay: int | None = None
     zero_radius: float = 1.0
+    theta_signal: str = "theta_m"   # the model gain of y(k): theta_m, or the oracle's unpreviewed theta_now
     name: str = "dob"
 
     def __post_init__(self) -> None:
@@ -96,7 +97,7 @@ class DisturbanceObserver(Block):
 
     def output(self, x, s, p):
         di, dq = self._dfs
-        y_in = s["y_meas"] / s["theta_m"] if self.order == "pre" else s["y_meas"]
+        y_in = s["y_meas"] / s[self.theta_signal] if self.order == "pre" else s["y_meas"]
         pinv = DirectForm.output(x["inverse"], y_in, p["inv_b"], p["inv_a"], di.n)
         est = pinv if self.order == "pre" else pinv / x["theta_delay"][self.inverse_delay - 1]
         w = x["u_delay"][self.inverse_delay - 1] - est
@@ -111,7 +112,7 @@ class DisturbanceObserver(Block):
             "q_d": DirectForm.update(x["q_d"], s["_dob_w"], s["u_d"], dq.n),
         }
         if self.order == "post":
-            out["theta_delay"] = shift_window(x["theta_delay"], s["theta_m"])
+            out["theta_delay"] = shift_window(x["theta_delay"], s[self.theta_signal])
         return out
 
     def lti(self, op):
@@ -127,4 +128,4 @@ class DisturbanceObserver(Block):
 
     def structure(self):
         di, dq = self._dfs
-        return ("DisturbanceObserver", self.name, di.n, dq.n, self.inverse_delay, self.order)
+        return ("DisturbanceObserver", self.name, di.n, dq.n, self.inverse_delay, self.order, self.theta_signal)

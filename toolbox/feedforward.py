@@ -17,7 +17,10 @@ F(z, theta) (:class:`VPMFeedforward`) divides by theta_m, the estimate filtered 
 default ``"pre"`` was chosen by measurement (the paper study's ablation): with theta on
 the plant output, F[r/theta] is exact given theta at the previewed sample, while F[r]/theta
 leaves an error of the size of the theta variation itself (Fig. 5(b), vpm with the closed
-form: RMS 8.1e-5 for "pre" against 1.9e-2 for "post").
+form: RMS 8.1e-5 for "pre" against 1.9e-2 for "post").  With the DOB and the seek the same
+ablation is mixed: "post" does better on Fig. 5(a), (b), (d) (1.04e-4 against 1.77e-4 on (b))
+and worse on (c), (e) (2.3e-3 against 8.4e-4 on (e)); the default stays the order that is
+exact for the feedforward, and the README reports both.
 """
 
 from __future__ import annotations
@@ -347,13 +350,15 @@ class ThetaModel(Block):
     ``source``: ``"estimate"``, theta_m = Q[theta_hat] (Q started at rest at 1, so that
     theta_m(0) = 1), or theta_hat itself when Q acts on u_ff (``q`` is None);
     ``"oracle"``, the true theta, previewed ``oracle_preview`` samples (``values`` holds
-    theta_true(k + preview)): the upper bound any estimator can reach; ``"one"``: 1
+    theta_true(k + preview)): the upper bound any estimator can reach; with a preview, ``now``
+    holds theta_true(k) as ``theta_now`` for the DOB, whose y(k) carries the gain of sample k; ``"one"``: 1
     (the fixed model).
     """
 
     source: str
     q: control.TransferFunction | None = field(default=None, repr=False)
     values: np.ndarray | None = field(default=None, repr=False)
+    now: np.ndarray | None = field(default=None, repr=False)  # oracle with preview: theta_true(k) for the DOB
     name: str = "theta_model"
 
     def _n(self) -> int:
@@ -372,16 +377,26 @@ class ThetaModel(Block):
         return {}
 
     def exogenous(self):
-        return {"theta_oracle": 1} if self.source == "oracle" else {}
+        if self.source != "oracle":
+            return {}
+        return {"theta_oracle": 1, **({"theta_oracle_now": 1} if self.now is not None else {})}
 
     def signals(self, N):
-        return {"theta_oracle": np.asarray(self.values[:N], float)[None, :]} if self.source == "oracle" else {}
+        if self.source != "oracle":
+            return {}
+        out = {"theta_oracle": np.asarray(self.values[:N], float)[None, :]}
+        if self.now is not None:
+            out["theta_oracle_now"] = np.asarray(self.now[:N], float)[None, :]
+        return out
 
     def output(self, x, s, p):
         if self.source == "one":
             return {"theta_m": ca.SX(1.0)}
         if self.source == "oracle":
-            return {"theta_m": s["theta_oracle"]}
+            out = {"theta_m": s["theta_oracle"]}
+            if self.now is not None:  # F needs theta(k + preview), the DOB's y(k) carries theta(k)
+                out["theta_now"] = s["theta_oracle_now"]
+            return out
         if self.q is None:
             return {"theta_m": s["theta_hat"]}
         return {"theta_m": DirectForm.output(x["q"], s["theta_hat"], p["b"], p["a"], self._n())}
@@ -392,7 +407,7 @@ class ThetaModel(Block):
         return {}
 
     def structure(self):
-        return ("ThetaModel", self.name, self.source, self._n())
+        return ("ThetaModel", self.name, self.source, self._n(), self.now is not None)
 
 
 @dataclass(frozen=True)

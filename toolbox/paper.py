@@ -1,7 +1,7 @@
 """Every constant of Section V of Zhang, Wang & Tomizuka (2020), with its equation number,
 and the cases of Figs. 4 and 5 as named built-in scenarios.
 
-Observation, checked in ``tests/test_paper.py``: P(z) of eq. (36) is the
+Observation, checked in ``tests/test_systems.py::test_paper_plant_is_zoh_of_motor_model``: P(z) of eq. (36) is the
 zero-order-hold discretisation at Ts = 4 ms of ``1 / (s (s + 2))`` to the four
 digits printed (a motor with an integrator and a 0.5 s mechanical time constant).
 

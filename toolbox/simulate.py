@@ -140,7 +140,8 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
         if scenario.plant.theta.kind == "table" and cfg.oracle_preview > 0:
             raise ScenarioKeyError("oracle_preview > 0 needs a theta rule that extends past the run (not a table)")
         theta_all = theta_signal(scenario.plant.theta, N + cfg.oracle_preview, scenario.Ts)
-        theta_blocks = (ThetaModel("oracle", values=theta_all[cfg.oracle_preview:]),)
+        theta_blocks = (ThetaModel("oracle", values=theta_all[cfg.oracle_preview:],
+                                   now=theta_all[:N] if cfg.oracle_preview > 0 else None),)
     elif m.dob:
         theta_blocks = (ThetaModel("one"),)
     ref = Reference("reference", reference_signal(scenario.reference, N, ff.preview, scenario.Ts), ff.preview)
@@ -154,11 +155,13 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
         )
     dob: tuple = ()
     if m.dob:  # the DOB's z^-p Pv^-1 is the same (approximate) inverse as the feedforward's
+        dob_theta = "theta_now" if m.feedforward == "oracle" and cfg.oracle_preview > 0 else "theta_m"
         if inverse == "exact":
-            dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order),)
+            dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order,
+                                       theta_signal=dob_theta),)
         else:
             dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order,
-                                       inverse=G, inverse_delay=p),)
+                                       inverse=G, inverse_delay=p, theta_signal=dob_theta),)
     blocks = (ref, plant, *ident, *theta_blocks, *_tail_blocks(scenario, ff, dob, u_ilc))
     record = RECORDED + (ESTIMATOR_RECORDED if est is not None else ())
     record += (("theta_m",) if theta_blocks else ()) + (("u_d",) if m.dob else ()) + \

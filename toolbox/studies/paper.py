@@ -92,7 +92,7 @@ def run(config: Config = Config()) -> dict[str, Any]:
 def ablation(config: Config) -> list[dict[str, Any]]:
     """The measurements behind the defaults inverse_order = "pre" and qs_input = "u"."""
     rows = []
-    for case in ("fig5b", "fig5d"):
+    for case in ("fig5a", "fig5b", "fig5c", "fig5d", "fig5e"):
         for order in ("pre", "post"):
             for method, est in (("vpm", "closed_form"), ("vpm+dob", "closed_form"), ("vpm+dob", "seek"),
                                 ("oracle", None)):
