@@ -106,3 +106,19 @@ def test_ilc_method_names_and_per_trial_metrics(tmp_path):
     m = json.loads((tmp_path / "metrics.json").read_text())["methods"]
     assert len(m["fixed+ilc"]["trials"]) == 10 and "trials" not in m["fixed"]
     assert m["fixed+ilc"]["rms_e"] < m["fixed"]["rms_e"]
+
+
+def test_model_inverse_ilc_with_zpetc_where_the_plant_has_an_unstable_zero():
+    """Issue 6: L = T^-1 realised with the ZPETC inverse where P has unstable zeros.  ILC from zero with the
+    scenario's ZPETC and Q = none cuts the error by orders of magnitude in one trial; ``fixed:zpetc+ilc`` on a
+    scenario whose own inverse is the exact one (refused on this plant) learns with the method's ZPETC."""
+    from toolbox.ilc import run_trials
+    from toolbox.studies import unstable_zero as uz
+
+    sc = uz.scenario(uz.Config(duration=4.0), "theta = 1").with_values(
+        {"method.estimator": None, "ilc": {"q_filter": "none", "trials": 2}})
+    rms = [t["rms_e"] for t in run_trials(sc, "ilc:inverse").metrics]
+    assert rms[1] < 1e-2 * rms[0]
+    exact = sc.with_values({"method.inverse": "exact"})
+    rms = [t["rms_e"] for t in run_trials(exact, "fixed:zpetc+ilc").metrics]
+    assert rms[1] <= rms[0]

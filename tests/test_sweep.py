@@ -47,6 +47,11 @@ def test_expansion_random_axes_and_derived_axes(tmp_path):
     d = Sweep.from_dict({"base": "fig5d", "methods": ["vpm+dob"], "axes": {"bounds_width": [0.2, 0.6]}})
     assert d.scenario(d.points[1]).method.bounds.lo == pytest.approx(0.7)
     assert d.scenario(d.points[1]).method.bounds.hi == pytest.approx(1.3)
+    # the Q and Q_d cutoffs as axes: a Butterworth of that cutoff (the built-ins store (44) as coefficients)
+    q = Sweep.from_dict({"base": "fig5b", "methods": ["vpm+dob"],
+                         "axes": {"q_cutoff_hz": [20.0, 62.5], "q_d_cutoff_hz": [110.0]}})
+    sc = q.scenario(q.points[0])
+    assert sc.method.q_filter.to_table()["cutoff_hz"] == 20.0 and sc.method.q_d_filter.to_table()["cutoff_hz"] == 110.0
 
 
 @pytest.mark.parametrize("spec, exc, pattern", [

@@ -92,7 +92,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     print(f"sweep {sw.name}: {len(sw.points)} points x {len(sw.methods)} methods -> {args.out}", file=sys.stderr)
     info = run_sweep(sw, args.out, workers=args.workers, dask=args.dask, resume=args.resume)
     print(f"sweep {sw.name}: ran {info['ran']} points ({info['kept']} kept from before) in {info['seconds']:.1f} s, "
-          f"{info['runs_per_second']:.2f} points/s; wrote {args.out}/results.csv, sweep.json")
+          f"{info['runs_per_second']:.2f} runs/s; wrote {args.out}/results.csv, sweep.json")
     return 0
 
 

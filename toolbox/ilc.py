@@ -318,6 +318,9 @@ def run_trials(scenario, method, trials: int | None = None, trial_values: Sequen
     m = method if isinstance(method, Method) else parse_method(method)
     if m.ilc is None:
         raise ModelError(f"method {m.name!r} is not an ILC method (use ilc:LAW or FF+ilc)")
+    if m.inverse and m.inverse != sc.method.inverse:
+        # FF:INVERSE+ilc: the learning filter's P^-1 is the same inverse as the feedforward's
+        sc = sc.with_values({"method.inverse": m.inverse})
     s = settings or sc.ilc
     if m.ilc:
         s = replace(s, law=m.ilc)

@@ -52,6 +52,10 @@ __all__ = ["DERIVED", "Sweep", "load_sweep", "run_sweep", "read_results", "plot_
 DERIVED: dict[str, tuple[Callable[[float], dict[str, Any]], str]] = {
     "bounds_width": (lambda w: {"method.bounds": [1.0 - w / 2.0, 1.0 + w / 2.0]},
                      "theta bounds [1 - w/2, 1 + w/2]"),
+    "q_cutoff_hz": (lambda f: {"method.q_filter": {"kind": "butterworth", "order": 2, "cutoff_hz": f}},
+                    "Q of (22) as a 2nd-order Butterworth with this cutoff [Hz] (the paper's (44) is 62.5 Hz)"),
+    "q_d_cutoff_hz": (lambda f: {"method.q_d_filter": {"kind": "butterworth", "order": 2, "cutoff_hz": f}},
+                      "Q_d of the DOB as a 2nd-order Butterworth with this cutoff [Hz]"),
 }
 RANDOM_KINDS = ("uniform", "loguniform")
 _SPEC_KEYS = ("base", "methods", "estimator", "axes", "name", "description")
