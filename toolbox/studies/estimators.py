@@ -3,9 +3,10 @@
 For Fig. 4 (a)-(d) and each estimator (the seek of Algorithm 1, the bounded closed
 form, the exact QP (rho = 0, and a weighted 5-sample window), RLS): identification
 RMS against theta and against clip(theta, lo, hi), the share of samples at a bound,
-mean J evaluations per sample; on the PD-only loop (``none``) and the fixed-feedforward
-loop (``fixed``) (the estimators observe; the VPM loops that feed theta back come with
-the VPM-feedforward issue).  Then the estimators' robustness to measurement noise on y
+mean J evaluations per sample; on the PD-only loop (``none``), the fixed-feedforward
+loop (``fixed``), where the estimators observe, and the proposed loop ``vpm+dob``, where the
+estimate drives F(z, theta) and the DOB (closing the loop through the estimate).  Then the
+estimators' robustness to measurement noise on y
 (sigma = 1e-6, 1e-5, 1e-4, seeded), the drift of ``qs_input = "u"`` under a constant
 input disturbance, and the per-call cost of each estimator measured side by side in one
 process (numpy, in-loop CasADi, cvxpy, OSQP direct).
@@ -47,7 +48,7 @@ VARIANTS: tuple[tuple[str, str, dict[str, Any]], ...] = (
 @dataclass(frozen=True)
 class Config:
     cases: Sequence[str] = ("fig4a", "fig4b", "fig4c", "fig4d")
-    loops: Sequence[str] = ("none", "fixed")
+    loops: Sequence[str] = ("none", "vpm+dob", "fixed")   # the last one's traces are plotted
     noise_sigmas: Sequence[float] = (1e-6, 1e-5, 1e-4)
     noise_seed: int = 1
     duration: float | None = None      # None: the scenarios' own 40 s
@@ -141,7 +142,9 @@ def costs(config: Config) -> dict[str, Any]:
         t_loop = rolled_time(build_loop(s2, "fixed", est))
         t_np = best_time(lambda s2=s2, est=est: run_numpy(est, s2.estimator, y[:n_np], phi[:n_np], bounds, guard),
                      config.cost_repeat)
-        per[label] = {"in_loop_casadi_us_per_sample": (t_loop - base) / N * 1e6,
+        # a difference of two best-of timings: a cheap estimator can come out below zero by noise
+        per[label] = {"in_loop_casadi_us_per_sample": max((t_loop - base) / N * 1e6, 0.0),
+                      "in_loop_within_timing_noise": bool(t_loop <= base),
                       "rolled_loop_ratio_to_no_estimator": t_loop / base,
                       "numpy_us_per_call": t_np / n_np * 1e6}
     # the QP solved numerically along the trajectory (rho = 0, window 1), warm-started
