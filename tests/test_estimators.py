@@ -269,3 +269,25 @@ def test_estimator_needs_bounds_and_a_known_name():
         Scenario.from_dict(d)
     with pytest.raises(ScenarioError, match=r"method.estimator = 'kalman'"):
         paper.scenario("fig4b").with_values({"method.estimator": "kalman"})
+
+
+@settings(max_examples=150, deadline=None)
+@given(window=st.integers(1, 8), rho=st.sampled_from([0.0, 1e-3, 0.1, 2.0]), lo=st.floats(0.2, 1.2),
+       width=st.floats(0.05, 1.0), data=st.data())
+def test_qp_closed_form_is_the_osqp_optimum_with_a_kkt_certificate(window, rho, lo, width, data):
+    """Property (issue 9): for random windows, weights and bounds, the in-loop formula
+    clip((sum phi y + rho theta_prev) / (sum phi^2 + rho), lo, hi) equals OSQP's solution of the windowed QP,
+    and OSQP's primal-dual pair satisfies the KKT conditions."""
+    b = Bounds(lo, lo + width)
+    phis = data.draw(st.lists(st.floats(-2.0, 2.0).filter(lambda v: abs(v) > 0.05), min_size=window,
+                              max_size=window))
+    ys = [p * data.draw(st.floats(0.0, 2.5)) for p in phis]
+    prev = data.draw(st.floats(b.lo, b.hi))
+    num = sum(p * y for p, y in zip(phis, ys)) + rho * prev
+    den = sum(p * p for p in phis) + rho
+    formula = min(max(num / den, b.lo), b.hi)
+    os_ = OsqpQP(b, rho=rho)
+    ref = os_.solve(ys, phis, prev)
+    assert abs(formula - ref) <= QP_MATCH_TOL
+    kkt = qp_kkt_residual(ref, os_.dual, ys, phis, prev, b, rho)
+    assert max(kkt.values()) <= KKT_TOL * max(1.0, window * 4.0), kkt

@@ -43,12 +43,15 @@ def _plants(draw):
     n = draw(st.integers(2, 5))
     poles = [draw(st.floats(-0.9, 0.95)) for _ in range(n)]
     m = draw(st.integers(1, n - 1))
-    zeros = []
-    for _ in range(m):
-        r = draw(st.one_of(st.floats(-0.9, 0.9), st.floats(1.1, 3.0), st.floats(-3.0, -1.1)))
-        zeros.append(r)
+    zeros: list = []
+    if m >= 2 and draw(st.booleans()):  # a complex-conjugate pair, inside or outside the circle
+        rad = draw(st.one_of(st.floats(0.3, 0.9), st.floats(1.1, 2.5)))
+        ang = draw(st.floats(0.2, 2.9))
+        zeros += [rad * np.exp(1j * ang), rad * np.exp(-1j * ang)]
+    while len(zeros) < m:
+        zeros.append(draw(st.one_of(st.floats(-0.9, 0.9), st.floats(1.1, 3.0), st.floats(-3.0, -1.1))))
     gain = draw(st.floats(0.1, 5.0))
-    return control.tf(gain * np.poly(zeros), np.poly(poles), TS), np.array(zeros)
+    return control.tf(gain * np.real(np.poly(zeros)), np.poly(poles), TS), np.array(zeros)
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -69,6 +72,11 @@ def test_zpetc_certificate_on_random_plants(plant):
     assert np.min(GP.real) >= -NONNEG_TOL * scale
     assert GP[0].real == pytest.approx(1.0, abs=1e-9)
     assert stability(G)[0] == "stable"
+    # eq. (8)'s closed form, computed independently: z^p G P = |B^u(e^jw)|^2 / B^u(1)^2
+    Bu = np.poly(zeros[np.abs(zeros) >= 1.0]) if s else np.array([1.0])
+    z = np.exp(1j * w * TS)
+    closed = np.abs(np.polyval(Bu, z)) ** 2 / np.abs(np.polyval(Bu, 1.0)) ** 2
+    np.testing.assert_allclose(GP.real, closed, rtol=0, atol=1e-9 * scale)
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
