@@ -154,10 +154,11 @@ def test_actuator_limits_hold_and_the_dob_does_not_wind_up():
         assert np.max(np.abs(res.u)) <= 20.0 + 1e-12
         assert np.max(np.abs(res.u_cmd)) > 20.0  # the start-up demand of the inverse (~700) is cut
         # once the inverse's mode has decayed below the limit (~5 s) tracking recovers, through the slow
-        # closed-loop pole of PD + integrator (s^2 + 12 s + 4: tau = 2.9 s)
+        # closed-loop pole of PD + integrator (s^2 + 12 s + 4: tau = 2.9 s): over t > 30 s the limited loop is
+        # within 2.5x of the unlimited one on the same window (measured 1.00x, 1.09x, 2.15x), no windup
         late = res.t > 30.0
-        unlimited = simulate(sc.with_values({"actuator": {}}), m).metrics["rms_e"]
-        assert np.sqrt(np.mean(res.e[late] ** 2)) < 2 * unlimited + 1e-3, m
+        unlimited = simulate(sc.with_values({"actuator": {}}), m).e[late]
+        assert np.sqrt(np.mean(res.e[late] ** 2)) < 2.5 * np.sqrt(np.mean(unlimited ** 2)), m
     rate = simulate(_sc(**{"actuator": {"rate_limit": 5000.0}}), "fixed+dob")
     assert np.max(np.abs(np.diff(rate.u))) <= 5000.0 * paper.TS * (1 + 1e-12)
     with pytest.raises(ScenarioError, match=r"actuator.limit = -1.0"):
