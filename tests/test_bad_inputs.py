@@ -94,6 +94,8 @@ SCENARIO_ROWS = [  # (id, scenario dict, exception, regex); also written to a TO
     ("zero radius above 1", _sc(**{"method.zero_radius": 1.5}), ScenarioTypeError, r"zero_radius = 1.5"),
     ("fir no taps", _sc(**{"method.fir": {"taps": 0}}), ScenarioTypeError, r"method.fir.taps = 0: expected an integer >= 1"),
     ("fir unknown key", _sc(**{"method.fir": {"tap": 10}}), ScenarioKeyError, r"method.fir: unknown key 'tap'"),
+    ("theta reaches zero", _sc(**{"plant.theta": {"kind": "sine", "offset": 1.0, "amplitude": 1.5, "omega": 1.0}}),
+     ScenarioError, r"plant.theta = -0.000759686 at t = 3.872 s \(sample 968\); expected theta > 0"),
     ("fir band past Nyquist", _sc(**{"method.fir": {"w_max": 1000.0}}), ScenarioTypeError,
      r"method.fir.w_max = 1000.0 rad/s: expected at most pi/Ts"),
     ("fir bad grid", _sc(**{"method.fir": {"grid": "octave"}}), ScenarioKeyError, r"method.fir.grid = 'octave'"),

@@ -389,7 +389,13 @@ class Scenario:
             check_stable(self.switch_tf, "plant.switch", self.plant.allow_unstable,
                          hint=" (set [plant] allow_unstable = true to simulate it anyway)")
         # tables are read (and their lengths checked) now, not half-way through a batch
-        self.theta()
+        theta = self.theta()
+        if np.any(theta <= 0):
+            k = int(np.flatnonzero(theta <= 0)[0])
+            raise ScenarioError(
+                f"plant.theta = {theta[k]:.6g} at t = {k * self.Ts:.6g} s (sample {k}); expected theta > 0 "
+                "throughout the run (theta is the plant's gain: at 0 the plant vanishes, below it the loop's sign "
+                "flips)")
         self.disturbance_exogenous()
         self._check_loop_stability()
 
