@@ -282,12 +282,13 @@ _finite = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
 
 
 @settings(max_examples=40, deadline=None)
-@given(amp=_finite, omega=st.floats(0.01, 50), kp=st.floats(0.1, 20), kd=st.floats(0.0, 20),
-       acts=st.sampled_from(["output", "input"]), sigma=st.floats(0, 1e-3), seed=st.integers(0, 2**31),
-       ref=st.sampled_from(["sine", "multisine", "scurve"]))
-def test_round_trip_property(amp, omega, kp, kd, acts, sigma, seed, ref):
+@given(amp=_finite, theta_amp=st.floats(-0.95, 0.95), omega=st.floats(0.01, 50), kp=st.floats(0.1, 20),
+       kd=st.floats(0.0, 20), acts=st.sampled_from(["output", "input"]), sigma=st.floats(0, 1e-3),
+       seed=st.integers(0, 2**31), ref=st.sampled_from(["sine", "multisine", "scurve"]))
+def test_round_trip_property(amp, theta_amp, omega, kp, kd, acts, sigma, seed, ref):
     d = _base()
-    d["plant"]["theta"] = {"kind": "sine", "offset": 1.0, "amplitude": amp, "omega": omega, "phase": 0.1}
+    # theta = 1 + a sin(...) with |a| < 1 stays a positive gain (theta <= 0 is refused: test_bad_inputs)
+    d["plant"]["theta"] = {"kind": "sine", "offset": 1.0, "amplitude": theta_amp, "omega": omega, "phase": 0.1}
     d["plant"]["theta_acts_on"] = acts
     d["controller"] = {"kind": "pd", "kp": kp, "kd": kd}
     d["noise"] = {"sigma": sigma, "seed": seed}
