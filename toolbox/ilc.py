@@ -230,6 +230,8 @@ def convergence_bound(scenario, settings: ILCSettings, n: int = 3000) -> dict[st
 
     For ``norm_optimal`` the lifted update is monotone by construction (its cost includes
     ||e_{j+1}||^2 and the previous input is feasible), so the bound is reported as 0.
+    T is P/(1 + P C), the loop without the DOB: for ``FF+dob+ilc`` the DOB reshapes T below Q_d's
+    bandwidth and this bound is that of the loop without it (not re-derived for the DOB).
     """
     if settings.law == "norm_optimal":
         return {"sup": 0.0, "w_at_sup": float("nan"), "holds": True}
