@@ -73,7 +73,7 @@ def controller_loop(scenario, method: str = "vpm+dob", estimator: str | None = N
         else:
             blocks.append(b)
     record = tuple(r for r in _CONTROLLER_OUTPUTS if r in full.record) + tuple(
-        r for r in full.record if r.startswith(_MVPM_OUTPUT_PREFIXES) and not r.startswith("phi_"))
+        r for r in full.record if r.startswith(_MVPM_OUTPUT_PREFIXES))
     return Loop(tuple(blocks), record)
 
 

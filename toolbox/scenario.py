@@ -22,8 +22,8 @@ The schema (a public contract: keys may be added, these keep working)::
     [method]                         # feedforward = "none" | "fixed" | "vpm" | "oracle" (default "fixed")
                                      # inverse = "exact" | "zpetc" | "zmetc" | "npz_ignore" | "fir"; zero_radius
                                      #   (zeros with |z| < radius are cancelable, default 1.0)
-                                     # fir = {taps, preview, w_max, n_freq, u_max} (the optimal FIR
-                                     #   inverse, toolbox.feedforward.FIRSettings)
+                                     # fir = {taps, preview, w_max, w_min, grid, n_freq, u_max} (the
+                                     #   optimal FIR inverse, toolbox.feedforward.FIRSettings)
                                      # dob = true | false (Fig. 3's DOB)
                                      # q_filter, q_d_filter = {num, den} | {kind = "butterworth", order,
                                      #   cutoff_hz} (default eq. (44)); q_on = "theta" | "u_ff"
@@ -35,8 +35,9 @@ The schema (a public contract: keys may be added, these keep working)::
                                      # (toolbox.estimators; defaults documented there)
     [actuator]                       # optional: limit, rate_limit (> 0): saturation with DOB anti-windup
     [ilc]                            # optional: law, trials, gamma, lead, q_filter, ... (toolbox.ilc)
-    [mvpm]                           # optional: parameters = ["b0", "b1"], bounds = [[lo, hi], ...], window,
-                                     #   rho, zero_radius (the multi-parameter VPM, toolbox.mvpm)
+    [mvpm]                           # optional: basis = "delta" | "z", parameters = ["beta0", "beta1"],
+                                     #   bounds = [[lo, hi], ...], window, rho, shape_rho, zero_radius
+                                     #   (the multi-parameter VPM, toolbox.mvpm.MVPMSettings)
     [noise]                          # optional: sigma >= 0, seed (int, default 0): measurement noise on y
 
 Table files (``file = "theta.csv"``) are one numeric column with an optional header
