@@ -35,13 +35,14 @@ def test_dob_rejects_a_constant_input_disturbance_at_steady_state():
 
 
 def test_eq24_constant_theta_oracle_is_exact_for_both_placements():
-    """(24) assumes theta constant: with the true theta != 1 in F(z, theta) and no disturbance the error
-    vanishes (for a constant theta both orders are exact, whichever side theta acts on)."""
+    """(24) assumes theta constant: with the true theta != 1 in F(z, theta) (``oracle_raw``: unfiltered) and
+    no disturbance the error vanishes (for a constant theta both orders are exact, whichever side theta
+    acts on)."""
     for acts in ("output", "input"):
         for order in ("pre", "post"):
             sc = _sc(**{"plant.theta": {"kind": "constant", "value": 1.25}, "plant.theta_acts_on": acts,
                         "method.inverse_order": order})
-            res = simulate(sc, "oracle")
+            res = simulate(sc, "oracle_raw")
             assert np.max(np.abs(res.e)) <= EXACT_RTOL * np.max(np.abs(res.r)), (acts, order)
 
 
@@ -49,11 +50,11 @@ def test_eq24_time_varying_theta_needs_the_matching_order_and_a_preview_on_the_o
     """With a varying theta the cancellation of (24) needs F[r/theta] evaluated at the previewed sample when
     theta acts on the output (u_ff(k) feeds y(k+1) = theta(k+1) P[u](k+1)), and F[r]/theta(k) when it
     acts on the input.  Without the theta preview the output case keeps a residual of the order of
-    the change of theta over one sample."""
-    out_pre = simulate(_sc(**{"method.inverse_order": "pre"}), "oracle")
-    out_pre_preview = simulate(_sc(**{"method.inverse_order": "pre", "method.oracle_preview": 1}), "oracle")
-    in_post = simulate(_sc(**{"plant.theta_acts_on": "input", "method.inverse_order": "post"}), "oracle")
-    out_post = simulate(_sc(**{"method.inverse_order": "post"}), "oracle")
+    the change of theta over one sample.  (``oracle_raw``: the true theta, unfiltered.)"""
+    out_pre = simulate(_sc(**{"method.inverse_order": "pre"}), "oracle_raw")
+    out_pre_preview = simulate(_sc(**{"method.inverse_order": "pre", "method.oracle_preview": 1}), "oracle_raw")
+    in_post = simulate(_sc(**{"plant.theta_acts_on": "input", "method.inverse_order": "post"}), "oracle_raw")
+    out_post = simulate(_sc(**{"method.inverse_order": "post"}), "oracle_raw")
     rmax = np.max(np.abs(out_pre.r))
     assert np.max(np.abs(out_pre_preview.e)) <= EXACT_RTOL * rmax
     assert np.max(np.abs(in_post.e)) <= EXACT_RTOL * rmax
@@ -65,12 +66,13 @@ def test_eq24_time_varying_theta_needs_the_matching_order_and_a_preview_on_the_o
 
 def test_eq31_eq32_error_is_minus_H_DE_times_d():
     """(31)-(32): exact model (the oracle, constant theta), input disturbance, no DOB:
-    e = -H_DE d with H_DE = Pv / (1 + Pv C), computed independently with python-control."""
+    e = -H_DE d with H_DE = Pv / (1 + Pv C), computed independently with python-control (``oracle_raw``: the
+    true gain from the first sample; the filtered ``oracle`` would add Q's start-up from theta_m = 1)."""
     theta = 1.2
     sc = _sc(**{"plant.theta": {"kind": "constant", "value": theta},
                 "disturbance": {"kind": "sine", "amplitude": 0.05, "omega": 7.0, "phase": 0.4},
                 "duration": 10.0})
-    res = simulate(sc, "oracle")
+    res = simulate(sc, "oracle_raw")
     Pv = theta * sc.plant_tf
     H_DE = control.feedback(Pv, sc.controller_tf)
     e_ref = -control.forced_response(H_DE, T=res.t, U=res.d).outputs
@@ -175,10 +177,48 @@ def test_vpm_needs_an_estimator():
 
 
 def test_oracle_with_preview_and_the_dob_stays_exact():
-    """The oracle with oracle_preview = d reads theta(k + d) for F (claim (24) under a varying theta), while
-    the DOB's y(k) carries theta(k): the DOB gets the unpreviewed theta, and oracle+dob stays the bound any
-    estimator can reach (measured 1.0e-13; with the previewed theta in the DOB it was 4.75e-5)."""
+    """The raw oracle with oracle_preview = d reads theta(k + d) for F (claim (24) under a varying theta), while
+    the DOB's y(k) carries theta(k): the DOB gets the unpreviewed theta, and oracle_raw+dob stays exact
+    (measured 1.0e-13; with the previewed theta in the DOB it was 4.75e-5)."""
     sc = paper.scenario("fig5b").with_values({"method.oracle_preview": 1, "method.estimator": None})
-    r_max = float(np.max(np.abs(simulate(sc, "oracle").r)))
-    for m in ("oracle", "oracle+dob"):
+    r_max = float(np.max(np.abs(simulate(sc, "oracle_raw").r)))
+    for m in ("oracle_raw", "oracle_raw+dob"):
         assert np.max(np.abs(simulate(sc, m).e)) <= 1e-9 * r_max, m
+
+
+def test_oracle_is_the_true_theta_clipped_and_filtered_by_q_a_reference_not_a_bound():
+    """``oracle`` feeds theta_m = Q[clip(theta, lo, hi)], what a perfect estimator would give through the same
+    Q; ``oracle_raw`` the raw theta.  Neither bounds what an estimator reaches: on Fig. 5(b) without the DOB Q's
+    lag costs the oracle 8.11e-5 against the raw 4.75e-5, and on Fig. 5(e) (a wrong model after the switch)
+    every estimator beats the oracle (the true theta is not the best gain for P' != theta P)."""
+    from scipy.signal import lfilter, lfiltic
+
+    sc = paper.scenario("fig5c").with_values({"method.estimator": None})
+    res = simulate(sc, "oracle")
+    b = sc.method.bounds
+    clipped = np.clip(res.theta_true, b.lo, b.hi)
+    num, den = paper.Q_NUM, paper.Q_DEN
+    expected = lfilter(num, den, clipped, zi=lfiltic(num, den, [1.0, 1.0], [1.0, 1.0]))[0]  # Q at rest at 1
+    np.testing.assert_allclose(res.theta_m, expected, rtol=0, atol=1e-12)
+    raw = simulate(sc, "oracle_raw")
+    np.testing.assert_array_equal(raw.theta_m, raw.theta_true)
+    assert raw.theta_m.min() < b.lo - 0.1  # (42) leaves the bounds: theta down to 0.6
+    # a reference, not a bound (numbers measured at 40 s; margins 2 % of each)
+    b5 = paper.scenario("fig5b").with_values({"method.estimator": None})
+    assert simulate(b5, "oracle").metrics["rms_e"] == pytest.approx(8.114e-5, rel=0.02)
+    assert simulate(b5, "oracle_raw").metrics["rms_e"] == pytest.approx(4.753e-5, rel=0.02)
+    e5 = paper.scenario("fig5e")
+    oracle_e = simulate(e5.with_values({"method.estimator": None}), "oracle").metrics["rms_e"]
+    assert oracle_e == pytest.approx(4.356e-2, rel=0.02)
+    for est in ("closed_form", "qp", "seek"):
+        assert simulate(e5, "vpm", estimator=est).metrics["rms_e"] < 0.5 * oracle_e, est
+
+
+def test_oracle_needs_bounds_to_clip_to():
+    d = paper.scenario_dict("fig5b")
+    del d["method"]["estimator"], d["method"]["bounds"]
+    sc = Scenario.from_dict(d)
+    with pytest.raises(ScenarioError, match=r"'oracle': the oracle clips the true theta to \[method\] bounds .*"
+                                            r"use 'oracle_raw'"):
+        simulate(sc, "oracle")
+    assert np.isfinite(simulate(sc, "oracle_raw").metrics["rms_e"])

@@ -173,7 +173,8 @@ _DOB_CHECKED: dict = {}
 def check_dob_stability(scenario, method) -> list[tuple[float, complex]]:
     """Warn (StabilityWarning, naming theta and the pole) when the loop with the DOB is unstable at some
     frozen theta in the bounds; theta_m = 1 for fixed models, theta_m = theta for vpm, mvpm (every gain
-    equal to theta) and oracle (the matched model they aim at).  Cached per loop design, so sweeps over
+    equal to theta) and the oracle references (the matched model they aim at; theta is inside the bounds, so
+    clipping leaves it).  Cached per loop design, so sweeps over
     signals pay it once.  Returns the unstable (theta, pole) pairs."""
     import warnings
 
@@ -194,7 +195,7 @@ def check_dob_stability(scenario, method) -> list[tuple[float, complex]]:
     name = m.without_ilc().name
     bad = []
     for theta in thetas:
-        theta_m = theta if m.feedforward in ("vpm", "mvpm", "oracle") else 1.0
+        theta_m = theta if m.feedforward in ("vpm", "mvpm", "oracle", "oracle_raw") else 1.0
         for switched in ([False, True] if scenario.plant.switch is not None else [False]):
             poles = closed_loop_poles(scenario, name, theta=float(theta), theta_m=float(theta_m), switched=switched)
             worst = poles[np.argmax(np.abs(poles))] if len(poles) else 0.0

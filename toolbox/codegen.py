@@ -69,7 +69,7 @@ def controller_loop(scenario, method: str = "vpm+dob", estimator: str | None = N
         elif isinstance(b, Sum) and b.name == "error":  # the true error needs the true y: not a controller's
             continue
         elif b.name == "theta_model" and getattr(b, "source", None) == "oracle":
-            raise SimulationError("codegen: the oracle reads the true theta, which no controller has")
+            raise SimulationError("codegen: the oracle references read the true theta, which no controller has")
         else:
             blocks.append(b)
     record = tuple(r for r in _CONTROLLER_OUTPUTS if r in full.record) + tuple(

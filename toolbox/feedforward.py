@@ -38,7 +38,7 @@ from .errors import ModelError, ScenarioKeyError, ScenarioTypeError, UnstableMod
 from .systems import DirectForm, coefficients, relative_degree, split_zeros
 
 __all__ = ["INVERSES", "INVERSE_ORDERS", "Q_PLACEMENTS", "DEFAULT_INVERSE_ORDER", "DEFAULT_ZERO_RADIUS",
-           "FIRSettings", "exact_inverse", "approximate_inverse", "fir_inverse",
+           "THETA_SOURCES", "FIRSettings", "exact_inverse", "approximate_inverse", "fir_inverse",
            "FixedFeedforward", "ZeroFeedforward", "ThetaModel", "VPMFeedforward"]
 
 #: Inverse kinds a method may name (``fixed:zpetc``...).
@@ -341,18 +341,28 @@ INVERSE_ORDERS = ("pre", "post")
 Q_PLACEMENTS = ("theta", "u_ff")
 #: Chosen by measurement (README; the paper study's ablation).
 DEFAULT_INVERSE_ORDER = "pre"
+#: Where theta_m comes from (:class:`ThetaModel`).
+THETA_SOURCES = ("estimate", "oracle", "one")
 
 
 @dataclass(frozen=True)
 class ThetaModel(Block):
     """The theta the feedforward and the DOB use, ``theta_m``.
 
-    ``source``: ``"estimate"``, theta_m = Q[theta_hat] (Q started at rest at 1, so that
-    theta_m(0) = 1), or theta_hat itself when Q acts on u_ff (``q`` is None);
-    ``"oracle"``, the true theta, previewed ``oracle_preview`` samples (``values`` holds
-    theta_true(k + preview)): the upper bound any estimator can reach; with a preview, ``now``
-    holds theta_true(k) as ``theta_now`` for the DOB, whose y(k) carries the gain of sample k; ``"one"``: 1
-    (the fixed model).
+    ``source``:
+
+    ``"estimate"``
+        theta_m = Q[theta_hat] (Q of (22), started at rest at 1 so that theta_m(0) = 1), or
+        theta_hat itself when Q acts on u_ff (``q`` is None).
+    ``"oracle"``
+        A *reference*, not a bound: the true theta fed through the same path as the estimate.
+        ``values`` holds the true theta at k + ``oracle_preview`` as the caller prepared it:
+        clipped to the bounds for the method ``oracle`` (then ``q`` is the VPM's Q, so theta_m is
+        what a perfect estimator would give), raw for ``oracle_raw`` (``q`` None).  With a
+        preview, ``now`` holds the same signal at k, ``theta_now``, for the DOB: its y(k) carries
+        the gain of sample k; it passes through its own copy of Q.
+    ``"one"``
+        theta_m = 1 (the fixed model).
     """
 
     source: str
@@ -361,17 +371,26 @@ class ThetaModel(Block):
     now: np.ndarray | None = field(default=None, repr=False)  # oracle with preview: theta_true(k) for the DOB
     name: str = "theta_model"
 
+    def __post_init__(self) -> None:
+        if self.source not in THETA_SOURCES:
+            raise ModelError(f"theta model: source = {self.source!r}; expected one of {', '.join(THETA_SOURCES)}")
+        if self.source == "oracle" and self.values is None:
+            raise ModelError("theta model: the oracle needs values (the true theta at k + preview)")
+
     def _n(self) -> int:
-        return DirectForm.from_tf(self.q).n if self.q is not None else 0
+        return DirectForm.from_tf(self.q).n if self.q is not None and self.source != "one" else 0
 
     def state_layout(self):
-        return (("q", 2 * self._n()),) if self.source == "estimate" and self.q is not None else ()
+        n = self._n()
+        if not n:
+            return ()
+        return (("q", 2 * n),) + ((("q_now", 2 * n),) if self.now is not None else ())
 
     def x0(self):
         return {k: np.ones(n) for k, n in self.state_layout()}  # at rest at theta = 1
 
     def params(self):
-        if self.source == "estimate" and self.q is not None:
+        if self._n():
             df = DirectForm.from_tf(self.q)
             return {"b": df.b, "a": df.a}
         return {}
@@ -389,22 +408,26 @@ class ThetaModel(Block):
             out["theta_oracle_now"] = np.asarray(self.now[:N], float)[None, :]
         return out
 
+    def _inputs(self, s):
+        """(state name, input signal, output name) of each filtered theta."""
+        if self.source == "estimate":
+            return (("q", s["theta_hat"], "theta_m"),)
+        out = [("q", s["theta_oracle"], "theta_m")]
+        if self.now is not None:  # F needs theta(k + preview), the DOB's y(k) carries theta(k)
+            out.append(("q_now", s["theta_oracle_now"], "theta_now"))
+        return tuple(out)
+
     def output(self, x, s, p):
         if self.source == "one":
             return {"theta_m": ca.SX(1.0)}
-        if self.source == "oracle":
-            out = {"theta_m": s["theta_oracle"]}
-            if self.now is not None:  # F needs theta(k + preview), the DOB's y(k) carries theta(k)
-                out["theta_now"] = s["theta_oracle_now"]
-            return out
-        if self.q is None:
-            return {"theta_m": s["theta_hat"]}
-        return {"theta_m": DirectForm.output(x["q"], s["theta_hat"], p["b"], p["a"], self._n())}
+        n = self._n()
+        return {out: (DirectForm.output(x[st], v, p["b"], p["a"], n) if n else v) for st, v, out in self._inputs(s)}
 
     def update(self, x, s, p):
-        if self.source == "estimate" and self.q is not None:
-            return {"q": DirectForm.update(x["q"], s["theta_hat"], s["theta_m"], self._n())}
-        return {}
+        n = self._n()
+        if self.source == "one" or not n:
+            return {}
+        return {st: DirectForm.update(x[st], v, s[out], n) for st, v, out in self._inputs(s)}
 
     def structure(self):
         return ("ThetaModel", self.name, self.source, self._n(), self.now is not None)

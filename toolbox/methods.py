@@ -1,9 +1,21 @@
 """Method names: ``FF[:INVERSE][+dob]``.
 
 ``FF`` is the feedforward: ``none``; ``fixed``, the traditional fixed-model inverse
-(Fig. 1); ``vpm``, F(z, theta) with the estimated theta (Fig. 3); ``oracle``, F(z, theta)
-with the true theta (the bound any estimator can reach); ``mvpm``, the multi-parameter
-VPM (:mod:`toolbox.mvpm`: a gain per numerator coefficient, its own time-varying exact inverse).
+(Fig. 1); ``vpm``, F(z, theta) with the estimated theta (Fig. 3); ``mvpm``, the multi-parameter
+VPM (:mod:`toolbox.mvpm`: a gain per numerator coefficient, its own time-varying exact inverse);
+and two *references* that read the true theta, which no controller has:
+
+``oracle``
+    F(z, theta) and the DOB with theta_m = Q[clip(theta, lo, hi)]: the true theta clipped to
+    ``[method] bounds`` and filtered by the same Q as the VPM's estimate, i.e. what a perfect
+    estimator would feed the same loop.
+``oracle_raw``
+    theta_m = theta, unclipped and unfiltered.
+
+Neither is a bound on what an estimator can reach: Q lags theta (on Fig. 5(b) without the DOB,
+``oracle_raw`` 4.75e-5 against ``oracle`` 8.11e-5), ``oracle_raw`` may leave the bounds (Fig.
+5(c): theta = 0.6), and where the model is wrong the true theta is not the best gain (Fig. 5(e):
+``oracle`` 4.4e-2 without the DOB, every estimator about 1.9e-2).
 ``INVERSE`` is the inverse it uses (exact | zpetc | zmetc | npz_ignore | fir),
 ``+dob`` adds the disturbance observer of Fig. 3 (built on Pv = theta_m P).  ILC
 (:mod:`toolbox.ilc`): ``ilc:LAW`` learns from zero, ``FF[...]+ilc[:LAW]`` on top of FF, LAW in
@@ -20,12 +32,14 @@ from dataclasses import dataclass
 from .errors import MethodError
 from .feedforward import INVERSES
 
-__all__ = ["FEEDFORWARDS", "IMPLEMENTED_FEEDFORWARDS", "Method", "parse_method", "parse_methods"]
+__all__ = ["FEEDFORWARDS", "IMPLEMENTED_FEEDFORWARDS", "ORACLES", "Method", "parse_method", "parse_methods"]
 
 #: Every feedforward the grammar knows (later issues implement the rest).
-FEEDFORWARDS = ("none", "fixed", "vpm", "mvpm", "oracle", "ilc")
+FEEDFORWARDS = ("none", "fixed", "vpm", "mvpm", "oracle", "oracle_raw", "ilc")
 #: The feedforwards this version can run.
-IMPLEMENTED_FEEDFORWARDS = ("none", "fixed", "vpm", "mvpm", "oracle", "ilc")
+IMPLEMENTED_FEEDFORWARDS = FEEDFORWARDS
+#: The references that read the true theta (module docstring).
+ORACLES = ("oracle", "oracle_raw")
 ILC_LAWS = ("inverse", "ptype", "norm_optimal")
 _GRAMMAR = re.compile(r"^(?P<ff>[a-z_]+)(?::(?P<inv>[a-z_]+))?(?P<dob>\+dob)?(?P<ilc>\+ilc(?::(?P<law>[a-z_]+))?)?$")
 

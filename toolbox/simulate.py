@@ -21,7 +21,7 @@ from .errors import ScenarioKeyError, SimulationError
 from .estimators import ESTIMATORS
 from .feedforward import FixedFeedforward, ThetaModel, VPMFeedforward, ZeroFeedforward, approximate_inverse
 from .loop import Loop
-from .methods import Method, parse_method
+from .methods import ORACLES, Method, parse_method
 from .metrics import theta_metrics, tracking_metrics
 from .plant import Actuator, VariableGainPlant
 from .scenario import Scenario, load_scenario
@@ -95,12 +95,33 @@ def _tail_blocks(scenario: Scenario, ff, dob: tuple, u_ilc: np.ndarray | None) -
     )
 
 
+def _oracle_theta_model(scenario: Scenario, m: Method) -> ThetaModel:
+    """theta_m of the oracle references (:mod:`toolbox.methods`): ``oracle`` feeds the true theta,
+    clipped to ``[method] bounds``, through the same Q as the VPM's estimate (so theta_m is what a
+    perfect estimator would give); ``oracle_raw`` feeds it unclipped and unfiltered.  Both read it
+    ``oracle_preview`` samples ahead for F, and at k for the DOB."""
+    cfg, N = scenario.method, scenario.N
+    if scenario.plant.theta.kind == "table" and cfg.oracle_preview > 0:
+        raise ScenarioKeyError("oracle_preview > 0 needs a theta rule that extends past the run (not a table)")
+    theta_all = theta_signal(scenario.plant.theta, N + cfg.oracle_preview, scenario.Ts)
+    q = None
+    if m.feedforward == "oracle":
+        if cfg.bounds is None:
+            raise ScenarioKeyError(
+                f"method {m.name!r}: the oracle clips the true theta to [method] bounds = [lo, hi] and the scenario has "
+                "none; add bounds, or use 'oracle_raw' (the unbounded, unfiltered true theta)")
+        theta_all = cfg.bounds.clip(theta_all)
+        q = scenario.q_tf if cfg.q_on == "theta" else None
+    return ThetaModel("oracle", q=q, values=theta_all[cfg.oracle_preview:],
+                      now=theta_all[:N] if cfg.oracle_preview > 0 else None)
+
+
 def build_loop(scenario: Scenario, method: str | Method | None = None, estimator: str | None = None,
                u_ilc: np.ndarray | None = None) -> Loop:
     """The blocks of Fig. 1 / Fig. 3 (with QS of Fig. 2) for ``scenario`` and ``method``, in this order:
 
     reference -> plant output (y, y_meas, d) -> QS (phi) -> estimator (theta_hat) ->
-    theta_m (Q[theta_hat], the oracle's theta, or 1) -> e = r - y, e_meas = r - y_meas ->
+    theta_m (Q[theta_hat], the oracle references' theta, or 1) -> e = r - y, e_meas = r - y_meas ->
     controller C[e_meas] = u_fb -> feedforward u_ff -> DOB u_d -> u = u_fb + u_ff + u_d
     (-> actuator limits) -> updates.
 
@@ -125,23 +146,19 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
     if inverse == "fir" and cfg.fir.u_max is not None:  # the |u_ff| bound holds on this run's reference
         inverse_args += (reference_signal(scenario.reference, N, cfg.fir.preview, scenario.Ts),)
     G, p = None, 0
-    if m.feedforward in ("fixed", "vpm", "oracle") or (m.dob and inverse != "exact"):
+    if m.feedforward in ("fixed", "vpm", *ORACLES) or (m.dob and inverse != "exact"):
         G, p = approximate_inverse(*inverse_args)  # once: the feedforward and the DOB share it (a FIR is a QP)
     if m.feedforward == "fixed":
         ff = FixedFeedforward(tf=G, index=p)
-    elif m.feedforward in ("vpm", "oracle"):
-        q_uff = scenario.q_tf if cfg.q_on == "u_ff" else None
+    elif m.feedforward in ("vpm", *ORACLES):
+        q_uff = scenario.q_tf if cfg.q_on == "u_ff" and m.feedforward != "oracle_raw" else None
         ff = VPMFeedforward(F=G, preview=p, order=cfg.inverse_order, q_uff=q_uff)
     else:
         ff = ZeroFeedforward()
     if m.feedforward == "vpm":
         theta_blocks = (ThetaModel("estimate", q=scenario.q_tf if cfg.q_on == "theta" else None),)
-    elif m.feedforward == "oracle":
-        if scenario.plant.theta.kind == "table" and cfg.oracle_preview > 0:
-            raise ScenarioKeyError("oracle_preview > 0 needs a theta rule that extends past the run (not a table)")
-        theta_all = theta_signal(scenario.plant.theta, N + cfg.oracle_preview, scenario.Ts)
-        theta_blocks = (ThetaModel("oracle", values=theta_all[cfg.oracle_preview:],
-                                   now=theta_all[:N] if cfg.oracle_preview > 0 else None),)
+    elif m.feedforward in ORACLES:
+        theta_blocks = (_oracle_theta_model(scenario, m),)
     elif m.dob:
         theta_blocks = (ThetaModel("one"),)
     ref = Reference("reference", reference_signal(scenario.reference, N, ff.preview, scenario.Ts), ff.preview)
@@ -155,7 +172,7 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
         )
     dob: tuple = ()
     if m.dob:  # the DOB's z^-p Pv^-1 is the same (approximate) inverse as the feedforward's
-        dob_theta = "theta_now" if m.feedforward == "oracle" and cfg.oracle_preview > 0 else "theta_m"
+        dob_theta = "theta_now" if m.feedforward in ORACLES and cfg.oracle_preview > 0 else "theta_m"
         if inverse == "exact":
             dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order,
                                        theta_signal=dob_theta),)

@@ -2,8 +2,10 @@
 
 Every built-in case (Fig. 4 (a)-(d), Fig. 5 (a)-(e), both readings of Fig. 5 (c)/(d)) times
 every method: ``none``, ``fixed``, ``fixed+dob`` (no estimator), ``vpm`` and ``vpm+dob`` with
-each estimator (seek, closed_form, qp, rls), ``oracle`` and ``oracle+dob`` (the true theta: the
-bound any estimator can reach).  The paper compares its method *with* the DOB against fixed
+each estimator (seek, closed_form, qp, rls), and the references ``oracle``, ``oracle+dob`` (the
+true theta clipped to the bounds and filtered by the VPM's Q: what a perfect estimator would
+feed) and ``oracle_raw``, ``oracle_raw+dob`` (the raw true theta).  The references are not bounds:
+Q's lag, the bounds and a wrong model (Fig. 5(e)) each let an estimator do better than either.  The paper compares its method *with* the DOB against fixed
 feedforward *without* it; the fair comparison is ``vpm+dob`` against ``fixed+dob``, reported
 beside it.  Two ablations back the defaults: ``inverse_order`` (pre/post) and ``qs_input``.
 
@@ -66,7 +68,7 @@ def _runs(case: str, config: Config):
     for est in config.estimators:
         for m in ("vpm", "vpm+dob"):
             yield m, est, sc
-    for m in ("oracle", "oracle+dob"):
+    for m in ("oracle", "oracle+dob", "oracle_raw", "oracle_raw+dob"):
         yield m, None, plain
 
 
@@ -95,7 +97,7 @@ def ablation(config: Config) -> list[dict[str, Any]]:
     for case in ("fig5a", "fig5b", "fig5c", "fig5d", "fig5e"):
         for order in ("pre", "post"):
             for method, est in (("vpm", "closed_form"), ("vpm+dob", "closed_form"), ("vpm+dob", "seek"),
-                                ("oracle", None)):
+                                ("oracle", None), ("oracle_raw", None)):
                 sc = _scenario(case, config, **{"method.inverse_order": order})
                 m = simulate(sc, method, estimator=est).metrics
                 rows.append({"ablation": "inverse_order", "case": case, "setting": order, "method": method,
@@ -112,7 +114,8 @@ def ablation(config: Config) -> list[dict[str, Any]]:
 
 
 def fair_comparison(rows: list[dict[str, Any]], cases: Sequence[str]) -> list[dict[str, Any]]:
-    """Per case: rms_e of none, fixed, fixed+dob, vpm+dob (seek), oracle+dob, and who wins fixed+dob vs vpm+dob."""
+    """Per case: rms_e of none, fixed, fixed+dob, vpm+dob (seek), the reference oracle+dob (the true theta,
+    clipped and filtered by Q), and who wins fixed+dob vs vpm+dob."""
     get = {(r["case"], r["method"], r["estimator"]): r for r in rows}
     out = []
     for case in cases:
