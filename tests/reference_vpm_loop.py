@@ -96,8 +96,8 @@ CASES = {
 #: A seek decision taken by a relative margin below this counts as a tie (rounding is ~1e-16).
 TIE_RTOL = 1e-11
 
-SEEK_DEFAULTS = {"n_max": 20, "kappa": 1e-3, "delta": 1e-9, "xi_max": 0.05, "m": 7, "h": 250, "seed": 0,
-                 "update": "gradient_sign"}
+#: The seek's settings (all required: the paper gives none; the comparison passes the toolbox's).
+SEEK_KEYS = ("n_max", "kappa", "delta", "xi_max", "m", "h", "seed", "update")
 
 
 class DiffEq:
@@ -252,7 +252,9 @@ def simulate(*, r, theta, N, feedforward="none", dob=False, estimator=None, boun
     lo, hi = bounds
     model = model if model is not None else plant
     controller = controller if controller is not None else ([KP + KD / Ts, -KD / Ts], [1.0, 0.0])  # (37)
-    s = dict(SEEK_DEFAULTS, **(seek_settings or {}))
+    s = dict(seek_settings or {})
+    if estimator == "seek" and sorted(s) != sorted(SEEK_KEYS):
+        raise ValueError(f"the seek needs every setting {SEEK_KEYS}; got {sorted(s)}")
     (f_num, f_den), p = preview_inverse(*model)
     if feedforward == "none":
         p_ff = 0

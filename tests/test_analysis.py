@@ -18,8 +18,9 @@ from toolbox.analysis import (
 
 #: eq. (28) with model = plant holds exactly; the two sides differ by rounding (3.7e-11 measured).
 EQ28_RTOL = 1e-9
-#: simulated error amplitude vs |H'_DE| (the issue's 1 %).
-SIM_VS_ANALYSIS_RTOL = 0.01
+#: simulated error amplitude vs |H'_DE|: the issue asked for 1 %; measured 3.2e-5 (2 rad/s), 2.4e-6 (20 rad/s),
+#: 4.3e-7 (150 rad/s) relative, so 1e-4 (3x the worst).
+SIM_VS_ANALYSIS_RTOL = 1e-4
 
 
 def test_eq28_dob_error_transfer():
@@ -57,7 +58,7 @@ def test_eq28_under_model_mismatch_is_tight_at_low_frequency_only():
         assert g.max() > 0.1
         assert w[g.argmax()] > 0.25 * np.pi / sc.Ts  # above fs/8
     g = eq28_gap(paper.scenario("fig5e"), w, switched=True)["magnitude_gap"]  # P' (45) with model P
-    assert g[w < 10].max() < 0.05 and g.max() > 0.1
+    assert g[w < 10].max() < 0.02 and g.max() > 0.1  # was 0.05; measured 0.0103 and 0.372
 
 
 def test_robust_stability_over_the_theta_grid():

@@ -18,10 +18,11 @@ from toolbox.feedforward import exact_inverse
 LTI_MATCH_RTOL = 1e-9
 #: Claim (5)/(7): exact model + preview inverse gives e = 0; rounding leaves ~1e-12 of max|r|.
 EXACT_INVERSE_RTOL = 1e-8
-#: Model mismatch of rule (41) must show: the fixed inverse leaves max|e| above this.
-MISMATCH_MIN_ERROR = 1e-3
-#: Measured decay of the start-up mode vs the time constant of the inverse's pole.
-DECAY_RTOL = 1e-3
+#: Model mismatch of rule (41) must show: the fixed inverse leaves max|e| above this (measured 0.0215; was 1e-3).
+MISMATCH_MIN_ERROR = 1e-2
+#: Measured decay of the start-up mode vs the time constant of the inverse's pole: the envelope fit over 0-5 s
+#: lands 1.36e-7 relative from the pole's tau (was 1e-3; 3x margin).
+DECAY_RTOL = 4e-7
 
 
 def _theta_one(name="fig5b", **extra):
@@ -98,4 +99,4 @@ def test_constant_theta_acts_the_same_on_input_and_output():
     # and with a varying theta they do differ
     v_out = simulate(paper.scenario("fig5b").with_values({"duration": 5.0}), "fixed")
     v_in = simulate(paper.scenario("fig5b").with_values({"duration": 5.0, "plant.theta_acts_on": "input"}), "fixed")
-    assert np.max(np.abs(v_out.y - v_in.y)) > 1e-6
+    assert np.max(np.abs(v_out.y - v_in.y)) > 1e-2  # was 1e-6; measured 0.0267

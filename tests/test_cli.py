@@ -50,7 +50,9 @@ def test_estimator_option(tmp_path):
              "--no-plot")
     assert p.returncode == 0, p.stderr
     m = json.loads((tmp_path / "o" / "metrics.json").read_text())["methods"]["none"]
-    assert 0.3 < m["at_bound_fraction"] < 0.5  # rule (42) leaves [0.8, 1.4] about 40 % of the time
+    # rule (42), 1 + 0.4 sin t, is below 0.8 a third of each period: 31.41 % of the 40 s, where the closed form
+    # sits at the bound (measured 0.3141; was 0.3 < f < 0.5)
+    assert m["at_bound_fraction"] == pytest.approx(0.314, rel=0.01)
     p = _cli("run", "fig4c", "--estimator", "magic")
     assert p.returncode == 2 and "estimator 'magic'" in p.stderr
 

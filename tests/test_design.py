@@ -25,7 +25,7 @@ def _richardson(f, x, i, h):
 
 
 @pytest.mark.parametrize("method, extra, names", [
-    ("oracle+dob", {}, ["kp", "kd"]),
+    ("oracle_raw+dob", {}, ["kp", "kd"]),
     ("vpm+dob", {"method.estimator": "qp", "estimator": {"qp": {"rho": 0.05}}}, ["kp", "kd", "q_cutoff_hz", "rho"]),
 ])
 def test_ad_gradient_matches_finite_differences_on_fig5b(method, extra, names):
@@ -138,7 +138,7 @@ def test_fir_inverse_is_optimal_has_unit_dc_gain_and_beats_zpetc_in_band():
     err_fir = np.abs(freq_response(G * P, w, Ts) * z ** p - 1)
     Gz, pz = approximate_inverse(P, "zpetc")
     err_z = np.abs(freq_response(Gz * P, w, Ts) * z ** pz - 1)
-    assert np.sqrt(np.mean(err_fir ** 2)) < 0.01 * np.sqrt(np.mean(err_z ** 2))
+    assert np.sqrt(np.mean(err_fir ** 2)) < 1.5e-3 * np.sqrt(np.mean(err_z ** 2))  # was 0.01; measured 4.8e-4
     # optimality: random perturbations along the constraint (sum of h~ fixed) never lower the objective
 
     def objective(h):

@@ -12,8 +12,8 @@ from toolbox.dob import DisturbanceObserver
 from toolbox.errors import ModelError, ScenarioError, UnstableModelError
 from toolbox.filters import FilterSpec
 
-#: Exact inverse with the true theta: rounding only (~1e-12 of max|r| here).
-EXACT_RTOL = 1e-6
+#: Exact inverse with the true theta: rounding only (measured 6.9e-13 of max|r| here).
+EXACT_RTOL = 1e-10
 #: Two exact computations of one LTI response (toolbox vs python-control).
 LTI_RTOL = 1e-9
 
@@ -29,9 +29,10 @@ def test_dob_rejects_a_constant_input_disturbance_at_steady_state():
     late = sc.t > 30.0
     plain = simulate(sc, "fixed")
     dob = simulate(sc, "fixed+dob")
-    assert np.max(np.abs(plain.e[late])) == pytest.approx(0.05 / paper.KP, rel=1e-3)
-    assert np.max(np.abs(dob.e[late])) < 1e-8
-    assert dob.u_d[-1] == pytest.approx(-0.05, rel=1e-8)  # sign: u_d is added, estimating -d
+    # measured: rel 1.1e-6 from d/kp (the slow pole's tail after 30 s), 1.03e-9, u_d rel 2.2e-10
+    assert np.max(np.abs(plain.e[late])) == pytest.approx(0.05 / paper.KP, rel=5e-6)
+    assert np.max(np.abs(dob.e[late])) < 3e-9
+    assert dob.u_d[-1] == pytest.approx(-0.05, rel=1e-9)  # sign: u_d is added, estimating -d
 
 
 def test_eq24_constant_theta_oracle_is_exact_for_both_placements():
@@ -93,7 +94,8 @@ def test_paper_headline_vpm_dob_beats_fixed_in_every_fig5_case():
 def test_fig4ab_identified_theta_follows_actual_in_the_vpm_dob_loop():
     for case in ("fig4a", "fig4b"):
         m = simulate(paper.scenario(case), "vpm+dob").metrics
-        assert m["rms_theta_error"] < 1e-3, (case, m["rms_theta_error"])
+        # the seek's quantisation: about kappa / sqrt(12) (measured 2.88e-4, 2.89e-4; the README's 2.9e-4)
+        assert m["rms_theta_error"] == pytest.approx(2.9e-4, rel=0.05), (case, m["rms_theta_error"])
 
 
 def test_parallel_loop_with_dob_removes_the_constant_disturbance_bias_at_constant_theta():
@@ -102,8 +104,8 @@ def test_parallel_loop_with_dob_removes_the_constant_disturbance_bias_at_constan
     sc = paper.scenario("fig5c_caption")
     err = {qs: simulate(sc.with_values({"method.qs_input": qs}), "vpm+dob").metrics["rms_theta_error"]
            for qs in ("u", "parallel_loop")}
-    assert err["u"] > 0.05
-    assert err["parallel_loop"] < 1e-3
+    assert err["u"] > 0.1             # measured 0.159
+    assert err["parallel_loop"] < 5e-5  # measured 1.41e-5
 
 
 def test_dob_on_a_plant_with_unstable_zeros_needs_an_approximate_inverse():
@@ -140,8 +142,9 @@ def test_q_on_u_ff_alternative_and_theta_m_starts_at_one():
     a = simulate(sc, "vpm")
     b = simulate(sc.with_values({"method.q_on": "u_ff"}), "vpm")
     assert a.theta_m[0] == pytest.approx(a.theta_hat[0] * paper.Q_NUM[0] / 1.0 + sum(paper.Q_NUM[1:]) -
-                                         sum(paper.Q_DEN[1:]), abs=1e-3)
-    assert np.isfinite(b.metrics["rms_e"]) and b.metrics["rms_e"] < 0.01
+                                         sum(paper.Q_DEN[1:]), abs=1e-12)  # measured 2e-16
+    # measured 6.2e-4 over these 8 s, against 0.0127 for fixed feedforward alone
+    assert np.isfinite(b.metrics["rms_e"]) and b.metrics["rms_e"] < 1.5e-3
     assert not np.allclose(a.u_ff, b.u_ff)
 
 
@@ -183,7 +186,7 @@ def test_oracle_with_preview_and_the_dob_stays_exact():
     sc = paper.scenario("fig5b").with_values({"method.oracle_preview": 1, "method.estimator": None})
     r_max = float(np.max(np.abs(simulate(sc, "oracle_raw").r)))
     for m in ("oracle_raw", "oracle_raw+dob"):
-        assert np.max(np.abs(simulate(sc, m).e)) <= 1e-9 * r_max, m
+        assert np.max(np.abs(simulate(sc, m).e)) <= 3e-12 * r_max, m  # measured 7.3e-13, 2.5e-13
 
 
 def test_oracle_is_the_true_theta_clipped_and_filtered_by_q_a_reference_not_a_bound():

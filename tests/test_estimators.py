@@ -4,14 +4,18 @@ CasADi graphs against the numpy code, and the identification system QS (Fig. 2).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
+from functools import cache
 
 import control
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from scipy.optimize import minimize_scalar
 
 from toolbox import Scenario, paper, simulate
+from toolbox.blocks import Block
 from toolbox.errors import ScenarioError, ScenarioTypeError
 from toolbox.estimators import (
     NUMPY,
@@ -25,6 +29,8 @@ from toolbox.estimators import (
     qp_kkt_residual,
     run_numpy,
 )
+from toolbox.loop import Loop
+from toolbox.vpm import EstimatorBlock
 
 #: QP solvers at eps_abs = eps_rel = 1e-10 with polishing vs the exact clipped minimiser.
 QP_MATCH_TOL = 1e-7
@@ -34,6 +40,32 @@ KKT_TOL = 1e-7
 BACKEND_MATCH_TOL = 1e-12
 #: guard used for random problems
 GUARD = 1e-3
+#: README prose numbers with 2 significant digits: half a unit of the 2nd digit is at most 5 % of the value
+README_2SIG_RTOL = 0.05
+
+# The full windowed qp objective J(theta) = 1/2 sum_i (y_i - theta phi_i)^2 + rho/2 (theta - theta_prev)^2 on
+# [lo, hi], checked without the reduced sums the in-loop formula uses (the in-loop qp tests below).  The
+# certificate is the KKT check at rounding level (J is convex: KKT is optimality); the solvers cross-check it.
+#: KKT of the full objective at the in-loop theta, the multiplier read off the gradient at an active bound,
+#: relative to the size of the gradient's terms (sum_i |phi_i y_i| + phi_i^2 |theta| + rho (|theta| +
+#: |theta_prev|)): rounding of <= 8 + 2 products and sums, measured 1.9e-16
+FULL_QP_KKT_RTOL = 1e-12
+#: the in-loop theta against cvxpy on that objective (sum_squares over the window; OSQP at eps 1e-10, polished):
+#: measured 6.7e-16 worst where the polish succeeds; an unpolished 'optimal_inaccurate' iterate was seen 1.0e-9
+#: off on a nearby problem, so the solver bound QP_MATCH_TOL (smaller errors of the formula fail the KKT check)
+FULL_QP_CVXPY_TOL = QP_MATCH_TOL
+#: stationarity and complementarity with cvxpy's constraint duals, and those duals against the gradient's
+#: multiplier (relative, same scale): measured 1.6e-15; the same allowance for an unpolished iterate
+FULL_QP_DUAL_RTOL = QP_MATCH_TOL
+#: the in-loop theta against scipy's bounded Brent search on J written out elementwise: Brent stops with the
+#: minimiser within 2 (sqrt(eps) |theta| + xatol/3) <= 6.6e-8 of its iterate for |theta| <= 2.2, plus what the
+#: rounding of J hides on a flat minimum (sqrt(2 eps J / J'')); measured 5.0e-8 worst
+FULL_QP_BRENT_TOL = 2e-7
+#: xatol given to that search (below its sqrt(eps) |theta| floor, which decides)
+BRENT_XATOL = 1e-12
+#: J at the in-loop theta against J at either solver's point (neither may find a lower cost), relative to
+#: max(1, J): rounding of J, measured 1.3e-15
+FULL_QP_COST_RTOL = 1e-12
 
 
 def _random_problems(n, seed=0):
@@ -75,28 +107,108 @@ def test_qp_rho0_equals_bounded_closed_form_with_kkt_certificate():
         assert kkt["primal"] <= KKT_TOL and kkt["complementarity"] <= KKT_TOL * scale, kkt
 
 
-@pytest.mark.parametrize("rho, window", [(0.5, 1), (0.0, 4), (0.01, 6)])
-def test_qp_with_weight_and_window_matches_osqp(rho, window):
-    """The in-loop formula clip((sum phi y + rho theta_prev)/(sum phi^2 + rho)) is the exact solution of the
-    windowed, weighted QP (checked against OSQP and its KKT conditions)."""
+@dataclass(frozen=True)
+class _Samples(Block):
+    """Feeds recorded y(k), phi(k) to the estimator block of the rolled loop (y_meas, phi as QS would)."""
+
+    name: str
+    y: np.ndarray = field(repr=False)
+    phi: np.ndarray = field(repr=False)
+
+    def exogenous(self):
+        return {"samples_y": 1, "samples_phi": 1}
+
+    def signals(self, N):
+        return {"samples_y": np.asarray(self.y, float)[None, :N], "samples_phi": np.asarray(self.phi, float)[None, :N]}
+
+    def output(self, x, s, p):
+        return {"y_meas": s["samples_y"][0], "phi": s["samples_phi"][0]}
+
+
+def _in_loop_qp(ys, phis, rho, window, b, theta0):
+    """theta(k) of the qp estimator over the samples, the window state carried sample by sample as the loop does:
+    the numpy step (estimator_step(NUMPY, ...)) and the rolled CasADi loop (EstimatorBlock under mapaccum)."""
+    s = EstimatorSettings(qp=QPSettings(rho=rho, window=window))
+    hist = {"py": np.zeros(window - 1), "pp": np.zeros(window - 1)} if window > 1 else {}
+    prev, out = theta0, []
+    for y, phi in zip(ys, phis):
+        prev, hist, _ = estimator_step(NUMPY, "qp", s, y, phi, prev, b.lo, b.hi, 0.0, hist, [])
+        out.append(prev)
+    loop = Loop((_Samples("samples", np.array(ys), np.array(phis)),
+                 EstimatorBlock(kind="qp", settings=s, bounds=b, guard=0.0)), ("theta_hat",))
+    rolled = loop.run(len(ys), x0={"estimator.theta": [theta0]}, compiled=False).signals["theta_hat"]
+    return np.array(out), rolled
+
+
+@cache
+def _cvxpy_qp(window, rho):
+    return CvxpyQP(Bounds(0.5, 1.5), rho=rho, window=window)
+
+
+def _certify_full_qp(theta, ys, phis, rho, window, prev, b):
+    """theta is the optimum of the full windowed objective over the newest ``window`` samples of ys, phis
+    (newest last): KKT with the gradient written elementwise, cvxpy's solution and duals, scipy's bounded search
+    on J written elementwise, and no lower cost at either solver's point.  Returns the active bound or None."""
+    wy, wp = ys[-window:][::-1], phis[-window:][::-1]  # newest first, as the window is stored
+
+    def J(t):
+        return 0.5 * sum((y - t * p) ** 2 for y, p in zip(wy, wp)) + 0.5 * rho * (t - prev) ** 2
+
+    def dJ(t):
+        return sum(-p * (y - t * p) for y, p in zip(wy, wp)) + rho * (t - prev)
+
+    scale = sum(abs(p * y) + p * p * abs(theta) for y, p in zip(wy, wp)) + rho * (abs(theta) + abs(prev))
+    scale = max(scale, 1e-300)
+    # primal feasibility: exact (the in-loop value is clipped)
+    assert b.lo <= theta <= b.hi
+    # KKT: dJ - mu_lo + mu_hi = 0, mu >= 0, mu_lo (theta - lo) = mu_hi (hi - theta) = 0; multipliers from the
+    # gradient at an active bound, zero elsewhere
+    g = dJ(theta)
+    mu_lo = g if theta == b.lo else 0.0
+    mu_hi = -g if theta == b.hi else 0.0
+    assert abs(g - mu_lo + mu_hi) <= FULL_QP_KKT_RTOL * scale, (g, theta, b)
+    assert mu_lo >= -FULL_QP_KKT_RTOL * scale and mu_hi >= -FULL_QP_KKT_RTOL * scale, (mu_lo, mu_hi)
+    # cvxpy on 1/2 sum_squares(y - theta phi) + rho/2 (theta - prev)^2 over the window (zeros pad the first
+    # samples, as the loop's history starts at zero), its duals of theta >= lo and theta <= hi
+    cv = _cvxpy_qp(window, rho)
+    cv.set_bounds(b)
+    pad = window - len(wy)
+    th_cv = cv.solve(list(wy) + [0.0] * pad, list(wp) + [0.0] * pad, prev)
+    lam_lo, lam_hi = (float(c.dual_value) for c in cv.problem.constraints)
+    assert abs(theta - th_cv) <= FULL_QP_CVXPY_TOL, (theta, th_cv)
+    assert abs(g - lam_lo + lam_hi) <= FULL_QP_DUAL_RTOL * scale, (g, lam_lo, lam_hi)
+    assert min(lam_lo, lam_hi) >= -FULL_QP_DUAL_RTOL * scale, (lam_lo, lam_hi)
+    assert max(lam_lo * (theta - b.lo), lam_hi * (b.hi - theta)) <= FULL_QP_DUAL_RTOL * scale, (lam_lo, lam_hi)
+    assert abs(lam_lo - mu_lo) + abs(lam_hi - mu_hi) <= FULL_QP_DUAL_RTOL * scale, (lam_lo, mu_lo, lam_hi, mu_hi)
+    # a derivative-free search on J itself
+    br = minimize_scalar(J, bounds=(b.lo, b.hi), method="bounded", options={"xatol": BRENT_XATOL})
+    assert br.success and abs(theta - br.x) <= FULL_QP_BRENT_TOL, (theta, br.x)
+    assert J(theta) <= min(J(th_cv), br.fun) + FULL_QP_COST_RTOL * max(1.0, J(theta))
+    return "lo" if theta == b.lo else "hi" if theta == b.hi else None
+
+
+@pytest.mark.parametrize("rho, window", [(0.5, 1), (0.0, 4), (0.01, 6), (0.2, 3)])
+def test_qp_with_weight_and_window_is_the_optimum_of_the_full_windowed_objective(rho, window):
+    """200 samples through the in-loop qp step with its window state carried sample by sample (the numpy step and
+    the rolled CasADi loop, which agree to rounding): at every sample theta(k) solves
+    min 1/2 sum_i (y_i - theta phi_i)^2 + rho/2 (theta - theta(k-1))^2 on [lo, hi] over the last ``window``
+    samples, checked by cvxpy and by a bounded scalar search on that objective and by its KKT conditions; both
+    bounds and the interior occur.  OSQP direct (the per-call cost comparison) gives the same theta."""
     rng = np.random.default_rng(1)
     b = Bounds(0.8, 1.4)
-    s = EstimatorSettings(qp=QPSettings(rho=rho, window=window))
+    phis = list(rng.uniform(-2, 2, 200))
+    ys = [rng.uniform(0.4, 2.0) * p for p in phis]  # y/phi in and out of the bounds
+    theta0 = 1.0
+    th, rolled = _in_loop_qp(ys, phis, rho, window, b, theta0)
+    assert np.max(np.abs(th - rolled)) <= BACKEND_MATCH_TOL
     os_ = OsqpQP(b, rho=rho)
-    hist = {"py": np.zeros(window - 1), "pp": np.zeros(window - 1)} if window > 1 else {}
-    ys, phis = [], []
-    prev = 1.0
-    for _ in range(200):
-        phi = rng.uniform(-2, 2)
-        y = rng.uniform(0.6, 1.6) * phi
-        ys.insert(0, y)
-        phis.insert(0, phi)
-        th, hist, _ = estimator_step(NUMPY, "qp", s, y, phi, prev, b.lo, b.hi, 0.0, hist, [])
-        ref = os_.solve(ys[:window], phis[:window], prev)
-        assert abs(th - ref) <= QP_MATCH_TOL
-        kkt = qp_kkt_residual(ref, os_.dual, ys[:window], phis[:window], prev, b, rho)
-        assert max(kkt.values()) <= KKT_TOL * max(1.0, window * 4.0)
-        prev = th
+    active = []
+    for k in range(len(ys)):
+        prev = th[k - 1] if k else theta0
+        active.append(_certify_full_qp(th[k], ys[: k + 1], phis[: k + 1], rho, window, prev, b))
+        n = min(window, k + 1)
+        assert abs(os_.solve(ys[k + 1 - n: k + 1][::-1], phis[k + 1 - n: k + 1][::-1], prev) - th[k]) <= QP_MATCH_TOL
+    assert min(active.count("lo"), active.count("hi"), active.count(None)) >= 10, active
 
 
 @settings(max_examples=300, deadline=None)
@@ -163,14 +275,15 @@ def test_rule42_theta_outside_range_is_held_at_the_bound():
         below = (res.theta_true < 0.8 - 0.01) & (np.abs(res.phi) > 0.05)
         assert below.sum() > 2000
         if est == "rls":  # lags by its memory 1/(1 - lambda) on entering the region, then sits at the bound
-            assert np.mean(res.theta_hat[below] == 0.8) > 0.95
+            assert np.mean(res.theta_hat[below] == 0.8) > 0.995  # was 0.95; measured 0.9987
         else:
             assert np.all(res.theta_hat[below] == 0.8), est
         assert np.all((res.theta_hat >= 0.8) & (res.theta_hat <= 1.4))
         m = res.metrics
         # the seek also sits at 1.4 near the peaks of (42), where theta_true is within kappa/2 of the bound
-        # (|t - pi/2| < 0.05 rad of each period: 1.6 % of the samples)
-        tol = 0.02 if est == "seek" else 0.005
+        # (|t - pi/2| < 0.05 rad of each period: 1.6 % of the samples; measured 0.0181); RLS's lag, measured 0.0047;
+        # closed form and qp sit at the bound exactly where theta leaves it (measured 0; was 0.005): two samples
+        tol = {"seek": 0.02, "rls": 0.005}.get(est, 2e-4)
         assert m["at_bound_fraction"] == pytest.approx(np.mean(res.theta_true < 0.8), abs=tol)
         assert m["rms_theta_error_vs_clipped"] < m["rms_theta_error"]
 
@@ -189,10 +302,11 @@ def test_in_loop_casadi_estimators_reproduce_numpy_over_a_fig4_run(case, est, ex
 
 
 def test_fig4ab_identified_theta_follows_the_actual_one():
-    """Fig. 4(a)-(b): the seek identifies theta to about kappa/2 (default kappa = 1e-3)."""
+    """Fig. 4(a)-(b): the seek identifies theta to about kappa/2 (default kappa = 1e-3): the README's RMS of
+    2.9e-4 ('What the runs show', Identification; was < 1e-3, measured 2.88e-4 and 2.85e-4)."""
     for case in ("fig4a", "fig4b"):
         m = simulate(paper.scenario(case), "fixed").metrics
-        assert m["rms_theta_error"] < 1e-3, (case, m)
+        assert m["rms_theta_error"] == pytest.approx(2.9e-4, rel=README_2SIG_RTOL), (case, m)
         # (40) reaches the upper bound 1.4 at t = 40 s: the last samples are within kappa/2 of it
         assert m["at_bound_fraction"] <= (0.002 if case == "fig4a" else 0.0)
 
@@ -203,7 +317,7 @@ def test_rls_recovers_a_constant_theta():
         "duration": 4.0, "plant.theta": {"kind": "constant", "value": 1.2},
         "estimator": {"rls": {"forgetting": 1.0, "p0": 1e4}}})
     res = simulate(sc, "none", estimator="rls")
-    assert abs(res.theta_hat[-1] - 1.2) < 1e-6
+    assert abs(res.theta_hat[-1] - 1.2) < 1e-7  # was 1e-6; measured 4.2e-8 (the 1/(p0 sum phi^2) memory of p0)
 
 
 def test_qs_input_u_drifts_under_a_constant_disturbance():
@@ -273,21 +387,21 @@ def test_estimator_needs_bounds_and_a_known_name():
 
 @settings(max_examples=150, deadline=None)
 @given(window=st.integers(1, 8), rho=st.sampled_from([0.0, 1e-3, 0.1, 2.0]), lo=st.floats(0.2, 1.2),
-       width=st.floats(0.05, 1.0), data=st.data())
-def test_qp_closed_form_is_the_osqp_optimum_with_a_kkt_certificate(window, rho, lo, width, data):
-    """Property (issue 9): for random windows, weights and bounds, the in-loop formula
-    clip((sum phi y + rho theta_prev) / (sum phi^2 + rho), lo, hi) equals OSQP's solution of the windowed QP,
-    and OSQP's primal-dual pair satisfies the KKT conditions."""
+       width=st.floats(0.05, 1.0), extra=st.integers(0, 5), data=st.data())
+def test_qp_in_loop_is_the_optimum_of_the_full_windowed_objective_with_a_kkt_certificate(window, rho, lo, width,
+                                                                                         extra, data):
+    """Property (issues 9, 13): for random windows, weights, bounds and sample sequences (window + extra samples,
+    the ratio y/phi in and out of the bounds), the in-loop qp estimator with its window state carried sample by
+    sample (numpy step and rolled CasADi loop, agreeing to rounding) gives at every sample the optimum of the full
+    windowed objective 1/2 sum_i (y_i - theta phi_i)^2 + rho/2 (theta - theta(k-1))^2 on [lo, hi]: cvxpy's
+    solution of it, scipy's bounded search on it, and its KKT conditions (the gradient summed elementwise over
+    the window; the multiplier from the gradient at an active bound and from cvxpy's duals)."""
     b = Bounds(lo, lo + width)
-    phis = data.draw(st.lists(st.floats(-2.0, 2.0).filter(lambda v: abs(v) > 0.05), min_size=window,
-                              max_size=window))
+    n = window + extra
+    phis = data.draw(st.lists(st.floats(-2.0, 2.0).filter(lambda v: abs(v) > 0.05), min_size=n, max_size=n))
     ys = [p * data.draw(st.floats(0.0, 2.5)) for p in phis]
-    prev = data.draw(st.floats(b.lo, b.hi))
-    num = sum(p * y for p, y in zip(phis, ys)) + rho * prev
-    den = sum(p * p for p in phis) + rho
-    formula = min(max(num / den, b.lo), b.hi)
-    os_ = OsqpQP(b, rho=rho)
-    ref = os_.solve(ys, phis, prev)
-    assert abs(formula - ref) <= QP_MATCH_TOL
-    kkt = qp_kkt_residual(ref, os_.dual, ys, phis, prev, b, rho)
-    assert max(kkt.values()) <= KKT_TOL * max(1.0, window * 4.0), kkt
+    theta0 = data.draw(st.floats(b.lo, b.hi))
+    th, rolled = _in_loop_qp(ys, phis, rho, window, b, theta0)
+    assert np.max(np.abs(th - rolled)) <= BACKEND_MATCH_TOL
+    for k in range(n):
+        _certify_full_qp(th[k], ys[: k + 1], phis[: k + 1], rho, window, th[k - 1] if k else theta0, b)

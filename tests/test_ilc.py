@@ -16,6 +16,10 @@ from toolbox.ilc import ILCConvergenceError, ILCConvergenceWarning, ILCSettings,
 
 #: one-trial convergence of the exact model-inverse ILC: rounding only (2.6e-13 measured)
 ONE_TRIAL_RTOL = 1e-8
+#: README prose numbers with 2 (3) significant digits: half a unit of the last digit is at most 5 % (0.5 %) of
+#: the value
+README_2SIG_RTOL = 0.05
+README_3SIG_RTOL = 5e-3
 
 
 def _sc(**values):
@@ -65,7 +69,7 @@ def test_ilc_on_top_of_fixed_feedforward_learns_the_model_mismatch():
     sc = _sc()
     res = run_trials(sc, "fixed+ilc:inverse", trials=4)
     assert res.rms_e[0] == pytest.approx(simulate(sc, "fixed").metrics["rms_e"], rel=1e-12)  # trial 1: no learning
-    assert res.rms_e[-1] < 0.01 * res.rms_e[0]
+    assert res.rms_e[-1] < 5e-3 * res.rms_e[0]  # was 0.01; measured 2.1e-3 (2.54e-5 against 1.20e-2)
 
 
 def test_norm_optimal_ilc_as_a_qp_on_the_lifted_system():
@@ -74,7 +78,7 @@ def test_norm_optimal_ilc_as_a_qp_on_the_lifted_system():
     res = run_trials(sc, "ilc", trials=4)
     norms = np.array([m["norm_e"] for m in res.metrics])
     assert np.all(np.diff(norms) <= 1e-12)  # monotone: the previous input is feasible
-    assert norms[-1] < 0.5 * norms[0]
+    assert norms[-1] < 0.06 * norms[0]  # was 0.5; measured 0.029
     assert np.max(np.abs(res.u_ilc)) <= 30.0 + 1e-6
     with pytest.raises(Exception, match=r"exceeds ilc.max_samples"):
         run_trials(_sc(**{"ilc": {"law": "norm_optimal"}}), "ilc", trials=2)
@@ -88,7 +92,7 @@ def test_trials_can_change_theta_and_the_reference():
         warnings.simplefilter("ignore", ILCConvergenceWarning)
         res = run_trials(sc, "fixed+ilc:inverse", trials=4, trial_values=vals)
     rep = run_trials(sc, "fixed+ilc:inverse", trials=4)
-    assert res.rms_e[-1] > 10 * rep.rms_e[-1]
+    assert res.rms_e[-1] > 300 * rep.rms_e[-1]  # was 10; measured 930
     assert res.trials[1].theta_true[100] != res.trials[0].theta_true[100]
 
 
@@ -118,7 +122,49 @@ def test_model_inverse_ilc_with_zpetc_where_the_plant_has_an_unstable_zero():
     sc = uz.scenario(uz.Config(duration=4.0), "theta = 1").with_values(
         {"method.estimator": None, "ilc": {"q_filter": "none", "trials": 2}})
     rms = [t["rms_e"] for t in run_trials(sc, "ilc:inverse").metrics]
-    assert rms[1] < 1e-2 * rms[0]
+    assert rms[1] < 2e-3 * rms[0]  # was 1e-2; measured 7.0e-4 (1.20e-4 against 0.172)
     exact = sc.with_values({"method.inverse": "exact"})
     rms = [t["rms_e"] for t in run_trials(exact, "fixed:zpetc+ilc").metrics]
     assert rms[1] <= rms[0]
+
+
+def test_readme_ilc_headline_numbers():
+    """README, 'What the runs show', the ILC bullet, recomputed with the ilc study's own code (ilc.run, 10 trials
+    of 40 s as the study; its Fig. 5(b) case and the five non-repetitive tasks on Fig. 5(b)), each number to
+    the digits printed."""
+    from dataclasses import replace
+
+    from toolbox.ilc import convergence_bound
+    from toolbox.studies import ilc as study
+
+    res = study.run(study.Config(cases=("fig5b",)))
+    assert study.Config().trials == 10
+    rep = res["repetitive"]["fig5b"]
+    # model-inverse ILC on top of the fixed feedforward: down to 2.5e-5 (2.6e-5 at trial 3), 7x below vpm+dob (1.8e-4)
+    fixed_ilc, vpm_dob = rep["fixed+ilc:inverse"], rep["vpm+dob"]
+    assert fixed_ilc[-1] == pytest.approx(2.5e-5, rel=README_2SIG_RTOL)
+    assert fixed_ilc[2] == pytest.approx(2.6e-5, rel=README_2SIG_RTOL)
+    assert vpm_dob[-1] == pytest.approx(1.8e-4, rel=README_2SIG_RTOL)
+    assert round(vpm_dob[-1] / fixed_ilc[-1]) == 7
+    # ILC from zero stalls at 0.0115 (trials 2-10 within 1 % of each other: measured 0.6 %)
+    assert rep["ilc:inverse"][-1] == pytest.approx(0.0115, rel=README_3SIG_RTOL)
+    assert max(rep["ilc:inverse"][1:]) < 1.01 * min(rep["ilc:inverse"][1:])
+    # P-type with lead: sup |Q (1 - L T)| = 0.988, only reaches 0.074
+    sc = paper.scenario("fig5b").with_values({"method.estimator": None})
+    assert convergence_bound(sc, replace(sc.ilc, law="ptype"))["sup"] == pytest.approx(0.988, rel=README_3SIG_RTOL)
+    assert rep["ilc:ptype"][-1] == pytest.approx(0.074, rel=README_2SIG_RTOL)
+    # the reference frequency cycling 1, 2, 0.5 rad/s: fixed+ilc ends at 0.017, ILC from zero at 0.23, vpm+dob
+    # stays between 1.7e-4 and 1.9e-4, fixed+dob between 1.1e-4 and 3.1e-4
+    freq = res["nonrepetitive"]["reference frequency"]
+    assert [v["reference.omega"] for v in freq["_values"][:3]] == [1.0, 2.0, 0.5]
+    assert freq["fixed+ilc:inverse"][-1] == pytest.approx(0.017, rel=README_2SIG_RTOL)
+    assert freq["ilc:inverse"][-1] == pytest.approx(0.23, rel=README_2SIG_RTOL)
+    for m, lo, hi in (("vpm+dob", 1.7e-4, 1.9e-4), ("fixed+dob", 1.1e-4, 3.1e-4)):
+        assert min(freq[m]) == pytest.approx(lo, rel=README_2SIG_RTOL), m
+        assert max(freq[m]) == pytest.approx(hi, rel=README_2SIG_RTOL), m
+    # a random phase of theta per trial: fixed+ilc ends worse than fixed alone (0.022 vs 0.012)
+    phase = res["nonrepetitive"]["theta random phase"]
+    fixed_alone = simulate(sc, "fixed").metrics["rms_e"]
+    assert phase["fixed+ilc:inverse"][-1] == pytest.approx(0.022, rel=README_2SIG_RTOL)
+    assert fixed_alone == pytest.approx(0.012, rel=README_2SIG_RTOL)
+    assert phase["fixed+ilc:inverse"][-1] > fixed_alone

@@ -77,11 +77,11 @@ def test_plant_switch_keeps_history_so_output_is_continuous():
     k = sc.switch_k
     assert k == 1500
     jumps = np.abs(np.diff(res.y))
-    assert jumps[k - 1] < 10 * np.median(jumps[k - 50:k - 1])  # no step in y at the switch
+    assert jumps[k - 1] < 1.5 * np.median(jumps[k - 50:k - 1])  # no step in y at the switch (measured 1.03x; was 10x)
     # the switch matters afterwards: the same run without it differs from sample k on, not before
     no_sw = simulate(paper.scenario("fig5b").with_values({"duration": 8.0}), "fixed")
     np.testing.assert_array_equal(res.y[:k], no_sw.y[:k])
-    assert np.max(np.abs(res.y[k + 1:] - no_sw.y[k + 1:])) > 1e-6
+    assert np.max(np.abs(res.y[k + 1:] - no_sw.y[k + 1:])) > 1e-2  # was 1e-6; measured 0.041
 
 
 @st.composite

@@ -26,8 +26,9 @@ from toolbox.mvpm import (
 )
 from toolbox.studies import multi_vpm as mv
 
-#: OSQP (polished, eps 1e-10) against the exact enumeration: absolute on theta (order 1).
-OSQP_TOL = 1e-6
+#: OSQP (polished, eps 1e-10) against the exact enumeration: absolute on theta (order 1); measured 1.7e-9 worst
+#: over the checked samples (was 1e-6)
+OSQP_TOL = 1e-8
 
 
 def _fig5e(**mvpm):
@@ -42,7 +43,7 @@ def fig5e_run():
 
 def test_in_loop_active_set_qp_matches_osqp_called_from_python(fig5e_run):
     """Every checked sample of the rolled loop's QP solve (an unrolled active-set enumeration in CasADi SX)
-    equals OSQP's solution of the same QP, rebuilt in numpy from the recorded regressors, to 1e-6, on
+    equals OSQP's solution of the same QP, rebuilt in numpy from the recorded regressors, to 1e-8, on
     samples with and without active constraints."""
     r = fig5e_run
     sc = r.scenario
@@ -76,7 +77,7 @@ def test_theta_hat_stays_in_the_box_and_the_model_zeros_inside_the_radius(fig5e_
         assert np.all(T >= np.array(mpm.lo) - 1e-12) and np.all(T <= np.array(mpm.hi) + 1e-12)
         radii = [zero_radius_of(mpm, t) for t in T[::7]]
         assert max(radii) <= mpm.zero_radius + 1e-9
-    assert r.metrics["zero_constraint_fraction"] > 0.01   # the constraint was really active
+    assert r.metrics["zero_constraint_fraction"] > 0.1   # the constraint was really active (measured 0.322; was 0.01)
 
 
 def test_zero_constraint_is_sufficient_for_three_coefficients():
@@ -134,7 +135,7 @@ def test_output_map_switch_is_p_prime_acting_from_the_start():
     assert np.max(np.abs(res.y[k:] - res.theta_true[k:] * y_prime[k:])) <= 1e-9 * np.max(np.abs(res.y))
     dfe = simulate(sc.with_values({"plant.switch.form": "difference_equation"}), "fixed")
     assert np.max(np.abs(dfe.y[k:] - dfe.theta_true[k:] * scipy.signal.lfilter(
-        np.concatenate([np.zeros(d), num]), den, dfe.u + dfe.d)[k:])) > 1e-4
+        np.concatenate([np.zeros(d), num]), den, dfe.u + dfe.d)[k:])) > 0.2  # was 1e-4; measured 0.68
 
 
 def test_issue10_a_single_gain_cannot_describe_a_numerator_change():
@@ -143,7 +144,7 @@ def test_issue10_a_single_gain_cannot_describe_a_numerator_change():
     feedforward, while the multi-parameter VPM (delta basis) identifies the new DC gain (its beta_m
     within 3 % RMS of theta(k) P'(1) / P(1) over the last 5 s; the high-frequency coefficient is weakly
     excited by a slow reference) and cuts the RMS error after the switch below a fifth of both
-    (measured 2.3e-3 against 2.0e-2 and 2.1e-2 over 30 s)."""
+    (measured 3.2e-3 against 2.0e-2 (fixed) and 2.2e-2 (vpm) over the 10 s after the switch)."""
     sc = mv.scenario(mv.Config(duration=20.0), "lead zero moves")
     late = sc.t >= sc.plant.switch.at
 
@@ -165,7 +166,7 @@ def test_issue10_a_single_gain_cannot_describe_a_numerator_change():
     dc = mpm.names.index(f"beta{mpm.m}")
     rel = (th[tail, dc] - true[tail, dc]) / true[tail, dc]
     assert np.sqrt(np.mean(rel ** 2)) < 0.03
-    assert multi.metrics["at_bound_fraction"] < 0.01
+    assert multi.metrics["at_bound_fraction"] < 2e-3  # was 0.01; measured 8e-4
 
 
 def test_mvpm_with_the_dob_rejects_a_constant_input_disturbance():
@@ -180,4 +181,5 @@ def test_mvpm_with_the_dob_rejects_a_constant_input_disturbance():
     with_dob = simulate(sc, "mvpm+dob")
     without = simulate(sc, "mvpm")
     tail = sc.t >= 15.0
-    assert np.max(np.abs(with_dob.e[tail])) < 0.05 * np.max(np.abs(without.e[tail]))
+    # was 0.05; measured 3.2e-4 (2.5e-4 against 0.77)
+    assert np.max(np.abs(with_dob.e[tail])) < 1e-3 * np.max(np.abs(without.e[tail]))

@@ -12,10 +12,13 @@ Measured at the commit that added this file: every comparison below agrees bit f
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from toolbox import paper, simulate
+from toolbox.estimators import SeekSettings
 
 from . import reference_vpm_loop as ref
 
@@ -35,19 +38,24 @@ METHODS = (
 THETA_METHODS = ("vpm", "vpm+dob", "oracle", "oracle+dob", "oracle_raw", "oracle_raw+dob")
 
 
+def _seek(overrides) -> dict:
+    """Every seek setting, spelled out for both sides: the toolbox's defaults with ``overrides``."""
+    return dict(dataclasses.asdict(SeekSettings()), **(overrides or {}))
+
+
 def _toolbox(case: str, method: str, estimator, seek, **values):
     sc = paper.scenario(case)
     values = dict(values, duration=DURATION)
     if estimator is None:
         values["method.estimator"] = None
-    for k, v in (seek or {}).items():
+    for k, v in _seek(seek).items():
         values[f"estimator.seek.{k}"] = v
     return simulate(sc.with_values(values), method, estimator=estimator)
 
 
 def _reference(case: str, method: str, estimator, seek, **kw):
     ff, dob = method.split("+")[0], method.endswith("+dob")
-    return ref.run_case(case, DURATION, ff, dob, estimator=estimator, seek_settings=seek, **kw)
+    return ref.run_case(case, DURATION, ff, dob, estimator=estimator, seek_settings=_seek(seek), **kw)
 
 
 def _disagreements(res, out, label: str) -> list[str]:
@@ -124,8 +132,8 @@ def test_the_reference_is_sensitive_to_what_it_checks():
     """The comparison can fail: a kappa 1e-4 larger, the other inverse order, or the other QS input move e by
     far more than the tolerance (measured 5e-4, 7e-4 and 5e-3 of the peak of e on Fig. 5(b))."""
     res = _toolbox("fig5b", "vpm+dob", "seek", {"h": 0})
-    for kw in ({"seek_settings": {"h": 0, "kappa": 1.0001e-3}}, {"seek_settings": {"h": 0}, "order": "post"},
-               {"seek_settings": {"h": 0}, "qs_input": "u_minus_ud"}):
+    for kw in ({"seek_settings": _seek({"h": 0, "kappa": 1.0001e-3})}, {"seek_settings": _seek({"h": 0}), "order": "post"},
+               {"seek_settings": _seek({"h": 0}), "qs_input": "u_minus_ud"}):
         out = ref.run_case("fig5b", DURATION, "vpm", True, estimator="seek", **kw)
         assert np.max(np.abs(out["e"] - res.e)) > 1e3 * AGREE_RTOL * np.max(np.abs(res.e)), kw
 

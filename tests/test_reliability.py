@@ -59,22 +59,48 @@ def test_same_scenario_and_seed_give_bit_identical_metrics():
     assert c["rms_e"] != a["rms_e"]  # the seed matters
 
 
+#: README prose numbers with 2 (3, 4) significant digits: half a unit of the last digit is at most 5 % (0.5 %,
+#: 0.05 %) of the value
+README_2SIG_RTOL = 0.05
+README_3SIG_RTOL = 5e-3
+README_4SIG_RTOL = 5e-4
+#: no drift of the RMS error between the second and the last 10^5 samples: measured 2.4e-3 relative apart
+#: (was 0.05; 4x margin, room for a seek decision that rounds the other way on another platform)
+LONG_RUN_E_DRIFT_RTOL = 1e-2
+#: the same for the RMS theta error: measured 1.2e-4 relative apart (was 0.05)
+LONG_RUN_THETA_DRIFT_RTOL = 1e-3
+
+
 @pytest.mark.slow
 def test_long_run_of_a_million_samples():
-    """10^6 samples of fig5b (4000 s) with vpm+dob and the seek: no NaN, theta within the bounds, the error
-    bounded, and no drift of the metrics between the first and the last 10^5 samples."""
-    sc = paper.scenario("fig5b").with_values({"duration": 4000.0})
-    assert sc.N == 1_000_000
-    res = simulate(sc, "vpm+dob")
-    assert np.all(np.isfinite(res.e)) and np.all(np.isfinite(res.u))
-    assert np.all((res.theta_hat >= 0.8) & (res.theta_hat <= 1.4))
-    first, last = res.e[100_000:200_000], res.e[-100_000:]  # skip the start-up in the first window
-    rf, rl = np.sqrt(np.mean(first ** 2)), np.sqrt(np.mean(last ** 2))
-    assert np.max(np.abs(res.e)) < 0.01
-    assert rl == pytest.approx(rf, rel=0.05)
-    tf = np.sqrt(np.mean((res.theta_hat - res.theta_true)[100_000:200_000] ** 2))
-    tl = np.sqrt(np.mean((res.theta_hat - res.theta_true)[-100_000:] ** 2))
-    assert tl == pytest.approx(tf, rel=0.05)
+    """10^6 samples of fig5b (4000 s) with vpm+dob and the seek, by the long_run study's own code (long_run.run):
+    no NaN, theta within the bounds, the error bounded, and no drift of the metrics between the second and the
+    last 10^5 samples; and fig5d extended per qs_input: phi = P[u] drifts from y / theta without bound, u_minus_ud
+    and parallel_loop stay bounded.  The numbers are the README's ('What is validated', Long run), to the digits
+    printed."""
+    from toolbox.studies import long_run
+
+    res = long_run.run(long_run.Config())
+    inv = res["invariants"]
+    assert inv["samples"] == 1_000_000
+    assert inv["non_finite"] == 0 and inv["theta_outside_bounds"] == 0  # e and u finite; theta in [0.8, 1.4]
+    # max |e|: was < 0.01, measured 7.117e-4 (README: 7.1e-4)
+    assert inv["max_abs_e"] == pytest.approx(7.1e-4, rel=README_2SIG_RTOL)
+    rf, rl = inv["rms_e_second_window"], inv["rms_e_last_window"]  # the first window holds the start-up
+    assert rf == pytest.approx(1.766e-4, rel=README_4SIG_RTOL) and rl == pytest.approx(1.762e-4, rel=README_4SIG_RTOL)
+    assert rl == pytest.approx(rf, rel=LONG_RUN_E_DRIFT_RTOL)
+    tf, tl = inv["rms_theta_error_second_window"], inv["rms_theta_error_last_window"]
+    assert tl == pytest.approx(tf, rel=LONG_RUN_THETA_DRIFT_RTOL)
+    # under (43): max |y / theta - phi| per 10^5 samples, 1.95 -> 19.5 with qs_input = "u" (RMS e 0.014 over
+    # 4000 s); u_minus_ud (0.030) and parallel_loop (0.15) bounded, read in the last 10^5 samples
+    d = res["phi_drift"]
+    gap = d["u"]["max_abs_gap_per_window"]
+    assert len(gap) == 10 and np.all(np.diff(gap) > 0) and not d["u"]["bounded"]
+    assert gap[0] == pytest.approx(1.95, rel=README_3SIG_RTOL) and gap[-1] == pytest.approx(19.5, rel=README_3SIG_RTOL)
+    assert d["u"]["rms_e"] == pytest.approx(0.014, rel=README_2SIG_RTOL)
+    for qs, shown in (("u_minus_ud", 0.030), ("parallel_loop", 0.15)):
+        assert d[qs]["bounded"], qs
+        assert d[qs]["max_abs_gap_per_window"][-1] == pytest.approx(shown, rel=README_2SIG_RTOL), qs
 
 
 @st.composite

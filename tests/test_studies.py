@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from pathlib import Path
@@ -23,8 +24,9 @@ def test_baselines_study_short(tmp_path):
     man = json.loads((tmp_path / "manifest.json").read_text())
     assert man["config"]["duration"] == 8.0 and {e["name"] for e in man["scenarios"]} == {"fig5b", "fig5e"}
     s = res["startup"]
-    assert s["slow_pole"]["tau"] == pytest.approx(s["measured_envelope_fit_0_5s"]["tau"], rel=1e-3)
-    assert s["u_ff_steady_amplitude"] == pytest.approx(s["u_ff_steady_amplitude_theory"], rel=1e-4)
+    # was rel 1e-3 and 1e-4; measured 1.36e-7 and 4.4e-7 (3x margins)
+    assert s["slow_pole"]["tau"] == pytest.approx(s["measured_envelope_fit_0_5s"]["tau"], rel=4e-7)
+    assert s["u_ff_steady_amplitude"] == pytest.approx(s["u_ff_steady_amplitude_theory"], rel=1.5e-6)
 
 
 def test_every_study_has_run_main_and_summary():
@@ -49,7 +51,7 @@ def test_estimators_study_short(tmp_path):
     for name in ("table.csv", "table.md", "noise.csv", "costs.json", "fig4.png", "manifest.json"):
         assert (tmp_path / name).is_file()
     rows = {(r["case"], r["estimator"]): r for r in res["rows"]}
-    assert rows[("fig4b", "closed_form")]["rms_theta_error"] < 1e-3
+    assert rows[("fig4b", "closed_form")]["rms_theta_error"] < 4e-5  # was 1e-3; measured 1.26e-5
     assert set(res["costs"]["estimators"]) == {v[0] for v in estimators.VARIANTS}
     assert res["drift"]["u"]["rms_theta_error_per_quarter"][-1] > res["drift"]["u"]["rms_theta_error_per_quarter"][0]
 
@@ -87,20 +89,64 @@ def _readme_fair_rows():
             ([c.strip() for c in ln.strip("|").split("|")] for ln in lines[1:])}
 
 
-@pytest.mark.parametrize("case", ["fig5b", "fig5e"])
-def test_readme_numbers_come_from_the_code(case):
-    """The README's fair-comparison table is regenerated from the paper study; recompute two rows."""
-    from toolbox import paper, simulate
+#: The README's fair-comparison table prints 4 significant digits (toolbox.output.markdown_table, ".4g"): half a
+#: unit of the 4th digit is at most 5e-4 of the value
+README_TABLE_RTOL = 5e-4
+
+
+def _table_value(get, case, label):
+    """A fair-comparison column recomputed from the study's rows: 'METHOD' or 'METHOD (ESTIMATOR)' is that run's
+    rms_e (a bare method that estimates is the table's seek run), 'A / B' their ratio, and 'better with the DOB'
+    who has the lower rms_e of vpm+dob (seek) and fixed+dob."""
+
+    def rms(name):
+        m = re.fullmatch(r"(.+?)(?: \((\w+)\))?", name.strip())
+        method, est = m.group(1), m.group(2) or ""
+        key = (case, method, est) if (case, method, est) in get else (case, method, "seek")
+        return float(get[key]["rms_e"])
+
+    if label == "better with the DOB":
+        return "vpm" if rms("vpm+dob (seek)") < rms("fixed+dob") else "fixed"
+    if " / " in label:
+        num, den = label.split(" / ")
+        return rms(num) / rms(den)
+    return rms(label)
+
+
+def test_readme_numbers_come_from_the_code():
+    """Every row and every column of the README's fair-comparison table, recomputed with the paper study's own
+    code (toolbox.studies.paper.run over the table's cases, the seek, the paper's 40 s, then fair_comparison):
+    each number to the 4 printed digits, against both the study's fair_comparison and the same columns derived
+    here from its rows (rms_e per run, the ratios, the winner).  The columns are read from the README's header:
+    a stale README (new numbers, a new or missing column or case) fails; regenerate it with
+    ``python -m toolbox study paper`` and ``studies/update_readme.py``."""
+    from toolbox import paper
+    from toolbox.studies import paper as paper_study
 
     rows = _readme_fair_rows()
-    assert case in rows, "README table missing: run the paper study and studies/update_readme.py"
-    sc = paper.scenario(case)
-    plain = sc.with_values({"method.estimator": None})
-    fresh = {"none": simulate(plain, "none"), "fixed": simulate(plain, "fixed"),
-             "fixed+dob": simulate(plain, "fixed+dob"), "vpm+dob (seek)": simulate(sc, "vpm+dob", estimator="seek"),
-             "oracle+dob": simulate(plain, "oracle+dob")}
-    for col, res in fresh.items():
-        assert float(rows[case][col]) == pytest.approx(res.metrics["rms_e"], rel=5e-4), col
+    cases = tuple(rows)
+    assert set(cases) == set(paper.SCENARIOS), "README table missing cases: run the paper study and update_readme.py"
+    header = list(next(iter(rows.values())))
+    # the table's runs only: its cases, the seek, the paper's 40 s; every other part of the study off (the
+    # ablation, and the verdict grid where the study has one)
+    wanted = {"cases": cases, "estimators": ("seek",), "duration": None, "ablation": False, "verdict": "off"}
+    known = {f.name for f in dataclasses.fields(paper_study.Config)}
+    res = paper_study.run(paper_study.Config(**{k: v for k, v in wanted.items() if k in known}))
+    fair = {r["case"]: r for r in paper_study.fair_comparison(res["rows"], cases)}
+    get = {(r["case"], r["method"], r["estimator"]): r for r in res["rows"]}
+    assert set(header) == set(next(iter(fair.values()))), "README columns differ from the study's fair_comparison"
+    stale = []
+    for case in cases:
+        for col in header[1:]:
+            shown, study, derived = rows[case][col], fair[case][col], _table_value(get, case, col)
+            if isinstance(study, str):
+                ok = shown == study == derived
+            else:
+                ok = (float(shown) == pytest.approx(study, rel=README_TABLE_RTOL)
+                      and float(shown) == pytest.approx(derived, rel=README_TABLE_RTOL))
+            if not ok:
+                stale.append(f"{case} / {col}: README {shown}, study {study}, derived {derived}")
+    assert not stale, "README fair-comparison table is stale:\n" + "\n".join(stale)
 
 
 def test_dob_claim_study_short(tmp_path):

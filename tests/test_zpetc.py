@@ -18,6 +18,14 @@ from toolbox.systems import stability
 ZERO_PHASE_TOL = 1e-9
 NONNEG_TOL = 1e-12
 TS = 0.01
+#: README prose numbers with 2 (3, 4) significant digits: half a unit of the last digit is at most 5 % (0.5 %,
+#: 0.05 %) of the value
+README_2SIG_RTOL = 0.05
+README_3SIG_RTOL = 5e-3
+README_4SIG_RTOL = 5e-4
+#: ZPETC with zero_radius = 0.99 against the exact inverse on Fig. 5(b): the same tracking error, measured 1.2e-5
+#: relative apart (4x margin)
+ZPETC_SAME_ERROR_RTOL = 5e-5
 
 
 def _GP(G, p, P, w):
@@ -116,14 +124,59 @@ def test_exact_inverse_where_every_zero_is_cancelable_and_radius():
 
 def test_fixed_and_vpm_with_zpetc_in_the_loop():
     """Solution 3 in the loop: with zero_radius below the paper's zero, ZPETC removes the ringing of the
-    exact inverse (max |u_ff| after 1 s drops from about 350 to the steady 3.14) at the same tracking error."""
+    exact inverse (max |u_ff| after 1 s drops from about 350 to the steady 3.14) at the same tracking error
+    (0.01197); vpm:zpetc+dob reaches 1.4e-4 with max |u_ff| after 1 s of 38 instead of vpm+dob's 392 (README,
+    'ZPETC on the paper's own plant', each number to the digits printed)."""
     sc = paper.scenario("fig5b").with_values({"method.zero_radius": 0.99})
     exact = simulate(paper.scenario("fig5b"), "fixed").metrics
     z = simulate(sc, "fixed:zpetc").metrics
     assert z["max_abs_u_ff_after_1s"] < 3.2 < exact["max_abs_u_ff_after_1s"] / 50
-    assert z["rms_e"] == pytest.approx(exact["rms_e"], rel=0.01)
+    assert z["max_abs_u_ff_after_1s"] == pytest.approx(3.14, rel=README_3SIG_RTOL)
+    assert exact["max_abs_u_ff_after_1s"] == pytest.approx(350, rel=README_2SIG_RTOL)
+    # the same tracking error: old bound rel 0.01, measured 1.2e-5
+    assert z["rms_e"] == pytest.approx(exact["rms_e"], rel=ZPETC_SAME_ERROR_RTOL)
+    assert exact["rms_e"] == pytest.approx(0.01197, rel=README_4SIG_RTOL)
     v = simulate(sc, "vpm:zpetc+dob").metrics
     assert v["rms_e"] < 2e-4
+    assert v["rms_e"] == pytest.approx(1.4e-4, rel=README_2SIG_RTOL)
+    assert v["max_abs_u_ff_after_1s"] == pytest.approx(38, rel=README_2SIG_RTOL)
+    ringing = simulate(paper.scenario("fig5b"), "vpm+dob").metrics["max_abs_u_ff_after_1s"]
+    assert ringing == pytest.approx(392, rel=README_3SIG_RTOL)
+
+
+def test_readme_unstable_zero_headline_numbers():
+    """README, 'What the runs show', the unstable-zeros bullet, recomputed with the unstable_zero study's own code
+    (unstable_zero.run on its theta-by-(41) case with every inverse, and on (41) + (43) with ZPETC, ZMETC and
+    NPZ-ignore; 40 s as the study), each number to the digits printed."""
+    from toolbox.studies import unstable_zero as uz
+
+    three = ("zpetc", "zmetc", "npz_ignore")
+    res = uz.run(uz.Config(cases=("sine (41)",)))
+    zeros = sorted(z.real for z in res["zeros"])
+    assert zeros[0] == pytest.approx(-3.38, rel=README_3SIG_RTOL)
+    assert zeros[1] == pytest.approx(-0.24, rel=README_2SIG_RTOL)
+    assert "outside the unit circle" in res["exact_inverse"]  # the exact inverse is refused
+    rows = {(r["method"], r["inverse"]): r["rms_e"] for r in res["rows"]}
+    for inv in three:  # fixed feedforward: 0.0120 with each (the paper's plant without the lag: 0.01197)
+        assert rows[("fixed", inv)] == pytest.approx(0.0120, rel=README_3SIG_RTOL), inv
+    paper_plant = paper.scenario("fig5b").with_values({"method.estimator": None})
+    assert simulate(paper_plant, "fixed").metrics["rms_e"] == pytest.approx(0.01197, rel=README_4SIG_RTOL)
+    # with the DOB: ZMETC and NPZ-ignore (1.7e-4, 1.8e-4) beat ZPETC (2.6e-4)
+    for inv, shown in (("zmetc", 1.7e-4), ("npz_ignore", 1.8e-4), ("zpetc", 2.6e-4)):
+        assert rows[("fixed+dob", inv)] == pytest.approx(shown, rel=README_2SIG_RTOL), inv
+    assert max(rows[("fixed+dob", "zmetc")], rows[("fixed+dob", "npz_ignore")]) < rows[("fixed+dob", "zpetc")]
+    # of the three, vpm+dob beats fixed+dob only with ZPETC (1.6e-4, the lowest of the (41) rows)
+    assert rows[("vpm+dob", "zpetc")] == pytest.approx(1.6e-4, rel=README_2SIG_RTOL)
+    for inv in three:
+        assert (rows[("vpm+dob", inv)] < rows[("fixed+dob", inv)]) == (inv == "zpetc"), inv
+    assert rows[("vpm+dob", "zpetc")] == min(rows.values())
+    # with the disturbance (43): the VPM's u_ff spikes to 2e4-4e4 after 1 s, the fixed feedforward's stays at 3.1
+    dist = uz.run(uz.Config(cases=("sine (41) + (43)",), inverses=three))["rows"]
+    spikes = [r["max_abs_u_ff_after_1s"] for r in dist if r["method"] in ("vpm", "vpm+dob")]
+    assert len(spikes) == 6 and round(min(spikes), -4) == 2e4 and round(max(spikes), -4) == 4e4
+    for r in dist:
+        if r["method"] in ("fixed", "fixed+dob"):
+            assert r["max_abs_u_ff_after_1s"] == pytest.approx(3.1, rel=README_2SIG_RTOL), r
 
 
 def test_dob_uses_the_same_approximate_inverse():
@@ -132,10 +185,10 @@ def test_dob_uses_the_same_approximate_inverse():
         "method.zero_radius": 0.99, "method.estimator": None, "plant.theta": {"kind": "constant", "value": 1.0},
         "disturbance": {"kind": "constant", "value": 0.05}})
     res = simulate(sc, "fixed:zpetc+dob")
-    assert np.max(np.abs(res.e[res.t > 30])) < 1e-6
+    assert np.max(np.abs(res.e[res.t > 30])) < 3e-8  # was 1e-6; measured 1.14e-8
     # u_d also carries a little of the reference path, since z^p G P is not 1 at 1 rad/s: average it out
     tail = res.t > res.t[-1] - 4 * 2 * np.pi
-    assert np.mean(res.u_d[tail]) == pytest.approx(-0.05, rel=1e-3)
+    assert np.mean(res.u_d[tail]) == pytest.approx(-0.05, rel=1e-7)  # was 1e-3; measured 3.0e-8
 
 
 # ---------------------------------------------------------------------------- the optimal FIR inverse in the loop

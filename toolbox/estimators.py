@@ -122,13 +122,35 @@ class Bounds:
 
 @dataclass(frozen=True)
 class SeekSettings:
-    """Algorithm 1 (see the module docstring); defaults documented per field."""
+    """Algorithm 1 (see the module docstring).
+
+    The paper gives none of these values.  The defaults are the choice of the study
+    ``python -m toolbox study seek_tuning`` (:mod:`toolbox.studies.seek_tuning`; its table is in
+    the README, and ``tests/test_seek_tuning.py`` recomputes the chosen row): the setting of least
+    RMS distance from the bounded closed form (the exact minimiser of the same J) on Fig. 5(a)-(e),
+    with at most 20 evaluations of J per sample on average, by a three-stage coordinate search.
+    Against the first round's unsourced values (kappa 1e-3, N_max 20, m 7, h 250, delta 1e-9,
+    xi_max 0.05) the search kept kappa, N_max, h, the update and xi_max, and changed m 7 -> 15 and
+    delta 1e-9 -> 1e-6: training distance 4.5e-4 -> 2.6e-4, validation (cases beyond the paper)
+    3.2e-4 -> 2.9e-4.
+
+    ``delta`` acts: it ends the seek on about 0.6 % of the training samples (where theta stops
+    moving).  ``xi_max`` does not: the seek moves at most (N_max - 1) kappa = 0.019 per period,
+    so any xi_max above that is out of reach.  The study's bound values that bind (0.002 to 0.01)
+    cost distance (8.7e-4 to 2.4e-3), and every value from 0.02 up ties; the first round's 0.05 is
+    kept, and a user who raises kappa or N_max past it gets the bound of (19)'s paragraph.
+
+    The setting that tracks best is another: kappa 1e-4 (the study's "least T" row) tracks within
+    1.23x of the closed form on the training set against 2.26x, but sits 10x further from it in
+    theta, because it cannot follow the jumps of the closed form under a disturbance (43) or the
+    switch (45).  The default follows the stated criterion (the estimator's own job), not tracking.
+    """
 
     n_max: int = 20          # evaluations of J per control period (N_max)
     kappa: float = 1e-3      # step of the sign-based update (19): precision kappa/2
-    delta: float = 1e-9      # stop when |eps_j| < delta (output units)
-    xi_max: float = 0.05     # |sum of increments| per period (the paper's phi)
-    m: int = 7               # values tested for the initial value theta(k-1) + theta_opt(k)
+    delta: float = 1e-6      # stop when |eps_j| < delta (output units)
+    xi_max: float = 0.05     # |sum of increments| per period (the paper's phi); out of reach at the defaults
+    m: int = 15              # values tested for the initial value theta(k-1) + theta_opt(k)
     h: int = 250             # every h samples the m tested values are random (0: never)
     seed: int = 0            # of those random values
     update: str = "gradient_sign"
@@ -289,8 +311,10 @@ def estimator_step(ops: _Ops, kind: str, settings: EstimatorSettings, y, phi, th
         P_new = ops.fmin((P - K * phi * P) / r.forgetting, r.p_max)
         return ops.where(small, theta_prev, upd), {"P": P_new}, {"steps": ops.where(small, 0.0, 1.0)}
     if kind == "seek":
-        theta, steps = _seek(ops, settings.seek, y, phi, theta_prev, lo, hi, candidates)
-        return ops.where(small, theta_prev, theta), {}, {"steps": ops.where(small, 0.0, steps)}
+        theta, steps, by_delta, by_xi = _seek(ops, settings.seek, y, phi, theta_prev, lo, hi, candidates)
+        return ops.where(small, theta_prev, theta), {}, {"steps": ops.where(small, 0.0, steps),
+                                                         "delta_stop": ops.where(small, 0.0, by_delta),
+                                                         "xi_stop": ops.where(small, 0.0, by_xi)}
     raise ScenarioKeyError(f"estimator {kind!r}: expected one of {', '.join(ESTIMATORS)}")
 
 
@@ -320,6 +344,8 @@ def _seek(ops: _Ops, s: SeekSettings, y, phi, theta_prev, lo, hi, candidates):
     steps = 1.0
     direction = 1.0        # difference_sign: the first probe goes up
     eps_prev = eps
+    by_delta = ops.where(done, 1.0, 0.0)   # why the seek ended early, for the tuning study's diagnostics
+    by_xi = 0.0
     for _ in range(s.n_max - 1):
         if s.update == "gradient_sign":
             step = s.kappa * ops.sign(eps * phi)          # -kappa * sign(dJ/dtheta)
@@ -338,8 +364,11 @@ def _seek(ops: _Ops, s: SeekSettings, y, phi, theta_prev, lo, hi, candidates):
         eps_prev = ops.where(active, eps, eps_prev)
         xi, th, eps = ops.where(active, xi_new, xi), ops.where(active, th_new, th), ops.where(active, eps_new, eps)
         steps = steps + ops.where(active, 1.0, 0.0)
-        done = ops.lor(done, ops.lor(over, ops.land(active, ops.fabs(eps_new) < s.delta)))
-    return best_th, steps
+        hit_delta = ops.land(active, ops.fabs(eps_new) < s.delta)
+        by_delta = ops.where(hit_delta, 1.0, by_delta)
+        by_xi = ops.where(ops.land(active, over), 1.0, by_xi)
+        done = ops.lor(done, ops.lor(over, hit_delta))
+    return best_th, steps, by_delta, by_xi
 
 
 def seek_candidates(s: SeekSettings, N: int) -> np.ndarray:
@@ -357,21 +386,29 @@ def seek_candidates(s: SeekSettings, N: int) -> np.ndarray:
 
 def run_numpy(kind: str, settings: EstimatorSettings, y: np.ndarray, phi: np.ndarray, bounds: Bounds,
               guard: float, theta0: float = 1.0) -> dict[str, np.ndarray]:
-    """The estimator over a recorded (y, phi) trajectory, one numpy call per sample (open loop)."""
+    """The estimator over a recorded (y, phi) trajectory, one numpy call per sample (open loop).
+
+    Returns ``theta_hat`` and the per-sample diagnostics: ``steps`` (evaluations of J; 0 where the
+    guard holds theta) and, for the seek, ``delta_stop`` (1 where |eps_j| < delta ended the seek)
+    and ``xi_stop`` (1 where the increment bound |xi| <= xi_max ended it).  Replaying a closed-loop
+    run's (y_meas, phi) gives that run's theta_hat exactly (the operations are the loop's)."""
     N = len(y)
     state: dict[str, Any] = {name: (np.full(n, 0.0) if n > 1 or name != "P" else settings.rls.p0)
                              for name, n in _state_layout(kind, settings)}
     cand = seek_candidates(settings.seek, N) if kind == "seek" else np.zeros((0, N))
     lo, hi = float(bounds.lo), float(bounds.hi)
-    theta, steps = np.empty(N), np.empty(N)
+    theta = np.empty(N)
+    diags: dict[str, np.ndarray] = {}
     prev = float(np.clip(theta0, lo, hi))
     for k in range(N):
         cs = [lo + f * (hi - lo) for f in cand[:, k]]
         th, state, diag = estimator_step(NUMPY, kind, settings, float(y[k]), float(phi[k]), prev, lo, hi, guard,
                                          state, cs)
-        theta[k], steps[k] = th, diag["steps"]
+        theta[k] = th
+        for name, v in diag.items():
+            diags.setdefault(name, np.empty(N))[k] = v
         prev = th
-    return {"theta_hat": theta, "steps": steps}
+    return {"theta_hat": theta, **diags}
 
 
 # ---------------------------------------------------------------------------- numerical QP solvers

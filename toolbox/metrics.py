@@ -48,7 +48,8 @@ def tracking_metrics(signals: Mapping[str, np.ndarray], Ts: float) -> dict[str, 
 def theta_metrics(theta_hat: np.ndarray, theta_true: np.ndarray, bounds, steps: np.ndarray | None = None
                   ) -> dict[str, float]:
     """Identification metrics: RMS of theta_hat - theta_true, and against clip(theta_true, lo, hi)
-    (the best any estimator within the bounds can do); the share of samples at a bound (a
+    (the true theta as an estimator confined to the bounds could at most see it; not a bound on
+    tracking: where the model is wrong another gain may track better); the share of samples at a bound (a
     model-validity diagnostic: theta outside the range, or y not explained by theta P); the
     mean number of J evaluations per sample."""
     th, tt = np.asarray(theta_hat), np.asarray(theta_true)

@@ -34,6 +34,8 @@ __all__ = ["RECORDED", "Result", "build_loop", "simulate", "simulate_methods"]
 RECORDED = ("r", "theta_true", "y", "y_meas", "e", "e_meas", "u", "u_fb", "u_ff", "d")
 #: Recorded besides when theta is estimated.
 ESTIMATOR_RECORDED = ("phi", "theta_hat", "estimator_steps")
+#: Recorded besides with the seek: 1 where |eps_j| < delta, or the increment bound xi_max, ended it.
+SEEK_RECORDED = ("estimator_delta_stop", "estimator_xi_stop")
 
 
 def _method(scenario: Scenario, method: str | Method | None) -> Method:
@@ -180,7 +182,7 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
             dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order,
                                        inverse=G, inverse_delay=p, theta_signal=dob_theta),)
     blocks = (ref, plant, *ident, *theta_blocks, *_tail_blocks(scenario, ff, dob, u_ilc))
-    record = RECORDED + (ESTIMATOR_RECORDED if est is not None else ())
+    record = RECORDED + (ESTIMATOR_RECORDED if est is not None else ()) + (SEEK_RECORDED if est == "seek" else ())
     record += (("theta_m",) if theta_blocks else ()) + (("u_d",) if m.dob else ()) + \
         (("u_cmd",) if scenario.actuator else ())
     record += ("u_ilc",) if u_ilc is not None else ()

@@ -208,6 +208,8 @@ class EstimatorBlock(Block):
     def output(self, x, s, p):
         theta, new_state, diag = self._step(x, s, p)
         out = {"theta_hat": theta, "estimator_steps": diag["steps"]}
+        if self.kind == "seek":  # why each seek ended (recorded by simulate; seek_tuning reads them)
+            out.update({"estimator_delta_stop": diag["delta_stop"], "estimator_xi_stop": diag["xi_stop"]})
         out.update({f"_estimator_state_{k}": v for k, v in new_state.items()})
         return out
 

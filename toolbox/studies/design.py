@@ -2,7 +2,7 @@
 
 (a) **The gradient.**  On Fig. 5(b), the AD gradient (reverse mode through the rolled loop) of the
 RMS tracking error with respect to the smooth design parameters, against Richardson-extrapolated
-central finite differences (steps of 2% and 1% of each value), for the oracle with the DOB and for
+central finite differences (steps of 2% and 1% of each value), for the raw oracle with the DOB and for
 the VPM with the DOB and the ``qp`` estimator (rho > 0: no sign or argmin on the path).  A component
 is checked when |g_i| > 1e-8 ||g||; smaller ones (e.g. Q_d in the oracle loop, which without a
 disturbance has nothing to reject) are listed but not judged.
@@ -53,7 +53,7 @@ SPEC: dict[str, Any] = {
 
 #: label -> (method, scenario values on top of fig5b, smooth parameters) for the gradient check
 GRADIENT_CASES: dict[str, tuple[str, dict[str, Any], tuple[str, ...]]] = {
-    "oracle+dob": ("oracle+dob", {}, ("kp", "kd", "q_d_cutoff_hz")),
+    "oracle_raw+dob": ("oracle_raw+dob", {}, ("kp", "kd", "q_d_cutoff_hz")),
     "vpm+dob, qp": ("vpm+dob", {"method.estimator": "qp"}, ("kp", "kd", "q_cutoff_hz", "q_d_cutoff_hz", "rho")),
 }
 
