@@ -93,3 +93,21 @@ def test_simulated_disturbance_response_matches_H_DE_dob(omega):
     amp = np.hypot(*coef)
     H = freq_response(disturbance_to_error(sc, "fixed+dob"), np.array([omega]), sc.Ts)[0]
     assert amp == pytest.approx(0.1 * abs(H), rel=SIM_VS_ANALYSIS_RTOL)
+
+
+def test_dob_stability_check_covers_model_gains_the_estimator_may_hold():
+    """The frozen-theta check behind simulate()'s StabilityWarning: for an estimating method it tests theta_m =
+    theta and every mismatched pair of a 3 x 3 grid.  On Fig. 5(e) with Q_d at 110 Hz every matched pair is
+    stable while theta_m < theta with P' is not (measured |p| = 1.0662, 1.1487, 1.0462), and that is where
+    theta_hat sits after the switch: the vpm+dob loop diverges there (the paper study's verdict table)."""
+    from toolbox.analysis import check_dob_stability, unstable_frozen_points
+    from toolbox.errors import StabilityWarning
+
+    sc = paper.scenario("fig5e").with_values(
+        {"method.q_d_filter": {"kind": "butterworth", "order": 2, "cutoff_hz": 110.0}})
+    bad = unstable_frozen_points(sc, "vpm+dob")
+    assert [(th, tm, sw) for th, tm, sw, _ in bad] == [(1.1, 0.8, True), (1.4, 0.8, True), (1.4, 1.1, True)]
+    assert abs(bad[0][3]) == pytest.approx(1.0662, abs=1e-4)
+    with pytest.warns(StabilityWarning, match=r"\(vpm\+dob\) with P' is unstable at theta = 1.1, theta_m = 0.8"):
+        check_dob_stability(sc, "vpm+dob")
+    assert unstable_frozen_points(paper.scenario("fig5e"), "vpm+dob") == []  # the paper's Q_d: all stable

@@ -166,7 +166,7 @@ def test_a_dob_loop_unstable_inside_the_bounds_warns_when_it_runs():
     sc = paper.scenario("fig5e").with_values({
         "duration": 8.0, "controller.kd": 20.0,
         "method.q_d_filter": {"kind": "butterworth", "order": 2, "cutoff_hz": 110.0}})
-    with pytest.warns(StabilityWarning, match=r"with the DOB \(fixed\+dob\) is unstable at theta = [\d.]+: pole"):
+    with pytest.warns(StabilityWarning, match=r"with the DOB \(fixed\+dob\)( with P')? is unstable at theta = [\d.]+, theta_m = 1: pole"):
         simulate(sc.with_values({"method.estimator": None}), "fixed+dob")
 
 

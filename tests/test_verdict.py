@@ -63,11 +63,11 @@ def test_verdict_grid_shape(verdict):
     assert verdict["runs"] == {"vpm+dob": 20, "fixed+dob": 2 * 3}
     qp = next(r for r in rows if r["estimator"] == "qp")
     assert "window=25" in qp["estimator_settings"] and "rho=0.0" in qp["estimator_settings"]
-    # Q_d at 110 Hz on Fig. 5(e): simulate() warns about fixed+dob (theta_m = 1 against P' at theta = 1.1), and
-    # vpm+dob, which that warning passes (it checks theta_m = theta only), is unstable at theta_m < theta
+    # Q_d at 110 Hz on Fig. 5(e): simulate() warns about fixed+dob (theta_m = 1 against P' at theta = 1.1) and
+    # about vpm+dob, stable at every matched theta_m = theta but unstable at theta_m < theta
     flagged = {(r["case"], r["q_d_cutoff_hz"], r["stability_warning"], r["vpm_dob_robustly_stable"]) for r in rows}
     assert flagged == {("fig5b", 62.5, "", True), ("fig5b", 110.0, "", True), ("fig5e", 62.5, "", True),
-                       ("fig5e", 110.0, "fixed+dob", False)}
+                       ("fig5e", 110.0, "vpm+dob; fixed+dob", False)}
 
 
 def _check_rows(rows, duration=None):

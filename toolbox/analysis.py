@@ -168,14 +168,60 @@ def stability_margin(poles: np.ndarray, exclude: Sequence[complex] = (), tol: fl
 
 
 _DOB_CHECKED: dict = {}
+#: Frozen gains checked: theta_m = theta at this many points of the bounds, and for estimating methods every
+#: mismatched pair of a grid of this many points (an estimate held at a bound while theta is elsewhere).
+MATCHED_POINTS, MISMATCHED_POINTS = 7, 3
 
 
-def check_dob_stability(scenario, method) -> list[tuple[float, complex]]:
-    """Warn (StabilityWarning, naming theta and the pole) when the loop with the DOB is unstable at some
-    frozen theta in the bounds; theta_m = 1 for fixed models, theta_m = theta for vpm, mvpm (every gain
-    equal to theta) and the oracle references (the matched model they aim at; theta is inside the bounds, so
-    clipping leaves it).  Cached per loop design, so sweeps over
-    signals pay it once.  Returns the unstable (theta, pole) pairs."""
+def frozen_points(scenario, method) -> list[tuple[float, float]]:
+    """The frozen (theta, theta_m) pairs :func:`unstable_frozen_points` checks for ``method``.
+
+    theta_m = 1 for the fixed models; theta_m = theta (the matched model) for the oracle references; for
+    the estimating methods (vpm, mvpm with every gain equal) the matched pairs and also every mismatched
+    pair of a 3 x 3 grid: an estimator that compensates a wrong model does not sit at theta (on Fig. 5(e)
+    with Q_d at 110 Hz the loop with P' is stable at every matched theta and unstable at theta = 1.1,
+    theta_m = 0.8, |p| = 1.066, where theta_hat spends half of the run)."""
+    from .methods import Method, parse_method
+
+    m = method if isinstance(method, Method) else parse_method(method)
+    b = scenario.method.bounds
+    thetas = np.linspace(b.lo, b.hi, MATCHED_POINTS) if b is not None else np.array([1.0])
+    if m.feedforward in ("oracle", "oracle_raw"):
+        return [(float(t), float(t)) for t in thetas]
+    if m.feedforward not in ("vpm", "mvpm"):
+        return [(float(t), 1.0) for t in thetas]
+    grid = np.linspace(b.lo, b.hi, MISMATCHED_POINTS)
+    return [(float(t), float(t)) for t in thetas] + [(float(t), float(tm)) for t in grid for tm in grid if t != tm]
+
+
+def unstable_frozen_points(scenario, method) -> list[tuple[float, float, bool, complex]]:
+    """(theta, theta_m, switched, pole) of every frozen point of :func:`frozen_points` where the loop with the
+    DOB has a pole outside the unit circle (with P, and with P' if the plant switches).  Cached per loop
+    design, so sweeps over signals pay it once."""
+    from .methods import Method, parse_method
+
+    m = method if isinstance(method, Method) else parse_method(method)
+    cfg = scenario.method
+    key = (scenario.Ts, scenario.plant.model, scenario.plant.switch, scenario.model, scenario.controller,
+           cfg.q_d_filter, m.inverse or cfg.inverse, cfg.zero_radius, cfg.fir, cfg.inverse_order, cfg.bounds,
+           m.feedforward, m.dob)
+    if key in _DOB_CHECKED:
+        return _DOB_CHECKED[key]
+    name = m.without_ilc().name
+    bad = []
+    for theta, theta_m in frozen_points(scenario, m):
+        for switched in ([False, True] if scenario.plant.switch is not None else [False]):
+            poles = closed_loop_poles(scenario, name, theta=theta, theta_m=theta_m, switched=switched)
+            worst = poles[np.argmax(np.abs(poles))] if len(poles) else 0.0
+            if abs(worst) > 1.0 + 1e-9:
+                bad.append((theta, theta_m, switched, complex(worst)))
+    _DOB_CHECKED[key] = bad
+    return bad
+
+
+def check_dob_stability(scenario, method) -> list[tuple[float, float, bool, complex]]:
+    """Warn (StabilityWarning, naming theta, theta_m and the pole) when the loop with the DOB is unstable at
+    some frozen point of :func:`frozen_points`.  Returns :func:`unstable_frozen_points`."""
     import warnings
 
     from .errors import StabilityWarning
@@ -184,27 +230,11 @@ def check_dob_stability(scenario, method) -> list[tuple[float, complex]]:
     m = method if isinstance(method, Method) else parse_method(method)
     if not m.dob:
         return []
-    cfg = scenario.method
-    bounds = cfg.bounds
-    key = (scenario.Ts, scenario.plant.model, scenario.plant.switch, scenario.model, scenario.controller,
-           cfg.q_d_filter, m.inverse or cfg.inverse, cfg.zero_radius, cfg.fir, cfg.inverse_order, bounds,
-           m.feedforward)
-    if key in _DOB_CHECKED:
-        return _DOB_CHECKED[key]
-    thetas = np.linspace(bounds.lo, bounds.hi, 7) if bounds is not None else np.array([1.0])
-    name = m.without_ilc().name
-    bad = []
-    for theta in thetas:
-        theta_m = theta if m.feedforward in ("vpm", "mvpm", "oracle", "oracle_raw") else 1.0
-        for switched in ([False, True] if scenario.plant.switch is not None else [False]):
-            poles = closed_loop_poles(scenario, name, theta=float(theta), theta_m=float(theta_m), switched=switched)
-            worst = poles[np.argmax(np.abs(poles))] if len(poles) else 0.0
-            if abs(worst) > 1.0 + 1e-9:
-                bad.append((float(theta), complex(worst)))
+    bad = unstable_frozen_points(scenario, m)
     if bad:
-        theta, pole = bad[0]
-        warnings.warn(f"{scenario.name}: the closed loop with the DOB ({name}) is unstable at theta = {theta:.4g}: "
-                      f"pole {pole:.6g} (|p| = {abs(pole):.6g}); {len(bad)} unstable grid point(s) in the bounds",
-                      StabilityWarning, stacklevel=3)
-    _DOB_CHECKED[key] = bad
+        theta, theta_m, switched, pole = bad[0]
+        model = " with P'" if switched else ""
+        warnings.warn(f"{scenario.name}: the closed loop with the DOB ({m.without_ilc().name}){model} is unstable at "
+                      f"theta = {theta:.4g}, theta_m = {theta_m:.4g}: pole {pole:.6g} (|p| = {abs(pole):.6g}); "
+                      f"{len(bad)} unstable frozen point(s) in the bounds", StabilityWarning, stacklevel=3)
     return bad

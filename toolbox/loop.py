@@ -42,7 +42,11 @@ _CACHE: dict[tuple, dict[Any, ca.Function]] = {}
 #: simulate() compiles the rolled loop when this is true (``VPMFF_COMPILED=1`` or the CLI's ``--compiled``).
 DEFAULT_COMPILED = os.environ.get("VPMFF_COMPILED", "") == "1"
 #: Samples per evaluation of the rolled Function (longer runs are chained, the state carried over).
-CHUNK = 10_000
+#: mapaccum's build time grows faster than its length while evaluating costs the same per sample:
+#: measured on Fig. 5(b) side by side, 1,000 against 10,000 builds the vpm+dob seek loop in 0.14 s
+#: against 0.66 s (fixed+dob 0.10 s against 0.38 s) and runs 10,000 samples in the same 35 ms, with
+#: bit-identical results; the paper study runs 3x faster.
+CHUNK = 1_000
 #: Flags of the system C compiler for the generated loop (part of the cache key).
 CFLAGS = ("-O2", "-fPIC", "-shared")
 _WARNED: set[str] = set()
@@ -296,6 +300,7 @@ class Loop:
         OUT = np.empty((N, len(self.record)))               # column-major (nrec, N)
         # long runs go in chunks of CHUNK samples, the state carried across: building a mapaccum of
         # 10^5 samples takes ~10 s, evaluating it 0.3 s, so one chunk Function serves any length
+        # (plus one for the remainder)
         x_k = x_init
         for start in range(0, N, CHUNK):
             n = min(CHUNK, N - start)

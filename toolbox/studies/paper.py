@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from .. import paper
-from ..analysis import check_dob_stability, closed_loop_poles
+from ..analysis import check_dob_stability, unstable_frozen_points
 from ..errors import SimulationError
 from ..feedforward import DEFAULT_INVERSE_ORDER
 from ..output import markdown_table, scenario_hash, write_csv, write_manifest
@@ -263,28 +263,12 @@ def _estimator_settings(sc: Scenario, estimator: str) -> str:
     return " ".join([*parts, guard])
 
 
-_ROBUST: dict[tuple, bool] = {}
-
-
-def _robustly_stable(sc: Scenario, n: int = 3) -> bool:
-    """The vpm+dob loop stable at every frozen pair (theta, theta_m) of an n x n grid over the bounds, with P
-    and P' if the plant switches (n = 3: the corners and the centre; a pair costs ~15 ms of python-control).
-
-    :func:`toolbox.analysis.check_dob_stability` (the StabilityWarning of simulate()) tests theta_m = theta
-    only, the matched model.  An estimator that compensates a wrong model sits elsewhere: on Fig. 5(e) after
-    the switch theta_hat is at a bound half of the time, and with Q_d at 110 Hz the loop with P' is unstable
-    where theta_m < theta (measured: |p| = 1.066 at theta = 1.1, theta_m = 0.8).  Cached per loop design.
-    """
-    cfg = sc.method
-    key = (sc.Ts, sc.plant.model, sc.plant.switch, sc.model, sc.controller, cfg.q_d_filter, cfg.inverse,
-           cfg.zero_radius, cfg.inverse_order, cfg.bounds, n)
-    if key not in _ROBUST:
-        grid = np.linspace(cfg.bounds.lo, cfg.bounds.hi, n)
-        switched = (False, True) if sc.plant.switch is not None else (False,)
-        _ROBUST[key] = all(
-            np.max(np.abs(closed_loop_poles(sc, "vpm+dob", float(th), float(tm), sw))) <= 1.0 + 1e-9
-            for th in grid for tm in grid for sw in switched)
-    return _ROBUST[key]
+def _robustly_stable(sc: Scenario) -> bool:
+    """The vpm+dob loop stable at every frozen (theta, theta_m) that :func:`toolbox.analysis.frozen_points`
+    checks: the matched gains and every mismatched pair of a 3 x 3 grid over the bounds, with P and P' if the
+    plant switches (an estimator that compensates a wrong model does not sit at theta_m = theta: on Fig. 5(e)
+    with Q_d at 110 Hz the loop with P' is unstable at theta = 1.1, theta_m = 0.8, |p| = 1.066)."""
+    return not unstable_frozen_points(sc, "vpm+dob")
 
 
 def _rms_e(sc: Scenario, method: str, estimator: str | None) -> float:
