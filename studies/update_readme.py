@@ -27,7 +27,6 @@ from __future__ import annotations
 import csv
 import json
 import shutil
-import sys
 from pathlib import Path
 
 from toolbox.output import markdown_table

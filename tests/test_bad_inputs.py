@@ -154,6 +154,9 @@ def _api_rows():
          r"expected FF\[:INVERSE\]\[\+dob\]"),
         ("vpm without estimator", lambda: simulate(Scenario.from_dict(_sc(**{"method.estimator": None})), "vpm"),
          ScenarioError, r"vpm needs an estimator"),
+        ("oracle without bounds", lambda: simulate(Scenario.from_dict(
+            _sc(**{"method.estimator": None, "method.bounds": None})), "oracle"),
+         ScenarioError, r"the oracle clips the true theta to \[method\] bounds .* use 'oracle_raw'"),
         ("u_ilc of the wrong length", lambda: simulate(paper.scenario("fig5b"), "fixed", u_ilc=np.zeros(5)),
          ToolboxError, r"u_ilc has shape \(5,\); expected \(10000,\)"),
         ("unknown state name", lambda: simulate(paper.scenario("fig5b"), "fixed", x0={"plant.nope": [0.0]}),

@@ -225,3 +225,29 @@ def test_oracle_needs_bounds_to_clip_to():
                                             r"use 'oracle_raw'"):
         simulate(sc, "oracle")
     assert np.isfinite(simulate(sc, "oracle_raw").metrics["rms_e"])
+
+
+def test_readme_control_effort_of_the_seek():
+    """README, 'Control effort' (Fig. 5(b), after 10 s): the seek's kappa steps ring through the inverse's mode
+    at -0.997, max|u_ff| 76 against 3.3 for the fixed inverse, RMS u_ff 11x and RMS u 12.9x; with |u| <= 20
+    the seek's loop stays saturated (46 % of the samples after 10 s, RMS e 0.25 after 30 s) while the closed
+    form and the QP track (1.0e-4).  Tolerances: the README's digits."""
+    sc = _sc()
+    v = simulate(sc, "vpm+dob", estimator="seek")
+    f = simulate(sc.with_values({"method.estimator": None}), "fixed")
+    late = v.t > 10.0
+
+    def rms(x):
+        return float(np.sqrt(np.mean(np.square(x))))
+
+    assert np.max(np.abs(v.u_ff[late])) == pytest.approx(76, rel=0.01)
+    assert np.max(np.abs(f.u_ff[late])) == pytest.approx(3.3, rel=0.02)
+    assert rms(v.u_ff[late]) / rms(f.u_ff[late]) == pytest.approx(11, rel=0.05)
+    assert rms(v.u[late]) / rms(f.u[late]) == pytest.approx(12.9, rel=0.005)
+    limited = sc.with_values({"actuator": {"limit": 20.0}})
+    seek = simulate(limited, "vpm+dob", estimator="seek")
+    assert np.mean(np.abs(seek.u[late]) >= 20.0 - 1e-9) == pytest.approx(0.46, abs=0.01)
+    assert rms(seek.e[seek.t > 30.0]) == pytest.approx(0.25, rel=0.02)
+    for est in ("closed_form", "qp"):
+        smooth = simulate(limited, "vpm+dob", estimator=est)
+        assert rms(smooth.e[smooth.t > 30.0]) == pytest.approx(1.0e-4, rel=0.05), est

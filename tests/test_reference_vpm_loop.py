@@ -3,8 +3,8 @@
 The reference builds its own r (38), theta (40)-(42), d (43), switch (45), inverse (7) and Q (44) from
 the paper's printed numbers and runs every block as a plain difference equation; it imports nothing
 from the toolbox.  Here both run the same case and method and must agree sample by sample on e, u,
-theta_hat (and u_ff, u_d, theta_m where they exist) to :data:`AGREE_RTOL` of the signal's peak, with
-no seek decision taken at a margin near rounding (``ties``, expected zero).
+theta_hat (and u_ff, u_d, theta_m where they exist) to :data:`AGREE_RTOL` of the signal's peak, and the seek
+decisions taken at a margin near rounding (``ties``) must be exactly those of :data:`EXPECTED_TIES` (one).
 
 Measured at the commit that added this file: every comparison below agrees bit for bit (difference
 0.0), on x86_64 with casadi 3.8.2; the tolerance leaves room for another platform's rounding.
@@ -58,7 +58,15 @@ def _reference(case: str, method: str, estimator, seek, **kw):
     return ref.run_case(case, DURATION, ff, dob, estimator=estimator, seek_settings=_seek(seek), **kw)
 
 
-def _disagreements(res, out, label: str) -> list[str]:
+#: Seek decisions taken at a rounding margin, found and expected (the issue expected none).  With the seek_tuning
+#: defaults (m = 15 start values on an even grid) the line (40) meets a genuine tie on Fig. 5(a): at k = 6775
+#: theta(k-1) = 1.2705714 and the grid value 1.2714286 are equidistant from y / phi = 1.271 to 2 ulp
+#: (|eps| differs by 4.7e-15).  Both implementations take the same branch and agree bit for bit there; another
+#: platform's rounding could take the other and part by up to kappa in theta from that sample on.
+EXPECTED_TIES = {("fig5a", "seek"): [(6775, "start argmin")]}
+
+
+def _disagreements(res, out, label: str, expected_ties=()) -> list[str]:
     bad = []
     for sig in ("e", "u", "u_ff", "u_d", "theta_hat", "theta_m"):
         if sig not in res.signals:
@@ -69,8 +77,9 @@ def _disagreements(res, out, label: str) -> list[str]:
         if not diff <= AGREE_RTOL * max(peak, 1e-300):
             k = int(np.argmax(np.abs(a - b)))
             bad.append(f"{label}: {sig} differs by {diff:.3e} (peak {peak:.3e}), first worst at k = {k}")
-    if out["ties"].count:
-        bad.append(f"{label}: {out['ties'].count} seek decision(s) at a rounding margin: {out['ties'].where[:5]}")
+    if out["ties"].where != list(expected_ties):
+        bad.append(f"{label}: {out['ties'].count} seek decision(s) at a rounding margin: {out['ties'].where[:5]}; "
+                   f"expected {list(expected_ties)}")
     return bad
 
 
@@ -85,14 +94,16 @@ def test_whole_loop_matches_the_independent_reference_on_every_fig5_case(case):
         for order in orders:
             res = _toolbox(case, method, est, seek, **{"method.inverse_order": order})
             out = _reference(case, method, est, seek, order=order)
-            bad += _disagreements(res, out, f"{case} {method} ({est or '-'}, {order})")
+            label = f"{case} {method} ({est or '-'}, {order})"
+            bad += _disagreements(res, out, label, EXPECTED_TIES.get((case, est), ()))
     assert not bad, "\n".join(bad)
 
 
 @pytest.mark.parametrize("label, values, kw, methods", [
     ("seek with random restarts (h = 250, seed 0)", {}, {}, (("vpm+dob", "seek", {}),)),
     ("seek, difference_sign reading of (19)", {}, {},
-     (("vpm+dob", "seek", {"h": 0, "update": "difference_sign"}), ("vpm", "seek", {"h": 0, "update": "difference_sign"}))),
+     (("vpm+dob", "seek", {"h": 0, "update": "difference_sign"}),
+      ("vpm", "seek", {"h": 0, "update": "difference_sign"}))),
     ("seek with a binding increment bound and more steps", {}, {},
      (("vpm+dob", "seek", {"h": 0, "kappa": 5e-3, "xi_max": 0.012, "n_max": 9, "m": 3}),)),
     ("QS driven by u - u_d", {"method.qs_input": "u_minus_ud"}, {"qs_input": "u_minus_ud", "minus_ud_as_sum": True},
@@ -132,7 +143,8 @@ def test_the_reference_is_sensitive_to_what_it_checks():
     """The comparison can fail: a kappa 1e-4 larger, the other inverse order, or the other QS input move e by
     far more than the tolerance (measured 5e-4, 7e-4 and 5e-3 of the peak of e on Fig. 5(b))."""
     res = _toolbox("fig5b", "vpm+dob", "seek", {"h": 0})
-    for kw in ({"seek_settings": _seek({"h": 0, "kappa": 1.0001e-3})}, {"seek_settings": _seek({"h": 0}), "order": "post"},
+    for kw in ({"seek_settings": _seek({"h": 0, "kappa": 1.0001e-3})},
+               {"seek_settings": _seek({"h": 0}), "order": "post"},
                {"seek_settings": _seek({"h": 0}), "qs_input": "u_minus_ud"}):
         out = ref.run_case("fig5b", DURATION, "vpm", True, estimator="seek", **kw)
         assert np.max(np.abs(out["e"] - res.e)) > 1e3 * AGREE_RTOL * np.max(np.abs(res.e)), kw

@@ -84,21 +84,21 @@ def test_long_run_of_a_million_samples():
     inv = res["invariants"]
     assert inv["samples"] == 1_000_000
     assert inv["non_finite"] == 0 and inv["theta_outside_bounds"] == 0  # e and u finite; theta in [0.8, 1.4]
-    # max |e|: was < 0.01, measured 7.117e-4 (README: 7.1e-4)
-    assert inv["max_abs_e"] == pytest.approx(7.1e-4, rel=README_2SIG_RTOL)
+    # max |e|: was < 0.01, measured 8.844e-4 with the seek_tuning defaults (README: 8.8e-4; 7.1e-4 with m = 7)
+    assert inv["max_abs_e"] == pytest.approx(8.8e-4, rel=README_2SIG_RTOL)
     rf, rl = inv["rms_e_second_window"], inv["rms_e_last_window"]  # the first window holds the start-up
-    assert rf == pytest.approx(1.766e-4, rel=README_4SIG_RTOL) and rl == pytest.approx(1.762e-4, rel=README_4SIG_RTOL)
+    assert rf == pytest.approx(1.776e-4, rel=README_4SIG_RTOL) and rl == pytest.approx(1.771e-4, rel=README_4SIG_RTOL)
     assert rl == pytest.approx(rf, rel=LONG_RUN_E_DRIFT_RTOL)
     tf, tl = inv["rms_theta_error_second_window"], inv["rms_theta_error_last_window"]
     assert tl == pytest.approx(tf, rel=LONG_RUN_THETA_DRIFT_RTOL)
     # under (43): max |y / theta - phi| per 10^5 samples, 1.95 -> 19.5 with qs_input = "u" (RMS e 0.014 over
-    # 4000 s); u_minus_ud (0.030) and parallel_loop (0.15) bounded, read in the last 10^5 samples
+    # 4000 s); u_minus_ud (0.030) and parallel_loop (0.18) bounded, read in the last 10^5 samples
     d = res["phi_drift"]
     gap = d["u"]["max_abs_gap_per_window"]
     assert len(gap) == 10 and np.all(np.diff(gap) > 0) and not d["u"]["bounded"]
     assert gap[0] == pytest.approx(1.95, rel=README_3SIG_RTOL) and gap[-1] == pytest.approx(19.5, rel=README_3SIG_RTOL)
     assert d["u"]["rms_e"] == pytest.approx(0.014, rel=README_2SIG_RTOL)
-    for qs, shown in (("u_minus_ud", 0.030), ("parallel_loop", 0.15)):
+    for qs, shown in (("u_minus_ud", 0.030), ("parallel_loop", 0.18)):
         assert d[qs]["bounded"], qs
         assert d[qs]["max_abs_gap_per_window"][-1] == pytest.approx(shown, rel=README_2SIG_RTOL), qs
 
@@ -166,7 +166,8 @@ def test_a_dob_loop_unstable_inside_the_bounds_warns_when_it_runs():
     sc = paper.scenario("fig5e").with_values({
         "duration": 8.0, "controller.kd": 20.0,
         "method.q_d_filter": {"kind": "butterworth", "order": 2, "cutoff_hz": 110.0}})
-    with pytest.warns(StabilityWarning, match=r"with the DOB \(fixed\+dob\)( with P')? is unstable at theta = [\d.]+, theta_m = 1: pole"):
+    with pytest.warns(StabilityWarning,
+                      match=r"with the DOB \(fixed\+dob\)( with P')? is unstable at theta = [\d.]+, theta_m = 1: pole"):
         simulate(sc.with_values({"method.estimator": None}), "fixed+dob")
 
 

@@ -66,19 +66,20 @@ def test_default_delta_acts_and_xi_max_is_out_of_reach():
     res = simulate(paper.scenario("fig5b"), "vpm+dob", estimator="seek")
     assert res.signals["estimator_delta_stop"].mean() > 0
     assert res.signals["estimator_xi_stop"].max() == 0
-    # a binding bound is seen: kappa 5e-3 and xi_max 0.012 end the seek on the third step
-    tight = simulate(paper.scenario("fig5b").with_values({"estimator.seek.kappa": 5e-3, "estimator.seek.xi_max": 0.012,
-                                                          "duration": 8.0}), "vpm+dob", estimator="seek")
+    # a binding bound is seen: xi_max below kappa saturates the first step, which is evaluated and ends the seek
+    tight = simulate(paper.scenario("fig5b").with_values({"estimator.seek.xi_max": 0.5 * s.kappa, "duration": 8.0}),
+                     "vpm+dob", estimator="seek")
     hit = tight.signals["estimator_xi_stop"] > 0
-    assert hit.mean() > 0.1
-    assert np.all(tight.signals["estimator_steps"][hit] <= 4)
+    assert hit.mean() > 0.9
+    assert np.all(tight.signals["estimator_steps"][hit] == 2)
 
 
 def test_closed_form_on_the_same_samples_is_the_estimator_replayed():
     """The study's theta_cf is the closed-form estimator replayed on the seek loop's own (y_meas, phi)."""
     res = simulate(paper.scenario("fig5d").with_values({"duration": 10.0}), "vpm+dob", estimator="seek")
     sc = res.scenario
-    replay = run_numpy("closed_form", sc.estimator, res.y_meas, res.phi, sc.method.bounds, sc.estimator.guard_for(res.r))
+    replay = run_numpy("closed_form", sc.estimator, res.y_meas, res.phi, sc.method.bounds,
+                       sc.estimator.guard_for(res.r))
     np.testing.assert_array_equal(st.closed_form_same_data(res), replay["theta_hat"])
 
 

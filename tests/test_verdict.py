@@ -183,3 +183,26 @@ def test_cli_study_paper_writes_the_verdict(tmp_path, monkeypatch):
     typed = [{**r, "q_d_cutoff_hz": float(r["q_d_cutoff_hz"]), "noise_sigma": float(r["noise_sigma"]),
               **{k: float(r[k]) for k in ("rms_e_vpm_dob", "rms_e_fixed_dob", "ratio")}} for r in rows]
     _check_rows(typed[::13], duration=2.0)   # 34 rows spread over the cases and every axis
+
+
+def test_readme_verdict_summary_comes_from_the_code():
+    """The README's verdict block is the summary of the paper study's full verdict grid (144 configurations on
+    each Fig. 5 case, 40 s): recompute it and compare every cell (4 significant digits, as printed)."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    block = text.split("<!-- verdict-table:start -->", 1)[1].split("<!-- verdict-table:end -->", 1)[0]
+    lines = [ln for ln in block.splitlines() if ln.startswith("| ")]
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    assert header == list(study.VERDICT_README_COLUMNS)
+    shown = {cells[0]: dict(zip(header, cells)) for cells in
+             ([c.strip() for c in ln.strip("|").split("|")] for ln in lines[1:])}
+    fresh = study.verdict_summary(study.verdict(study.Config(ablation=False))["rows"])
+    assert set(shown) == {r["case"] for r in fresh}
+    for r in fresh:
+        for col in header:
+            want, got = r[col], shown[r["case"]][col]
+            if isinstance(want, float):
+                assert float(got) == pytest.approx(want, rel=5e-4), (r["case"], col)
+            else:
+                assert got == str(want), (r["case"], col)

@@ -125,7 +125,7 @@ def test_exact_inverse_where_every_zero_is_cancelable_and_radius():
 def test_fixed_and_vpm_with_zpetc_in_the_loop():
     """Solution 3 in the loop: with zero_radius below the paper's zero, ZPETC removes the ringing of the
     exact inverse (max |u_ff| after 1 s drops from about 350 to the steady 3.14) at the same tracking error
-    (0.01197); vpm:zpetc+dob reaches 1.4e-4 with max |u_ff| after 1 s of 38 instead of vpm+dob's 392 (README,
+    (0.01197); vpm:zpetc+dob reaches 1.4e-4 with max |u_ff| after 1 s of 38 instead of vpm+dob's 385 (README,
     'ZPETC on the paper's own plant', each number to the digits printed)."""
     sc = paper.scenario("fig5b").with_values({"method.zero_radius": 0.99})
     exact = simulate(paper.scenario("fig5b"), "fixed").metrics
@@ -141,7 +141,7 @@ def test_fixed_and_vpm_with_zpetc_in_the_loop():
     assert v["rms_e"] == pytest.approx(1.4e-4, rel=README_2SIG_RTOL)
     assert v["max_abs_u_ff_after_1s"] == pytest.approx(38, rel=README_2SIG_RTOL)
     ringing = simulate(paper.scenario("fig5b"), "vpm+dob").metrics["max_abs_u_ff_after_1s"]
-    assert ringing == pytest.approx(392, rel=README_3SIG_RTOL)
+    assert ringing == pytest.approx(385, rel=README_3SIG_RTOL)
 
 
 def test_readme_unstable_zero_headline_numbers():

@@ -19,7 +19,7 @@ The schema (a public contract: keys may be added, these keep working)::
     [disturbance]                    # optional; none | constant | sine | output_cosine | table
     [reference]                      # sine | multisine | scurve | table
     [controller]                     # pd (kp, kd; eq. (37)) | tf (num, den)
-    [method]                         # feedforward = "none" | "fixed" | "vpm" | "mvpm" | "oracle" | "oracle_raw" (default "fixed")
+    [method]                         # feedforward = none | fixed | vpm | mvpm | oracle | oracle_raw (default fixed)
                                      # inverse = "exact" | "zpetc" | "zmetc" | "npz_ignore" | "fir"; zero_radius
                                      #   (zeros with |z| < radius are cancelable, default 1.0)
                                      # fir = {taps, preview, w_max, w_min, grid, n_freq, u_max} (the

@@ -110,8 +110,8 @@ def _oracle_theta_model(scenario: Scenario, m: Method) -> ThetaModel:
     if m.feedforward == "oracle":
         if cfg.bounds is None:
             raise ScenarioKeyError(
-                f"method {m.name!r}: the oracle clips the true theta to [method] bounds = [lo, hi] and the scenario has "
-                "none; add bounds, or use 'oracle_raw' (the unbounded, unfiltered true theta)")
+                f"method {m.name!r}: the oracle clips the true theta to [method] bounds = [lo, hi] and the scenario "
+                "has none; add bounds, or use 'oracle_raw' (the unbounded, unfiltered true theta)")
         theta_all = cfg.bounds.clip(theta_all)
         q = scenario.q_tf if cfg.q_on == "theta" else None
     return ThetaModel("oracle", q=q, values=theta_all[cfg.oracle_preview:],
@@ -182,7 +182,8 @@ def build_loop(scenario: Scenario, method: str | Method | None = None, estimator
             dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order,
                                        inverse=G, inverse_delay=p, theta_signal=dob_theta),)
     blocks = (ref, plant, *ident, *theta_blocks, *_tail_blocks(scenario, ff, dob, u_ilc))
-    record = RECORDED + (ESTIMATOR_RECORDED if est is not None else ()) + (SEEK_RECORDED if est == "seek" else ())
+    record = RECORDED + (ESTIMATOR_RECORDED if est is not None else ())
+    record += SEEK_RECORDED if est == "seek" else ()
     record += (("theta_m",) if theta_blocks else ()) + (("u_d",) if m.dob else ()) + \
         (("u_cmd",) if scenario.actuator else ())
     record += ("u_ilc",) if u_ilc is not None else ()

@@ -39,7 +39,7 @@ Measured (``python -m toolbox study paper``; seek, ``vpm+dob`` loop, 40 s):
 No choice removes the bias while theta varies.  Over 10^6 samples with (43)
 (``python -m toolbox study long_run``) the gap |y / theta - phi| of ``u`` grows without bound
 (1.95 in the first 10^5 samples, 19.5 in the last), while ``u_minus_ud`` (0.030) and
-``parallel_loop`` (0.15-0.17) stay bounded.  The default is ``u``: the only one that
+``parallel_loop`` (0.18) stay bounded.  The default is ``u``: the only one that
 identifies theta correctly when the model structure holds (the paper's Fig. 4(a)-(c)),
 which is what the estimators are for; the others are one key away.
 

@@ -14,7 +14,8 @@ from ..errors import ScenarioKeyError
 
 __all__ = ["STUDIES", "get_study"]
 
-_NAMES = ("paper", "baselines", "estimators", "dob_claim", "unstable_zero", "ilc", "long_run", "design", "multi_vpm", "seek_tuning")
+_NAMES = ("paper", "baselines", "estimators", "dob_claim", "unstable_zero", "ilc", "long_run", "design", "multi_vpm",
+          "seek_tuning")
 
 
 def _load() -> dict[str, ModuleType]:

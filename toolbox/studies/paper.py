@@ -4,10 +4,11 @@ Every built-in case (Fig. 4 (a)-(d), Fig. 5 (a)-(e), both readings of Fig. 5 (c)
 every method: ``none``, ``fixed``, ``fixed+dob`` (no estimator), ``vpm`` and ``vpm+dob`` with
 each estimator (seek, closed_form, qp, rls), and the references ``oracle``, ``oracle+dob`` (the
 true theta clipped to the bounds and filtered by the VPM's Q: what a perfect estimator would
-feed) and ``oracle_raw``, ``oracle_raw+dob`` (the raw true theta).  The references are not bounds:
-Q's lag, the bounds and a wrong model (Fig. 5(e)) each let an estimator do better than either.  The paper compares its method *with* the DOB against fixed
-feedforward *without* it; the fair comparison is ``vpm+dob`` against ``fixed+dob``, reported
-beside it.  Two ablations back the defaults: ``inverse_order`` (pre/post) and ``qs_input``.
+feed) and ``oracle_raw``, ``oracle_raw+dob`` (the raw true theta).  The references are not
+bounds: where the model is wrong (Fig. 5(e)) every estimator beats both (without the DOB 1.9e-2
+against 4.4e-2).  The paper compares its method *with* the DOB against fixed feedforward
+*without* it; the fair comparison is ``vpm+dob`` against ``fixed+dob``, reported beside it.  Two
+ablations back the defaults: ``inverse_order`` (pre/post) and ``qs_input``.
 
 The **verdict table** (:func:`verdict`, :func:`verdict_summary`) asks whether that comparison's
 winner survives the settings the paper never fixed: on every Fig. 5 case it reruns ``vpm+dob``
@@ -69,6 +70,10 @@ VERDICT_DEFAULT: dict[str, Any] = {"estimator": "seek", "qs_input": DEFAULT_QS_I
 VERDICT_COLUMNS = ("case", *VERDICT_AXES, "estimator_settings", "q_d_filter", "noise_seed", "rms_e_vpm_dob",
                    "rms_e_fixed_dob", "ratio", "winner", "stability_warning", "vpm_dob_robustly_stable",
                    "scenario_hash")
+#: The columns of the verdict summary the README shows (studies/update_readme.py).
+VERDICT_README_COLUMNS = ("case", "default_ratio", "default_winner", "vpm_wins", "fixed_wins", "ratio_min",
+                          "ratio_max", "flips_estimator", "flips_qs_input", "flips_inverse_order",
+                          "flips_q_d_cutoff_hz", "flips_noise_sigma", "lost_tracking")
 #: rms_e above 10 % of the reference amplitude of (38): the loop no longer tracks (in the verdict's summary).
 LOST_TRACKING_RMS_E = 0.1 * paper.R_AMPLITUDE
 

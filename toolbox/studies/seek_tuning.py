@@ -39,8 +39,9 @@ Validation set
 
 Writes ``grid.csv`` (every setting of every stage: its score, tracking ratio, evaluations and stop
 shares per case and seed), ``choice.json`` (the chosen setting, the procedure and its numbers),
-``validation.csv`` (the chosen and the first round's settings against the closed form on every
-validation case), ``table.md`` and ``manifest.json``.
+``validation.csv`` (the chosen, the first round's and the least-T settings against the closed form on
+every validation case), ``table.md``, ``tradeoff.png`` (D against T for every setting) and
+``manifest.json``.
 """
 
 from __future__ import annotations
@@ -290,8 +291,40 @@ def summary_rows(results: Mapping[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+def plot_tradeoff(results: Mapping[str, Any], path: Path, budget: float = STEP_BUDGET) -> None:
+    """Training distance D against tracking ratio T for every setting tried (the criterion and what it
+    does not optimise), the chosen, first-round and least-T settings marked."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.5, 5), layout="constrained")
+    ax = fig.subplots()
+    for stage, marker in (("A", "o"), ("B", "s"), ("C", "^")):
+        rows = [r for r in results["grid"] if r["stage"] == stage]
+        ok = [r for r in rows if r["mean_steps"] <= budget]
+        over = [r for r in rows if r["mean_steps"] > budget]
+        ax.scatter([r["score_distance"] for r in ok], [r["tracking_ratio"] for r in ok], marker=marker, s=22,
+                   label=f"stage {stage}", alpha=0.7)
+        if over:
+            ax.scatter([r["score_distance"] for r in over], [r["tracking_ratio"] for r in over], marker=marker,
+                       s=22, facecolors="none", edgecolors="0.5", label=f"stage {stage}, over {budget:g} evaluations")
+    for key, label, color in (("chosen_row", "chosen (default)", "k"), ("first_round_row", "first round", "C3"),
+                              ("tracking_best_row", "least T", "C2")):
+        r = results[key]
+        ax.scatter([r["score_distance"]], [r["tracking_ratio"]], marker="*", s=180, color=color, label=label,
+                   zorder=5)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("training D = RMS(theta_seek - theta_closed_form)")
+    ax.set_ylabel("training T = rms_e(seek) / rms_e(closed form)")
+    ax.grid(True, which="both", alpha=0.25)
+    ax.legend(fontsize="x-small")
+    fig.suptitle("seek_tuning: the criterion (D) against tracking (T)")
+    fig.savefig(path, dpi=110)
+
+
 def write(results: Mapping[str, Any], out: Path, config: Config) -> None:
     out.mkdir(parents=True, exist_ok=True)
+    plot_tradeoff(results, out / "tradeoff.png", config.step_budget)
     write_csv(out / "grid.csv", results["grid"])
     write_csv(out / "validation.csv", results["validation"])
     choice = {"chosen": results["chosen"], "training": results["chosen_row"], "summary": summary_rows(results),
@@ -321,7 +354,7 @@ def main(out: str | Path = "results/seek_tuning", config: Config = Config()) -> 
     v = results["validation_distance"]
     print(f"chosen: {results['chosen']}")
     print(f"validation distance from the closed form: chosen {v['chosen']:.3g}, first round {v['first round']:.3g}")
-    print(f"wrote {out}/grid.csv, validation.csv, choice.json, table.md, manifest.json")
+    print(f"wrote {out}/grid.csv, validation.csv, choice.json, table.md, tradeoff.png, manifest.json")
     return results
 
 
