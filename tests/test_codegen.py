@@ -98,7 +98,7 @@ def test_codegen_cli_and_refusals(tmp_path):
     assert (tmp_path / "g" / "vpmff_controller.h").read_text().count("VPMFF_IN_Y_MEAS") >= 1
     p = subprocess.run([sys.executable, "-m", "toolbox", "codegen", "fig5b", "--out", str(tmp_path / "o"),
                         "--method", "oracle"], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 2 and "oracle references read the true theta" in p.stderr
+    assert p.returncode == 2 and "oracle references, which read the true theta" in p.stderr
 
 
 @needs_cc

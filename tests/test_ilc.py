@@ -12,7 +12,8 @@ import pytest
 
 from toolbox import paper, simulate
 from toolbox.errors import MethodError, ScenarioError
-from toolbox.ilc import ILCConvergenceError, ILCConvergenceWarning, ILCSettings, convergence_bound, run_trials
+from toolbox.ilc import ILCConvergenceError, ILCConvergenceWarning, ILCSettings, convergence_bound
+from toolbox.trials import run_trials
 
 #: one-trial convergence of the exact model-inverse ILC: rounding only (2.6e-13 measured)
 ONE_TRIAL_RTOL = 1e-8
@@ -116,8 +117,8 @@ def test_model_inverse_ilc_with_zpetc_where_the_plant_has_an_unstable_zero():
     """Issue 6: L = T^-1 realised with the ZPETC inverse where P has unstable zeros.  ILC from zero with the
     scenario's ZPETC and Q = none cuts the error by orders of magnitude in one trial; ``fixed:zpetc+ilc`` on a
     scenario whose own inverse is the exact one (refused on this plant) learns with the method's ZPETC."""
-    from toolbox.ilc import run_trials
     from toolbox.studies import unstable_zero as uz
+    from toolbox.trials import run_trials
 
     sc = uz.scenario(uz.Config(duration=4.0), "theta = 1").with_values(
         {"method.estimator": None, "ilc": {"q_filter": "none", "trials": 2}})

@@ -8,12 +8,32 @@ scenarios and baselines.
 
 from __future__ import annotations
 
+import functools as _functools
+import warnings as _warnings
 from importlib.metadata import PackageNotFoundError, version
 
-from . import errors, paper, systems
+from . import (  # assemble registers the built-in kinds
+    assemble,
+    errors,
+    paper,  # registers the paper's scenarios as built-ins
+    registry,
+    systems,
+    trials,  # registers the ILC trial runner with simulate()
+)
+from . import ilc as _ilc
 from .methods import Method, parse_method
+from .registry import load_plugins
 from .scenario import Scenario, load_scenario
 from .simulate import Result, build_loop, simulate, simulate_methods
+
+
+@_functools.wraps(trials.run_trials)
+def _run_trials_moved(*args, **kwargs):
+    _warnings.warn("toolbox.ilc.run_trials moved to toolbox.trials.run_trials", DeprecationWarning, stacklevel=2)
+    return trials.run_trials(*args, **kwargs)
+
+
+_ilc.run_trials = _run_trials_moved  # the old name keeps working, with a warning
 
 try:
     __version__ = version("vpmff-toolbox")
@@ -22,15 +42,19 @@ except PackageNotFoundError:  # running from a checkout without installing
 
 __all__ = [
     "Method",
+    "assemble",
     "Result",
     "Scenario",
     "build_loop",
     "errors",
+    "load_plugins",
     "load_scenario",
     "paper",
+    "registry",
     "parse_method",
     "simulate",
     "simulate_methods",
     "systems",
+    "trials",
     "__version__",
 ]

@@ -21,11 +21,17 @@ from __future__ import annotations
 
 import cmath
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import control
 import numpy as np
+
+from .assemble import build_loop
+from .blocks import Sum
+from .errors import StabilityWarning
+from .methods import Method, parse_method
 
 __all__ = ["check_dob_stability", "pole_info", "fit_alternating_decay", "frequency_grid", "loop_systems",
            "disturbance_to_error", "eq28_gap", "closed_loop_poles", "dob_inner_loop_poles", "stability_margin",
@@ -90,10 +96,7 @@ def loop_systems(loop, op: Mapping[str, Any]) -> list:
 def _analysis_loop(scenario, method: str):
     """The simulator's loop for ``method``; the estimator is irrelevant at a frozen theta (it has no LTI
     form), so it is dropped, except that vpm needs one to build (any: the closed form)."""
-    from .methods import parse_method
-    from .simulate import build_loop
-
-    if parse_method(method).feedforward == "vpm":
+    if parse_method(method).kind.needs_estimator:
         return build_loop(scenario, method, "closed_form")
     return build_loop(scenario.with_values({"method.estimator": None}), method)
 
@@ -144,7 +147,6 @@ def closed_loop_poles(scenario, method: str = "fixed", theta: float = 1.0, theta
 def dob_inner_loop_poles(scenario, theta: float = 1.0, theta_m: float = 1.0, switched: bool = False,
                          method: str = "fixed+dob") -> np.ndarray:
     """Poles of the DOB's inner loop: plant and DOB closed through u = u_c + u_d, without C."""
-    from .blocks import Sum
 
     loop = _analysis_loop(scenario, method)
     op = {"theta": theta, "theta_m": theta_m, "switched": switched}
@@ -181,25 +183,21 @@ def frozen_points(scenario, method) -> list[tuple[float, float]]:
     pair of a 3 x 3 grid: an estimator that compensates a wrong model does not sit at theta (on Fig. 5(e)
     with Q_d at 110 Hz the loop with P' is stable at every matched theta and unstable at theta = 1.1,
     theta_m = 0.8, |p| = 1.066, where theta_hat spends half of the run)."""
-    from .methods import Method, parse_method
-
     m = method if isinstance(method, Method) else parse_method(method)
+    kind = m.kind
     b = scenario.method.bounds
     thetas = np.linspace(b.lo, b.hi, MATCHED_POINTS) if b is not None else np.array([1.0])
-    if m.feedforward in ("oracle", "oracle_raw"):
-        return [(float(t), float(t)) for t in thetas]
-    if m.feedforward not in ("vpm", "mvpm"):
-        return [(float(t), 1.0) for t in thetas]
+    matched = [(float(t), kind.theta_m(float(t))) for t in thetas]
+    if not kind.estimated_gain or b is None:
+        return matched
     grid = np.linspace(b.lo, b.hi, MISMATCHED_POINTS)
-    return [(float(t), float(t)) for t in thetas] + [(float(t), float(tm)) for t in grid for tm in grid if t != tm]
+    return matched + [(float(t), float(tm)) for t in grid for tm in grid if t != tm]
 
 
 def unstable_frozen_points(scenario, method) -> list[tuple[float, float, bool, complex]]:
     """(theta, theta_m, switched, pole) of every frozen point of :func:`frozen_points` where the loop with the
     DOB has a pole outside the unit circle (with P, and with P' if the plant switches).  Cached per loop
     design, so sweeps over signals pay it once."""
-    from .methods import Method, parse_method
-
     m = method if isinstance(method, Method) else parse_method(method)
     cfg = scenario.method
     key = (scenario.Ts, scenario.plant.model, scenario.plant.switch, scenario.model, scenario.controller,
@@ -222,11 +220,6 @@ def unstable_frozen_points(scenario, method) -> list[tuple[float, float, bool, c
 def check_dob_stability(scenario, method) -> list[tuple[float, float, bool, complex]]:
     """Warn (StabilityWarning, naming theta, theta_m and the pole) when the loop with the DOB is unstable at
     some frozen point of :func:`frozen_points`.  Returns :func:`unstable_frozen_points`."""
-    import warnings
-
-    from .errors import StabilityWarning
-    from .methods import Method, parse_method
-
     m = method if isinstance(method, Method) else parse_method(method)
     if not m.dob:
         return []

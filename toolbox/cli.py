@@ -9,6 +9,7 @@
     python -m toolbox codegen SCENARIO --out DIR [--method vpm+dob]
     python -m toolbox design SPEC.toml --out DIR
     python -m toolbox --compiled ...   (the rolled loop as generated C)
+    python -m toolbox --plugin MODULE ...   (load a plugin's kinds first; repeatable; also VPMFF_PLUGINS)
 
 SCENARIO is a built-in name (``list``) or a ``.toml`` file.  Bad input gives one
 line ``error: ...`` on stderr and exit status 2, never a traceback.
@@ -17,21 +18,36 @@ line ``error: ...`` on stderr and exit status 2, never a traceback.
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from . import loop, paper
+from .codegen import generate
+from .design import run_spec
 from .errors import ToolboxError
+from .methods import parse_methods
+from .output import write_run
+from .registry import (
+    estimator_kind,
+    estimator_names,
+    feedforward_kind,
+    feedforward_names,
+    load_plugins,
+    plant_kind,
+    plant_names,
+)
+from .scenario import load_scenario, read_toml
+from .simulate import simulate
+from .studies import STUDIES, get_study
+from .sweep import BUILTIN_SWEEPS, load_sweep, plot_sweep, run_sweep
 
 __all__ = ["main"]
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .methods import parse_methods
-    from .output import write_run
-    from .scenario import load_scenario
-    from .simulate import simulate
-
     sc = load_scenario(args.scenario)
     methods = parse_methods(args.methods) if args.methods else [None]
     results = {}
@@ -52,33 +68,31 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
-    from . import paper
-    from .studies import STUDIES
-
     print("built-in scenarios:")
     for name in paper.SCENARIOS:
         print(f"  {name:<15} {paper.scenario_dict(name)['description']}")
     print("studies (python -m toolbox study NAME):")
     for name, mod in STUDIES.items():
         print(f"  {name:<15} {mod.SUMMARY}")
-    from .sweep import BUILTIN_SWEEPS, load_sweep
 
     print("sweeps (python -m toolbox sweep NAME --out DIR):")
     for name in BUILTIN_SWEEPS:
         print(f"  {name:<23} {load_sweep(name).spec.get('description', '')}")
+    for title, names, get in (("feedforward kinds (FF of FF[:INVERSE][+dob])", feedforward_names(), feedforward_kind),
+                              ("estimators (--estimator)", estimator_names(), estimator_kind),
+                              ("plant kinds ([plant] kind)", plant_names(), plant_kind)):
+        print(f"{title}:")
+        for name in names:
+            print(f"  {name:<15} {get(name).summary}")
     return 0
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    from .scenario import load_scenario
-
     sys.stdout.write(load_scenario(args.scenario).to_toml(resolve_files=True))
     return 0
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    from .studies import get_study
-
     mod = get_study(args.name)
     out = Path(args.out) if args.out else Path("results") / args.name
     mod.main(out)
@@ -86,8 +100,6 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import load_sweep, run_sweep
-
     sw = load_sweep(args.sweep)
     print(f"sweep {sw.name}: {len(sw.points)} points x {len(sw.methods)} methods -> {args.out}", file=sys.stderr)
     info = run_sweep(sw, args.out, workers=args.workers, dask=args.dask, resume=args.resume)
@@ -97,9 +109,6 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_codegen(args: argparse.Namespace) -> int:
-    from .codegen import generate
-    from .scenario import load_scenario
-
     sc = load_scenario(args.scenario)
     gen = generate(sc, args.out, args.method or sc.method.method_name, args.estimator)
     print(f"wrote {gen.directory}/vpmff_controller.h, vpmff_controller.c, controller_step.c/.h, harness.c "
@@ -109,11 +118,6 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
-    import json
-
-    from .design import run_spec
-    from .scenario import read_toml
-
     path = Path(args.spec)
     spec = read_toml(path, "design spec")
     out = run_spec(spec, path.parent)
@@ -137,8 +141,6 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot_sweep(args: argparse.Namespace) -> int:
-    from .sweep import plot_sweep
-
     print(f"wrote {plot_sweep(args.dir, args.metric, args.x, args.y)}")
     return 0
 
@@ -147,12 +149,16 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m toolbox", description=__doc__.split("\n\n")[0])
     p.add_argument("--compiled", action="store_true",
                    help="run the rolled loop as generated C (cached; falls back to the VM without a compiler)")
+    p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                   help="import MODULE first: it registers estimators, feedforward or plant kinds (repeatable; also "
+                        "the VPMFF_PLUGINS environment variable and the vpmff.plugins entry points)")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="simulate a scenario with one or more methods")
     r.add_argument("scenario", help="built-in scenario name or .toml file")
     r.add_argument("--out", help="output directory (default results/NAME)")
     r.add_argument("--methods", help="comma-separated FF[:INVERSE][+dob] names (default: the scenario's [method])")
-    r.add_argument("--estimator", help="seek | closed_form | qp | rls (default: the scenario's [method] estimator)")
+    r.add_argument("--estimator", help="seek | closed_form | qp | rls or a plugin's (default: the scenario's [method] "
+                                       "estimator)")
     r.add_argument("--no-plot", action="store_true", help="skip the PNG")
     r.set_defaults(func=_cmd_run)
     lst = sub.add_parser("list", help="list built-in scenarios and studies")
@@ -192,10 +198,15 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    try:
+        plugins = load_plugins(args.plugin)
+    except ImportError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if plugins:  # and in sweep worker processes, which import the same modules
+        os.environ["VPMFF_PLUGINS"] = ",".join(plugins)
     if args.compiled:
-        import os
 
-        from . import loop
 
         loop.DEFAULT_COMPILED = True
         os.environ["VPMFF_COMPILED"] = "1"  # and in sweep worker processes

@@ -35,10 +35,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from .assemble import build_loop, resolve_method
 from .blocks import Block, Sum
 from .errors import SimulationError
 from .loop import Loop
-from .plant import VariableGainPlant
 
 __all__ = ["Measurement", "controller_loop", "GeneratedController", "generate", "replay_inputs", "compile_harness"]
 
@@ -58,18 +58,18 @@ class Measurement(Block):
 
 
 def controller_loop(scenario, method: str = "vpm+dob", estimator: str | None = None) -> Loop:
-    """The simulator's blocks for ``method`` without the plant: y_meas(k) is an input."""
-    from .simulate import build_loop
-
+    """The simulator's blocks for ``method`` without the plant (the block named ``plant``, whatever its
+    kind): y_meas(k) is an input."""
+    if resolve_method(scenario, method).kind.reads_true_theta:
+        raise SimulationError(f"codegen: method {method!r} is one of the oracle references, which read the true "
+                              "theta, which no controller has")
     full = build_loop(scenario, method, estimator)
     blocks: list[Block] = []
     for b in full.blocks:
-        if isinstance(b, VariableGainPlant):
+        if b.name == "plant":
             blocks.append(Measurement())
         elif isinstance(b, Sum) and b.name == "error":  # the true error needs the true y: not a controller's
             continue
-        elif b.name == "theta_model" and getattr(b, "source", None) == "oracle":
-            raise SimulationError("codegen: the oracle references read the true theta, which no controller has")
         else:
             blocks.append(b)
     record = tuple(r for r in _CONTROLLER_OUTPUTS if r in full.record) + tuple(

@@ -29,16 +29,25 @@ held-out scenarios that the optimiser did not see.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from .analysis import closed_loop_poles
+from .assemble import build_loop
 from .errors import ScenarioError, ScenarioKeyError
 from .feedforward import fir_inverse  # the optimal FIR inverse by QP lives with the other inverses
+from .filters import PAPER_Q
+from .methods import parse_method
+from .scenario import load_scenario
+from .simulate import simulate
+from .sweep import _scenario_values
 
 __all__ = ["SMOOTH_PARAMETERS", "butter2", "cost_function", "gradient", "apply_design", "tune", "grid_search",
            "TuneResult", "fir_inverse"]
@@ -68,8 +77,6 @@ def _current(scenario, name: str) -> float:
         if spec.kind == "butterworth" and spec.order == 2:
             return float(spec.cutoff_hz)
         # the paper's (44) is the 62.5 Hz design at Ts = 4 ms; other coefficient filters have no cutoff
-        from .filters import PAPER_Q
-
         if spec == PAPER_Q and abs(scenario.Ts - 0.004) < 1e-12:
             return 62.5
         key = "method.q_filter" if name == "q_cutoff_hz" else "method.q_d_filter"
@@ -117,8 +124,6 @@ def _parameter_vector(loop, scenario, names: Sequence[str], d: ca.MX) -> ca.MX:
 def cost_function(scenario, method: str, names: Sequence[str], u_weight: float = 0.0,
                   estimator: str | None = None) -> ca.Function:
     """``J(d) -> (cost, gradient)`` for the design vector d (values of ``names``) on ``scenario``."""
-    from .simulate import build_loop
-
     names = list(names)
     for n in names:
         if n not in SMOOTH_PARAMETERS:
@@ -166,10 +171,8 @@ def apply_design(scenario, names: Sequence[str], values: Sequence[float]):
 def _max_pole_radius(scenarios, method: str, n_theta: int = 9) -> float:
     """The largest closed-loop pole radius over every scenario, theta on a grid of its bounds, and
     (where the plant switches) both P and P'."""
-    from .analysis import closed_loop_poles
-
     worst = 0.0
-    fixed_model = not method.startswith(("vpm", "mvpm", "oracle"))
+    fixed_model = parse_method(method).kind.model_gain == "one"
     for scenario in scenarios:
         bounds = scenario.method.bounds
         thetas = np.linspace(bounds.lo, bounds.hi, n_theta) if bounds is not None else [1.0]
@@ -269,11 +272,6 @@ def grid_search(scenarios: Sequence, method: str, grid: Mapping[str, Sequence[An
                 estimator: str | None = None) -> dict[str, Any]:
     """Derivative-free search of non-smooth settings (dotted scenario keys or sweep-derived axes such as
     ``bounds_width``): the mean RMS error over ``scenarios`` at every grid point; returns the best."""
-    import itertools
-
-    from .simulate import simulate
-    from .sweep import _scenario_values
-
     keys = list(grid)
     rows = []
     for combo in itertools.product(*(grid[k] for k in keys)):
@@ -306,10 +304,6 @@ def run_spec(spec: Mapping[str, Any], base_dir=None) -> dict[str, Any]:
         [outer]                             # optional derivative-free grid over non-smooth settings, first
         bounds_width = [0.4, 0.6]
     """
-    from pathlib import Path
-
-    from .scenario import load_scenario
-
     for k in spec:
         if k not in _SPEC_KEYS:
             raise ScenarioKeyError(f"design: unknown key {k!r}; expected one of {', '.join(_SPEC_KEYS)}")
@@ -334,8 +328,6 @@ def run_spec(spec: Mapping[str, Any], base_dir=None) -> dict[str, Any]:
     if spec.get("outer"):
         gs = grid_search(train, method, spec["outer"], est)
         best = {k: v for k, v in gs["best"].items() if k != "mean_rms_e"}
-        from .sweep import _scenario_values
-
         train = [s.with_values(_scenario_values(best)) for s in train]
         test = [s.with_values(_scenario_values(best)) for s in test]
         out["outer"] = gs

@@ -72,9 +72,10 @@ import casadi as ca
 import numpy as np
 
 from .errors import ScenarioError, ScenarioKeyError, ScenarioTypeError
+from .registry import EstimatorKind, estimator_kind, estimator_names, register_estimator
 from .systems import shift_window
 
-__all__ = [
+__all__ = [  # noqa: F822 (ESTIMATORS is computed by the module's __getattr__)
     "ESTIMATORS",
     "SEEK_UPDATES",
     "Bounds",
@@ -82,8 +83,10 @@ __all__ = [
     "QPSettings",
     "RLSSettings",
     "EstimatorSettings",
+    "Ops",
     "NUMPY",
     "CASADI",
+    "state_layout",
     "estimator_step",
     "seek_candidates",
     "run_numpy",
@@ -93,7 +96,6 @@ __all__ = [
     "qp_kkt_residual",
 ]
 
-ESTIMATORS = ("seek", "closed_form", "qp", "rls")
 SEEK_UPDATES = ("gradient_sign", "difference_sign")
 
 
@@ -205,26 +207,38 @@ def _pos(v: Any, where: str, allow_zero: bool = False) -> None:
 
 @dataclass(frozen=True)
 class EstimatorSettings:
-    """The ``[estimator]`` table: the guard and one sub-table per estimator."""
+    """The ``[estimator]`` table: the guard and one sub-table per estimator (a plugin estimator's
+    settings in ``plugins``, as (name, settings) pairs)."""
 
     guard: float | None = None   # None: 1e-3 * max|r| of the scenario
     seek: SeekSettings = field(default_factory=SeekSettings)
     qp: QPSettings = field(default_factory=QPSettings)
     rls: RLSSettings = field(default_factory=RLSSettings)
+    plugins: tuple[tuple[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
         if self.guard is not None:
             _pos(self.guard, "estimator.guard", allow_zero=True)
 
+    def of(self, name: str) -> Any:
+        """The settings of estimator ``name`` (its defaults where the table gave none; None if it has none)."""
+        if name in _BUILTIN_TABLES:
+            return getattr(self, name)
+        for key, value in self.plugins:
+            if key == name:
+                return value
+        return estimator_kind(name).default_settings()
+
     @classmethod
     def from_table(cls, table: Mapping[str, Any]) -> EstimatorSettings:
         if not isinstance(table, Mapping):
             raise ScenarioTypeError(f"estimator: expected a table, got {table!r}")
-        kinds = {"seek": SeekSettings, "qp": QPSettings, "rls": RLSSettings}
+        kinds = {name: estimator_kind(name).settings_class for name in estimator_names()
+                 if estimator_kind(name).settings_class is not None}
         for k in table:
             if k not in ("guard", *kinds):
-                raise ScenarioKeyError(f"estimator: unknown key {k!r}; expected guard, seek, qp, rls")
-        sub = {}
+                raise ScenarioKeyError(f"estimator: unknown key {k!r}; expected guard, {', '.join(kinds)}")
+        sub, plugins = {}, []
         for name, klass in kinds.items():
             t = table.get(name, {})
             if not isinstance(t, Mapping):
@@ -233,13 +247,18 @@ class EstimatorSettings:
             for k in t:
                 if k not in allowed:
                     raise ScenarioKeyError(f"estimator.{name}: unknown key {k!r}; expected one of {', '.join(allowed)}")
-            sub[name] = klass(**t)
-        return cls(guard=table.get("guard"), **sub)
+            if name in _BUILTIN_TABLES:
+                sub[name] = klass(**t)
+            elif t:
+                plugins.append((name, klass(**t)))
+        return cls(guard=table.get("guard"), plugins=tuple(plugins), **sub)
 
     def to_table(self) -> dict[str, Any]:
         out: dict[str, Any] = {} if self.guard is None else {"guard": self.guard}
-        for name in ("seek", "qp", "rls"):
+        for name in _BUILTIN_TABLES:
             obj = getattr(self, name)
+            out[name] = {f.name: getattr(obj, f.name) for f in fields(obj)}
+        for name, obj in self.plugins:
             out[name] = {f.name: getattr(obj, f.name) for f in fields(obj)}
         return out
 
@@ -247,84 +266,110 @@ class EstimatorSettings:
         return self.guard if self.guard is not None else 1e-3 * float(np.max(np.abs(reference)))
 
 
-# ---------------------------------------------------------------------------- the operations shim
-class _Ops:
-    """Scalar operations the algorithms use; numpy floats or CasADi SX."""
+#: The estimators whose settings are fields of EstimatorSettings (the others: ``plugins``).
+_BUILTIN_TABLES = ("seek", "qp", "rls")
 
-    def __init__(self, where, fmin, fmax, fabs, sign, land, lor, lnot, sqrt):
+
+# ---------------------------------------------------------------------------- the operations shim
+class Ops:
+    """The scalar operations an estimator's step is written on: numpy floats (:data:`NUMPY`) or CasADi SX
+    (:data:`CASADI`).  A step that uses only these runs both one Python call per sample
+    (:func:`run_numpy`) and inside the rolled loop, where ``where`` is ``casadi.if_else`` (both branches
+    are evaluated: never divide by a value a branch guards against; use ``where`` on the divisor).
+
+    ``where(c, a, b)``, ``fmin``, ``fmax``, ``fabs``, ``sign`` (sign(0) = 0), ``land``, ``lor``, ``lnot``,
+    ``sqrt``, ``clip(x, lo, hi)`` and ``sum(vector)``.
+    """
+
+    def __init__(self, where, fmin, fmax, fabs, sign, land, lor, lnot, sqrt, vsum=None):
         self.where, self.fmin, self.fmax, self.fabs, self.sign = where, fmin, fmax, fabs, sign
         self.land, self.lor, self.lnot, self.sqrt = land, lor, lnot, sqrt
+        self._sum = vsum
 
     def clip(self, x, lo, hi):
         return self.fmin(self.fmax(x, lo), hi)
 
+    def sum(self, v):
+        return self._sum(v)
 
-NUMPY = _Ops(where=lambda c, a, b: a if c else b, fmin=min, fmax=max, fabs=abs,
-             sign=lambda x: float(np.sign(x)), land=lambda a, b: bool(a and b), lor=lambda a, b: bool(a or b),
-             lnot=lambda a: not a, sqrt=math.sqrt)
-CASADI = _Ops(where=ca.if_else, fmin=ca.fmin, fmax=ca.fmax, fabs=ca.fabs, sign=ca.sign,
-              land=ca.logic_and, lor=ca.logic_or, lnot=ca.logic_not, sqrt=ca.sqrt)
+
+#: The earlier private name of :class:`Ops`.
+_Ops = Ops
+
+NUMPY = Ops(where=lambda c, a, b: a if c else b, fmin=min, fmax=max, fabs=abs,
+            sign=lambda x: float(np.sign(x)), land=lambda a, b: bool(a and b), lor=lambda a, b: bool(a or b),
+            lnot=lambda a: not a, sqrt=math.sqrt, vsum=lambda v: float(np.sum(v)))
+CASADI = Ops(where=ca.if_else, fmin=ca.fmin, fmax=ca.fmax, fabs=ca.fabs, sign=ca.sign,
+             land=ca.logic_and, lor=ca.logic_or, lnot=ca.logic_not, sqrt=ca.sqrt, vsum=ca.sum1)
+
+
+def state_layout(kind: str, settings: EstimatorSettings) -> tuple[tuple[str, int, float], ...]:
+    """The estimator's memory besides theta(k-1): (name, size, initial value) per entry."""
+    return tuple(estimator_kind(kind).state_layout(settings.of(kind)))
 
 
 def _state_layout(kind: str, settings: EstimatorSettings) -> tuple[tuple[str, int], ...]:
-    if kind == "rls":
-        return (("P", 1),)
-    if kind == "qp" and settings.qp.window > 1:
-        return (("py", settings.qp.window - 1), ("pp", settings.qp.window - 1))
-    return ()
+    return tuple((name, n) for name, n, _ in state_layout(kind, settings))
 
 
-def estimator_step(ops: _Ops, kind: str, settings: EstimatorSettings, y, phi, theta_prev, lo, hi, guard,
+def estimator_step(ops: Ops, kind: str, settings: EstimatorSettings, y, phi, theta_prev, lo, hi, guard,
                    state: Mapping[str, Any], candidates: Sequence[Any]) -> tuple[Any, dict[str, Any], dict[str, Any]]:
     """One sample of estimator ``kind``: returns (theta(k), next state, diagnostics).
 
     ``state`` holds the estimator's own memory (RLS covariance, LS window) besides
-    theta(k-1); ``candidates`` are the seek's m tested initial values at k.
+    theta(k-1); ``candidates`` are the values tested at k (the seek's m start values).
     """
+    return estimator_kind(kind).step(ops, settings.of(kind), y, phi, theta_prev, lo, hi, guard, state, candidates)
+
+
+def _closed_form_step(ops, s, y, phi, theta_prev, lo, hi, guard, state, candidates):
     small = ops.fabs(phi) < guard
-    if kind == "closed_form":
-        safe = ops.where(small, 1.0, phi)
-        theta = ops.where(small, theta_prev, ops.clip(y / safe, lo, hi))
-        return theta, {}, {"steps": ops.where(small, 0.0, 1.0)}
-    if kind == "qp":
-        q = settings.qp
-        py, pp = phi * y, phi * phi
-        new_state = {}
-        if q.window > 1:
-            hist_py, hist_pp = state["py"], state["pp"]
-            spy = py + _sum(ops, hist_py)
-            spp = pp + _sum(ops, hist_pp)
-            small = ops.sqrt(spp) < guard
-            new_state = {"py": shift_window(hist_py, py), "pp": shift_window(hist_pp, pp)}
-        else:
-            spy, spp = py, pp
-        den = spp + q.rho
-        safe = ops.where(small, 1.0, den)
-        theta = ops.where(small, theta_prev, ops.clip((spy + q.rho * theta_prev) / safe, lo, hi))
-        return theta, new_state, {"steps": ops.where(small, 0.0, 1.0)}
-    if kind == "rls":
-        r = settings.rls
-        P = state["P"]
-        den = r.forgetting + phi * phi * P
-        K = P * phi / den
-        upd = ops.clip(theta_prev + K * (y - theta_prev * phi), lo, hi)
-        P_new = ops.fmin((P - K * phi * P) / r.forgetting, r.p_max)
-        return ops.where(small, theta_prev, upd), {"P": P_new}, {"steps": ops.where(small, 0.0, 1.0)}
-    if kind == "seek":
-        theta, steps, by_delta, by_xi = _seek(ops, settings.seek, y, phi, theta_prev, lo, hi, candidates)
-        return ops.where(small, theta_prev, theta), {}, {"steps": ops.where(small, 0.0, steps),
-                                                         "delta_stop": ops.where(small, 0.0, by_delta),
-                                                         "xi_stop": ops.where(small, 0.0, by_xi)}
-    raise ScenarioKeyError(f"estimator {kind!r}: expected one of {', '.join(ESTIMATORS)}")
+    safe = ops.where(small, 1.0, phi)
+    theta = ops.where(small, theta_prev, ops.clip(y / safe, lo, hi))
+    return theta, {}, {"steps": ops.where(small, 0.0, 1.0)}
 
 
-def _sum(ops, hist):
-    if isinstance(hist, ca.SX):
-        return ca.sum1(hist)
-    return float(np.sum(hist))
+def _qp_state(q):
+    return (("py", q.window - 1, 0.0), ("pp", q.window - 1, 0.0)) if q.window > 1 else ()
 
 
-def _seek(ops: _Ops, s: SeekSettings, y, phi, theta_prev, lo, hi, candidates):
+def _qp_step(ops, q, y, phi, theta_prev, lo, hi, guard, state, candidates):
+    small = ops.fabs(phi) < guard
+    py, pp = phi * y, phi * phi
+    new_state = {}
+    if q.window > 1:
+        hist_py, hist_pp = state["py"], state["pp"]
+        spy = py + ops.sum(hist_py)
+        spp = pp + ops.sum(hist_pp)
+        small = ops.sqrt(spp) < guard
+        new_state = {"py": shift_window(hist_py, py), "pp": shift_window(hist_pp, pp)}
+    else:
+        spy, spp = py, pp
+    den = spp + q.rho
+    safe = ops.where(small, 1.0, den)
+    theta = ops.where(small, theta_prev, ops.clip((spy + q.rho * theta_prev) / safe, lo, hi))
+    return theta, new_state, {"steps": ops.where(small, 0.0, 1.0)}
+
+
+def _rls_step(ops, r, y, phi, theta_prev, lo, hi, guard, state, candidates):
+    small = ops.fabs(phi) < guard
+    P = state["P"]
+    den = r.forgetting + phi * phi * P
+    K = P * phi / den
+    upd = ops.clip(theta_prev + K * (y - theta_prev * phi), lo, hi)
+    P_new = ops.fmin((P - K * phi * P) / r.forgetting, r.p_max)
+    return ops.where(small, theta_prev, upd), {"P": P_new}, {"steps": ops.where(small, 0.0, 1.0)}
+
+
+def _seek_step(ops, s, y, phi, theta_prev, lo, hi, guard, state, candidates):
+    small = ops.fabs(phi) < guard
+    theta, steps, by_delta, by_xi = _seek(ops, s, y, phi, theta_prev, lo, hi, candidates)
+    return ops.where(small, theta_prev, theta), {}, {"steps": ops.where(small, 0.0, steps),
+                                                     "delta_stop": ops.where(small, 0.0, by_delta),
+                                                     "xi_stop": ops.where(small, 0.0, by_xi)}
+
+
+def _seek(ops: Ops, s: SeekSettings, y, phi, theta_prev, lo, hi, candidates):
     def cost(th):
         e = y - th * phi
         return 0.5 * e * e, e
@@ -384,6 +429,30 @@ def seek_candidates(s: SeekSettings, N: int) -> np.ndarray:
     return out
 
 
+def _seek_fractions(s: SeekSettings, N: int) -> np.ndarray | None:
+    return seek_candidates(s, N) if s.m else None
+
+
+for _kind in (
+    EstimatorKind("seek", _seek_step, SeekSettings, continuous=("kappa", "delta", "xi_max"),
+                  candidates=_seek_fractions, diagnostics=("delta_stop", "xi_stop"),
+                  structural=("n_max", "m", "update"),
+                  summary="Algorithm 1: the multi-step seek with (18)-(20)"),
+    EstimatorKind("closed_form", _closed_form_step, summary="clip(y / phi, lo, hi), held while |phi| < guard"),
+    EstimatorKind("qp", _qp_step, QPSettings, state_layout=_qp_state, continuous=("rho",),
+                  summary="the windowed, weighted least-squares QP in the bounds, solved exactly"),
+    EstimatorKind("rls", _rls_step, RLSSettings, state_layout=lambda r: (("P", 1, r.p0),),
+                  continuous=("forgetting", "p_max"), summary="recursive least squares with forgetting, projected"),
+):
+    register_estimator(_kind)
+
+
+def __getattr__(name: str):
+    if name == "ESTIMATORS":  # every registered estimator, plugins included
+        return estimator_names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 def run_numpy(kind: str, settings: EstimatorSettings, y: np.ndarray, phi: np.ndarray, bounds: Bounds,
               guard: float, theta0: float = 1.0) -> dict[str, np.ndarray]:
     """The estimator over a recorded (y, phi) trajectory, one numpy call per sample (open loop).
@@ -393,9 +462,12 @@ def run_numpy(kind: str, settings: EstimatorSettings, y: np.ndarray, phi: np.nda
     and ``xi_stop`` (1 where the increment bound |xi| <= xi_max ended it).  Replaying a closed-loop
     run's (y_meas, phi) gives that run's theta_hat exactly (the operations are the loop's)."""
     N = len(y)
-    state: dict[str, Any] = {name: (np.full(n, 0.0) if n > 1 or name != "P" else settings.rls.p0)
-                             for name, n in _state_layout(kind, settings)}
-    cand = seek_candidates(settings.seek, N) if kind == "seek" else np.zeros((0, N))
+    ek = estimator_kind(kind)
+    sub = settings.of(kind)
+    state: dict[str, Any] = {name: (np.full(n, float(v)) if n > 1 else float(v))
+                             for name, n, v in state_layout(kind, settings)}
+    fr = ek.candidates(sub, N) if ek.candidates is not None else None
+    cand = fr if fr is not None else np.zeros((0, N))
     lo, hi = float(bounds.lo), float(bounds.hi)
     theta = np.empty(N)
     diags: dict[str, np.ndarray] = {}

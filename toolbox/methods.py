@@ -16,6 +16,9 @@ Neither is a bound on what an estimator can reach: Q lags theta (on Fig. 5(b) wi
 ``oracle_raw`` 4.75e-5 against ``oracle`` 8.11e-5), ``oracle_raw`` may leave the bounds (Fig.
 5(c): theta = 0.6), and where the model is wrong the true theta is not the best gain (Fig. 5(e):
 ``oracle`` 4.4e-2 without the DOB, every estimator about 1.9e-2).
+
+The kinds are declared in :mod:`toolbox.assemble` and registered in :mod:`toolbox.registry` (plugins
+add theirs); this module is the grammar, the one place that reads the word ``ilc``.
 ``INVERSE`` is the inverse it uses (exact | zpetc | zmetc | npz_ignore | fir),
 ``+dob`` adds the disturbance observer of Fig. 3 (built on Pv = theta_m P).  ILC
 (:mod:`toolbox.ilc`): ``ilc:LAW`` learns from zero, ``FF[...]+ilc[:LAW]`` on top of FF, LAW in
@@ -31,17 +34,26 @@ from dataclasses import dataclass
 
 from .errors import MethodError
 from .feedforward import INVERSES
+from .ilc import ILC_LAWS
+from .registry import FeedforwardKind, feedforward_kind, feedforward_names
 
-__all__ = ["FEEDFORWARDS", "IMPLEMENTED_FEEDFORWARDS", "ORACLES", "Method", "parse_method", "parse_methods"]
+# FEEDFORWARDS and IMPLEMENTED_FEEDFORWARDS are computed by the module's __getattr__
+__all__ = ["FEEDFORWARDS", "IMPLEMENTED_FEEDFORWARDS", "ILC", "Method", "parse_method", "parse_methods",  # noqa: F822
+           "scenario_method_name"]
 
-#: Every feedforward the grammar knows (later issues implement the rest).
-FEEDFORWARDS = ("none", "fixed", "vpm", "mvpm", "oracle", "oracle_raw", "ilc")
-#: The feedforwards this version can run.
-IMPLEMENTED_FEEDFORWARDS = FEEDFORWARDS
-#: The references that read the true theta (module docstring).
-ORACLES = ("oracle", "oracle_raw")
-ILC_LAWS = ("inverse", "ptype", "norm_optimal")
-_GRAMMAR = re.compile(r"^(?P<ff>[a-z_]+)(?::(?P<inv>[a-z_]+))?(?P<dob>\+dob)?(?P<ilc>\+ilc(?::(?P<law>[a-z_]+))?)?$")
+#: The grammar's own word for learning from zero (``ilc:LAW``); not a feedforward kind.
+ILC = "ilc"
+_GRAMMAR = re.compile(r"^(?P<ff>[a-z][a-z0-9_]*)(?::(?P<inv>[a-z_]+))?(?P<dob>\+dob)?"
+                      r"(?P<ilc>\+ilc(?::(?P<law>[a-z_]+))?)?$")
+
+
+def __getattr__(name: str):
+    # computed at each access: the registered kinds, plugins included
+    if name in ("FEEDFORWARDS", "IMPLEMENTED_FEEDFORWARDS"):
+        return (*feedforward_names(), ILC)
+    if name == "ORACLES":  # deprecated: ask the kind (FeedforwardKind.reads_true_theta)
+        return tuple(n for n in feedforward_names() if feedforward_kind(n).reads_true_theta)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -55,16 +67,21 @@ class Method:
 
     @property
     def name(self) -> str:
-        if self.feedforward == "ilc":
-            return "ilc" + (f":{self.ilc}" if self.ilc else "") + ("+dob" if self.dob else "")
+        if self.feedforward == ILC:
+            return ILC + (f":{self.ilc}" if self.ilc else "") + ("+dob" if self.dob else "")
         out = self.feedforward + (f":{self.inverse}" if self.inverse else "") + ("+dob" if self.dob else "")
         if self.ilc is not None:
             out += "+ilc" + (f":{self.ilc}" if self.ilc else "")
         return out
 
+    @property
+    def kind(self) -> FeedforwardKind:
+        """The registered kind of the loop each trial runs (ILC from zero: ``none``)."""
+        return feedforward_kind(self.without_ilc().feedforward)
+
     def without_ilc(self) -> Method:
         """The loop each ILC trial runs (ILC from zero: no other feedforward)."""
-        if self.feedforward == "ilc":
+        if self.feedforward == ILC:
             return Method("none", None, self.dob)
         return Method(self.feedforward, self.inverse, self.dob)
 
@@ -74,39 +91,44 @@ class Method:
 
 def parse_method(text: str) -> Method:
     """Parse and check one method name; raises :class:`MethodError` naming what is wrong."""
+    names = (*feedforward_names(), ILC)
     if not isinstance(text, str):
         raise MethodError(f"method {text!r}: expected a string like 'fixed' or 'vpm+dob'")
     m = _GRAMMAR.match(text.strip())
     if not m:
         raise MethodError(
-            f"method {text!r}: expected FF[:INVERSE][+dob] with FF one of {', '.join(FEEDFORWARDS)}"
+            f"method {text!r}: expected FF[:INVERSE][+dob] with FF one of {', '.join(names)}"
         )
     ff, inv, dob = m.group("ff"), m.group("inv"), bool(m.group("dob"))
     ilc = None
     if m.group("ilc"):
-        if ff == "ilc":
+        if ff == ILC:
             raise MethodError(f"method {text!r}: 'ilc' already names the learning; write ilc:LAW or FF+ilc")
         ilc = m.group("law") or ""
-    if ff == "ilc":
+    if ff == ILC:
         ilc, inv = inv or "", None
     if ilc and ilc not in ILC_LAWS:
         raise MethodError(f"method {text!r}: unknown ILC law {ilc!r}; expected one of {', '.join(ILC_LAWS)}")
-    if ff not in FEEDFORWARDS:
-        raise MethodError(f"method {text!r}: unknown feedforward {ff!r}; expected one of {', '.join(FEEDFORWARDS)}")
-    if ff not in IMPLEMENTED_FEEDFORWARDS:
-        raise MethodError(
-            f"method {text!r}: feedforward {ff!r} is not implemented in this version; "
-            f"available: {', '.join(IMPLEMENTED_FEEDFORWARDS)}"
-        )
+    if ff not in names:
+        raise MethodError(f"method {text!r}: unknown feedforward {ff!r}; expected one of {', '.join(names)}")
     if inv is not None:
-        if ff == "none":
-            raise MethodError(f"method {text!r}: feedforward 'none' takes no inverse")
+        kind = feedforward_kind(ff)
+        if not kind.takes_inverse:
+            raise MethodError(f"method {text!r}: feedforward {ff!r} takes no inverse")
         if inv not in INVERSES:
             raise MethodError(f"method {text!r}: unknown inverse {inv!r}; expected one of {', '.join(INVERSES)}")
-        if ff == "mvpm" and inv != "exact":
-            raise MethodError(f"method {text!r}: mvpm inverts Pv(z, theta) exactly, its zeros kept inside [mvpm] "
-                              "zero_radius; it takes no approximate inverse")
+        if kind.inverses is not None and inv not in kind.inverses:
+            raise MethodError(f"method {text!r}: " + (kind.inverse_hint or f"feedforward {ff!r} takes only the "
+                              f"inverse(s) {', '.join(kind.inverses)}"))
     return Method(ff, inv, dob, ilc)
+
+
+def scenario_method_name(feedforward: str, inverse: str) -> str:
+    """The method a scenario's ``[method] feedforward`` and ``inverse`` make (a kind that takes no inverse
+    ignores it), for validation when the file is read."""
+    if feedforward != ILC and not feedforward_kind(feedforward).takes_inverse:
+        return feedforward
+    return f"{feedforward}:{inverse}"
 
 
 def parse_methods(text: str) -> list[Method]:

@@ -19,7 +19,8 @@ from __future__ import annotations
 import copy
 from typing import Any
 
-from .scenario import Scenario
+from .errors import ScenarioKeyError
+from .scenario import Scenario, register_builtin_scenarios
 
 __all__ = [
     "P_NUM", "P_DEN", "TS", "KP", "KD", "R_AMPLITUDE", "R_OMEGA",
@@ -111,8 +112,6 @@ SCENARIOS: tuple[str, ...] = tuple(_SCENARIOS)
 def scenario_dict(name: str) -> dict[str, Any]:
     """The TOML-shaped dict of a built-in scenario (a copy, safe to edit)."""
     if name not in _SCENARIOS:
-        from .errors import ScenarioKeyError
-
         raise ScenarioKeyError(f"unknown built-in scenario {name!r}; expected one of {', '.join(SCENARIOS)}")
     return copy.deepcopy(_SCENARIOS[name])
 
@@ -120,3 +119,6 @@ def scenario_dict(name: str) -> dict[str, Any]:
 def scenario(name: str) -> Scenario:
     """A built-in scenario as a validated :class:`~toolbox.scenario.Scenario`."""
     return Scenario.from_dict(scenario_dict(name))
+
+
+register_builtin_scenarios(SCENARIOS, scenario)

@@ -64,7 +64,7 @@ from .errors import (
     ScenarioKeyError,
     ScenarioTypeError,
 )
-from .estimators import ESTIMATORS, Bounds, EstimatorSettings
+from .estimators import Bounds, EstimatorSettings
 from .feedforward import (
     DEFAULT_INVERSE_ORDER,
     DEFAULT_ZERO_RADIUS,
@@ -75,9 +75,10 @@ from .feedforward import (
 )
 from .filters import PAPER_Q, FilterSpec
 from .ilc import ILCSettings
-from .methods import FEEDFORWARDS, parse_method
+from .methods import ILC, parse_method, scenario_method_name
 from .mvpm import MVPMSettings
 from .plant import SWITCH_FORMS, THETA_ACTS_ON, check_plant_models
+from .registry import estimator_names, feedforward_kind, feedforward_names, plant_kind
 from .signals import DISTURBANCE_KINDS, REFERENCE_KINDS, THETA_KINDS, Rule, disturbance_signal, theta_signal
 from .systems import DISCRETIZE_METHODS, as_tf, check_dt, check_stable, coefficients, discretize
 from .vpm import DEFAULT_QS_INPUT, QS_INPUTS
@@ -94,6 +95,8 @@ __all__ = [
     "Scenario",
     "load_scenario",
     "read_toml",
+    "register_builtin_scenarios",
+    "builtin_scenario_names",
 ]
 
 #: duration / Ts must be within GRID_TOL of an integer.
@@ -220,11 +223,21 @@ class SwitchSpec:
 
 @dataclass(frozen=True)
 class PlantSpec:
+    """``[plant]``: the nominal model P (also the default model of the feedforward), theta, the switch, and
+    the plant kind that turns them into a block (:mod:`toolbox.registry`; ``variable_gain`` by default,
+    a plugin's kind with its ``[plant.params]``)."""
+
     model: LTISpec
     theta: Rule
     theta_acts_on: str = "output"
     switch: SwitchSpec | None = None
     allow_unstable: bool = False
+    kind: str = "variable_gain"
+    params: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def parameters(self) -> dict[str, Any]:
+        return dict(self.params)
 
 
 @dataclass(frozen=True)
@@ -285,9 +298,9 @@ class MethodConfig:
                 and 0 < self.zero_radius <= 1.0):
             raise ScenarioTypeError(f"method.zero_radius = {self.zero_radius!r}: expected a number in (0, 1]")
         if self.estimator is not None:
-            if self.estimator not in ESTIMATORS:
+            if self.estimator not in estimator_names():
                 raise ScenarioKeyError(
-                    f"method.estimator = {self.estimator!r}: expected one of {', '.join(ESTIMATORS)}")
+                    f"method.estimator = {self.estimator!r}: expected one of {', '.join(estimator_names())}")
             if self.bounds is None:
                 raise ScenarioKeyError("method: an estimator needs bounds = [lo, hi] (Assumption 1)")
         if self.qs_input not in QS_INPUTS:
@@ -379,8 +392,10 @@ class Scenario:
         if w_max is not None and w_max > math.pi / self.Ts:
             raise ScenarioTypeError(f"method.fir.w_max = {w_max!r} rad/s: expected at most pi/Ts = "
                                     f"{math.pi / self.Ts:.6g} (the Nyquist frequency)")
-        if self.mvpm != MVPMSettings() or self.method.feedforward == "mvpm":
+        if self.mvpm != MVPMSettings():
             self.mvpm_model()  # parameter names, bounds and zeros checked against the model now
+        if self.method.feedforward != ILC and feedforward_kind(self.method.feedforward).check_scenario is not None:
+            feedforward_kind(self.method.feedforward).check_scenario(self)
         check_stable(self.plant_tf, "plant", self.plant.allow_unstable,
                      hint=" (set [plant] allow_unstable = true to simulate it anyway)")
         if self.plant.switch is not None:
@@ -492,6 +507,10 @@ class Scenario:
             return tab
 
         plant: dict[str, Any] = {**self.plant.model.to_table(), "theta_acts_on": self.plant.theta_acts_on}
+        if self.plant.kind != PlantSpec.kind:
+            plant["kind"] = self.plant.kind
+        if self.plant.params:
+            plant["params"] = dict(self.plant.params)
         if self.plant.allow_unstable:
             plant["allow_unstable"] = True
         plant["theta"] = rule(self.plant.theta)
@@ -557,7 +576,11 @@ class Scenario:
         name = _string(data.get("name", "scenario"), "name")
         description = _string(data.get("description", ""), "description")
 
-        _no_unknown(plant_t, "plant", (*_LTI_KEYS, "theta_acts_on", "allow_unstable", "theta", "switch"))
+        _no_unknown(plant_t, "plant", (*_LTI_KEYS, "theta_acts_on", "allow_unstable", "theta", "switch", "kind",
+                                       "params"))
+        p_kind = _string(plant_t.get("kind", PlantSpec.kind), "plant.kind")
+        p_params = dict(_table(plant_t.get("params", {}), "plant.params"))
+        plant_kind(p_kind).check(p_params, "plant.params")
         p_model = LTISpec.read(plant_t, "plant", Ts)
         theta = Rule.from_table(plant_t.get("theta", {"kind": "constant", "value": 1.0}), "plant.theta",
                                 "theta", THETA_KINDS, base)
@@ -575,7 +598,7 @@ class Scenario:
             switch = SwitchSpec(_number(sw["at"], "plant.switch.at", nonnegative=True),
                                 LTISpec.read({k: v for k, v in sw.items() if k != "form"}, "plant.switch", Ts),
                                 _string(sw.get("form", "difference_equation"), "plant.switch.form", SWITCH_FORMS))
-        plant = PlantSpec(p_model, theta, acts, switch, allow)
+        plant = PlantSpec(p_model, theta, acts, switch, allow, p_kind, tuple(sorted(p_params.items())))
 
         model = None
         if "model" in data:
@@ -610,12 +633,12 @@ class Scenario:
         mt = _table(data.get("method", {}), "method")
         _no_unknown(mt, "method", ("feedforward", "inverse", "dob", "estimator", "bounds", "qs_input", "q_filter",
                                    "q_d_filter", "q_on", "inverse_order", "oracle_preview", "zero_radius", "fir"))
-        ff = _string(mt.get("feedforward", "fixed"), "method.feedforward", FEEDFORWARDS)
+        ff = _string(mt.get("feedforward", "fixed"), "method.feedforward", (*feedforward_names(), ILC))
         inv = _string(mt.get("inverse", "exact"), "method.inverse", INVERSES)
-        parse_method(ff if ff == "none" else f"{ff}:{inv}")  # refuses what this version cannot run
+        parse_method(scenario_method_name(ff, inv))  # refuses what this version cannot run
         est = mt.get("estimator")
         if est is not None:
-            est = _string(est, "method.estimator", ESTIMATORS)
+            est = _string(est, "method.estimator", estimator_names())
         bounds = None
         if "bounds" in mt:
             b = mt["bounds"]
@@ -694,18 +717,31 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
         raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
 
 
+#: Built-in scenarios by name: name -> factory (toolbox.paper registers the paper's cases).
+_BUILTIN: dict[str, Any] = {}
+
+
+def register_builtin_scenarios(names, factory) -> None:
+    """Make ``factory(name)`` the built-in scenario ``name`` for each of ``names`` (``load_scenario``,
+    the CLI); the paper's cases are registered by :mod:`toolbox.paper`."""
+    for name in names:
+        _BUILTIN[str(name)] = factory
+
+
+def builtin_scenario_names() -> tuple[str, ...]:
+    return tuple(_BUILTIN)
+
+
 def load_scenario(spec: str | Path | Scenario) -> Scenario:
     """A built-in scenario name (see ``python -m toolbox list``), a ``.toml`` path, or a Scenario."""
     if isinstance(spec, Scenario):
         return spec
-    from . import paper
-
     text = str(spec)
-    if text in paper.SCENARIOS:
-        return paper.scenario(text)
+    if text in _BUILTIN:
+        return _BUILTIN[text](text)
     path = Path(text)
     if path.suffix == ".toml" or path.exists():
         return Scenario.from_toml(path)
     raise ScenarioKeyError(
-        f"unknown scenario {text!r}; expected a built-in name ({', '.join(paper.SCENARIOS)}) or a .toml file"
+        f"unknown scenario {text!r}; expected a built-in name ({', '.join(_BUILTIN)}) or a .toml file"
     )

@@ -10,208 +10,22 @@ loop itself is one call of a ``mapaccum`` Function.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from .blocks import ILCInput, LTIBlock, Reference, Sum
-from .dob import DisturbanceObserver
-from .errors import ScenarioKeyError, SimulationError
-from .estimators import ESTIMATORS
-from .feedforward import FixedFeedforward, ThetaModel, VPMFeedforward, ZeroFeedforward, approximate_inverse
+from .analysis import check_dob_stability
+from .assemble import ESTIMATOR_RECORDED, RECORDED, build_loop, resolve_estimator, resolve_method
+from .errors import SimulationError
 from .loop import Loop
-from .methods import ORACLES, Method, parse_method
+from .methods import Method, parse_method
 from .metrics import theta_metrics, tracking_metrics
-from .plant import Actuator, VariableGainPlant
+from .mvpm import mvpm_metrics
+from .registry import trial_runner
 from .scenario import Scenario, load_scenario
-from .signals import reference_signal, theta_signal
-from .vpm import EstimatorBlock, IdentificationSystem
 
-__all__ = ["RECORDED", "Result", "build_loop", "simulate", "simulate_methods"]
-
-#: Signals every run records (each of shape (N,)).
-RECORDED = ("r", "theta_true", "y", "y_meas", "e", "e_meas", "u", "u_fb", "u_ff", "d")
-#: Recorded besides when theta is estimated.
-ESTIMATOR_RECORDED = ("phi", "theta_hat", "estimator_steps")
-#: Recorded besides with the seek: 1 where |eps_j| < delta, or the increment bound xi_max, ended it.
-SEEK_RECORDED = ("estimator_delta_stop", "estimator_xi_stop")
-
-
-def _method(scenario: Scenario, method: str | Method | None) -> Method:
-    if method is None:
-        method = scenario.method.method_name
-    m = method if isinstance(method, Method) else parse_method(method)
-    return m
-
-
-def _estimator(scenario: Scenario, estimator: str | None) -> str | None:
-    est = estimator if estimator is not None else scenario.method.estimator
-    if est is not None:
-        if est not in ESTIMATORS:
-            raise ScenarioKeyError(f"estimator {est!r}: expected one of {', '.join(ESTIMATORS)}")
-        if scenario.method.bounds is None:
-            raise ScenarioKeyError(f"estimator {est!r}: the scenario has no [method] bounds = [lo, hi]")
-    return est
-
-
-def _plant_block(scenario: Scenario) -> VariableGainPlant:
-    """The plant of Fig. 1 with theta, the disturbance, the seeded noise and the switch P -> P'."""
-    N, dist = scenario.N, scenario.disturbance
-    fb_dist = None
-    if dist.kind == "output_cosine":
-        s = dist.as_dict()
-        fb_dist = (s["amplitude"], s["gain"])
-    noise = scenario.noise.sample(N) if scenario.noise is not None and scenario.noise.sigma > 0 else None
-    return VariableGainPlant(
-        model=scenario.plant_tf,
-        theta=scenario.theta(),
-        theta_acts_on=scenario.plant.theta_acts_on,
-        disturbance=scenario.disturbance_exogenous() if dist.kind != "none" else None,
-        feedback_disturbance=fb_dist,
-        noise=noise,
-        switch_model=scenario.switch_tf,
-        switch_k=scenario.switch_k,
-        switch_form=scenario.plant.switch.form if scenario.plant.switch is not None else "difference_equation",
-    )
-
-
-def _tail_blocks(scenario: Scenario, ff, dob: tuple, u_ilc: np.ndarray | None) -> tuple:
-    """e, e_meas, the controller, the feedforward, the DOB, a learned input and u (-> actuator)."""
-    terms = ((1.0, "u_fb"), (1.0, "u_ff")) + (((1.0, "u_d"),) if dob else ()) + \
-        (((1.0, "u_ilc"),) if u_ilc is not None else ())
-    learned = (ILCInput(np.asarray(u_ilc, float)),) if u_ilc is not None else ()
-    act = scenario.actuator
-    if act is not None:
-        tail = (Sum("input", "u_cmd", terms), Actuator(scenario.Ts, act.limit, act.rate_limit))
-    else:
-        tail = (Sum("input", "u", terms),)
-    return (
-        Sum("error", "e", ((1.0, "r"), (-1.0, "y"))),
-        Sum("error_meas", "e_meas", ((1.0, "r"), (-1.0, "y_meas"))),
-        LTIBlock("controller", scenario.controller_tf, "e_meas", "u_fb"),
-        ff,
-        *dob,
-        *learned,
-        *tail,
-    )
-
-
-def _oracle_theta_model(scenario: Scenario, m: Method) -> ThetaModel:
-    """theta_m of the oracle references (:mod:`toolbox.methods`): ``oracle`` feeds the true theta,
-    clipped to ``[method] bounds``, through the same Q as the VPM's estimate (so theta_m is what a
-    perfect estimator would give); ``oracle_raw`` feeds it unclipped and unfiltered.  Both read it
-    ``oracle_preview`` samples ahead for F, and at k for the DOB."""
-    cfg, N = scenario.method, scenario.N
-    if scenario.plant.theta.kind == "table" and cfg.oracle_preview > 0:
-        raise ScenarioKeyError("oracle_preview > 0 needs a theta rule that extends past the run (not a table)")
-    theta_all = theta_signal(scenario.plant.theta, N + cfg.oracle_preview, scenario.Ts)
-    q = None
-    if m.feedforward == "oracle":
-        if cfg.bounds is None:
-            raise ScenarioKeyError(
-                f"method {m.name!r}: the oracle clips the true theta to [method] bounds = [lo, hi] and the scenario "
-                "has none; add bounds, or use 'oracle_raw' (the unbounded, unfiltered true theta)")
-        theta_all = cfg.bounds.clip(theta_all)
-        q = scenario.q_tf if cfg.q_on == "theta" else None
-    return ThetaModel("oracle", q=q, values=theta_all[cfg.oracle_preview:],
-                      now=theta_all[:N] if cfg.oracle_preview > 0 else None)
-
-
-def build_loop(scenario: Scenario, method: str | Method | None = None, estimator: str | None = None,
-               u_ilc: np.ndarray | None = None) -> Loop:
-    """The blocks of Fig. 1 / Fig. 3 (with QS of Fig. 2) for ``scenario`` and ``method``, in this order:
-
-    reference -> plant output (y, y_meas, d) -> QS (phi) -> estimator (theta_hat) ->
-    theta_m (Q[theta_hat], the oracle references' theta, or 1) -> e = r - y, e_meas = r - y_meas ->
-    controller C[e_meas] = u_fb -> feedforward u_ff -> DOB u_d -> u = u_fb + u_ff + u_d
-    (-> actuator limits) -> updates.
-
-    ``fixed`` uses the fixed model (theta_m = 1 in the DOB); ``vpm`` needs an estimator
-    (``estimator`` or the scenario's ``[method] estimator``); with ``none`` or ``fixed`` an
-    estimator only observes.  ``u_ilc`` (N samples) is a learned input added to u (ILC).
-    """
-    m = _method(scenario, method)
-    if m.ilc is not None:
-        raise SimulationError(f"method {m.name!r} learns over trials: use simulate() or toolbox.ilc.run_trials")
-    est = _estimator(scenario, estimator)
-    cfg = scenario.method
-    if m.feedforward == "mvpm":
-        return _build_mvpm_loop(scenario, m, u_ilc)
-    if m.feedforward == "vpm" and est is None:
-        raise ScenarioKeyError(f"method {m.name!r}: vpm needs an estimator ([method] estimator or --estimator)")
-    inverse = m.inverse or cfg.inverse
-    model_name = "model" if scenario.model else "plant (as the model)"
-    N = scenario.N
-    theta_blocks: tuple = ()
-    inverse_args = (scenario.model_tf, inverse, cfg.zero_radius, model_name, cfg.fir)
-    if inverse == "fir" and cfg.fir.u_max is not None:  # the |u_ff| bound holds on this run's reference
-        inverse_args += (reference_signal(scenario.reference, N, cfg.fir.preview, scenario.Ts),)
-    G, p = None, 0
-    if m.feedforward in ("fixed", "vpm", *ORACLES) or (m.dob and inverse != "exact"):
-        G, p = approximate_inverse(*inverse_args)  # once: the feedforward and the DOB share it (a FIR is a QP)
-    if m.feedforward == "fixed":
-        ff = FixedFeedforward(tf=G, index=p)
-    elif m.feedforward in ("vpm", *ORACLES):
-        q_uff = scenario.q_tf if cfg.q_on == "u_ff" and m.feedforward != "oracle_raw" else None
-        ff = VPMFeedforward(F=G, preview=p, order=cfg.inverse_order, q_uff=q_uff)
-    else:
-        ff = ZeroFeedforward()
-    if m.feedforward == "vpm":
-        theta_blocks = (ThetaModel("estimate", q=scenario.q_tf if cfg.q_on == "theta" else None),)
-    elif m.feedforward in ORACLES:
-        theta_blocks = (_oracle_theta_model(scenario, m),)
-    elif m.dob:
-        theta_blocks = (ThetaModel("one"),)
-    ref = Reference("reference", reference_signal(scenario.reference, N, ff.preview, scenario.Ts), ff.preview)
-    plant = _plant_block(scenario)
-    ident: tuple = ()
-    if est is not None:
-        ident = (
-            IdentificationSystem(model=scenario.model_tf, qs_input=cfg.qs_input, controller=scenario.controller_tf),
-            EstimatorBlock(kind=est, settings=scenario.estimator, bounds=cfg.bounds,
-                           guard=scenario.estimator.guard_for(ref.values[:N])),
-        )
-    dob: tuple = ()
-    if m.dob:  # the DOB's z^-p Pv^-1 is the same (approximate) inverse as the feedforward's
-        dob_theta = "theta_now" if m.feedforward in ORACLES and cfg.oracle_preview > 0 else "theta_m"
-        if inverse == "exact":
-            dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order,
-                                       theta_signal=dob_theta),)
-        else:
-            dob = (DisturbanceObserver(model=scenario.model_tf, q_d=scenario.q_d_tf, order=cfg.inverse_order,
-                                       inverse=G, inverse_delay=p, theta_signal=dob_theta),)
-    blocks = (ref, plant, *ident, *theta_blocks, *_tail_blocks(scenario, ff, dob, u_ilc))
-    record = RECORDED + (ESTIMATOR_RECORDED if est is not None else ())
-    record += SEEK_RECORDED if est == "seek" else ()
-    record += (("theta_m",) if theta_blocks else ()) + (("u_d",) if m.dob else ()) + \
-        (("u_cmd",) if scenario.actuator else ())
-    record += ("u_ilc",) if u_ilc is not None else ()
-    return Loop(blocks, record)
-
-
-def _build_mvpm_loop(scenario: Scenario, m: Method, u_ilc: np.ndarray | None) -> Loop:
-    """The loop of Fig. 3 with the multi-parameter VPM (:mod:`toolbox.mvpm`) in place of theta P."""
-    from .mvpm import MVPMDisturbanceObserver, MVPMEstimator, MVPMFeedforward, MVPMIdentification, MVPMThetaModel
-
-    cfg, st = scenario.method, scenario.mvpm
-    if cfg.q_on != "theta":
-        raise ScenarioKeyError("mvpm filters its parameters by Q (q_on = 'theta'); q_on = 'u_ff' is not supported")
-    mpm = scenario.mvpm_model()
-    N = scenario.N
-    ff = MVPMFeedforward(mpm)
-    ref = Reference("reference", reference_signal(scenario.reference, N, ff.preview, scenario.Ts), ff.preview)
-    blocks = (ref, _plant_block(scenario),
-              MVPMIdentification(mpm, cfg.qs_input),
-              MVPMEstimator(mpm, int(st.window), float(st.rho), scenario.estimator.guard_for(ref.values[:N]),
-                            float(st.shape_rho)),
-              MVPMThetaModel(mpm, q=scenario.q_tf),
-              *_tail_blocks(scenario, ff, (MVPMDisturbanceObserver(mpm, scenario.q_d_tf),) if m.dob else (), u_ilc))
-    record = RECORDED + tuple(f"{k}_{nm}" for k in ("theta_hat", "theta_m", "phi") for nm in mpm.names) + (
-        "mvpm_phi0", "mvpm_at_bound", "mvpm_zero_active", "mvpm_held", "mvpm_n_active", "mvpm_projected")
-    record += (("u_d",) if m.dob else ()) + (("u_cmd",) if scenario.actuator else ())
-    record += ("u_ilc",) if u_ilc is not None else ()
-    return Loop(blocks, record)
+__all__ = ["RECORDED", "ESTIMATOR_RECORDED", "Result", "build_loop", "simulate", "simulate_methods"]
 
 
 @dataclass(frozen=True)
@@ -256,8 +70,6 @@ class Result:
             out.update(theta_metrics(self.signals["theta_hat"], self.signals["theta_true"],
                                      self.scenario.method.bounds, self.signals["estimator_steps"]))
         if "mvpm_at_bound" in self.signals:
-            from .mvpm import mvpm_metrics
-
             out.update(mvpm_metrics(self))
         return out
 
@@ -292,7 +104,7 @@ def simulate(scenario: Scenario | str, method: str | Method | None = None, *, es
         Initial values of named states, e.g. ``{"plant.lti": [...]}``; the rest start at rest.
     u_ilc : ndarray, optional
         A learned feedforward input added to u.  For an ILC method (``ilc:LAW``, ``FF+ilc``) the
-        trials of :func:`toolbox.ilc.run_trials` run and the last trial is returned, with the
+        trials of :func:`toolbox.trials.run_trials` run and the last trial is returned, with the
         per-trial metrics in ``Result.trials``.
     compiled : bool, optional
         Run the rolled loop as generated C (cached on disk; the VM with a warning when no C
@@ -304,19 +116,12 @@ def simulate(scenario: Scenario | str, method: str | Method | None = None, *, es
         A signal became NaN or infinite (the message names the first sample and signal).
     """
     sc = load_scenario(scenario)
-    m = _method(sc, method)
+    m = resolve_method(sc, method)
     if m.ilc is not None:
-        from dataclasses import replace
-
-        from .ilc import run_trials
-
-        ilc = run_trials(sc, m)
-        last = ilc.last
-        return replace(last, method=m, trials=ilc.metrics)
-    est = _estimator(sc, estimator)
+        ilc = trial_runner()(sc, m)
+        return replace(ilc.last, method=m, trials=ilc.metrics)
+    est = resolve_estimator(sc, estimator)
     if m.dob:
-        from .analysis import check_dob_stability
-
         check_dob_stability(sc, m)
     if u_ilc is not None and np.shape(u_ilc) != (sc.N,):
         raise SimulationError(f"u_ilc has shape {np.shape(u_ilc)}; expected ({sc.N},)")

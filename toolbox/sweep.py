@@ -45,6 +45,10 @@ import numpy as np
 from .errors import ScenarioError, ScenarioFileNotFoundError, ScenarioKeyError, ScenarioTypeError
 from .methods import parse_method
 from .metrics import METRIC_KEYS, THETA_METRIC_KEYS
+from .output import manifest
+from .registry import load_plugins, loaded_plugins
+from .scenario import Scenario, builtin_scenario_names, load_scenario, read_toml
+from .simulate import simulate
 
 __all__ = ["DERIVED", "Sweep", "load_sweep", "run_sweep", "read_results", "plot_sweep", "BUILTIN_SWEEPS"]
 
@@ -128,9 +132,6 @@ class Sweep:
 
     @classmethod
     def from_dict(cls, spec: Mapping[str, Any], base_dir: str | Path | None = None, name: str = "sweep") -> Sweep:
-        from . import paper
-        from .scenario import Scenario
-
         if not isinstance(spec, Mapping):
             raise ScenarioTypeError(f"sweep: expected a table, got {spec!r}")
         for k in spec:
@@ -142,13 +143,13 @@ class Sweep:
         base_ref = spec["base"]
         if not isinstance(base_ref, str):
             raise ScenarioTypeError(f"sweep.base: expected a built-in name or a .toml path, got {base_ref!r}")
-        if base_ref in paper.SCENARIOS:
-            base, bdir = paper.scenario(base_ref).to_dict(), None
+        if base_ref in builtin_scenario_names():
+            base, bdir = load_scenario(base_ref).to_dict(), None
         else:
             path = Path(base_dir or ".") / base_ref
             if not path.is_file():
                 raise ScenarioFileNotFoundError(f"sweep.base: scenario {base_ref!r} is neither a built-in name "
-                                                f"({', '.join(paper.SCENARIOS)}) nor a file")
+                                                f"({', '.join(builtin_scenario_names())}) nor a file")
             sc = Scenario.from_toml(path)
             base, bdir = sc.to_dict(resolve_files=True), str(path.parent.resolve())
         methods = spec["methods"]
@@ -177,8 +178,6 @@ class Sweep:
         return sweep
 
     def scenario(self, point: Mapping[str, Any]):
-        from .scenario import Scenario
-
         return Scenario.from_dict(self.base, base_dir=self.base_dir).with_values(_scenario_values(point))
 
 
@@ -194,8 +193,6 @@ def load_sweep(spec: str | Path) -> Sweep:
     if not path.is_file():
         raise ScenarioFileNotFoundError(f"sweep {text!r} is neither a built-in sweep ({', '.join(BUILTIN_SWEEPS)}) "
                                         "nor a file")
-    from .scenario import read_toml
-
     return Sweep.from_dict(read_toml(path, "sweep"), path.parent, path.stem)
 
 
@@ -205,17 +202,16 @@ def _columns(sweep: Sweep) -> list[str]:
 
 
 def run_point(base: dict, base_dir: str | None, point: dict, methods: Sequence[str], estimator: str | None,
-              index: int) -> list[dict[str, Any]]:
+              index: int, plugins: Sequence[str] = ()) -> list[dict[str, Any]]:
     """One sweep point, every method: the rows of results.csv.  A top-level function, so that local
-    process pools and Dask workers can run it."""
-    from .scenario import Scenario
-    from .simulate import simulate
-
+    process pools and Dask workers can run it; ``plugins`` are imported first (a worker process
+    starts with the built-in kinds only: :func:`toolbox.registry.load_plugins`)."""
+    load_plugins(plugins)
     sc = Scenario.from_dict(base, base_dir=base_dir).with_values(_scenario_values(point))
     rows = []
     for name in methods:
         m = parse_method(name)
-        estimates = m.feedforward == "vpm"
+        estimates = m.kind.needs_estimator
         s = sc if estimates else sc.with_values({"method.estimator": None})
         metrics = simulate(s, m, estimator=estimator if estimates else None).metrics
         rows.append({"point": index, "method": name, **point, **metrics})
@@ -285,8 +281,6 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, dask: s
     ``workers``: local processes (default: all cores; 1 runs in this process).  ``dask``: the
     address of a dask.distributed scheduler (``tcp://host:port``) instead.
     """
-    from .output import manifest
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     meta_path, res_path = out / "sweep.json", out / "results.csv"
@@ -315,7 +309,8 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, dask: s
         w.writerows([r for r in done_rows if r["point"] in finished])
     bar = _Progress(len(sweep.points), len(finished)) if progress else None
     t0 = time.perf_counter()
-    args = [(sweep.base, sweep.base_dir, sweep.points[i], sweep.methods, sweep.estimator, i) for i in todo]
+    plugins = loaded_plugins()  # the workers register the same kinds before they run
+    args = [(sweep.base, sweep.base_dir, sweep.points[i], sweep.methods, sweep.estimator, i, plugins) for i in todo]
     with open(res_path, "a", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=columns, restval="")
 

@@ -337,7 +337,7 @@ def shift_window(hist: Any, new: Any) -> Any:
     if isinstance(hist, ca.SX) or isinstance(new, ca.SX):
         hist = ca.SX(hist)
         return ca.vertcat(new, hist[:-1]) if hist.numel() > 1 else ca.SX(new)
-    return np.concatenate([[new], np.asarray(hist)[:-1]])
+    return np.concatenate([[new], np.atleast_1d(np.asarray(hist))[:-1]])
 
 
 def casadi_step(tf: control.TransferFunction, name: str = "lti") -> ca.Function:

@@ -61,9 +61,9 @@ from .estimators import (
     Bounds,
     EstimatorSettings,
     _state_layout,
-    estimator_step,
-    seek_candidates,
+    state_layout,
 )
+from .registry import estimator_kind
 from .systems import DirectForm, relative_degree
 
 __all__ = ["QS_INPUTS", "DEFAULT_QS_INPUT", "VariableParameterModel", "IdentificationSystem", "EstimatorBlock"]
@@ -146,11 +146,14 @@ class IdentificationSystem(Block):
 
 @dataclass(frozen=True)
 class EstimatorBlock(Block):
-    """theta_hat(k) from y_meas(k) and phi(k) by one of :data:`toolbox.estimators.ESTIMATORS`.
+    """theta_hat(k) from y_meas(k) and phi(k) by a registered estimator (:mod:`toolbox.registry`; the
+    built-in ones are in :mod:`toolbox.estimators`).
 
-    Bounds, guard and the continuous settings (kappa, delta, xi_max, rho, forgetting,
-    p_max) are parameters of the sample Function; the iteration counts, m, the window
-    and the update rule shape the graph.
+    Bounds, guard and the estimator's ``continuous`` settings (the seek's kappa, delta, xi_max; the
+    QP's rho; RLS's forgetting and p_max) are parameters of the sample Function; the others (the
+    seek's N_max, m and update rule, the QP's window) shape the graph.  The estimator's tested values
+    (the seek's m start values) are exogenous signals; its diagnostics besides ``steps`` are outputs
+    ``estimator_NAME``.
     """
 
     kind: str
@@ -160,7 +163,13 @@ class EstimatorBlock(Block):
     theta0: float = 1.0
     name: str = "estimator"
 
-    _CONT = {"seek": ("kappa", "delta", "xi_max"), "qp": ("rho",), "rls": ("forgetting", "p_max")}
+    @property
+    def _kind(self):
+        return estimator_kind(self.kind)
+
+    @property
+    def _sub(self):
+        return self.settings.of(self.kind)
 
     def state_layout(self):
         return (("theta", 1), *_state_layout(self.kind, self.settings))
@@ -168,48 +177,50 @@ class EstimatorBlock(Block):
     def x0(self):
         # Remark 1 starts theta at 1; inside the bounds, which may exclude 1
         x = {"theta": np.array([float(np.clip(self.theta0, self.bounds.lo, self.bounds.hi))])}
-        for k, n in _state_layout(self.kind, self.settings):
-            x[k] = np.full(n, self.settings.rls.p0 if k == "P" else 0.0)
+        for k, n, v in state_layout(self.kind, self.settings):
+            x[k] = np.full(n, float(v))
         return x
 
     def params(self):
         out = {"lo": np.array([self.bounds.lo]), "hi": np.array([self.bounds.hi]), "guard": np.array([self.guard])}
-        sub = getattr(self.settings, self.kind, None)
-        for f in self._CONT.get(self.kind, ()):
+        sub = self._sub
+        for f in self._kind.continuous:
             out[f] = np.array([float(getattr(sub, f))])
         return out
 
+    def _fractions(self, N: int):
+        ek = self._kind
+        return ek.candidates(self._sub, N) if ek.candidates is not None else None
+
     def exogenous(self):
-        return {"seek_candidates": self.settings.seek.m} if self.kind == "seek" and self.settings.seek.m else {}
+        fr = self._fractions(1)
+        return {"estimator_candidates": fr.shape[0]} if fr is not None and fr.shape[0] else {}
 
     def signals(self, N):
-        return {"seek_candidates": seek_candidates(self.settings.seek, N)} if self.exogenous() else {}
+        return {"estimator_candidates": self._fractions(N)} if self.exogenous() else {}
 
     def _symbolic_settings(self, p):
-        ns = {}
-        for name in ("seek", "qp", "rls"):
-            sub = getattr(self.settings, name)
-            vals = {f: getattr(sub, f) for f in sub.__dataclass_fields__}
-            if name == self.kind:
-                vals.update({f: p[f] for f in self._CONT.get(name, ())})
-            ns[name] = SimpleNamespace(**vals)
-        return SimpleNamespace(**ns)
+        sub = self._sub
+        if sub is None:
+            return None
+        vals = {f: getattr(sub, f) for f in sub.__dataclass_fields__}
+        vals.update({f: p[f] for f in self._kind.continuous})
+        return SimpleNamespace(**vals)
 
     def _step(self, x, s, p):
         lo, hi = p["lo"], p["hi"]
         cands = []
-        if "seek_candidates" in s:
-            fr = s["seek_candidates"]
+        if "estimator_candidates" in s:
+            fr = s["estimator_candidates"]
             cands = [lo + fr[i] * (hi - lo) for i in range(fr.numel())]
         state = {k: x[k] for k, _ in _state_layout(self.kind, self.settings)}
-        return estimator_step(CASADI, self.kind, self._symbolic_settings(p), s["y_meas"], s["phi"], x["theta"],
-                              lo, hi, p["guard"], state, cands)
+        return self._kind.step(CASADI, self._symbolic_settings(p), s["y_meas"], s["phi"], x["theta"], lo, hi,
+                               p["guard"], state, cands)
 
     def output(self, x, s, p):
         theta, new_state, diag = self._step(x, s, p)
         out = {"theta_hat": theta, "estimator_steps": diag["steps"]}
-        if self.kind == "seek":  # why each seek ended (recorded by simulate; seek_tuning reads them)
-            out.update({"estimator_delta_stop": diag["delta_stop"], "estimator_xi_stop": diag["xi_stop"]})
+        out.update({f"estimator_{d}": diag[d] for d in self._kind.diagnostics})
         out.update({f"_estimator_state_{k}": v for k, v in new_state.items()})
         return out
 
@@ -220,5 +231,4 @@ class EstimatorBlock(Block):
         return out
 
     def structure(self):
-        st = self.settings
-        return ("EstimatorBlock", self.name, self.kind, st.seek.n_max, st.seek.m, st.seek.update, st.qp.window)
+        return ("EstimatorBlock", self.name, self.kind, self._kind.structure(self._sub))

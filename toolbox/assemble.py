@@ -1,0 +1,322 @@
+"""Scenario + method -> blocks -> :class:`~toolbox.loop.Loop`: the one place that turns a method name into
+the blocks of Figs. 1-3, and the declarations of the built-in feedforward and plant kinds.
+
+:func:`build_loop` looks the method's feedforward up in :mod:`toolbox.registry` and lets the kind's
+``build`` return its :class:`Parts`; the assembly around them is the same for every kind, in this order:
+
+    reference -> plant output (y, y_meas, d) -> [QS (phi) -> estimator (theta_hat)] -> the kind's
+    front blocks (theta_m) -> e = r - y, e_meas = r - y_meas -> controller C[e_meas] = u_fb ->
+    the kind's feedforward u_ff -> the kind's DOB u_d -> [a learned input u_ilc] ->
+    u = u_fb + u_ff + u_d (+ u_ilc) (-> actuator limits) -> updates.
+
+QS and the estimator run whenever an estimator is given and the kind ``observes`` (with ``none`` or
+``fixed`` they only observe).  The order of the blocks and of the terms of each sum is part of the
+numbers: a new kind adds blocks, it does not reorder these.
+
+Built-in feedforward kinds (:mod:`toolbox.methods` for the grammar): ``none``, ``fixed`` (Fig. 1),
+``vpm`` (Fig. 3), ``mvpm`` (:mod:`toolbox.mvpm`), and the references ``oracle``, ``oracle_raw``.
+Built-in plant kind: ``variable_gain`` (:class:`toolbox.plant.VariableGainPlant`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .blocks import Block, ILCInput, LTIBlock, Reference, Sum
+from .dob import DisturbanceObserver
+from .errors import ScenarioKeyError, SimulationError
+from .feedforward import FixedFeedforward, ThetaModel, VPMFeedforward, ZeroFeedforward, approximate_inverse
+from .loop import Loop
+from .methods import Method, parse_method
+from .mvpm import MVPMDisturbanceObserver, MVPMEstimator, MVPMFeedforward, MVPMIdentification, MVPMThetaModel
+from .plant import Actuator, VariableGainPlant
+from .registry import (
+    FeedforwardKind,
+    PlantKind,
+    estimator_kind,
+    feedforward_kind,
+    plant_kind,
+    register_feedforward,
+    register_plant,
+)
+from .signals import reference_signal, theta_signal
+from .vpm import EstimatorBlock, IdentificationSystem
+
+__all__ = ["RECORDED", "ESTIMATOR_RECORDED", "Parts", "Context", "resolve_method", "resolve_estimator",
+           "estimator_record", "plant_block", "build_loop"]
+
+#: Signals every run records (each of shape (N,)).
+RECORDED = ("r", "theta_true", "y", "y_meas", "e", "e_meas", "u", "u_fb", "u_ff", "d")
+#: Recorded besides when theta is estimated (then also ``estimator_NAME`` per diagnostic of the estimator).
+ESTIMATOR_RECORDED = ("phi", "theta_hat", "estimator_steps")
+
+
+@dataclass(frozen=True)
+class Parts:
+    """What a feedforward kind contributes to the loop (:func:`build_loop` places them).
+
+    ``feedforward`` provides ``u_ff`` (its ``preview`` sizes the reference window); ``front`` are
+    the blocks between the plant (and QS/estimator) and the error sums, which give ``theta_m``;
+    ``dob`` provides ``u_d`` (empty without ``+dob``); ``record`` names extra signals to record.
+    """
+
+    feedforward: Block
+    front: tuple[Block, ...] = ()
+    dob: tuple[Block, ...] = ()
+    record: tuple[str, ...] = ()
+
+
+@dataclass
+class Context:
+    """What a kind's ``build`` reads: the scenario, the parsed method, the estimator (or None), and the
+    shared (approximate) inverse, designed once for the feedforward and the DOB."""
+
+    scenario: Any
+    method: Method
+    estimator: str | None
+    _inverse: tuple | None = field(default=None, repr=False)
+
+    @property
+    def inverse_kind(self) -> str:
+        return self.method.inverse or self.scenario.method.inverse
+
+    def inverse(self) -> tuple:
+        """(G, p): the approximate inverse z^p G ~ Pv^-1 of the method's INVERSE (eqs. (7), (8), ...)."""
+        if self._inverse is None:
+            sc, cfg = self.scenario, self.scenario.method
+            model_name = "model" if sc.model else "plant (as the model)"
+            args = (sc.model_tf, self.inverse_kind, cfg.zero_radius, model_name, cfg.fir)
+            if self.inverse_kind == "fir" and cfg.fir.u_max is not None:  # the |u_ff| bound holds on this run's r
+                args += (reference_signal(sc.reference, sc.N, cfg.fir.preview, sc.Ts),)
+            self._inverse = approximate_inverse(*args)  # a FIR is a QP: designed once
+        return self._inverse
+
+    def guard(self, preview: int) -> float:
+        """The estimators' guard on the reference the loop will see (the window of ``preview``)."""
+        sc = self.scenario
+        return sc.estimator.guard_for(reference_signal(sc.reference, sc.N, preview, sc.Ts)[:sc.N])
+
+    def dob(self, theta_signal: str = "theta_m") -> tuple[Block, ...]:
+        """The DOB of Fig. 3 on the scenario's model, with the method's inverse (empty without ``+dob``)."""
+        if not self.method.dob:
+            return ()
+        sc, cfg = self.scenario, self.scenario.method
+        if self.inverse_kind == "exact":
+            return (DisturbanceObserver(model=sc.model_tf, q_d=sc.q_d_tf, order=cfg.inverse_order,
+                                        theta_signal=theta_signal),)
+        G, p = self.inverse()
+        return (DisturbanceObserver(model=sc.model_tf, q_d=sc.q_d_tf, order=cfg.inverse_order, inverse=G,
+                                    inverse_delay=p, theta_signal=theta_signal),)
+
+    def unit_gain(self) -> tuple[Block, ...]:
+        """theta_m = 1 for the DOB of a fixed model (nothing without ``+dob``)."""
+        return (ThetaModel("one"),) if self.method.dob else ()
+
+
+# ---------------------------------------------------------------------------- the built-in feedforward kinds
+def _build_none(ctx: Context) -> Parts:
+    front = ctx.unit_gain()
+    return Parts(ZeroFeedforward(), front, ctx.dob(), ("theta_m",) if front else ())
+
+
+def _build_fixed(ctx: Context) -> Parts:
+    G, p = ctx.inverse()
+    front = ctx.unit_gain()
+    return Parts(FixedFeedforward(tf=G, index=p), front, ctx.dob(), ("theta_m",) if front else ())
+
+
+def _vpm_feedforward(ctx: Context, q_on_u_ff: bool) -> VPMFeedforward:
+    sc, cfg = ctx.scenario, ctx.scenario.method
+    G, p = ctx.inverse()
+    return VPMFeedforward(F=G, preview=p, order=cfg.inverse_order, q_uff=sc.q_tf if q_on_u_ff else None)
+
+
+def _build_vpm(ctx: Context) -> Parts:
+    sc, cfg = ctx.scenario, ctx.scenario.method
+    ff = _vpm_feedforward(ctx, cfg.q_on == "u_ff")
+    theta = ThetaModel("estimate", q=sc.q_tf if cfg.q_on == "theta" else None)
+    return Parts(ff, (theta,), ctx.dob(), ("theta_m",))
+
+
+def _oracle_builder(clipped: bool):
+    """theta_m of the oracle references (:mod:`toolbox.methods`): ``oracle`` feeds the true theta,
+    clipped to ``[method] bounds``, through the same Q as the VPM's estimate (so theta_m is what a
+    perfect estimator would give); ``oracle_raw`` feeds it unclipped and unfiltered.  Both read it
+    ``oracle_preview`` samples ahead for F, and at k for the DOB."""
+
+    def build(ctx: Context) -> Parts:
+        sc, cfg, m, N = ctx.scenario, ctx.scenario.method, ctx.method, ctx.scenario.N
+        ff = _vpm_feedforward(ctx, cfg.q_on == "u_ff" and clipped)
+        if sc.plant.theta.kind == "table" and cfg.oracle_preview > 0:
+            raise ScenarioKeyError("oracle_preview > 0 needs a theta rule that extends past the run (not a table)")
+        theta_all = theta_signal(sc.plant.theta, N + cfg.oracle_preview, sc.Ts)
+        q = None
+        if clipped:
+            if cfg.bounds is None:
+                raise ScenarioKeyError(
+                    f"method {m.name!r}: the oracle clips the true theta to [method] bounds = [lo, hi] and the "
+                    "scenario has none; add bounds, or use 'oracle_raw' (the unbounded, unfiltered true theta)")
+            theta_all = cfg.bounds.clip(theta_all)
+            q = sc.q_tf if cfg.q_on == "theta" else None
+        theta = ThetaModel("oracle", q=q, values=theta_all[cfg.oracle_preview:],
+                           now=theta_all[:N] if cfg.oracle_preview > 0 else None)
+        return Parts(ff, (theta,), ctx.dob("theta_now" if cfg.oracle_preview > 0 else "theta_m"), ("theta_m",))
+
+    return build
+
+
+def _build_mvpm(ctx: Context) -> Parts:
+    """The multi-parameter VPM (:mod:`toolbox.mvpm`) in place of theta P: its own identification,
+    estimator, filtered parameters, time-varying inverse and DOB."""
+    sc, cfg, st = ctx.scenario, ctx.scenario.method, ctx.scenario.mvpm
+    if cfg.q_on != "theta":
+        raise ScenarioKeyError("mvpm filters its parameters by Q (q_on = 'theta'); q_on = 'u_ff' is not supported")
+    mpm = sc.mvpm_model()
+    ff = MVPMFeedforward(mpm)
+    front = (MVPMIdentification(mpm, cfg.qs_input),
+             MVPMEstimator(mpm, int(st.window), float(st.rho), ctx.guard(ff.preview), float(st.shape_rho)),
+             MVPMThetaModel(mpm, q=sc.q_tf))
+    record = tuple(f"{k}_{nm}" for k in ("theta_hat", "theta_m", "phi") for nm in mpm.names) + (
+        "mvpm_phi0", "mvpm_at_bound", "mvpm_zero_active", "mvpm_held", "mvpm_n_active", "mvpm_projected")
+    dob = (MVPMDisturbanceObserver(mpm, sc.q_d_tf),) if ctx.method.dob else ()
+    return Parts(ff, front, dob, record)
+
+
+for _kind in (
+    FeedforwardKind("none", _build_none, "no feedforward (the 'without compensation' curves of Fig. 5)",
+                    takes_inverse=False),
+    FeedforwardKind("fixed", _build_fixed, "the traditional fixed-model inverse z^-d M^-1 (Fig. 1)"),
+    FeedforwardKind("vpm", _build_vpm, "F(z, theta) with the estimated theta, Q on theta (Fig. 3, (21)-(22))",
+                    needs_estimator=True, model_gain="theta", estimated_gain=True),
+    FeedforwardKind("mvpm", _build_mvpm, "the multi-parameter VPM: a gain per numerator coefficient",
+                    inverses=("exact",), observes=False, model_gain="theta", estimated_gain=True,
+                    check_scenario=lambda sc: sc.mvpm_model(),
+                    inverse_hint="mvpm inverts Pv(z, theta) exactly, its zeros kept inside [mvpm] zero_radius; "
+                                 "it takes no approximate inverse"),
+    FeedforwardKind("oracle", _oracle_builder(clipped=True),
+                    "reference: F(z, theta) with Q[clip(theta)], the true theta as a perfect estimator gives it",
+                    model_gain="theta", reads_true_theta=True),
+    FeedforwardKind("oracle_raw", _oracle_builder(clipped=False),
+                    "reference: F(z, theta) with the raw true theta (no bounds, no Q)",
+                    model_gain="theta", reads_true_theta=True),
+):
+    register_feedforward(_kind)
+
+
+# ---------------------------------------------------------------------------- the built-in plant kind
+def _variable_gain_plant(scenario) -> VariableGainPlant:
+    """The plant of Fig. 1 with theta, the disturbance, the seeded noise and the switch P -> P'."""
+    N, dist = scenario.N, scenario.disturbance
+    fb_dist = None
+    if dist.kind == "output_cosine":
+        s = dist.as_dict()
+        fb_dist = (s["amplitude"], s["gain"])
+    noise = scenario.noise.sample(N) if scenario.noise is not None and scenario.noise.sigma > 0 else None
+    return VariableGainPlant(
+        model=scenario.plant_tf,
+        theta=scenario.theta(),
+        theta_acts_on=scenario.plant.theta_acts_on,
+        disturbance=scenario.disturbance_exogenous() if dist.kind != "none" else None,
+        feedback_disturbance=fb_dist,
+        noise=noise,
+        switch_model=scenario.switch_tf,
+        switch_k=scenario.switch_k,
+        switch_form=scenario.plant.switch.form if scenario.plant.switch is not None else "difference_equation",
+    )
+
+
+def _no_params(params, where: str) -> None:
+    if params:
+        raise ScenarioKeyError(f"{where}: the variable_gain plant takes no parameters; got {', '.join(params)}")
+
+
+register_plant(PlantKind("variable_gain", _variable_gain_plant, _no_params,
+                         "y = theta(k) P[u + d] (or P[theta (u + d)]), with the switch P -> P', (43) and noise"))
+
+
+# ---------------------------------------------------------------------------- assembly
+def resolve_method(scenario, method: str | Method | None) -> Method:
+    """The parsed method: ``method``, or the scenario's own ``[method]``."""
+    if method is None:
+        method = scenario.method.method_name
+    return method if isinstance(method, Method) else parse_method(method)
+
+
+def resolve_estimator(scenario, estimator: str | None) -> str | None:
+    """The estimator: ``estimator``, or the scenario's ``[method] estimator`` (maybe None); it must be
+    registered and the scenario must have bounds."""
+    est = estimator if estimator is not None else scenario.method.estimator
+    if est is not None:
+        estimator_kind(est)
+        if scenario.method.bounds is None:
+            raise ScenarioKeyError(f"estimator {est!r}: the scenario has no [method] bounds = [lo, hi]")
+    return est
+
+
+def estimator_record(estimator: str) -> tuple[str, ...]:
+    """The signals a run records for ``estimator``: phi, theta_hat, the evaluations and its diagnostics."""
+    return ESTIMATOR_RECORDED + tuple(f"estimator_{d}" for d in estimator_kind(estimator).diagnostics)
+
+
+def plant_block(scenario) -> Block:
+    """The plant block of the scenario's ``[plant] kind``."""
+    return plant_kind(scenario.plant.kind).build(scenario)
+
+
+def _tail_blocks(scenario, ff: Block, dob: tuple, u_ilc: np.ndarray | None) -> tuple:
+    """e, e_meas, the controller, the feedforward, the DOB, a learned input and u (-> actuator)."""
+    terms = ((1.0, "u_fb"), (1.0, "u_ff")) + (((1.0, "u_d"),) if dob else ()) + \
+        (((1.0, "u_ilc"),) if u_ilc is not None else ())
+    learned = (ILCInput(np.asarray(u_ilc, float)),) if u_ilc is not None else ()
+    act = scenario.actuator
+    if act is not None:
+        tail = (Sum("input", "u_cmd", terms), Actuator(scenario.Ts, act.limit, act.rate_limit))
+    else:
+        tail = (Sum("input", "u", terms),)
+    return (
+        Sum("error", "e", ((1.0, "r"), (-1.0, "y"))),
+        Sum("error_meas", "e_meas", ((1.0, "r"), (-1.0, "y_meas"))),
+        LTIBlock("controller", scenario.controller_tf, "e_meas", "u_fb"),
+        ff,
+        *dob,
+        *learned,
+        *tail,
+    )
+
+
+def build_loop(scenario, method: str | Method | None = None, estimator: str | None = None,
+               u_ilc: np.ndarray | None = None) -> Loop:
+    """The blocks of Fig. 1 / Fig. 3 (with QS of Fig. 2) for ``scenario`` and ``method`` (module docstring).
+
+    ``fixed`` uses the fixed model (theta_m = 1 in the DOB); ``vpm`` needs an estimator
+    (``estimator`` or the scenario's ``[method] estimator``); with ``none`` or ``fixed`` an
+    estimator only observes.  ``u_ilc`` (N samples) is a learned input added to u (ILC).
+    """
+    m = resolve_method(scenario, method)
+    if m.ilc is not None:
+        raise SimulationError(f"method {m.name!r} learns over trials: use simulate() or toolbox.trials.run_trials")
+    est = resolve_estimator(scenario, estimator)
+    kind = feedforward_kind(m.feedforward)
+    if kind.needs_estimator and est is None:
+        raise ScenarioKeyError(f"method {m.name!r}: {kind.name} needs an estimator ([method] estimator or "
+                               "--estimator)")
+    parts = kind.build(Context(scenario, m, est))
+    N, p = scenario.N, parts.feedforward.preview
+    ref = Reference("reference", reference_signal(scenario.reference, N, p, scenario.Ts), p)
+    ident: tuple = ()
+    if est is not None and kind.observes:
+        cfg = scenario.method
+        ident = (
+            IdentificationSystem(model=scenario.model_tf, qs_input=cfg.qs_input, controller=scenario.controller_tf),
+            EstimatorBlock(kind=est, settings=scenario.estimator, bounds=cfg.bounds,
+                           guard=scenario.estimator.guard_for(ref.values[:N])),
+        )
+    blocks = (ref, plant_block(scenario), *ident, *parts.front, *_tail_blocks(scenario, parts.feedforward,
+                                                                                 parts.dob, u_ilc))
+    record = RECORDED + (estimator_record(est) if ident else ()) + parts.record
+    record += (("u_d",) if m.dob else ()) + (("u_cmd",) if scenario.actuator else ())
+    record += ("u_ilc",) if u_ilc is not None else ()
+    return Loop(blocks, record)
