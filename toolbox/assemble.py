@@ -60,13 +60,19 @@ class Parts:
 
     ``feedforward`` provides ``u_ff`` (its ``preview`` sizes the reference window); ``front`` are
     the blocks between the plant (and QS/estimator) and the error sums, which give ``theta_m``;
-    ``dob`` provides ``u_d`` (empty without ``+dob``); ``record`` names extra signals to record.
+    ``dob`` provides ``u_d`` (empty without ``+dob``); ``record`` names extra signals to record;
+    ``preview`` the reference window the blocks read (``r_window`` has ``preview + 1`` entries).
     """
 
     feedforward: Block
     front: tuple[Block, ...] = ()
     dob: tuple[Block, ...] = ()
     record: tuple[str, ...] = ()
+    preview: int | None = None   # samples of reference preview; None: the feedforward block's ``preview``
+
+    @property
+    def reference_preview(self) -> int:
+        return self.preview if self.preview is not None else self.feedforward.preview
 
 
 @dataclass
@@ -304,7 +310,7 @@ def build_loop(scenario, method: str | Method | None = None, estimator: str | No
         raise ScenarioKeyError(f"method {m.name!r}: {kind.name} needs an estimator ([method] estimator or "
                                "--estimator)")
     parts = kind.build(Context(scenario, m, est))
-    N, p = scenario.N, parts.feedforward.preview
+    N, p = scenario.N, parts.reference_preview
     ref = Reference("reference", reference_signal(scenario.reference, N, p, scenario.Ts), p)
     ident: tuple = ()
     if est is not None and kind.observes:

@@ -40,6 +40,7 @@ from ..analysis import check_dob_stability, unstable_frozen_points
 from ..errors import SimulationError
 from ..feedforward import DEFAULT_INVERSE_ORDER
 from ..output import markdown_table, scenario_hash, write_csv, write_manifest
+from ..registry import estimator_names
 from ..scenario import Scenario
 from ..simulate import simulate
 from ..vpm import DEFAULT_QS_INPUT
@@ -49,7 +50,6 @@ SUMMARY = "Figs. 4 and 5 of the paper: every case x method x estimator, fair com
 TABLE_COLUMNS = ("case", "method", "estimator", "rms_e", "max_abs_e", "rms_e_after_1s", "max_abs_e_after_1s",
                  "rms_theta_error", "rms_theta_error_vs_clipped", "at_bound_fraction", "max_abs_u",
                  "rms_u_after_1s", "max_abs_u_ff_after_1s", "mean_estimator_steps")
-ESTIMATORS = ("seek", "closed_form", "qp", "rls")
 FIG4 = ("fig4a", "fig4b", "fig4c", "fig4d")
 FIG5 = ("fig5a", "fig5b", "fig5c", "fig5d", "fig5e")
 #: The Fig. 5 family the verdict covers; fig5d_caption is fig5c but for its name (toolbox.paper), so
@@ -112,7 +112,7 @@ class VerdictGrid:
 @dataclass(frozen=True)
 class Config:
     cases: Sequence[str] = paper.SCENARIOS
-    estimators: Sequence[str] = ESTIMATORS
+    estimators: Sequence[str] = field(default_factory=estimator_names)  # every registered one, plugins too
     duration: float | None = None   # None: the paper's 40 s
     ablation: bool = True
     # "full" (default): the product of every axis of verdict_grid (144 configurations a case); "axes":
