@@ -170,10 +170,9 @@ def main() -> None:
     cfg = study.Config(ablation=False)
     times = {}
     for compiled in (False, True):
-        toolbox.loop.DEFAULT_COMPILED = compiled
-        study.run(cfg)
-        times[compiled] = best(lambda: study.run(cfg), 1 if args.quick else 3)
-    toolbox.loop.DEFAULT_COMPILED = False
+        with toolbox.config.use(compiled=compiled):
+            study.run(cfg)
+            times[compiled] = best(lambda: study.run(cfg), 1 if args.quick else 3)
     n_runs = len(study.run(cfg)["rows"])
     print(f"\n## the paper study ({n_runs} runs, no ablation, after warm-up): VM {times[False]:.2f} s, "
           f"compiled {times[True]:.2f} s")

@@ -140,12 +140,15 @@ def test_resume_refuses_another_spec(tmp_path):
         run_sweep(other, tmp_path / "o", workers=1, resume=True, progress=False)
 
 
-def test_builtin_sweeps_load_and_match_the_studies_copies():
+def test_builtin_sweeps_load_from_the_package_data_and_the_file_path():
+    """The built-in sweep specs are kept once, as package data (toolbox/sweeps/); a user's copy of one loads
+    the same sweep by path."""
     for name in BUILTIN_SWEEPS:
         sw = load_sweep(name)
         assert len(sw.points) == 25 and sw.methods == ("fixed", "fixed+dob", "vpm+dob")
-        copy = ROOT / "studies" / "sweeps" / f"{name}.toml"
-        assert copy.read_text() == (ROOT / "toolbox" / "sweeps" / f"{name}.toml").read_text()
+        by_path = load_sweep(ROOT / "toolbox" / "sweeps" / f"{name}.toml")
+        assert by_path.points == sw.points and by_path.spec_hash == sw.spec_hash
+    assert not (ROOT / "studies" / "sweeps").exists()
 
 
 def test_cli_sweep_and_plot(tmp_path):

@@ -14,6 +14,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 from . import (  # assemble registers the built-in kinds
     assemble,
+    config,
     errors,
     paper,  # registers the paper's scenarios as built-ins
     registry,
@@ -43,6 +44,7 @@ except PackageNotFoundError:  # running from a checkout without installing
 __all__ = [
     "Method",
     "assemble",
+    "config",
     "Result",
     "Scenario",
     "build_loop",

@@ -137,9 +137,10 @@ def eq28_gap(scenario, w: np.ndarray, theta: float = 1.0, theta_m: float = 1.0, 
 
 
 def closed_loop_poles(scenario, method: str = "fixed", theta: float = 1.0, theta_m: float = 1.0,
-                      switched: bool = False) -> np.ndarray:
-    """Poles of the whole linear loop (plant, controller, DOB if ``+dob``) at the operating point."""
-    loop = _analysis_loop(scenario, method)
+                      switched: bool = False, loop=None) -> np.ndarray:
+    """Poles of the whole linear loop (plant, controller, DOB if ``+dob``) at the operating point
+    (``loop``: the analysis loop of ``method``, if already built)."""
+    loop = loop if loop is not None else _analysis_loop(scenario, method)
     op = {"theta": theta, "theta_m": theta_m, "switched": switched}
     return np.asarray(_interconnect(loop_systems(loop, op), ["d_ext"], ["e"]).poles())
 
@@ -170,6 +171,8 @@ def stability_margin(poles: np.ndarray, exclude: Sequence[complex] = (), tol: fl
 
 
 _DOB_CHECKED: dict = {}
+#: Loop designs whose frozen-theta check is remembered (a sweep over designs keeps the latest).
+DOB_CHECK_CACHE_SIZE = 256
 #: Frozen gains checked: theta_m = theta at this many points of the bounds, and for estimating methods every
 #: mismatched pair of a grid of this many points (an estimate held at a bound while theta is elsewhere).
 MATCHED_POINTS, MISMATCHED_POINTS = 7, 3
@@ -196,24 +199,30 @@ def frozen_points(scenario, method) -> list[tuple[float, float]]:
 
 def unstable_frozen_points(scenario, method) -> list[tuple[float, float, bool, complex]]:
     """(theta, theta_m, switched, pole) of every frozen point of :func:`frozen_points` where the loop with the
-    DOB has a pole outside the unit circle (with P, and with P' if the plant switches).  Cached per loop
-    design, so sweeps over signals pay it once."""
+    DOB has a pole outside the unit circle (with P, and with P' if the plant switches).
+
+    Cached by the values the check reads: the analysis loop's structure and every coefficient of its
+    blocks (the parameters of its sample Function: plant, P', controller, inverse, Q_d...) and the
+    frozen points, so a sweep over signals (theta rules, references) pays it once, and a change of any
+    coefficient, whichever key it came from, is checked again."""
     m = method if isinstance(method, Method) else parse_method(method)
-    cfg = scenario.method
-    key = (scenario.Ts, scenario.plant.model, scenario.plant.switch, scenario.model, scenario.controller,
-           cfg.q_d_filter, m.inverse or cfg.inverse, cfg.zero_radius, cfg.fir, cfg.inverse_order, cfg.bounds,
-           m.feedforward, m.dob)
+    name = m.without_ilc().name
+    loop = _analysis_loop(scenario, name)
+    points = tuple(frozen_points(scenario, m))
+    switches = (False, True) if scenario.plant.switch is not None else (False,)
+    key = (name, loop.key, loop.pack_params().tobytes(), points, switches)
     if key in _DOB_CHECKED:
         return _DOB_CHECKED[key]
-    name = m.without_ilc().name
     bad = []
-    for theta, theta_m in frozen_points(scenario, m):
-        for switched in ([False, True] if scenario.plant.switch is not None else [False]):
-            poles = closed_loop_poles(scenario, name, theta=theta, theta_m=theta_m, switched=switched)
+    for theta, theta_m in points:
+        for switched in switches:
+            poles = closed_loop_poles(scenario, name, theta=theta, theta_m=theta_m, switched=switched, loop=loop)
             worst = poles[np.argmax(np.abs(poles))] if len(poles) else 0.0
             if abs(worst) > 1.0 + 1e-9:
                 bad.append((theta, theta_m, switched, complex(worst)))
     _DOB_CHECKED[key] = bad
+    while len(_DOB_CHECKED) > DOB_CHECK_CACHE_SIZE:  # oldest first out
+        _DOB_CHECKED.pop(next(iter(_DOB_CHECKED)))
     return bad
 
 

@@ -9,6 +9,7 @@ A block is a small immutable object that knows
 * its **exogenous signals**: arrays known before the run (``signals(N)``), such as
   theta_true(k) or the reference window, which enter the sample function as inputs
   at k;
+* its **metrics** of a finished run (``metrics(signals, scenario)``, optional);
 * two symbolic methods, called once when the loop is built:
   ``output(x, s, p)`` returns the block's outputs at k from its state and the
   signals computed so far (``s``), and ``update(x, s, p)`` returns its next state
@@ -68,6 +69,11 @@ class Block:
 
     def structure(self) -> tuple:
         return (type(self).__name__, self.name)
+
+    def metrics(self, signals: Mapping[str, np.ndarray], scenario: Any) -> dict[str, float]:
+        """The block's own metrics of a finished run (``Result.metrics`` gathers every block's): an
+        estimator reports its identification metrics, the multi-parameter VPM its diagnostics."""
+        return {}
 
     def lti(self, op: Mapping[str, Any]) -> list:
         """python-control systems of this block with theta frozen at ``op``, named by the loop's

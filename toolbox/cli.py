@@ -24,7 +24,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import loop, paper
+from . import config, paper
 from .codegen import generate
 from .design import run_spec
 from .errors import ToolboxError
@@ -206,12 +206,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if plugins:  # and in sweep worker processes, which import the same modules
         os.environ["VPMFF_PLUGINS"] = ",".join(plugins)
     if args.compiled:
-
-
-        loop.DEFAULT_COMPILED = True
-        os.environ["VPMFF_COMPILED"] = "1"  # and in sweep worker processes
+        os.environ["VPMFF_COMPILED"] = "1"  # sweep worker processes inherit it
     try:
-        return args.func(args)
+        with config.use(compiled=True if args.compiled else None):
+            return args.func(args)
     except ToolboxError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

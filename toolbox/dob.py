@@ -38,7 +38,19 @@ from .errors import ModelError, UnstableModelError
 from .feedforward import DEFAULT_INVERSE_ORDER, INVERSE_ORDERS, exact_inverse
 from .systems import DirectForm, shift_window
 
-__all__ = ["DisturbanceObserver"]
+__all__ = ["DisturbanceObserver", "dob_lti"]
+
+
+def dob_lti(inverse: control.TransferFunction, delay: int, q_d: control.TransferFunction, theta_m: float,
+            name: str = "dob") -> list:
+    """The DOB of (26)-(27) at a frozen model gain, as python-control systems named by the loop's signals:
+    u_d = Q_d [z^-p u - (G_c / theta_m) y_meas], with G_c the (approximate) inverse and p its delay
+    (the single-gain DOB and, at equal gains, the multi-parameter one)."""
+    z_p = control.tf([1.0], [1.0] + [0.0] * delay, inverse.dt)
+    return [control.ss(inverse * (1.0 / theta_m), inputs="y_meas", outputs="_dob_est", name=f"{name}_inverse"),
+            control.ss(z_p, inputs="u", outputs="_dob_u_delayed", name=f"{name}_delay"),
+            control.summing_junction(["_dob_u_delayed", "-_dob_est"], "_dob_w", name=f"{name}_w"),
+            control.ss(q_d, inputs="_dob_w", outputs="u_d", name=f"{name}_q_d")]
 
 
 @dataclass(frozen=True)
@@ -117,14 +129,7 @@ class DisturbanceObserver(Block):
 
     def lti(self, op):
         """u_d = Q_d [z^-p u - G_c y_meas / theta_m] at frozen ``op["theta_m"]``."""
-        th = float(op.get("theta_m", 1.0))
-        p = self.inverse_delay
-        delay = control.tf([1.0], [1.0] + [0.0] * p, self.inverse.dt)
-        n = self.name
-        return [control.ss(self.inverse * (1.0 / th), inputs="y_meas", outputs="_dob_est", name=f"{n}_inverse"),
-                control.ss(delay, inputs="u", outputs="_dob_u_delayed", name=f"{n}_delay"),
-                control.summing_junction(["_dob_u_delayed", "-_dob_est"], "_dob_w", name=f"{n}_w"),
-                control.ss(self.q_d, inputs="_dob_w", outputs="u_d", name=f"{n}_q_d")]
+        return dob_lti(self.inverse, self.inverse_delay, self.q_d, float(op.get("theta_m", 1.0)), self.name)
 
     def structure(self):
         di, dq = self._dfs

@@ -24,6 +24,7 @@ import shutil
 import subprocess
 import tempfile
 import warnings
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,15 +33,15 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from . import config
 from .blocks import Block
 from .errors import ModelError
 
-__all__ = ["Loop", "RawRun", "clear_cache", "compile_function", "CompilerWarning", "cache_dir", "DEFAULT_COMPILED"]
+__all__ = ["Loop", "RawRun", "clear_cache", "cache_info", "compile_function", "CompilerWarning", "cache_dir"]
 
-# structure key -> {"step": Function, N: rolled Function, ("compiled", N): compiled rolled Function}
-_CACHE: dict[tuple, dict[Any, ca.Function]] = {}
-#: simulate() compiles the rolled loop when this is true (``VPMFF_COMPILED=1`` or the CLI's ``--compiled``).
-DEFAULT_COMPILED = os.environ.get("VPMFF_COMPILED", "") == "1"
+# structure key -> {"step": Function, N: rolled Function, ("compiled", N): compiled rolled Function}, least
+# recently used first; at most config.defaults["loop_cache_size"] structures
+_CACHE: OrderedDict[tuple, dict[Any, ca.Function]] = OrderedDict()
 #: Samples per evaluation of the rolled Function (longer runs are chained, the state carried over).
 #: mapaccum's build time grows faster than its length while evaluating costs the same per sample:
 #: measured on Fig. 5(b) side by side, 1,000 against 10,000 builds the vpm+dob seek loop in 0.14 s
@@ -111,6 +112,28 @@ def compile_function(fn: ca.Function) -> ca.Function:
 def clear_cache() -> None:
     """Forget every built sample and horizon Function."""
     _CACHE.clear()
+
+
+def cache_info() -> dict[str, int]:
+    """How many loop structures are built, and the bound (``toolbox.config.defaults["loop_cache_size"]``)."""
+    return {"structures": len(_CACHE), "max_structures": int(config.defaults["loop_cache_size"])}
+
+
+def _cached(key: tuple) -> dict[Any, ca.Function]:
+    """The cache entry of a loop structure, made most recent; the least recent go beyond the bound."""
+    entry = _CACHE.setdefault(key, {})
+    _CACHE.move_to_end(key)
+    while len(_CACHE) > max(1, int(config.defaults["loop_cache_size"])):
+        _CACHE.popitem(last=False)
+    return entry
+
+
+def __getattr__(name: str):
+    if name == "DEFAULT_COMPILED":  # the earlier import-time global: now toolbox.config
+        warnings.warn("toolbox.loop.DEFAULT_COMPILED is replaced by toolbox.config.defaults['compiled']",
+                      DeprecationWarning, stacklevel=2)
+        return config.compiled_default()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _index(entries: Sequence[tuple[str, int]]) -> dict[str, slice]:
@@ -232,7 +255,7 @@ class Loop:
 
     def step(self) -> ca.Function:
         """The sample Function ``(x, w, p) -> (x_next, out)``, built once per structure."""
-        entry = _CACHE.setdefault(self.key, {})
+        entry = _cached(self.key)
         if "step" not in entry:
             entry["step"] = self._build()
         return entry["step"]
@@ -244,7 +267,7 @@ class Loop:
         the same at every sample.  ``compiled``: the same Function as generated C
         (:func:`compile_function`), identical results.
         """
-        entry = _CACHE.setdefault(self.key, {})
+        entry = _cached(self.key)
         if compiled:
             if ("compiled", N) not in entry:
                 entry[("compiled", N)] = compile_function(self.rolled(N))
@@ -290,9 +313,9 @@ class Loop:
 
         The rolled Function is evaluated through a CasADi ``FunctionBuffer`` on numpy
         memory: no conversion to and from ``DM`` (which costs as much as the loop).
-        ``compiled``: use the generated-C loop (default :data:`DEFAULT_COMPILED`).
+        ``compiled``: use the generated-C loop (default: :func:`toolbox.config.compiled_default`).
         """
-        use_c = DEFAULT_COMPILED if compiled is None else compiled
+        use_c = config.compiled_default() if compiled is None else compiled
         x_init = self.pack_x0(x0)
         W = np.ascontiguousarray(self.pack_signals(N).T)   # (N, nw): column-major (nw, N)
         p = self.pack_params()

@@ -10,13 +10,20 @@ from collections.abc import Mapping
 
 import numpy as np
 
-__all__ = ["METRIC_KEYS", "THETA_METRIC_KEYS", "AT_BOUND_TOL", "tracking_metrics", "theta_metrics"]
+__all__ = ["METRIC_KEYS", "THETA_METRIC_KEYS", "AT_BOUND_TOL", "at_bound", "tracking_metrics", "theta_metrics"]
 
 METRIC_KEYS = ("rms_e", "max_abs_e", "rms_e_after_1s", "max_abs_e_after_1s", "max_abs_u", "rms_u", "max_abs_u_ff",
                "rms_u_after_1s", "max_abs_u_ff_after_1s")
 THETA_METRIC_KEYS = ("rms_theta_error", "rms_theta_error_vs_clipped", "at_bound_fraction", "mean_estimator_steps")
-#: theta_hat counts as at a bound within this distance (the estimators clip exactly, so any tiny value works).
-AT_BOUND_TOL = 1e-12
+#: An estimate counts as at a bound within this fraction of the bound width (hi - lo), for the single gain and
+#: for every parameter of the multi-parameter VPM alike (the estimators clip exactly: any tiny value works).
+AT_BOUND_TOL = 1e-9
+
+
+def at_bound(theta, lo, hi):
+    """True where ``theta`` is within :data:`AT_BOUND_TOL` of the width from ``lo`` or ``hi``."""
+    width = hi - lo
+    return (theta - lo <= AT_BOUND_TOL * width) | (hi - theta <= AT_BOUND_TOL * width)
 
 
 def _rms(x: np.ndarray) -> float:
@@ -53,7 +60,7 @@ def theta_metrics(theta_hat: np.ndarray, theta_true: np.ndarray, bounds, steps: 
     model-validity diagnostic: theta outside the range, or y not explained by theta P); the
     mean number of J evaluations per sample."""
     th, tt = np.asarray(theta_hat), np.asarray(theta_true)
-    at = (np.abs(th - bounds.lo) <= AT_BOUND_TOL) | (np.abs(th - bounds.hi) <= AT_BOUND_TOL)
+    at = at_bound(th, bounds.lo, bounds.hi)
     out = {
         "rms_theta_error": _rms(th - tt),
         "rms_theta_error_vs_clipped": _rms(th - np.clip(tt, bounds.lo, bounds.hi)),

@@ -83,17 +83,18 @@ import control
 import numpy as np
 
 from .blocks import Block
+from .dob import dob_lti
 from .errors import ModelError, ScenarioKeyError, ScenarioTypeError, check_table_keys
+from .feedforward import exact_inverse
+from .metrics import AT_BOUND_TOL  # one at-bound tolerance for the single gain and every mvpm parameter
 from .systems import DirectForm, coefficients, relative_degree, shift_window
 
-__all__ = ["mvpm_metrics", "MVPMSettings", "MultiParameterModel", "MAX_PARAMETERS", "MVPMIdentification",
+__all__ = ["mvpm_metrics", "run_metrics", "MVPMSettings", "MultiParameterModel", "MAX_PARAMETERS", "MVPMIdentification",
            "MVPMEstimator", "MVPMThetaModel", "MVPMFeedforward", "MVPMDisturbanceObserver", "qp_matrices",
            "osqp_reference", "active_set_solve", "zero_radius_of", "true_parameters", "AT_BOUND_TOL"]
 
 #: The unrolled active-set solve enumerates subsets of constraints: kept to n <= 3 parameters.
 MAX_PARAMETERS = 3
-#: A parameter within this distance of a bound counts as at the bound (relative to the box width).
-AT_BOUND_TOL = 1e-9
 #: Most active sets the unrolled solve may enumerate (its SX graph grows with their number).
 MAX_ACTIVE_SETS = 2000
 #: Feasibility tolerance of a candidate (constraints are normalised to unit scale).
@@ -557,6 +558,9 @@ class MVPMEstimator(Block):
     def update(self, x, s, p):
         return {"theta": s["mvpm_theta_hat"], "win_phi": s["_mvpm_win_phi"], "win_t": s["_mvpm_win_t"]}
 
+    def metrics(self, signals, scenario):
+        return run_metrics(signals, scenario)
+
     def structure(self):
         return ("MVPMEstimator", self.name, self.mpm.structure(), self.window)
 
@@ -687,17 +691,9 @@ class MVPMDisturbanceObserver(Block):
 
     def lti(self, op):
         """At frozen theta_m = op["theta_m"] * [1 ... 1] (the single-gain operating point; the stability
-        check of :func:`toolbox.analysis.check_dob_stability` uses it)."""
-        from .feedforward import exact_inverse
-
-        th = float(op.get("theta_m", 1.0))
+        check of :func:`toolbox.analysis.check_dob_stability` uses it): the single-gain DOB's form."""
         inv, d = exact_inverse(self.mpm.model, "model")
-        delay = control.tf([1.0], [1.0] + [0.0] * d, self.mpm.model.dt)
-        n = self.name
-        return [control.ss(inv * (1.0 / th), inputs="y_meas", outputs="_dob_est", name=f"{n}_inverse"),
-                control.ss(delay, inputs="u", outputs="_dob_u_delayed", name=f"{n}_delay"),
-                control.summing_junction(["_dob_u_delayed", "-_dob_est"], "_dob_w", name=f"{n}_w"),
-                control.ss(self.q_d, inputs="_dob_w", outputs="u_d", name=f"{n}_q_d")]
+        return dob_lti(inv, d, self.q_d, float(op.get("theta_m", 1.0)), self.name)
 
     def structure(self):
         return ("MVPMDisturbanceObserver", self.name, self.mpm.structure(), self._nq())
@@ -725,14 +721,19 @@ def true_parameters(scenario, mpm: MultiParameterModel, theta_true: np.ndarray) 
 
 
 def mvpm_metrics(result) -> dict[str, float]:
+    """:func:`run_metrics` of a :class:`~toolbox.simulate.Result`."""
+    return run_metrics(result.signals, result.scenario)
+
+
+def run_metrics(signals, scenario) -> dict[str, float]:
     """The model-validity diagnostics of an mvpm run: the share of samples with any parameter at a box
     bound (``at_bound_fraction``, as the single-gain VPM reports it), with the zero-radius constraint
     active, with theta held (no signal); the largest model-zero radius of theta_hat and of theta_m
     (Q may overshoot the polytope); the RMS parameter error where the true parameters exist
     (:func:`true_parameters`)."""
-    sc = result.scenario
+    sc = scenario
     mpm = sc.mvpm_model()
-    sig = result.signals
+    sig = signals
     th = np.column_stack([sig[f"theta_hat_{nm}"] for nm in mpm.names])
     tm = np.column_stack([sig[f"theta_m_{nm}"] for nm in mpm.names])
 

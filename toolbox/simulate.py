@@ -9,6 +9,7 @@ loop itself is one call of a ``mapaccum`` Function.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -20,8 +21,7 @@ from .assemble import ESTIMATOR_RECORDED, RECORDED, build_loop, resolve_estimato
 from .errors import SimulationError
 from .loop import Loop
 from .methods import Method, parse_method
-from .metrics import theta_metrics, tracking_metrics
-from .mvpm import mvpm_metrics
+from .metrics import tracking_metrics
 from .registry import trial_runner
 from .scenario import Scenario, load_scenario
 
@@ -62,15 +62,13 @@ class Result:
         """The method name as written (the key in metrics.json)."""
         return self.method.name
 
-    @property
+    @functools.cached_property
     def metrics(self) -> dict[str, float]:
-        """Tracking metrics; with an estimator also the identification metrics."""
+        """Tracking metrics, then every block's own (an estimator's identification metrics, the
+        multi-parameter VPM's diagnostics); computed once per result."""
         out = tracking_metrics(self.signals, self.scenario.Ts)
-        if "theta_hat" in self.signals:
-            out.update(theta_metrics(self.signals["theta_hat"], self.signals["theta_true"],
-                                     self.scenario.method.bounds, self.signals["estimator_steps"]))
-        if "mvpm_at_bound" in self.signals:
-            out.update(mvpm_metrics(self))
+        for b in self.loop.blocks:
+            out.update(b.metrics(self.signals, self.scenario))
         return out
 
 
@@ -108,7 +106,7 @@ def simulate(scenario: Scenario | str, method: str | Method | None = None, *, es
         per-trial metrics in ``Result.trials``.
     compiled : bool, optional
         Run the rolled loop as generated C (cached on disk; the VM with a warning when no C
-        compiler is found).  Default: ``toolbox.loop.DEFAULT_COMPILED`` (``VPMFF_COMPILED=1``).
+        compiler is found).  Default: ``toolbox.config.defaults["compiled"]`` (``VPMFF_COMPILED=1``).
 
     Raises
     ------

@@ -63,7 +63,7 @@ DERIVED: dict[str, tuple[Callable[[float], dict[str, Any]], str]] = {
 }
 RANDOM_KINDS = ("uniform", "loguniform")
 _SPEC_KEYS = ("base", "methods", "estimator", "axes", "name", "description")
-#: Built-in sweeps shipped as package data (and copied in studies/sweeps/).
+#: Built-in sweeps shipped as package data (toolbox/sweeps/*.toml: copy one to start your own).
 BUILTIN_SWEEPS = ("theta_map", "disturbance_bounds_map")
 _COLUMNS_FIXED = ("point", "method")
 

@@ -63,6 +63,7 @@ from .estimators import (
     _state_layout,
     state_layout,
 )
+from .metrics import theta_metrics
 from .registry import estimator_kind
 from .systems import DirectForm, relative_degree
 
@@ -229,6 +230,9 @@ class EstimatorBlock(Block):
         for k, _ in _state_layout(self.kind, self.settings):
             out[k] = s[f"_estimator_state_{k}"]
         return out
+
+    def metrics(self, signals, scenario):
+        return theta_metrics(signals["theta_hat"], signals["theta_true"], self.bounds, signals["estimator_steps"])
 
     def structure(self):
         return ("EstimatorBlock", self.name, self.kind, self._kind.structure(self._sub))

@@ -24,6 +24,7 @@ from ..feedforward import exact_inverse
 from ..metrics import METRIC_KEYS, THETA_METRIC_KEYS
 from ..output import write_manifest
 from ..simulate import simulate
+from ._main import study_main
 
 SUMMARY = "every Fig. 4/5 case with no feedforward and fixed feedforward; start-up transient of P^-1"
 
@@ -96,18 +97,18 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
     write_manifest(out, results["scenarios"], {"study": "baselines", "config": cfg})
 
 
-def main(out: str | Path = "results/baselines", config: Config = Config()) -> dict[str, Any]:
-    results = run(config)
-    write(results, Path(out), config)
-    print((Path(out) / "table.md").read_text())
+def _show(results: dict[str, Any], out: Path) -> str:
     s = results["startup"]
     pole = s["slow_pole"]
-    print(f"start-up: peak |u_ff| = {s['u_ff_peak']:.4g} at k = {s['u_ff_peak_k']}; inverse pole "
-          f"z = {pole['z'][0]:.6g} (zeta = {pole['zeta']:.3g}, tau = {pole['tau']:.4g} s); "
-          f"measured tau = {s['measured_envelope_fit_0_5s']['tau']:.4g} s; the mode stays above the steady "
-          f"u_ff amplitude {s['u_ff_steady_amplitude']:.3g} for {s['time_until_mode_below_steady_amplitude']:.3g} s")
-    print(f"wrote {out}/table.csv, table.md, startup.json, manifest.json")
-    return results
+    return ((out / "table.md").read_text() +
+            f"start-up: peak |u_ff| = {s['u_ff_peak']:.4g} at k = {s['u_ff_peak_k']}; inverse pole "
+            f"z = {pole['z'][0]:.6g} (zeta = {pole['zeta']:.3g}, tau = {pole['tau']:.4g} s); "
+            f"measured tau = {s['measured_envelope_fit_0_5s']['tau']:.4g} s; the mode stays above the steady "
+            f"u_ff amplitude {s['u_ff_steady_amplitude']:.3g} for {s['time_until_mode_below_steady_amplitude']:.3g} s")
+
+
+def main(out: str | Path = "results/baselines", config: Config = Config()) -> dict[str, Any]:
+    return study_main(run, write, out, config, _show)
 
 
 if __name__ == "__main__":

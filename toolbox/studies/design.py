@@ -40,6 +40,7 @@ from ..methods import parse_method
 from ..output import markdown_table, write_csv, write_manifest
 from ..scenario import load_scenario
 from ..simulate import simulate
+from ._main import study_main
 
 SUMMARY = "design by optimisation: AD gradient vs finite differences, IPOPT tuning (train/held out), outer grid"
 
@@ -320,12 +321,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
 
 
 def main(out: str | Path = "results/design", config: Config = Config()) -> dict[str, Any]:
-    results = run(config)
-    write(results, Path(out), config)
-    print((Path(out) / "table.md").read_text())
-    print(f"wrote {out}/gradient.csv, table.csv, parameters.csv, line.csv, stability.csv, outer.csv, table.md, "
-          "design.json, design.png, manifest.json")
-    return results
+    return study_main(run, write, out, config)
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ import numpy as np
 from .. import paper
 from ..analysis import closed_loop_poles, dob_inner_loop_poles, eq28_gap, frequency_grid, stability_margin
 from ..output import markdown_table, write_csv, write_manifest
+from ._main import study_main
 from .baselines import startup
 
 SUMMARY = "eq. (28) H'_DE = H_DE (1 - z^-1 Q_d): gap under mismatch, robust stability, the inverse's mode"
@@ -108,11 +109,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
 
 
 def main(out: str | Path = "results/dob_claim", config: Config = Config()) -> dict[str, Any]:
-    results = run(config)
-    write(results, Path(out), config)
-    print((Path(out) / "table.md").read_text())
-    print(f"wrote {out}/gap.csv, stability.csv, table.md, dob_claim.png, startup.json, manifest.json")
-    return results
+    return study_main(run, write, out, config)
 
 
 if __name__ == "__main__":

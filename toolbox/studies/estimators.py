@@ -32,6 +32,7 @@ from ..metrics import THETA_METRIC_KEYS
 from ..output import markdown_table, write_csv, write_manifest
 from ..scenario import Scenario
 from ..simulate import build_loop, simulate
+from ._main import study_main
 
 SUMMARY = "theta estimators (seek, closed form, QP, RLS) on Fig. 4 (a)-(d): accuracy, noise, cost"
 
@@ -219,11 +220,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
 
 
 def main(out: str | Path = "results/estimators", config: Config = Config()) -> dict[str, Any]:
-    results = run(config)
-    write(results, Path(out), config)
-    print((Path(out) / "table.md").read_text())
-    print(f"wrote {out}/table.csv, table.md, noise.csv, costs.json, fig4.png, manifest.json")
-    return results
+    return study_main(run, write, out, config)
 
 
 if __name__ == "__main__":

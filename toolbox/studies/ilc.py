@@ -25,6 +25,7 @@ from ..ilc import ILCConvergenceWarning
 from ..output import write_csv, write_manifest
 from ..simulate import simulate
 from ..trials import run_trials
+from ._main import study_main
 
 SUMMARY = "ILC (inverse, P-type, on top of fixed) vs vpm+dob over repetitive and non-repetitive trials"
 
@@ -152,11 +153,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
 
 
 def main(out: str | Path = "results/ilc", config: Config = Config()) -> dict[str, Any]:
-    results = run(config)
-    write(results, Path(out), config)
-    print((Path(out) / "table.md").read_text())
-    print(f"wrote {out}/repetitive.csv, nonrepetitive.csv, table.md, trials.png, manifest.json")
-    return results
+    return study_main(run, write, out, config)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ import numpy as np
 from .. import paper
 from ..output import manifest
 from ..simulate import simulate
+from ._main import study_main
 
 SUMMARY = "10^6 samples of vpm+dob: invariants, metric drift, and phi's drift under (43) per qs_input"
 
@@ -85,11 +86,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
 
 
 def main(out: str | Path = "results/long_run", config: Config = Config()) -> dict[str, Any]:
-    results = run(config)
-    write(results, Path(out), config)
-    print((Path(out) / "table.md").read_text())
-    print(f"wrote {out}/table.md, long_run.json")
-    return results
+    return study_main(run, write, out, config)
 
 
 if __name__ == "__main__":

@@ -45,6 +45,7 @@ from .. import paper
 from ..output import markdown_table, write_csv, write_manifest
 from ..scenario import Scenario
 from ..simulate import simulate
+from ._main import study_main
 
 SUMMARY = "multi-parameter VPM vs the single gain (fair bounds), with/without DOB, on numerator changes"
 
@@ -202,11 +203,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
 
 
 def main(out: str | Path = "results/multi_vpm", config: Config = Config()) -> dict[str, Any]:
-    results = run(config)
-    write(results, Path(out), config)
-    print((Path(out) / "table.md").read_text())
-    print(f"wrote {out}/table.csv, table.md, errors.png, parameters.png, manifest.json")
-    return results
+    return study_main(run, write, out, config)
 
 
 if __name__ == "__main__":

@@ -44,6 +44,7 @@ from ..registry import estimator_names
 from ..scenario import Scenario
 from ..simulate import simulate
 from ..vpm import DEFAULT_QS_INPUT
+from ._main import study_main
 
 SUMMARY = "Figs. 4 and 5 of the paper: every case x method x estimator, fair comparison, ablations"
 
@@ -551,16 +552,13 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
 
 
 def main(out: str | Path = "results/paper", config: Config = Config()) -> dict[str, Any]:
-    results = run(config)
-    write(results, Path(out), config)
-    fair = fair_comparison(results["rows"], config.cases)
-    print(markdown_table(fair))
-    written = ["fig4.png", "fig5.png", "table.csv", "table.md", "ablation.csv"]
-    if results.get("verdict") and results["verdict"]["rows"]:
-        print(markdown_table(results["verdict"]["summary"]))
-        written += ["verdict.csv", "verdict_summary.csv"]
-    print(f"wrote {out}/{', '.join(written)}, manifest.json")
-    return results
+    def show(results: dict[str, Any], out: Path) -> str:
+        text = markdown_table(fair_comparison(results["rows"], config.cases))
+        if results.get("verdict") and results["verdict"]["rows"]:
+            text += "\n" + markdown_table(results["verdict"]["summary"])
+        return text
+
+    return study_main(run, write, out, config, show)
 
 
 if __name__ == "__main__":

@@ -61,6 +61,7 @@ from ..estimators import SeekSettings
 from ..output import markdown_table, write_csv, write_manifest
 from ..scenario import Scenario
 from ..simulate import Result, simulate
+from ._main import study_main
 
 SUMMARY = "the seek's settings (kappa, N_max, xi_max, m, h, delta, update) by a stated search; validation"
 
@@ -347,15 +348,14 @@ def write(results: Mapping[str, Any], out: Path, config: Config) -> None:
     write_manifest(out, results["scenarios"], {"study": "seek_tuning", "config": asdict(config)})
 
 
-def main(out: str | Path = "results/seek_tuning", config: Config = Config()) -> dict[str, Any]:
-    results = run(config)
-    write(results, Path(out), config)
-    print(markdown_table(summary_rows(results)))
+def _show(results: Mapping[str, Any], out: Path) -> str:
     v = results["validation_distance"]
-    print(f"chosen: {results['chosen']}")
-    print(f"validation distance from the closed form: chosen {v['chosen']:.3g}, first round {v['first round']:.3g}")
-    print(f"wrote {out}/grid.csv, validation.csv, choice.json, table.md, tradeoff.png, manifest.json")
-    return results
+    return (markdown_table(summary_rows(results)) + f"chosen: {results['chosen']}\n"
+            f"validation distance from the closed form: chosen {v['chosen']:.3g}, first round {v['first round']:.3g}")
+
+
+def main(out: str | Path = "results/seek_tuning", config: Config = Config()) -> dict[str, Any]:
+    return study_main(run, write, out, config, _show)
 
 
 def seek_settings(setting: Mapping[str, Any]) -> SeekSettings:

@@ -35,6 +35,7 @@ from ..feedforward import approximate_inverse
 from ..output import markdown_table, write_csv, write_manifest
 from ..scenario import Scenario
 from ..simulate import simulate
+from ._main import study_main
 
 SUMMARY = "ZPETC vs ZMETC vs NPZ-ignore vs the optimal FIR inverse on a servo with an unstable sampling zero"
 
@@ -183,12 +184,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
 
 
 def main(out: str | Path = "results/unstable_zero", config: Config = Config()) -> dict[str, Any]:
-    results = run(config)
-    write(results, Path(out), config)
-    print((Path(out) / "table.md").read_text())
-    print(f"wrote {out}/table.csv, table.md, errors.png, inverse_error.csv, inverse_error.png, zeros.json, "
-          "manifest.json")
-    return results
+    return study_main(run, write, out, config)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,46 @@
+"""Run-time defaults, in one documented table (python-control's ``config.defaults`` is the model).
+
+``defaults["compiled"]``
+    Whether :func:`toolbox.simulate` runs the rolled loop as generated C when a call does not say.
+    ``None`` (the default): read ``VPMFF_COMPILED=1`` from the environment at the call, so that
+    sweep worker processes, which inherit the environment, follow the parent.
+``defaults["loop_cache_size"]``
+    How many loop structures :mod:`toolbox.loop` keeps built (least recently used first out).
+
+Change them for a block of code with :func:`use` (``with toolbox.config.use(compiled=True): ...``),
+which is what the CLI's ``--compiled`` does, or set an entry for the session.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
+from typing import Any
+
+__all__ = ["defaults", "use", "compiled_default"]
+
+defaults: dict[str, Any] = {"compiled": None, "loop_cache_size": 64}
+_KNOWN = tuple(defaults)
+
+
+@contextlib.contextmanager
+def use(**values: Any) -> Iterator[None]:
+    """Set entries of :data:`defaults` inside a ``with`` block; restored after it."""
+    unknown = [k for k in values if k not in _KNOWN]
+    if unknown:
+        raise KeyError(f"config: unknown default {unknown[0]!r}; expected one of {', '.join(_KNOWN)}")
+    saved = {k: defaults[k] for k in values}
+    defaults.update(values)
+    try:
+        yield
+    finally:
+        defaults.update(saved)
+
+
+def compiled_default() -> bool:
+    """``defaults["compiled"]``, or where that is None, ``VPMFF_COMPILED=1`` in the environment now."""
+    value = defaults["compiled"]
+    if value is None:
+        return os.environ.get("VPMFF_COMPILED", "") == "1"
+    return bool(value)
