@@ -46,6 +46,7 @@ from .feedforward import fir_inverse  # the optimal FIR inverse by QP lives with
 from .filters import PAPER_Q
 from .methods import parse_method
 from .scenario import load_scenario
+from .schema import check_table
 from .simulate import simulate
 from .sweep import _scenario_values
 
@@ -304,12 +305,7 @@ def run_spec(spec: Mapping[str, Any], base_dir=None) -> dict[str, Any]:
         [outer]                             # optional derivative-free grid over non-smooth settings, first
         bounds_width = [0.4, 0.6]
     """
-    for k in spec:
-        if k not in _SPEC_KEYS:
-            raise ScenarioKeyError(f"design: unknown key {k!r}; expected one of {', '.join(_SPEC_KEYS)}")
-    for k in ("method", "parameters", "box", "train"):
-        if k not in spec:
-            raise ScenarioKeyError(f"design: missing required key {k!r}")
+    check_table(spec, "design", _SPEC_KEYS, required=("method", "parameters", "box", "train"))
     values = dict(spec.get("values", {}))
 
     def load(name):

@@ -8,6 +8,8 @@ was expected; the CLI prints them as one ``error: ...`` line with exit status 2.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 __all__ = [
     "ToolboxError",
     "ModelError",
@@ -88,13 +90,15 @@ class StabilityWarning(UserWarning):
     """A frozen-theta closed loop is unstable somewhere inside the theta bounds."""
 
 
-def check_table_keys(table, where: str, known: tuple[str, ...]) -> None:
-    """A settings table must be a mapping with only ``known`` keys (ScenarioTypeError / ScenarioKeyError,
-    naming ``where``): one check for the settings classes below the scenario layer."""
-    from collections.abc import Mapping
-
+def check_table_keys(table, where: str, known: tuple[str, ...], required: tuple[str, ...] = ()) -> None:
+    """A settings table must be a mapping with only ``known`` keys and every ``required`` one
+    (ScenarioTypeError / ScenarioKeyError, naming ``where``): the one key check of every settings table
+    (:func:`toolbox.schema.check_table` is its front)."""
     if not isinstance(table, Mapping):
         raise ScenarioTypeError(f"{where}: expected a table with keys {', '.join(known)}, got {table!r}")
     for k in table:
         if k not in known:
             raise ScenarioKeyError(f"{where}: unknown key {k!r}; expected one of {', '.join(known)}")
+    for k in required:
+        if k not in table:
+            raise ScenarioKeyError(f"{where}: missing required key {k!r}")

@@ -73,6 +73,7 @@ import numpy as np
 
 from .errors import ScenarioError, ScenarioKeyError, ScenarioTypeError
 from .registry import EstimatorKind, estimator_kind, estimator_names, register_estimator
+from .schema import check_int, check_number, check_table
 from .systems import shift_window
 
 __all__ = [  # noqa: F822 (ESTIMATORS is computed by the module's __getattr__)
@@ -158,13 +159,13 @@ class SeekSettings:
     update: str = "gradient_sign"
 
     def __post_init__(self) -> None:
-        _int(self.n_max, "estimator.seek.n_max", 1)
-        _int(self.m, "estimator.seek.m", 0)
-        _int(self.h, "estimator.seek.h", 0)
-        _int(self.seed, "estimator.seek.seed", 0)
-        _pos(self.kappa, "estimator.seek.kappa")
-        _pos(self.xi_max, "estimator.seek.xi_max")
-        _pos(self.delta, "estimator.seek.delta", allow_zero=True)
+        check_int(self.n_max, "estimator.seek.n_max", minimum=1)
+        check_int(self.m, "estimator.seek.m", minimum=0)
+        check_int(self.h, "estimator.seek.h", minimum=0)
+        check_int(self.seed, "estimator.seek.seed", minimum=0)
+        check_number(self.kappa, "estimator.seek.kappa", positive=True)
+        check_number(self.xi_max, "estimator.seek.xi_max", positive=True)
+        check_number(self.delta, "estimator.seek.delta", nonnegative=True)
         if self.update not in SEEK_UPDATES:
             raise ScenarioKeyError(
                 f"estimator.seek.update = {self.update!r}: expected one of {', '.join(SEEK_UPDATES)}")
@@ -176,8 +177,8 @@ class QPSettings:
     window: int = 1          # samples in the least-squares window (W)
 
     def __post_init__(self) -> None:
-        _pos(self.rho, "estimator.qp.rho", allow_zero=True)
-        _int(self.window, "estimator.qp.window", 1)
+        check_number(self.rho, "estimator.qp.rho", nonnegative=True)
+        check_int(self.window, "estimator.qp.window", minimum=1)
 
 
 @dataclass(frozen=True)
@@ -187,22 +188,9 @@ class RLSSettings:
     p_max: float = 1e6         # covariance cap (anti-windup)
 
     def __post_init__(self) -> None:
-        f = self.forgetting
-        if isinstance(f, bool) or not isinstance(f, (int, float)) or not (0.0 < f <= 1.0):
-            raise ScenarioTypeError(f"estimator.rls.forgetting = {f!r}: expected a number in (0, 1]")
-        _pos(self.p0, "estimator.rls.p0")
-        _pos(self.p_max, "estimator.rls.p_max")
-
-
-def _int(v: Any, where: str, minimum: int) -> None:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < minimum:
-        raise ScenarioTypeError(f"{where} = {v!r}: expected an integer >= {minimum}")
-
-
-def _pos(v: Any, where: str, allow_zero: bool = False) -> None:
-    ok = not isinstance(v, bool) and isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v)
-    if not ok or v < 0 or (v == 0 and not allow_zero):
-        raise ScenarioTypeError(f"{where} = {v!r}: expected a finite number {'>=' if allow_zero else '>'} 0")
+        check_number(self.forgetting, "estimator.rls.forgetting", interval=(0.0, 1.0, "(]"))
+        check_number(self.p0, "estimator.rls.p0", positive=True)
+        check_number(self.p_max, "estimator.rls.p_max", positive=True)
 
 
 @dataclass(frozen=True)
@@ -218,7 +206,7 @@ class EstimatorSettings:
 
     def __post_init__(self) -> None:
         if self.guard is not None:
-            _pos(self.guard, "estimator.guard", allow_zero=True)
+            check_number(self.guard, "estimator.guard", nonnegative=True)
 
     def of(self, name: str) -> Any:
         """The settings of estimator ``name`` (its defaults where the table gave none; None if it has none)."""
@@ -231,22 +219,12 @@ class EstimatorSettings:
 
     @classmethod
     def from_table(cls, table: Mapping[str, Any]) -> EstimatorSettings:
-        if not isinstance(table, Mapping):
-            raise ScenarioTypeError(f"estimator: expected a table, got {table!r}")
         kinds = {name: estimator_kind(name).settings_class for name in estimator_names()
                  if estimator_kind(name).settings_class is not None}
-        for k in table:
-            if k not in ("guard", *kinds):
-                raise ScenarioKeyError(f"estimator: unknown key {k!r}; expected guard, {', '.join(kinds)}")
+        check_table(table, "estimator", ("guard", *kinds))
         sub, plugins = {}, []
         for name, klass in kinds.items():
-            t = table.get(name, {})
-            if not isinstance(t, Mapping):
-                raise ScenarioTypeError(f"estimator.{name}: expected a table, got {t!r}")
-            allowed = [f.name for f in fields(klass)]
-            for k in t:
-                if k not in allowed:
-                    raise ScenarioKeyError(f"estimator.{name}: unknown key {k!r}; expected one of {', '.join(allowed)}")
+            t = check_table(table.get(name, {}), f"estimator.{name}", [f.name for f in fields(klass)])
             if name in _BUILTIN_TABLES:
                 sub[name] = klass(**t)
             elif t:

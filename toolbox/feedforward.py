@@ -34,7 +34,8 @@ import control
 import numpy as np
 
 from .blocks import Block, LTIBlock
-from .errors import ModelError, ScenarioKeyError, ScenarioTypeError, UnstableModelError, check_table_keys
+from .errors import ModelError, UnstableModelError
+from .schema import check_int, check_number, check_string, check_table
 from .systems import DirectForm, coefficients, relative_degree, split_zeros
 
 __all__ = ["INVERSES", "INVERSE_ORDERS", "Q_PLACEMENTS", "DEFAULT_INVERSE_ORDER", "DEFAULT_ZERO_RADIUS",
@@ -175,22 +176,16 @@ class FIRSettings:
     u_max: float | None = None
 
     def __post_init__(self) -> None:
-        if self.grid not in ("log", "linear"):
-            raise ScenarioKeyError(f"method.fir.grid = {self.grid!r}: expected 'log' or 'linear'")
+        check_string(self.grid, "method.fir.grid", ("log", "linear"))
         for key, lo in (("taps", 1), ("preview", 0), ("n_freq", 10)):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-                raise ScenarioTypeError(f"method.fir.{key} = {v!r}: expected an integer >= {lo}")
+            check_int(getattr(self, key), f"method.fir.{key}", minimum=lo)
         for key in ("w_max", "w_min", "u_max"):
-            v = getattr(self, key)
-            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating))
-                                  or not np.isfinite(v) or v <= 0):
-                raise ScenarioTypeError(f"method.fir.{key} = {v!r}: expected a finite number > 0")
+            if getattr(self, key) is not None:
+                check_number(getattr(self, key), f"method.fir.{key}", positive=True)
 
     @classmethod
     def from_table(cls, table: Mapping[str, Any], where: str = "method.fir") -> FIRSettings:
-        check_table_keys(table, where, tuple(cls.__dataclass_fields__))
-        return cls(**dict(table))
+        return cls(**dict(check_table(table, where, tuple(cls.__dataclass_fields__))))
 
     def to_table(self) -> dict[str, Any]:
         return {k: v for k, v in asdict(self).items() if v is not None}

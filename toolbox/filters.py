@@ -21,6 +21,7 @@ import numpy as np
 import scipy.signal
 
 from .errors import ModelError, ScenarioKeyError, ScenarioTypeError
+from .schema import check_int, check_number, check_numbers, check_table
 from .systems import as_tf, check_stable, coefficients
 
 __all__ = ["DC_GAIN_TOL", "FILTER_KINDS", "FilterSpec", "PAPER_Q"]
@@ -52,26 +53,12 @@ class FilterSpec:
         if kind not in FILTER_KINDS:
             raise ScenarioKeyError(f"{where}.kind = {kind!r}: expected one of {', '.join(FILTER_KINDS)}")
         allowed = ("kind", "num", "den") if kind == "coefficients" else ("kind", "order", "cutoff_hz")
-        for k in table:
-            if k not in allowed:
-                raise ScenarioKeyError(f"{where}: unknown key {k!r} for kind {kind!r}; expected {', '.join(allowed)}")
-        for k in allowed[1:]:
-            if k not in table:
-                raise ScenarioKeyError(f"{where}: missing required key {k!r}")
+        check_table(table, where, allowed, required=allowed[1:])
         if kind == "coefficients":
-            vals = []
-            for k in ("num", "den"):
-                v = table[k]
-                if isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__iter__"):
-                    raise ScenarioTypeError(f"{where}.{k}: expected a list of numbers, got {v!r}")
-                vals.append(tuple(_num(x, f"{where}.{k}[{i}]") for i, x in enumerate(v)))
-            return cls("coefficients", vals[0], vals[1])
-        order = table["order"]
-        if isinstance(order, bool) or not isinstance(order, int) or order < 1:
-            raise ScenarioTypeError(f"{where}.order = {order!r}: expected an integer >= 1")
-        cutoff = _num(table["cutoff_hz"], f"{where}.cutoff_hz")
-        if cutoff <= 0:
-            raise ScenarioTypeError(f"{where}.cutoff_hz = {cutoff!r}: expected a frequency > 0")
+            return cls("coefficients", check_numbers(table["num"], f"{where}.num"),
+                       check_numbers(table["den"], f"{where}.den"))
+        order = check_int(table["order"], f"{where}.order", minimum=1)
+        cutoff = check_number(table["cutoff_hz"], f"{where}.cutoff_hz", positive=True)
         return cls("butterworth", order=order, cutoff_hz=cutoff)
 
     def to_table(self) -> dict[str, Any]:
@@ -97,12 +84,6 @@ class FilterSpec:
             raise ModelError(f"{where}: DC gain Q(1) = {dc!r}; expected 1 (within {DC_GAIN_TOL}): a Q filter "
                              "must pass constants unchanged")
         return tf
-
-
-def _num(v: Any, where: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
-        raise ScenarioTypeError(f"{where}: expected a finite number, got {v!r}")
-    return float(v)
 
 
 #: Q = Q_d of eq. (44) as printed.

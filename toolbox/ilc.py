@@ -42,8 +42,6 @@ change theta, the reference or the plant through per-trial scenario values.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,8 +50,9 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
-from .errors import ModelError, ScenarioKeyError, ScenarioTypeError, SimulationError, ToolboxError
+from .errors import ModelError, SimulationError, ToolboxError
 from .filters import FilterSpec
+from .schema import check_int, check_number, check_string, check_table
 
 __all__ = ["ILC_LAWS", "ILCSettings", "ILCConvergenceWarning", "ILCConvergenceError", "ILCResult",
            "process_sensitivity", "learning_operator", "convergence_bound"]
@@ -88,23 +87,15 @@ class ILCSettings:
     max_samples: int = 1500         # the lifted QP is N x N
 
     def __post_init__(self) -> None:
-        if self.law not in ILC_LAWS:
-            raise ScenarioKeyError(f"ilc.law = {self.law!r}: expected one of {', '.join(ILC_LAWS)}")
-        if self.on_violation not in ON_VIOLATION:
-            raise ScenarioKeyError(f"ilc.on_violation = {self.on_violation!r}: expected one of "
-                                   f"{', '.join(ON_VIOLATION)}")
+        check_string(self.law, "ilc.law", ILC_LAWS)
+        check_string(self.on_violation, "ilc.on_violation", ON_VIOLATION)
         for name, minimum in (("trials", 1), ("lead", 0), ("max_samples", 1)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
-                raise ScenarioTypeError(f"ilc.{name} = {v!r}: expected an integer >= {minimum}")
+            check_int(getattr(self, name), f"ilc.{name}", minimum=minimum)
         for name in ("gamma", "divergence_factor", "weight_e", "weight_du", "weight_u"):
-            v = getattr(self, name)
-            if v is None and name == "gamma":
-                continue
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ScenarioTypeError(f"ilc.{name} = {v!r}: expected a finite number >= 0")
-        if self.u_max is not None and not (self.u_max > 0):
-            raise ScenarioTypeError(f"ilc.u_max = {self.u_max!r}: expected a number > 0")
+            if not (name == "gamma" and self.gamma is None):
+                check_number(getattr(self, name), f"ilc.{name}", nonnegative=True)
+        if self.u_max is not None:
+            check_number(self.u_max, "ilc.u_max", positive=True)
 
     @property
     def gain(self) -> float:
@@ -116,13 +107,7 @@ class ILCSettings:
 
     @classmethod
     def from_table(cls, table: Any) -> ILCSettings:
-        if not isinstance(table, Mapping):
-            raise ScenarioTypeError(f"ilc: expected a table, got {table!r}")
-        allowed = [f for f in cls.__dataclass_fields__]
-        for k in table:
-            if k not in allowed:
-                raise ScenarioKeyError(f"ilc: unknown key {k!r}; expected one of {', '.join(allowed)}")
-        vals = dict(table)
+        vals = dict(check_table(table, "ilc", tuple(cls.__dataclass_fields__)))
         if "q_filter" in vals:
             q = vals["q_filter"]
             vals["q_filter"] = None if q == "none" else FilterSpec.from_table(q, "ilc.q_filter")

@@ -84,9 +84,10 @@ import numpy as np
 
 from .blocks import Block
 from .dob import dob_lti
-from .errors import ModelError, ScenarioKeyError, ScenarioTypeError, check_table_keys
+from .errors import ModelError, ScenarioKeyError, ScenarioTypeError
 from .feedforward import exact_inverse
 from .metrics import AT_BOUND_TOL  # one at-bound tolerance for the single gain and every mvpm parameter
+from .schema import check_int, check_number, check_string, check_table
 from .systems import DirectForm, coefficients, relative_degree, shift_window
 
 __all__ = ["mvpm_metrics", "run_metrics", "MVPMSettings", "MultiParameterModel", "MAX_PARAMETERS", "MVPMIdentification",
@@ -143,22 +144,15 @@ class MVPMSettings:
                 lo, hi = float(b[0]), float(b[1])
                 if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
                     raise ScenarioTypeError(f"mvpm.bounds[{j}] = [{lo}, {hi}]: expected finite lo < hi")
-        if self.basis not in BASES:
-            raise ScenarioKeyError(f"mvpm.basis = {self.basis!r}: expected one of {', '.join(BASES)}")
-        if isinstance(self.window, bool) or not isinstance(self.window, (int, np.integer)) or self.window < 1:
-            raise ScenarioTypeError(f"mvpm.window = {self.window!r}: expected an integer >= 1")
-        if isinstance(self.rho, bool) or not isinstance(self.rho, (int, float)) or not self.rho > 0:
-            raise ScenarioTypeError(f"mvpm.rho = {self.rho!r}: expected a number > 0 (strict convexity)")
-        if isinstance(self.shape_rho, bool) or not isinstance(self.shape_rho, (int, float)) or not self.shape_rho >= 0:
-            raise ScenarioTypeError(f"mvpm.shape_rho = {self.shape_rho!r}: expected a number >= 0")
-        if (isinstance(self.zero_radius, bool) or not isinstance(self.zero_radius, (int, float))
-                or not 0 < self.zero_radius < 1):
-            raise ScenarioTypeError(f"mvpm.zero_radius = {self.zero_radius!r}: expected a number in (0, 1)")
+        check_string(self.basis, "mvpm.basis", BASES)
+        check_int(self.window, "mvpm.window", minimum=1)
+        check_number(self.rho, "mvpm.rho", positive=True)   # > 0: the QP's strict convexity
+        check_number(self.shape_rho, "mvpm.shape_rho", nonnegative=True)
+        check_number(self.zero_radius, "mvpm.zero_radius", interval=(0.0, 1.0, "()"))
 
     @classmethod
     def from_table(cls, table: Mapping[str, Any], where: str = "mvpm") -> MVPMSettings:
-        check_table_keys(table, where, tuple(cls.__dataclass_fields__))
-        t = dict(table)
+        t = dict(check_table(table, where, tuple(cls.__dataclass_fields__)))
         if "parameters" in t:
             if isinstance(t["parameters"], (str, bytes)) or not hasattr(t["parameters"], "__iter__"):
                 raise ScenarioTypeError(f"{where}.parameters = {t['parameters']!r}: expected a list of names")

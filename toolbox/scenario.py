@@ -79,6 +79,7 @@ from .methods import ILC, parse_method, scenario_method_name
 from .mvpm import MVPMSettings
 from .plant import SWITCH_FORMS, THETA_ACTS_ON, check_plant_models
 from .registry import estimator_names, feedforward_kind, feedforward_names, plant_kind
+from .schema import check_bool, check_number, check_numbers, check_string, check_table
 from .signals import DISTURBANCE_KINDS, REFERENCE_KINDS, THETA_KINDS, Rule, disturbance_signal, theta_signal
 from .systems import DISCRETIZE_METHODS, as_tf, check_dt, check_stable, coefficients, discretize
 from .vpm import DEFAULT_QS_INPUT, QS_INPUTS
@@ -108,49 +109,8 @@ _LTI_KEYS = ("num", "den", "continuous", "discretize", "tf")
 
 
 # ---------------------------------------------------------------------------- helpers
-def _table(value: Any, where: str) -> Mapping[str, Any]:
-    if not isinstance(value, Mapping):
-        raise ScenarioTypeError(f"{where}: expected a table, got {value!r}")
-    return value
-
-
-def _no_unknown(table: Mapping[str, Any], where: str, allowed: tuple[str, ...]) -> None:
-    for k in table:
-        if k not in allowed:
-            raise ScenarioKeyError(f"{where}: unknown key {k!r}; expected one of {', '.join(allowed)}")
-
-
-def _number(value: Any, where: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ScenarioTypeError(f"{where}: expected a number, got {value!r}")
-    val = float(value)
-    if not math.isfinite(val):
-        raise ScenarioTypeError(f"{where}: expected a finite number, got {value!r}")
-    if positive and val <= 0:
-        raise ScenarioTypeError(f"{where} = {value!r}: expected a number > 0")
-    if nonnegative and val < 0:
-        raise ScenarioTypeError(f"{where} = {value!r}: expected a number >= 0")
-    return val
-
-
-def _string(value: Any, where: str, choices: tuple[str, ...] | None = None) -> str:
-    if not isinstance(value, str):
-        raise ScenarioTypeError(f"{where}: expected a string, got {value!r}")
-    if choices is not None and value not in choices:
-        raise ScenarioKeyError(f"{where} = {value!r}: expected one of {', '.join(choices)}")
-    return value
-
-
-def _bool(value: Any, where: str) -> bool:
-    if not isinstance(value, bool):
-        raise ScenarioTypeError(f"{where}: expected true or false, got {value!r}")
-    return value
-
-
 def _coeffs(value: Any, where: str) -> tuple[float, ...]:
-    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__iter__"):
-        raise ScenarioTypeError(f"{where}: expected a list of numbers, got {value!r}")
-    out = tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))
+    out = check_numbers(value, where)
     if not out:
         raise ScenarioTypeError(f"{where}: expected at least one coefficient, got an empty list")
     return out
@@ -201,13 +161,13 @@ class LTISpec:
             return cls.from_tf(as_tf((num, den, Ts), where))
         if "den" in table:
             raise ScenarioKeyError(f"{where}: unknown key 'den' beside continuous")
-        cont = _table(table["continuous"], f"{where}.continuous")
-        _no_unknown(cont, f"{where}.continuous", ("num", "den"))
+        cont = check_table(table["continuous"], f"{where}.continuous")
+        check_table(cont, f"{where}.continuous", ("num", "den"))
         for k in ("num", "den"):
             if k not in cont:
                 raise ScenarioKeyError(f"{where}.continuous: missing required key {k!r}")
         cnum, cden = _coeffs(cont["num"], f"{where}.continuous.num"), _coeffs(cont["den"], f"{where}.continuous.den")
-        method = _string(table.get("discretize", "zoh"), f"{where}.discretize", DISCRETIZE_METHODS)
+        method = check_string(table.get("discretize", "zoh"), f"{where}.discretize", DISCRETIZE_METHODS)
         spec = cls.from_tf(discretize(cnum, cden, Ts, method, where))
         return cls(spec.num, spec.den, (cnum, cden), method)
 
@@ -556,8 +516,8 @@ class Scenario:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], base_dir: str | Path | None = None) -> Scenario:
         """Build a scenario from a TOML-shaped mapping (module docstring)."""
-        data = _table(data, "scenario")
-        _no_unknown(data, "scenario", _TOP_KEYS)
+        data = check_table(data, "scenario")
+        check_table(data, "scenario", _TOP_KEYS)
         base = Path(base_dir).resolve() if base_dir is not None else None
         for key in ("duration", "plant", "reference", "controller"):
             if key not in data:
@@ -565,46 +525,46 @@ class Scenario:
         plant_t = data["plant"]
         if isinstance(plant_t, control.TransferFunction):
             plant_t = {"tf": plant_t}
-        plant_t = _table(plant_t, "plant")
+        plant_t = check_table(plant_t, "plant")
         if "Ts" in data:
-            Ts = _number(data["Ts"], "Ts", positive=True)
+            Ts = check_number(data["Ts"], "Ts", positive=True)
         elif "tf" in plant_t:
             Ts = check_dt(getattr(plant_t["tf"], "dt", None), "plant")
         else:
             raise ScenarioKeyError("scenario: missing required key 'Ts'")
-        duration = _number(data["duration"], "duration", positive=True)
-        name = _string(data.get("name", "scenario"), "name")
-        description = _string(data.get("description", ""), "description")
+        duration = check_number(data["duration"], "duration", positive=True)
+        name = check_string(data.get("name", "scenario"), "name")
+        description = check_string(data.get("description", ""), "description")
 
-        _no_unknown(plant_t, "plant", (*_LTI_KEYS, "theta_acts_on", "allow_unstable", "theta", "switch", "kind",
+        check_table(plant_t, "plant", (*_LTI_KEYS, "theta_acts_on", "allow_unstable", "theta", "switch", "kind",
                                        "params"))
-        p_kind = _string(plant_t.get("kind", PlantSpec.kind), "plant.kind")
-        p_params = dict(_table(plant_t.get("params", {}), "plant.params"))
+        p_kind = check_string(plant_t.get("kind", PlantSpec.kind), "plant.kind")
+        p_params = dict(check_table(plant_t.get("params", {}), "plant.params"))
         plant_kind(p_kind).check(p_params, "plant.params")
         p_model = LTISpec.read(plant_t, "plant", Ts)
         theta = Rule.from_table(plant_t.get("theta", {"kind": "constant", "value": 1.0}), "plant.theta",
                                 "theta", THETA_KINDS, base)
-        acts = _string(plant_t.get("theta_acts_on", "output"), "plant.theta_acts_on", THETA_ACTS_ON)
-        allow = _bool(plant_t.get("allow_unstable", False), "plant.allow_unstable")
+        acts = check_string(plant_t.get("theta_acts_on", "output"), "plant.theta_acts_on", THETA_ACTS_ON)
+        allow = check_bool(plant_t.get("allow_unstable", False), "plant.allow_unstable")
         switch = None
         if "switch" in plant_t:
             sw = plant_t["switch"]
             if isinstance(sw, control.TransferFunction):
                 raise ScenarioTypeError("plant.switch: expected a table with 'at' and the model P'")
-            sw = _table(sw, "plant.switch")
-            _no_unknown(sw, "plant.switch", ("at", "form", *_LTI_KEYS))
+            sw = check_table(sw, "plant.switch")
+            check_table(sw, "plant.switch", ("at", "form", *_LTI_KEYS))
             if "at" not in sw:
                 raise ScenarioKeyError("plant.switch: missing required key 'at' (the switch time in seconds)")
-            switch = SwitchSpec(_number(sw["at"], "plant.switch.at", nonnegative=True),
+            switch = SwitchSpec(check_number(sw["at"], "plant.switch.at", nonnegative=True),
                                 LTISpec.read({k: v for k, v in sw.items() if k != "form"}, "plant.switch", Ts),
-                                _string(sw.get("form", "difference_equation"), "plant.switch.form", SWITCH_FORMS))
+                                check_string(sw.get("form", "difference_equation"), "plant.switch.form", SWITCH_FORMS))
         plant = PlantSpec(p_model, theta, acts, switch, allow, p_kind, tuple(sorted(p_params.items())))
 
         model = None
         if "model" in data:
             m = data["model"]
-            m = {"tf": m} if isinstance(m, control.TransferFunction) else _table(m, "model")
-            _no_unknown(m, "model", _LTI_KEYS)
+            m = {"tf": m} if isinstance(m, control.TransferFunction) else check_table(m, "model")
+            check_table(m, "model", _LTI_KEYS)
             model = LTISpec.read(m, "model", Ts)
 
         dist = Rule.from_table(data.get("disturbance", {"kind": "none"}), "disturbance", "disturbance",
@@ -612,71 +572,71 @@ class Scenario:
         ref = Rule.from_table(data["reference"], "reference", "reference", REFERENCE_KINDS, base)
 
         c = data["controller"]
-        c = {"kind": "tf", "tf": c} if isinstance(c, control.TransferFunction) else _table(c, "controller")
+        c = {"kind": "tf", "tf": c} if isinstance(c, control.TransferFunction) else check_table(c, "controller")
         if "kind" not in c:
             raise ScenarioKeyError("controller: missing required key 'kind' (pd or tf)")
-        ckind = _string(c["kind"], "controller.kind", ("pd", "tf"))
-        allow_loop = _bool(c.get("allow_unstable_loop", False), "controller.allow_unstable_loop")
+        ckind = check_string(c["kind"], "controller.kind", ("pd", "tf"))
+        allow_loop = check_bool(c.get("allow_unstable_loop", False), "controller.allow_unstable_loop")
         if ckind == "pd":
-            _no_unknown(c, "controller", ("kind", "kp", "kd", "allow_unstable_loop"))
+            check_table(c, "controller", ("kind", "kp", "kd", "allow_unstable_loop"))
             for k in ("kp", "kd"):
                 if k not in c:
                     raise ScenarioKeyError(f"controller: missing required key {k!r} for kind 'pd'")
-            controller = ControllerSpec("pd", _number(c["kp"], "controller.kp"), _number(c["kd"], "controller.kd"),
-                                        allow_unstable_loop=allow_loop)
+            controller = ControllerSpec("pd", check_number(c["kp"], "controller.kp"),
+                                        check_number(c["kd"], "controller.kd"), allow_unstable_loop=allow_loop)
         else:
-            _no_unknown(c, "controller", ("kind", *_LTI_KEYS, "allow_unstable_loop"))
+            check_table(c, "controller", ("kind", *_LTI_KEYS, "allow_unstable_loop"))
             cspec = {k: v for k, v in c.items() if k != "allow_unstable_loop"}
             controller = ControllerSpec("tf", model=LTISpec.read(cspec, "controller", Ts),
                                         allow_unstable_loop=allow_loop)
 
-        mt = _table(data.get("method", {}), "method")
-        _no_unknown(mt, "method", ("feedforward", "inverse", "dob", "estimator", "bounds", "qs_input", "q_filter",
+        mt = check_table(data.get("method", {}), "method")
+        check_table(mt, "method", ("feedforward", "inverse", "dob", "estimator", "bounds", "qs_input", "q_filter",
                                    "q_d_filter", "q_on", "inverse_order", "oracle_preview", "zero_radius", "fir"))
-        ff = _string(mt.get("feedforward", "fixed"), "method.feedforward", (*feedforward_names(), ILC))
-        inv = _string(mt.get("inverse", "exact"), "method.inverse", INVERSES)
+        ff = check_string(mt.get("feedforward", "fixed"), "method.feedforward", (*feedforward_names(), ILC))
+        inv = check_string(mt.get("inverse", "exact"), "method.inverse", INVERSES)
         parse_method(scenario_method_name(ff, inv))  # refuses what this version cannot run
         est = mt.get("estimator")
         if est is not None:
-            est = _string(est, "method.estimator", estimator_names())
+            est = check_string(est, "method.estimator", estimator_names())
         bounds = None
         if "bounds" in mt:
             b = mt["bounds"]
             if isinstance(b, (str, bytes, Mapping)) or not hasattr(b, "__len__") or len(b) != 2:
                 raise ScenarioTypeError(f"method.bounds: expected [lo, hi], got {b!r}")
-            bounds = Bounds(_number(b[0], "method.bounds[0]"), _number(b[1], "method.bounds[1]"))
-        qs = _string(mt.get("qs_input", DEFAULT_QS_INPUT), "method.qs_input", QS_INPUTS)
+            bounds = Bounds(check_number(b[0], "method.bounds[0]"), check_number(b[1], "method.bounds[1]"))
+        qs = check_string(mt.get("qs_input", DEFAULT_QS_INPUT), "method.qs_input", QS_INPUTS)
         filters = {}
         for key in ("q_filter", "q_d_filter"):
             if key in mt:
                 filters[key] = FilterSpec.from_table(mt[key], f"method.{key}")
                 filters[key].tf(Ts, f"method.{key}")  # proper, stable, unit DC gain: checked now
         method = MethodConfig(
-            ff, inv, _bool(mt.get("dob", False), "method.dob"), est, bounds, qs, **filters,
-            q_on=_string(mt.get("q_on", "theta"), "method.q_on", Q_PLACEMENTS),
-            inverse_order=_string(mt.get("inverse_order", DEFAULT_INVERSE_ORDER), "method.inverse_order",
+            ff, inv, check_bool(mt.get("dob", False), "method.dob"), est, bounds, qs, **filters,
+            q_on=check_string(mt.get("q_on", "theta"), "method.q_on", Q_PLACEMENTS),
+            inverse_order=check_string(mt.get("inverse_order", DEFAULT_INVERSE_ORDER), "method.inverse_order",
                                   INVERSE_ORDERS),
             oracle_preview=mt.get("oracle_preview", 0),
-            zero_radius=_number(mt.get("zero_radius", DEFAULT_ZERO_RADIUS), "method.zero_radius"),
+            zero_radius=check_number(mt.get("zero_radius", DEFAULT_ZERO_RADIUS), "method.zero_radius"),
             fir=FIRSettings.from_table(mt.get("fir", {})))
         actuator = None
         if "actuator" in data:
-            at = _table(data["actuator"], "actuator")
-            _no_unknown(at, "actuator", ("limit", "rate_limit"))
-            actuator = ActuatorSpec(
-                *(_number(at[k], f"actuator.{k}", positive=True) if k in at else None for k in ("limit", "rate_limit")))
+            at = check_table(data["actuator"], "actuator")
+            check_table(at, "actuator", ("limit", "rate_limit"))
+            actuator = ActuatorSpec(*(check_number(at[k], f"actuator.{k}", positive=True) if k in at else None
+                                      for k in ("limit", "rate_limit")))
         est_settings = EstimatorSettings.from_table(data.get("estimator", {}))
 
         noise = None
         if "noise" in data:
-            nt = _table(data["noise"], "noise")
-            _no_unknown(nt, "noise", ("sigma", "seed"))
+            nt = check_table(data["noise"], "noise")
+            check_table(nt, "noise", ("sigma", "seed"))
             if "sigma" not in nt:
                 raise ScenarioKeyError("noise: missing required key 'sigma'")
             seed = nt.get("seed", 0)
             if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
                 raise ScenarioTypeError(f"noise.seed: expected an integer >= 0, got {seed!r}")
-            noise = NoiseSpec(_number(nt["sigma"], "noise.sigma", nonnegative=True), int(seed))
+            noise = NoiseSpec(check_number(nt["sigma"], "noise.sigma", nonnegative=True), int(seed))
 
         return cls(name=name, Ts=Ts, duration=duration, plant=plant, reference=ref, controller=controller,
                    disturbance=dist, method=method, noise=noise, model=model, estimator=est_settings,

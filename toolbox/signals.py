@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ScenarioFileNotFoundError, ScenarioKeyError, ScenarioTypeError, TableFileError
+from .schema import check_number, check_numbers
 
 __all__ = [
     "REQUIRED",
@@ -71,21 +72,6 @@ _LIST_KEYS = {"amplitudes", "omegas", "phases"}
 _STR_KEYS = {"file"}
 _POSITIVE_KEYS = {"distance", "v_max", "a_max", "j_max"}
 _NONNEGATIVE_KEYS = {"dwell"}
-
-
-def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ScenarioTypeError(f"{where}: expected a number, got {value!r}")
-    val = float(value)
-    if not math.isfinite(val):
-        raise ScenarioTypeError(f"{where}: expected a finite number, got {value!r}")
-    return val
-
-
-def _numbers(value: Any, where: str) -> tuple[float, ...]:
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
-        raise ScenarioTypeError(f"{where}: expected a list of numbers, got {value!r}")
-    return tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))
 
 
 def read_table(path: Path, where: str, expected_rows: int | None = None, hint: str = "") -> np.ndarray:
@@ -172,9 +158,9 @@ class Rule:
                         raise ScenarioTypeError(f"{w}: expected a file name (string), got {raw!r}")
                     val = raw
                 elif key in _LIST_KEYS:
-                    val = _numbers(raw, w)
+                    val = check_numbers(raw, w)
                 else:
-                    val = _number(raw, w)
+                    val = check_number(raw, w)
             if key in _POSITIVE_KEYS and val <= 0:
                 raise ScenarioTypeError(f"{w} = {val!r}: expected a positive number")
             if key in _NONNEGATIVE_KEYS and val < 0:

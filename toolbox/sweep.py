@@ -29,7 +29,6 @@ import csv
 import hashlib
 import itertools
 import json
-import math
 import os
 import sys
 import time
@@ -48,6 +47,7 @@ from .metrics import METRIC_KEYS, THETA_METRIC_KEYS
 from .output import manifest
 from .registry import load_plugins, loaded_plugins
 from .scenario import Scenario, builtin_scenario_names, load_scenario, read_toml
+from .schema import check_int, check_number, check_string, check_table
 from .simulate import simulate
 
 __all__ = ["DERIVED", "Sweep", "load_sweep", "run_sweep", "read_results", "plot_sweep", "BUILTIN_SWEEPS"]
@@ -72,27 +72,14 @@ def _axis_values(key: str, spec: Any) -> list[Any]:
     where = f"axes.{key!r}"
     if isinstance(spec, Mapping):
         allowed = ("random", "low", "high", "n", "seed")
-        for k in spec:
-            if k not in allowed:
-                raise ScenarioKeyError(f"{where}: unknown key {k!r}; expected {', '.join(allowed)}")
-        for k in allowed:
-            if k not in spec:
-                raise ScenarioKeyError(f"{where}: missing required key {k!r} for a random axis")
-        kind = spec["random"]
-        if kind not in RANDOM_KINDS:
-            raise ScenarioKeyError(f"{where}.random = {kind!r}: expected one of {', '.join(RANDOM_KINDS)}")
-        lo, hi, n, seed = spec["low"], spec["high"], spec["n"], spec["seed"]
-        for name, v in (("low", lo), ("high", hi)):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ScenarioTypeError(f"{where}.{name} = {v!r}: expected a finite number")
+        check_table(spec, where, allowed, required=allowed)
+        kind = check_string(spec["random"], f"{where}.random", RANDOM_KINDS)
+        lo, hi = check_number(spec["low"], f"{where}.low"), check_number(spec["high"], f"{where}.high")
+        n, seed = check_int(spec["n"], f"{where}.n", minimum=1), check_int(spec["seed"], f"{where}.seed", minimum=0)
         if not lo < hi:
-            raise ScenarioError(f"{where}: low = {lo!r} must be < high = {hi!r}")
+            raise ScenarioError(f"{where}: low = {spec['low']!r} must be < high = {spec['high']!r}")
         if kind == "loguniform" and lo <= 0:
-            raise ScenarioError(f"{where}: a loguniform axis needs low > 0, got {lo!r}")
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ScenarioTypeError(f"{where}.n = {n!r}: expected an integer >= 1")
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ScenarioTypeError(f"{where}.seed = {seed!r}: expected an integer >= 0")
+            raise ScenarioError(f"{where}: a loguniform axis needs low > 0, got {spec['low']!r}")
         rng = np.random.default_rng(seed)
         vals = rng.uniform(lo, hi, n) if kind == "uniform" else np.exp(rng.uniform(np.log(lo), np.log(hi), n))
         return [float(v) for v in vals]
@@ -132,14 +119,7 @@ class Sweep:
 
     @classmethod
     def from_dict(cls, spec: Mapping[str, Any], base_dir: str | Path | None = None, name: str = "sweep") -> Sweep:
-        if not isinstance(spec, Mapping):
-            raise ScenarioTypeError(f"sweep: expected a table, got {spec!r}")
-        for k in spec:
-            if k not in _SPEC_KEYS:
-                raise ScenarioKeyError(f"sweep: unknown key {k!r}; expected one of {', '.join(_SPEC_KEYS)}")
-        for k in ("base", "methods", "axes"):
-            if k not in spec:
-                raise ScenarioKeyError(f"sweep: missing required key {k!r}")
+        check_table(spec, "sweep", _SPEC_KEYS, required=("base", "methods", "axes"))
         base_ref = spec["base"]
         if not isinstance(base_ref, str):
             raise ScenarioTypeError(f"sweep.base: expected a built-in name or a .toml path, got {base_ref!r}")
