@@ -309,3 +309,17 @@ def test_studies_folder_scenarios_match_builtins():
     assert {f.stem for f in files} == set(paper.SCENARIOS)
     for f in files:
         assert Scenario.from_toml(f) == paper.scenario(f.stem), f.name
+
+
+def test_derived_models_are_computed_once_and_signals_are_read_only():
+    """A Scenario holds data: its models and signals are built once, when first asked for, and kept."""
+    from toolbox import paper
+
+    sc = paper.scenario("fig5e")
+    for name in ("plant_tf", "switch_tf", "model_tf", "controller_tf", "q_tf", "q_d_tf", "t"):
+        assert getattr(sc, name) is getattr(sc, name), name
+    assert sc.theta() is sc.theta() and sc.mvpm_model() is sc.mvpm_model()
+    with pytest.raises(ValueError):
+        sc.theta()[0] = 2.0
+    other = sc.with_values({"plant.theta.amplitude": 0.2})
+    assert other.theta() is not sc.theta() and other.theta()[100] != sc.theta()[100]

@@ -30,8 +30,9 @@ import numpy as np
 
 from .assemble import build_loop
 from .blocks import Sum
-from .errors import StabilityWarning
+from .errors import StabilityWarning, UnstableModelError
 from .methods import Method, parse_method
+from .systems import coefficients, stability
 
 __all__ = ["check_dob_stability", "pole_info", "fit_alternating_decay", "frequency_grid", "loop_systems",
            "disturbance_to_error", "eq28_gap", "closed_loop_poles", "dob_inner_loop_poles", "stability_margin",
@@ -170,12 +171,55 @@ def stability_margin(poles: np.ndarray, exclude: Sequence[complex] = (), tol: fl
     return float(1.0 - np.max(np.abs(p))) if p.size else 1.0
 
 
+#: The frozen gains of every stability check (the nominal loop's, the DOB's, the design constraint's):
+#: this many points from the lower to the upper bound, both included (theta_grid).
+THETA_GRID_POINTS = 9
+
+
+def theta_grid(bounds, points: int | None = None) -> np.ndarray:
+    """The frozen thetas the stability checks use: :data:`THETA_GRID_POINTS` (or ``points``) from lo to hi;
+    [1] without bounds."""
+    if bounds is None:
+        return np.array([1.0])
+    return np.linspace(bounds.lo, bounds.hi, THETA_GRID_POINTS if points is None else points)
+
+
+def check_loop_stability(scenario) -> None:
+    """The frozen-theta loop theta P C / (1 + theta P C) without the DOB, with P and with P' if the plant
+    switches: refused (UnstableModelError) when unstable at theta = 1 unless ``[controller]
+    allow_unstable_loop``; a StabilityWarning naming theta and the pole when unstable at a point of
+    :func:`theta_grid` (:func:`check_dob_stability` adds the DOB).  Called when a scenario is built."""
+    cn, cd = coefficients(scenario.controller_tf)
+    plants = [("P", scenario.plant_tf)] + ([("P'", scenario.switch_tf)] if scenario.switch_tf is not None else [])
+    for label, P in plants:
+        pn, pd = coefficients(P)
+
+        def char(theta, pn=pn, pd=pd):
+            return np.polyadd(np.polymul(pd, cd), theta * np.polymul(pn, cn))
+
+        kind, poles = stability(char(1.0))
+        if kind == "unstable" and not scenario.controller.allow_unstable_loop:
+            raise UnstableModelError(
+                f"controller: the nominal closed loop with {label} (theta = 1) is unstable, poles "
+                f"{', '.join(f'{p:.6g}' for p in poles)}; expected a stabilising controller (or set "
+                "[controller] allow_unstable_loop = true)")
+        if scenario.method.bounds is not None:
+            for theta in theta_grid(scenario.method.bounds):
+                kind, poles = stability(char(theta))
+                if kind == "unstable":
+                    worst = poles[np.argmax(np.abs(poles))]
+                    warnings.warn(f"{scenario.name}: the closed loop with {label} is unstable at theta = {theta:.4g} "
+                                  f"inside the bounds: pole {worst:.6g} (|p| = {abs(worst):.6g})",
+                                  StabilityWarning, stacklevel=5)
+                    break
+
+
 _DOB_CHECKED: dict = {}
 #: Loop designs whose frozen-theta check is remembered (a sweep over designs keeps the latest).
 DOB_CHECK_CACHE_SIZE = 256
-#: Frozen gains checked: theta_m = theta at this many points of the bounds, and for estimating methods every
-#: mismatched pair of a grid of this many points (an estimate held at a bound while theta is elsewhere).
-MATCHED_POINTS, MISMATCHED_POINTS = 7, 3
+#: For estimating methods, every mismatched (theta, theta_m) pair of a coarser grid of this many points (an
+#: estimate held at a bound while theta is elsewhere), besides the matched pairs on :func:`theta_grid`.
+MISMATCHED_POINTS = 3
 
 
 def frozen_points(scenario, method) -> list[tuple[float, float]]:
@@ -189,7 +233,7 @@ def frozen_points(scenario, method) -> list[tuple[float, float]]:
     m = method if isinstance(method, Method) else parse_method(method)
     kind = m.kind
     b = scenario.method.bounds
-    thetas = np.linspace(b.lo, b.hi, MATCHED_POINTS) if b is not None else np.array([1.0])
+    thetas = theta_grid(b)
     matched = [(float(t), kind.theta_m(float(t))) for t in thetas]
     if not kind.estimated_gain or b is None:
         return matched

@@ -39,7 +39,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .analysis import closed_loop_poles
+from .analysis import closed_loop_poles, theta_grid
 from .assemble import build_loop
 from .errors import ScenarioError, ScenarioKeyError
 from .feedforward import fir_inverse  # the optimal FIR inverse by QP lives with the other inverses
@@ -169,18 +169,17 @@ def apply_design(scenario, names: Sequence[str], values: Sequence[float]):
     return scenario.with_values(upd)
 
 
-def _max_pole_radius(scenarios, method: str, n_theta: int = 9) -> float:
-    """The largest closed-loop pole radius over every scenario, theta on a grid of its bounds, and
-    (where the plant switches) both P and P'."""
+def _max_pole_radius(scenarios, method: str) -> float:
+    """The largest closed-loop pole radius over every scenario, theta on the stability checks' grid of its
+    bounds (:func:`toolbox.analysis.theta_grid`), the method's model gain at each, and (where the plant
+    switches) both P and P'."""
     worst = 0.0
-    fixed_model = parse_method(method).kind.model_gain == "one"
+    m = parse_method(method)
     for scenario in scenarios:
-        bounds = scenario.method.bounds
-        thetas = np.linspace(bounds.lo, bounds.hi, n_theta) if bounds is not None else [1.0]
         for switched in ([False, True] if scenario.plant.switch is not None else [False]):
-            for th in thetas:
-                poles = closed_loop_poles(scenario, method.split("+ilc")[0], theta=float(th),
-                                          theta_m=1.0 if fixed_model else float(th), switched=switched)
+            for th in theta_grid(scenario.method.bounds):
+                poles = closed_loop_poles(scenario, m.without_ilc().name, theta=float(th),
+                                          theta_m=m.kind.theta_m(float(th)), switched=switched)
                 worst = max(worst, float(np.max(np.abs(poles))) if len(poles) else 0.0)
     return worst
 

@@ -48,6 +48,7 @@ expected a ``control.TransferFunction`` may be given instead (its dt must equal 
 
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
 from collections.abc import Mapping
@@ -58,6 +59,7 @@ from typing import Any
 import control
 import numpy as np
 
+from .analysis import check_loop_stability
 from .errors import (
     ScenarioError,
     ScenarioFileNotFoundError,
@@ -76,7 +78,7 @@ from .feedforward import (
 from .filters import PAPER_Q, FilterSpec
 from .ilc import ILCSettings
 from .methods import ILC, parse_method, scenario_method_name
-from .mvpm import MVPMSettings
+from .mvpm import MultiParameterModel, MVPMSettings
 from .plant import SWITCH_FORMS, THETA_ACTS_ON, check_plant_models
 from .registry import estimator_names, feedforward_kind, feedforward_names, plant_kind
 from .schema import check_bool, check_number, check_numbers, check_string, check_table
@@ -109,6 +111,11 @@ _LTI_KEYS = ("num", "den", "continuous", "discretize", "tf")
 
 
 # ---------------------------------------------------------------------------- helpers
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
 def _coeffs(value: Any, where: str) -> tuple[float, ...]:
     out = check_numbers(value, where)
     if not out:
@@ -373,57 +380,25 @@ class Scenario:
                 "throughout the run (theta is the plant's gain: at 0 the plant vanishes, below it the loop's sign "
                 "flips)")
         self.disturbance_exogenous()
-        self._check_loop_stability()
-
-    def _check_loop_stability(self) -> None:
-        """The frozen-theta loop theta P C / (1 + theta P C): refused when unstable at theta = 1 (unless
-        ``[controller] allow_unstable_loop``), a StabilityWarning naming theta and the pole when unstable
-        somewhere in the bounds (without the DOB; :func:`toolbox.analysis.check_dob_stability` adds it)."""
-        import warnings
-
-        from .errors import StabilityWarning, UnstableModelError
-        from .systems import stability
-
-        C = self.controller_tf
-        cn, cd = coefficients(C)
-        plants = [("P", self.plant_tf)] + ([("P'", self.switch_tf)] if self.switch_tf is not None else [])
-        for label, P in plants:
-            pn, pd = coefficients(P)
-
-            def char(theta, pn=pn, pd=pd):
-                return np.polyadd(np.polymul(pd, cd), theta * np.polymul(pn, cn))
-
-            kind, poles = stability(char(1.0))
-            if kind == "unstable" and not self.controller.allow_unstable_loop:
-                raise UnstableModelError(
-                    f"controller: the nominal closed loop with {label} (theta = 1) is unstable, poles "
-                    f"{', '.join(f'{p:.6g}' for p in poles)}; expected a stabilising controller (or set "
-                    "[controller] allow_unstable_loop = true)")
-            if self.method.bounds is not None:
-                for theta in np.linspace(self.method.bounds.lo, self.method.bounds.hi, 13):
-                    kind, poles = stability(char(theta))
-                    if kind == "unstable":
-                        worst = poles[np.argmax(np.abs(poles))]
-                        warnings.warn(f"{self.name}: the closed loop with {label} is unstable at theta = {theta:.4g} "
-                                      f"inside the bounds: pole {worst:.6g} (|p| = {abs(worst):.6g})",
-                                      StabilityWarning, stacklevel=4)
-                        break
+        check_loop_stability(self)
 
     # -- derived ---------------------------------------------------------------------
+    # The models and signals below are computed once per scenario, when first asked for, and kept on the
+    # instance (a frozen dataclass holds data; with_values builds a new scenario, with its own).
     @property
     def N(self) -> int:
         """Number of samples, k = 0..N-1."""
         return int(round(self.duration / self.Ts))
 
-    @property
+    @functools.cached_property
     def t(self) -> np.ndarray:
-        return np.arange(self.N) * self.Ts
+        return _readonly(np.arange(self.N) * self.Ts)
 
-    @property
+    @functools.cached_property
     def plant_tf(self) -> control.TransferFunction:
         return self.plant.model.tf(self.Ts)
 
-    @property
+    @functools.cached_property
     def switch_tf(self) -> control.TransferFunction | None:
         return None if self.plant.switch is None else self.plant.switch.model.tf(self.Ts)
 
@@ -431,30 +406,40 @@ class Scenario:
     def switch_k(self) -> int | None:
         return None if self.plant.switch is None else int(round(self.plant.switch.at / self.Ts))
 
-    @property
+    @functools.cached_property
     def model_tf(self) -> control.TransferFunction:
         """The model the feedforward inverts: ``[model]``, or else the nominal plant P."""
         return (self.model or self.plant.model).tf(self.Ts)
 
-    @property
+    @functools.cached_property
     def controller_tf(self) -> control.TransferFunction:
         return self.controller.tf(self.Ts)
 
-    @property
+    @functools.cached_property
     def q_tf(self) -> control.TransferFunction:
         """Q of eq. (22) (default (44))."""
         return self.method.q_filter.tf(self.Ts, "method.q_filter")
 
-    @property
+    @functools.cached_property
     def q_d_tf(self) -> control.TransferFunction:
         """Q_d of the DOB (default (44))."""
         return self.method.q_d_filter.tf(self.Ts, "method.q_d_filter")
 
+    @functools.cached_property
+    def _theta(self) -> np.ndarray:
+        return _readonly(theta_signal(self.plant.theta, self.N, self.Ts))
+
+    @functools.cached_property
+    def _disturbance(self) -> np.ndarray:
+        return _readonly(disturbance_signal(self.disturbance, self.N, self.Ts))
+
     def theta(self) -> np.ndarray:
-        return theta_signal(self.plant.theta, self.N, self.Ts)
+        """theta(k), k = 0..N-1 (read once: a table file is read when the scenario is built; read-only)."""
+        return self._theta
 
     def disturbance_exogenous(self) -> np.ndarray:
-        return disturbance_signal(self.disturbance, self.N, self.Ts)
+        """The exogenous part of d(k) (read-only)."""
+        return self._disturbance
 
     # -- dict / TOML -------------------------------------------------------------------
     def to_dict(self, resolve_files: bool = False) -> dict[str, Any]:
@@ -645,9 +630,12 @@ class Scenario:
                    base_dir=base)
 
     def mvpm_model(self):
-        """The :class:`toolbox.mvpm.MultiParameterModel` of ``[mvpm]`` on the model the feedforward inverts."""
-        from .mvpm import MultiParameterModel
+        """The :class:`toolbox.mvpm.MultiParameterModel` of ``[mvpm]`` on the model the feedforward inverts
+        (built once per scenario)."""
+        return self._mvpm_model
 
+    @functools.cached_property
+    def _mvpm_model(self):
         return MultiParameterModel.from_settings(self.model_tf, self.mvpm, self.method.bounds)
 
     def with_values(self, values: Mapping[str, Any]) -> Scenario:

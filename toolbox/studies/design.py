@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from .. import design, paper
-from ..analysis import closed_loop_poles
+from ..analysis import closed_loop_poles, theta_grid
 from ..methods import parse_method
 from ..output import markdown_table, write_csv, write_manifest
 from ..scenario import load_scenario
@@ -149,12 +149,10 @@ def _fine_radius(scenario, method: str, points: int, switched: bool = False) -> 
     """Max closed-loop pole radius over ``points`` thetas in the bounds (theta_m = 1 for a fixed model, theta for
     vpm and oracle), with the plant P or (``switched``) P': recomputed with toolbox.analysis, independently of
     the constraint inside :func:`toolbox.design.tune`."""
-    b = scenario.method.bounds
-    thetas = np.linspace(b.lo, b.hi, points) if b is not None else [1.0]
-    fixed_model = parse_method(method).kind.model_gain == "one"
-    return max(float(np.max(np.abs(closed_loop_poles(scenario, method, theta=float(t),
-                                                     theta_m=1.0 if fixed_model else float(t), switched=switched))))
-               for t in thetas)
+    kind = parse_method(method).kind
+    return max(float(np.max(np.abs(closed_loop_poles(scenario, method, theta=float(t), theta_m=kind.theta_m(float(t)),
+                                                     switched=switched))))
+               for t in theta_grid(scenario.method.bounds, points))
 
 
 def tuning(config: Config) -> dict[str, Any]:
