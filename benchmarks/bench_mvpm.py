@@ -31,7 +31,7 @@ def _osqp_warm(mpm, problems, thetas) -> tuple[float, float]:
     import scipy.sparse as sp
 
     from toolbox.estimators import quiet_c_stdout
-    from toolbox.mvpm import _constraints
+    from toolbox.mvpm.qp import _constraints
 
     G, h = (np.array(v, float) for v in _constraints(mpm, mpm.df.b, mpm.lo, mpm.hi, mpm.zero_radius))
 

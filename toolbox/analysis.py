@@ -99,7 +99,7 @@ def _analysis_loop(scenario, method: str):
     form), so it is dropped, except that vpm needs one to build (any: the closed form)."""
     if parse_method(method).kind.needs_estimator:
         return build_loop(scenario, method, "closed_form")
-    return build_loop(scenario.with_values({"method.estimator": None}), method)
+    return build_loop(scenario, method, observe=False)
 
 
 def _interconnect(systems: list, inputs: Sequence[str], outputs: Sequence[str]) -> control.StateSpace:

@@ -294,18 +294,19 @@ def _tail_blocks(scenario, ff: Block, dob: tuple, u_ilc: np.ndarray | None) -> t
 
 
 def build_loop(scenario, method: str | Method | None = None, estimator: str | None = None,
-               u_ilc: np.ndarray | None = None) -> Loop:
+               u_ilc: np.ndarray | None = None, observe: bool = True) -> Loop:
     """The blocks of Fig. 1 / Fig. 3 (with QS of Fig. 2) for ``scenario`` and ``method`` (module docstring).
 
     ``fixed`` uses the fixed model (theta_m = 1 in the DOB); ``vpm`` needs an estimator
     (``estimator`` or the scenario's ``[method] estimator``); with ``none`` or ``fixed`` an
-    estimator only observes.  ``u_ilc`` (N samples) is a learned input added to u (ILC).
+    estimator only observes.  ``u_ilc`` (N samples) is a learned input added to u (ILC).  ``observe =
+    False`` leaves out QS and an estimator that would only observe (the frequency-domain analysis).
     """
     m = resolve_method(scenario, method)
     if m.ilc is not None:
         raise SimulationError(f"method {m.name!r} learns over trials: use simulate() or toolbox.trials.run_trials")
-    est = resolve_estimator(scenario, estimator)
     kind = feedforward_kind(m.feedforward)
+    est = resolve_estimator(scenario, estimator) if observe or kind.needs_estimator else None
     if kind.needs_estimator and est is None:
         raise ScenarioKeyError(f"method {m.name!r}: {kind.name} needs an estimator ([method] estimator or "
                                "--estimator)")

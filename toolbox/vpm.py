@@ -67,9 +67,17 @@ from .metrics import theta_metrics
 from .registry import estimator_kind
 from .systems import DirectForm, relative_degree
 
-__all__ = ["QS_INPUTS", "DEFAULT_QS_INPUT", "VariableParameterModel", "IdentificationSystem", "EstimatorBlock"]
+__all__ = ["QS_INPUTS", "MEASURED_QS_INPUTS", "qs_drive", "DEFAULT_QS_INPUT", "VariableParameterModel",
+           "IdentificationSystem", "EstimatorBlock"]
 
 QS_INPUTS = ("u", "u_minus_ud", "parallel_loop")
+#: The QS inputs made of measured signals (the multi-parameter VPM's QS takes these too).
+MEASURED_QS_INPUTS = ("u", "u_minus_ud")
+
+
+def qs_drive(s, qs_input: str):
+    """What drives P in QS for a measured ``qs_input``: the applied u, or u - u_d (u without a DOB)."""
+    return s["u"] - s["u_d"] if qs_input == "u_minus_ud" and "u_d" in s else s["u"]
 #: Chosen by measurement (module docstring).
 DEFAULT_QS_INPUT = "u"
 
@@ -127,12 +135,8 @@ class IdentificationSystem(Block):
 
     def update(self, x, s, p):
         n = self._df.n
-        if self.qs_input == "u":
-            v = s["u"]
-            return {"model": DirectForm.update(x["model"], v, s["phi"], n)}
-        if self.qs_input == "u_minus_ud":
-            v = s["u"] - s["u_d"] if "u_d" in s else s["u"]
-            return {"model": DirectForm.update(x["model"], v, s["phi"], n)}
+        if self.qs_input in MEASURED_QS_INPUTS:
+            return {"model": DirectForm.update(x["model"], qs_drive(s, self.qs_input), s["phi"], n)}
         nc = DirectForm.from_tf(self.controller).n
         e_a = s["r"] - s["theta_hat"] * s["phi"]
         u_fb = DirectForm.output(x["controller"], e_a, p["c_b"], p["c_a"], nc)
