@@ -76,7 +76,7 @@ def test_list_and_show():
     (("run", "fig5b", "--methods", "fixed,magic"), "unknown feedforward 'magic'"),
     (("run", "fig5b", "--methods", "mvpm:zpetc+dob"), "takes no approximate inverse"),
     (("run", "fig5b", "--methods", "fixed,fixed"), "given twice"),
-    (("run", "nope.toml"), "scenario file 'nope.toml' not found"),
+    (("run", "nope.toml"), "'nope.toml' is neither a built-in name"),
     (("study", "nope"), "unknown study 'nope'"),
 ])
 def test_bad_input_gives_one_error_line_and_status_2(args, pattern, tmp_path):

@@ -33,7 +33,6 @@ import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -308,8 +307,7 @@ def run_spec(spec: Mapping[str, Any], base_dir=None) -> dict[str, Any]:
     values = dict(spec.get("values", {}))
 
     def load(name):
-        p = Path(base_dir or ".") / name
-        sc = load_scenario(str(p) if p.suffix == ".toml" else name)
+        sc = load_scenario(name, base_dir or ".", "design")
         return sc.with_values(values) if values else sc
 
     train = [load(n) for n in spec["train"]]

@@ -90,15 +90,17 @@ class StabilityWarning(UserWarning):
     """A frozen-theta closed loop is unstable somewhere inside the theta bounds."""
 
 
-def check_table_keys(table, where: str, known: tuple[str, ...], required: tuple[str, ...] = ()) -> None:
+def check_table_keys(table, where: str, known: tuple[str, ...], required: tuple[str, ...] = (),
+                     context: str = "") -> None:
     """A settings table must be a mapping with only ``known`` keys and every ``required`` one
     (ScenarioTypeError / ScenarioKeyError, naming ``where``): the one key check of every settings table
-    (:func:`toolbox.schema.check_table` is its front)."""
+    (:func:`toolbox.schema.check_table` is its front); ``context`` follows the key in the message (" for
+    kind 'sine'")."""
     if not isinstance(table, Mapping):
         raise ScenarioTypeError(f"{where}: expected a table with keys {', '.join(known)}, got {table!r}")
     for k in table:
         if k not in known:
-            raise ScenarioKeyError(f"{where}: unknown key {k!r}; expected one of {', '.join(known)}")
+            raise ScenarioKeyError(f"{where}: unknown key {k!r}{context}; expected one of {', '.join(known)}")
     for k in required:
         if k not in table:
-            raise ScenarioKeyError(f"{where}: missing required key {k!r}")
+            raise ScenarioKeyError(f"{where}: missing required key {k!r}{context}")

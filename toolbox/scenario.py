@@ -680,16 +680,24 @@ def builtin_scenario_names() -> tuple[str, ...]:
     return tuple(_BUILTIN)
 
 
-def load_scenario(spec: str | Path | Scenario) -> Scenario:
-    """A built-in scenario name (see ``python -m toolbox list``), a ``.toml`` path, or a Scenario."""
+def load_scenario(spec: str | Path | Scenario, base_dir: str | Path | None = None, where: str = "scenario"
+                  ) -> Scenario:
+    """A built-in scenario name (see ``python -m toolbox list``), a ``.toml`` path (relative to ``base_dir``
+    if given, e.g. the folder of the sweep or design file that names it), or a Scenario: the one place a
+    name or a file is resolved (the CLI, sweeps and design specs all come here)."""
     if isinstance(spec, Scenario):
         return spec
+    if not isinstance(spec, (str, Path)):
+        raise ScenarioTypeError(f"{where}: expected a built-in name or a .toml path, got {spec!r}")
     text = str(spec)
     if text in _BUILTIN:
         return _BUILTIN[text](text)
-    path = Path(text)
-    if path.suffix == ".toml" or path.exists():
+    path = Path(base_dir) / text if base_dir is not None else Path(text)
+    if path.is_file():
         return Scenario.from_toml(path)
+    if path.suffix == ".toml":
+        raise ScenarioFileNotFoundError(f"{where}: {text!r} is neither a built-in name ({', '.join(_BUILTIN)}) nor "
+                                        f"a file ({path} not found)")
     raise ScenarioKeyError(
-        f"unknown scenario {text!r}; expected a built-in name ({', '.join(_BUILTIN)}) or a .toml file"
+        f"{where}: unknown scenario {text!r}; expected a built-in name ({', '.join(_BUILTIN)}) or a .toml file"
     )

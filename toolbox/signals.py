@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ScenarioFileNotFoundError, ScenarioKeyError, ScenarioTypeError, TableFileError
+from .errors import ScenarioFileNotFoundError, ScenarioKeyError, ScenarioTypeError, TableFileError, check_table_keys
 from .schema import check_number, check_numbers
 
 __all__ = [
@@ -136,12 +136,7 @@ class Rule:
         if kind not in kinds:
             raise ScenarioKeyError(f"{where}.kind = {kind!r}: unknown kind; expected one of {', '.join(kinds)}")
         schema = kinds[kind]
-        unknown = [k for k in table if k != "kind" and k not in schema]
-        if unknown:
-            allowed = ", ".join(schema) or "no settings"
-            raise ScenarioKeyError(
-                f"{where}: unknown key {unknown[0]!r} for kind {kind!r}; expected {allowed}"
-            )
+        check_table_keys(table, where, ("kind", *schema), context=f" for kind {kind!r}")
         settings = []
         for key, default in schema.items():
             w = f"{where}.{key}"

@@ -121,17 +121,10 @@ class Sweep:
     def from_dict(cls, spec: Mapping[str, Any], base_dir: str | Path | None = None, name: str = "sweep") -> Sweep:
         check_table(spec, "sweep", _SPEC_KEYS, required=("base", "methods", "axes"))
         base_ref = spec["base"]
-        if not isinstance(base_ref, str):
-            raise ScenarioTypeError(f"sweep.base: expected a built-in name or a .toml path, got {base_ref!r}")
-        if base_ref in builtin_scenario_names():
-            base, bdir = load_scenario(base_ref).to_dict(), None
-        else:
-            path = Path(base_dir or ".") / base_ref
-            if not path.is_file():
-                raise ScenarioFileNotFoundError(f"sweep.base: scenario {base_ref!r} is neither a built-in name "
-                                                f"({', '.join(builtin_scenario_names())}) nor a file")
-            sc = Scenario.from_toml(path)
-            base, bdir = sc.to_dict(resolve_files=True), str(path.parent.resolve())
+        sc = load_scenario(base_ref, base_dir or ".", "sweep.base")
+        builtin = base_ref in builtin_scenario_names()
+        base = sc.to_dict() if builtin else sc.to_dict(resolve_files=True)
+        bdir = None if builtin else str((Path(base_dir or ".") / base_ref).parent.resolve())
         methods = spec["methods"]
         if isinstance(methods, str) or not isinstance(methods, (list, tuple)) or not methods:
             raise ScenarioTypeError(f"sweep.methods: expected a non-empty list of method names, got {methods!r}")
