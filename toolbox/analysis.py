@@ -245,16 +245,16 @@ def unstable_frozen_points(scenario, method) -> list[tuple[float, float, bool, c
     """(theta, theta_m, switched, pole) of every frozen point of :func:`frozen_points` where the loop with the
     DOB has a pole outside the unit circle (with P, and with P' if the plant switches).
 
-    Cached by the values the check reads: the analysis loop's structure and every coefficient of its
-    blocks (the parameters of its sample Function: plant, P', controller, inverse, Q_d...) and the
-    frozen points, so a sweep over signals (theta rules, references) pays it once, and a change of any
-    coefficient, whichever key it came from, is checked again."""
+    Cached by the values the check reads: what each block's LTI form reads (``Block.lti_key``: the plant's
+    P and P', the controller, the DOB's inverse and Q_d...) and the frozen points, so a sweep over signals,
+    estimators, QS inputs or noise pays it once, and a change of any of those coefficients, whichever key
+    it came from, is checked again."""
     m = method if isinstance(method, Method) else parse_method(method)
     name = m.without_ilc().name
     loop = _analysis_loop(scenario, name)
     points = tuple(frozen_points(scenario, m))
     switches = (False, True) if scenario.plant.switch is not None else (False,)
-    key = (name, loop.key, loop.pack_params().tobytes(), points, switches)
+    key = (name, tuple(b.lti_key() for b in loop.blocks), points, switches)
     if key in _DOB_CHECKED:
         return _DOB_CHECKED[key]
     bad = []

@@ -75,6 +75,13 @@ class Block:
         estimator reports its identification metrics, the multi-parameter VPM its diagnostics."""
         return {}
 
+    def lti_key(self) -> tuple | None:
+        """What this block's ``lti`` reads (its structure and coefficients), or None if it has no LTI form:
+        the frequency-domain checks are cached by the keys of a loop's blocks."""
+        if type(self).lti is Block.lti:
+            return None
+        return (self.structure(), tuple(np.asarray(v, float).tobytes() for v in self.params().values()))
+
     def lti(self, op: Mapping[str, Any]) -> list:
         """python-control systems of this block with theta frozen at ``op``, named by the loop's
         signal names, for ``control.interconnect`` (:mod:`toolbox.analysis`).  ``[]`` for blocks
@@ -120,6 +127,9 @@ class LTIBlock(Block):
 
     def structure(self) -> tuple:
         return ("LTIBlock", self.name, self.df.n, self.input, self.index, self.output_name)
+
+    def lti_key(self):
+        return None if self.index else super().lti_key()
 
     def lti(self, op):
         if self.index:  # a previewed reference input: not on the disturbance path

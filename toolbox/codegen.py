@@ -232,7 +232,8 @@ def replay_inputs(result, gen: GeneratedController) -> np.ndarray:
     return out
 
 
-def compile_harness(gen: GeneratedController, cc: str | None = None, flags: Sequence[str] = ("-O2",)) -> Path:
+def compile_harness(gen: GeneratedController, cc: str | None = None, flags: Sequence[str] = ("-O2", "-ffp-contract=off")
+                    ) -> Path:
     """Compile the harness with the system C compiler; returns the executable."""
     cc = cc or os.environ.get("CC") or next((c for c in ("cc", "gcc", "clang") if shutil.which(c)), None)
     if cc is None:

@@ -20,7 +20,7 @@ from typing import Any
 
 __all__ = ["defaults", "use", "compiled_default"]
 
-defaults: dict[str, Any] = {"compiled": None, "loop_cache_size": 64}
+defaults: dict[str, Any] = {"compiled": None, "loop_cache_size": 512}
 _KNOWN = tuple(defaults)
 
 

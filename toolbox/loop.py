@@ -49,7 +49,8 @@ _CACHE: OrderedDict[tuple, dict[Any, ca.Function]] = OrderedDict()
 #: bit-identical results; the paper study runs 3x faster.
 CHUNK = 1_000
 #: Flags of the system C compiler for the generated loop (part of the cache key).
-CFLAGS = ("-O2", "-fPIC", "-shared")
+#: ``-ffp-contract=off``: no fused multiply-adds, so the compiled loop rounds as the VM does on every CPU.
+CFLAGS = ("-O2", "-ffp-contract=off", "-fPIC", "-shared")
 _WARNED: set[str] = set()
 
 

@@ -199,6 +199,11 @@ class VariableGainPlant(Block):
             out["y_prev"] = s["y"]
         return out
 
+    def lti_key(self):
+        # the LTI form reads P and P' only: noise and (43) are outside it
+        dfs = [DirectForm.from_tf(m) for m in (self.model, self.switch_model) if m is not None]
+        return ("VariableGainPlant", self.theta_acts_on, tuple((df.b.tobytes(), df.a.tobytes()) for df in dfs))
+
     def lti(self, op):
         """y = theta P (u + d_ext) at frozen ``op["theta"]`` (P' if ``op["switched"]``); y_meas = y.
         The output-dependent part of (43) and the noise are outside the LTI model."""
@@ -254,6 +259,9 @@ class Actuator(Block):
 
     def update(self, x, s, p):
         return {"u_prev": s["u"]} if self.rate_limit is not None else {}
+
+    def lti_key(self):
+        return ("Actuator",)  # unsaturated: the limits play no part
 
     def lti(self, op):  # unsaturated
         return [control.summing_junction(["u_cmd"], "u", name=self.name)]

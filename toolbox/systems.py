@@ -21,6 +21,7 @@ normalisation by ``den[0]``.
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -282,6 +283,10 @@ def discretize(num: Sequence[float], den: Sequence[float], Ts: float, method: st
     return as_tf(sysd, f"{name} (discretised with {method!r})", Ts)
 
 
+#: id(tf) -> (weak reference to tf, its DirectForm)
+_DF_CACHE: dict[int, tuple[Any, Any]] = {}
+
+
 @dataclass(frozen=True)
 class DirectForm:
     """Direct-form-I realisation of a proper SISO transfer function (module docstring).
@@ -303,11 +308,22 @@ class DirectForm:
 
     @classmethod
     def from_tf(cls, tf: control.TransferFunction) -> DirectForm:
+        """The realisation of ``tf``, remembered for as long as ``tf`` lives (blocks ask for it on every
+        call of state_layout, params and structure; the toolbox never changes a model in place)."""
+        hit = _DF_CACHE.get(id(tf))
+        if hit is not None and hit[0]() is tf:
+            return hit[1]
         num, den = coefficients(tf)
         n = den.size - 1
         b = np.zeros(n + 1)
         b[n + 1 - num.size:] = num / den[0]
-        return cls(n=n, b=b, a=den[1:] / den[0])
+        b.flags.writeable = False
+        a = den[1:] / den[0]
+        a.flags.writeable = False
+        df = cls(n=n, b=b, a=a)
+        key = id(tf)
+        _DF_CACHE[key] = (weakref.ref(tf, lambda _, key=key: _DF_CACHE.pop(key, None)), df)
+        return df
 
     @property
     def nx(self) -> int:
