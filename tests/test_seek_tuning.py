@@ -14,18 +14,15 @@ from toolbox import paper, simulate
 from toolbox.estimators import SeekSettings, run_numpy
 from toolbox.studies import seek_tuning as st
 
+from .readme_tables import readme_table
+
 ROOT = Path(__file__).resolve().parent.parent
 #: The README prints 4 significant digits.
 README_RTOL = 5e-4
 
 
 def _readme_rows() -> dict[str, dict[str, str]]:
-    text = (ROOT / "README.md").read_text()
-    block = text.split("<!-- seek-table:start -->", 1)[1].split("<!-- seek-table:end -->", 1)[0]
-    lines = [ln for ln in block.splitlines() if ln.startswith("| ")]
-    header = [c.strip() for c in lines[0].strip("|").split("|")]
-    return {cells[0]: dict(zip(header, cells)) for cells in
-            ([c.strip() for c in ln.strip("|").split("|")] for ln in lines[1:])}
+    return readme_table("seek-table")[1]
 
 
 def _setting(row: dict[str, str]) -> dict:

@@ -11,6 +11,8 @@ import pytest
 
 from toolbox.studies import STUDIES, baselines
 
+from .readme_tables import readme_table
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -81,12 +83,7 @@ def test_paper_study_short(tmp_path):
 
 
 def _readme_fair_rows():
-    text = (ROOT / "README.md").read_text()
-    block = text.split("<!-- paper-table:start -->", 1)[1].split("<!-- paper-table:end -->", 1)[0]
-    lines = [ln for ln in block.splitlines() if ln.startswith("| ")]
-    header = [c.strip() for c in lines[0].strip("|").split("|")]
-    return {cells[0]: dict(zip(header, cells)) for cells in
-            ([c.strip() for c in ln.strip("|").split("|")] for ln in lines[1:])}
+    return readme_table("paper-table")[1]
 
 
 #: The README's fair-comparison table prints 4 significant digits (toolbox.output.markdown_table, ".4g"): half a
@@ -214,12 +211,7 @@ def test_readme_mvpm_row_comes_from_the_code():
     """The README's multi-parameter table: recompute the lead-plant row with the study's own code."""
     from toolbox.studies import multi_vpm
 
-    text = (ROOT / "README.md").read_text()
-    block = text.split("<!-- mvpm-table:start -->", 1)[1].split("<!-- mvpm-table:end -->", 1)[0]
-    lines = [ln for ln in block.splitlines() if ln.startswith("| ")]
-    header = [c.strip() for c in lines[0].strip("|").split("|")]
-    row = next(dict(zip(header, (c.strip() for c in ln.strip("|").split("|")))) for ln in lines
-               if ln.startswith("| lead zero moves"))
+    row = next(r for case, r in readme_table("mvpm-table")[1].items() if case.startswith("lead zero moves"))
     labels = {"fixed": "fixed", "vpm": "vpm", "vpm, wide bounds": "vpm (wide bounds)", "mvpm": "mvpm",
               "fixed+dob": "fixed+dob", "vpm+dob": "vpm+dob", "mvpm+dob": "mvpm+dob"}
     res = multi_vpm.run(multi_vpm.Config(cases=("lead zero moves",), methods=tuple(labels.values())))

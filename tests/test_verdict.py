@@ -23,6 +23,8 @@ from toolbox import paper
 from toolbox.simulate import simulate
 from toolbox.studies import paper as study
 
+from .readme_tables import readme_table
+
 CASES = ("fig5b", "fig5e")
 GRID = study.VerdictGrid(estimators=("seek", "qp"), qs_inputs=("u", "u_minus_ud"), inverse_orders=("pre", "post"),
                          q_d_cutoffs_hz=(62.5, 110.0), noise_sigmas=(0.0, 1e-4), qp_window=25, qp_rho=0.0)
@@ -188,15 +190,8 @@ def test_cli_study_paper_writes_the_verdict(tmp_path, monkeypatch):
 def test_readme_verdict_summary_comes_from_the_code():
     """The README's verdict block is the summary of the paper study's full verdict grid (144 configurations on
     each Fig. 5 case, 40 s): recompute it and compare every cell (4 significant digits, as printed)."""
-    from pathlib import Path
-
-    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
-    block = text.split("<!-- verdict-table:start -->", 1)[1].split("<!-- verdict-table:end -->", 1)[0]
-    lines = [ln for ln in block.splitlines() if ln.startswith("| ")]
-    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    header, shown = readme_table("verdict-table")
     assert header == list(study.VERDICT_README_COLUMNS)
-    shown = {cells[0]: dict(zip(header, cells)) for cells in
-             ([c.strip() for c in ln.strip("|").split("|")] for ln in lines[1:])}
     fresh = study.verdict_summary(study.verdict(study.Config(ablation=False))["rows"])
     assert set(shown) == {r["case"] for r in fresh}
     for r in fresh:
