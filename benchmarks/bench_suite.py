@@ -167,7 +167,7 @@ def main() -> None:
     # 2. the paper study
     from toolbox.studies import paper as study
 
-    cfg = study.Config(ablation=False)
+    cfg = study.Config(ablation=False, verdict="off")  # the study as the table describes it: no verdict grid
     times = {}
     for compiled in (False, True):
         with toolbox.config.use(compiled=compiled):
