@@ -118,3 +118,31 @@ def test_generated_c_controller_with_the_multi_parameter_vpm(tmp_path):
     for i, name in enumerate(gen.outputs):
         ref = res.signals[name]
         assert np.max(np.abs(out[:, i] - ref)) <= COMPILED_TOL * max(1.0, np.max(np.abs(ref))), name
+
+
+@needs_cc
+def test_compiled_is_the_default_and_a_failing_compiler_falls_back_to_the_vm_once(monkeypatch):
+    """Issue 17: with a C compiler the loop compiles by default (VPMFF_COMPILED=0 turns it off); a compiler that
+    fails gives one CompilerWarning and the VM's numbers."""
+    import warnings
+
+    import toolbox.loop as L
+    from toolbox import config
+
+    assert config.compiled_default()
+    monkeypatch.setenv("VPMFF_COMPILED", "0")
+    assert not config.compiled_default()
+    monkeypatch.delenv("VPMFF_COMPILED")
+    sc = paper.scenario("fig5b").with_values({"duration": 1.0})
+    vm = simulate(sc, "vpm+dob", compiled=False)
+    L.clear_cache()
+    monkeypatch.setattr(L, "_WARNED", set())
+    monkeypatch.setenv("CC", "false")   # a "compiler" that always fails
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        a = simulate(sc, "vpm+dob")
+        simulate(sc.with_values({"controller.kp": 30.0}), "vpm+dob")
+    msgs = [w for w in caught if issubclass(w.category, L.CompilerWarning)]
+    assert len(msgs) == 1 and "failed" in str(msgs[0].message)
+    np.testing.assert_array_equal(a.e, vm.e)
+    L.clear_cache()

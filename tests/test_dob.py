@@ -251,3 +251,24 @@ def test_readme_control_effort_of_the_seek():
     for est in ("closed_form", "qp"):
         smooth = simulate(limited, "vpm+dob", estimator=est)
         assert rms(smooth.e[smooth.t > 30.0]) == pytest.approx(1.0e-4, rel=0.05), est
+
+
+@pytest.mark.parametrize("case, method", [("fig5b", "fixed+dob"), ("fig5e", "vpm+dob"), ("fig5d", "fixed"),
+                                          ("fig5c", "oracle+dob")])
+def test_stability_check_poles_equal_control_interconnect(case, method):
+    """The stability checks assemble the loop's state matrix by signal name (analysis.interconnected_a, ~0.1 ms)
+    instead of control.interconnect (~10 ms, a numerical linearisation); every pole of the one is within 1e-9
+    of a pole of the other, at matched and mismatched frozen gains, with P and with P'."""
+    import control
+
+    from toolbox import analysis
+
+    sc = paper.scenario(case)
+    loop = analysis._analysis_loop(sc, method)
+    for theta, theta_m, switched in ((1.0, 1.0, False), (1.2, 0.8, True), (0.8, 1.2, False)):
+        systems = analysis.loop_systems(loop, {"theta": theta, "theta_m": theta_m, "switched": switched})
+        ours = analysis.closed_loop_poles(sc, method, theta, theta_m, switched, loop=loop)
+        ref = control.interconnect(systems, inplist=["d_ext"], outlist=["e"], check_unused=False).poles()
+        assert len(ours) == len(ref)
+        assert max(np.min(np.abs(p - ref)) for p in ours) < 1e-9
+        assert max(np.min(np.abs(p - ours)) for p in ref) < 1e-9

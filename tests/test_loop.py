@@ -125,8 +125,21 @@ def test_sample_function_is_built_once_per_structure():
                    "fixed")
     assert a.key == b.key
     assert a.step() is b.step()
-    c = build_loop(paper.scenario("fig5d"), "fixed")  # output-dependent disturbance: another graph
-    assert c.key != a.key
+
+
+
+def test_cases_that_differ_only_in_data_share_one_structure():
+    """Issue 17: a switch (45), the output feedback of (43) or noise, present or absent, are data of one
+    graph (the main job built 159 structures, 38 with this); the output-map switch and theta on the input
+    are other equations, so other graphs.  Sharing changes no bit: tests/test_reference_vpm_loop.py holds the
+    runs to the independent reference exactly, and the paper study's table.csv is unchanged."""
+    a = build_loop(paper.scenario("fig5b"), "vpm+dob", "seek")
+    for case, values in (("fig5d", {}), ("fig5e", {}), ("fig5b", {"noise": {"sigma": 1e-4, "seed": 1}})):
+        other = build_loop(paper.scenario(case).with_values(values), "vpm+dob", "seek")
+        assert other.key == a.key, case
+        assert other.step() is a.step()
+    for values in ({"plant.switch.form": "output_map"}, {"plant.theta_acts_on": "input"}):
+        assert build_loop(paper.scenario("fig5e").with_values(values), "vpm+dob", "seek").key != a.key, values
 
 
 def test_rolled_function_is_one_mapaccum_call():
@@ -139,9 +152,9 @@ def test_rolled_function_is_one_mapaccum_call():
 def test_named_initial_state_and_state_trajectory():
     sc = paper.scenario("fig5b").with_values({"duration": 1.0})
     loop = build_loop(sc, "none")
-    assert set(loop.state_index) == {"plant.lti", "qs.model", "estimator.theta", "controller.x"}
+    assert set(loop.state_index) == {"plant.lti", "plant.y_prev", "qs.model", "estimator.theta", "controller.x"}
     assert set(build_loop(sc.with_values({"method.estimator": None}), "none").state_index) == {
-        "plant.lti", "controller.x"}
+        "plant.lti", "plant.y_prev", "controller.x"}
     res = simulate(sc, "none", x0={"plant.lti": [0.5, 0.5, 0.0, 0.0]})
     assert res.state("plant.lti").shape == (sc.N + 1, 4)
     assert res.y[0] == pytest.approx(sc.theta()[0] * (1.992 * 0.5 - 0.992 * 0.5))
@@ -155,3 +168,71 @@ def test_loop_refuses_unknown_signals():
 
     with pytest.raises(ModelError, match="reads signal 'nope'"):
         Loop((Sum("s", "out", ((1.0, "nope"),)),), ("out",)).step()
+
+
+def _same_run(a, b) -> None:
+    assert a.signals.keys() == b.signals.keys()
+    for name in a.signals:
+        np.testing.assert_array_equal(a.signals[name], b.signals[name], err_msg=name)
+    np.testing.assert_array_equal(a.states, b.states)
+
+
+def _rms(res):
+    return res.metrics["rms_e"]
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_simulate_many_equals_simulate_bit_for_bit(compiled):
+    """Issue 17: runs of one structure rolled by one driver call, in this process or two workers, give what
+    simulate() gives, bit for bit; a diverged run comes back as its SimulationError and the others go on."""
+    from toolbox import Run, simulate_many
+    from toolbox.errors import SimulationError
+
+    short = {"duration": 7.0}
+    diverges = paper.scenario("fig5b").with_values({   # 40 s: overflows to inf (7 s only to 1e200)
+        "plant.den": [1.0, -2.5, 1.5], "plant.allow_unstable": True, "controller.kp": 0.0,
+        "controller.kd": 0.0, "controller.allow_unstable_loop": True, "method.estimator": None})
+    runs = [Run(paper.scenario(c).with_values(short), m, e) for c in ("fig5b", "fig5d", "fig5e")
+            for m, e in (("fixed+dob", None), ("vpm+dob", "seek"), ("vpm", "closed_form"))]
+    runs.insert(4, Run(diverges, "fixed", None))
+    alone = []
+    for r in runs:
+        try:
+            alone.append(simulate(r.scenario, r.method, estimator=r.estimator, compiled=compiled))
+        except SimulationError as exc:
+            alone.append(exc)
+    many = simulate_many(runs, compiled=compiled)
+    for a, b in zip(alone, many):
+        if isinstance(a, SimulationError):
+            assert isinstance(b, SimulationError) and str(b) == str(a)
+        else:
+            _same_run(a, b)
+    two = simulate_many(runs, reduce=_rms, workers=2, compiled=compiled)
+    assert isinstance(alone[4], SimulationError)
+    assert two[:4] == [_rms(a) for a in alone[:4]]
+    assert isinstance(two[4], SimulationError)
+    assert two[5:] == [_rms(a) for a in alone[5:]]
+    with pytest.raises(ValueError, match="workers = 0"):
+        simulate_many(runs, workers=0)
+
+
+def test_run_loops_batches_one_structure_into_one_driver_call(monkeypatch):
+    """Loops of one structure (fig5b and fig5e differ in data only) go through one call of the C driver."""
+    import toolbox.loop as L
+
+    from .test_codegen import HAS_CC
+
+    if not HAS_CC:
+        pytest.skip("no C compiler")
+    loops = [build_loop(paper.scenario(c).with_values({"duration": 7.0}), "vpm+dob", "seek")
+             for c in ("fig5b", "fig5d", "fig5e")]
+    calls = []
+    real = L.CompiledLoop.__call__
+    monkeypatch.setattr(L.CompiledLoop, "__call__", lambda self, x0, W, *a: calls.append(W.shape[0]) or
+                        real(self, x0, W, *a))
+    raws = L.run_loops(loops, 1750, compiled=True)
+    assert calls == [3]
+    for lp, raw in zip(loops, raws):
+        alone = lp.run(1750, compiled=False)
+        for name in raw.signals:
+            np.testing.assert_array_equal(raw.signals[name], alone.signals[name], err_msg=name)

@@ -25,7 +25,7 @@ from . import ilc as _ilc
 from .methods import Method, parse_method
 from .registry import load_plugins
 from .scenario import Scenario, load_scenario
-from .simulate import Result, build_loop, simulate, simulate_methods
+from .simulate import Result, Run, build_loop, simulate, simulate_many, simulate_methods
 
 
 @_functools.wraps(trials.run_trials)
@@ -55,7 +55,9 @@ __all__ = [
     "registry",
     "parse_method",
     "simulate",
+    "simulate_many",
     "simulate_methods",
+    "Run",
     "systems",
     "trials",
     "__version__",

@@ -20,6 +20,7 @@ the loop's signal names, so nothing is retyped by hand.
 from __future__ import annotations
 
 import cmath
+import functools
 import math
 import warnings
 from collections.abc import Mapping, Sequence
@@ -35,8 +36,8 @@ from .methods import Method, parse_method
 from .systems import coefficients, stability
 
 __all__ = ["check_dob_stability", "pole_info", "fit_alternating_decay", "frequency_grid", "loop_systems",
-           "disturbance_to_error", "eq28_gap", "closed_loop_poles", "dob_inner_loop_poles", "stability_margin",
-           "freq_response"]
+           "disturbance_to_error", "eq28_gap", "closed_loop_poles", "interconnected_a", "dob_inner_loop_poles",
+           "stability_margin", "freq_response"]
 
 
 def pole_info(z: complex, Ts: float) -> dict[str, float]:
@@ -137,13 +138,54 @@ def eq28_gap(scenario, w: np.ndarray, theta: float = 1.0, theta_m: float = 1.0, 
             "magnitude_gap": np.abs(np.abs(Hd) - np.abs(pred)) / np.abs(H)}
 
 
+def interconnected_a(systems: Sequence) -> np.ndarray:
+    """The state matrix of the systems connected by signal name, as ``control.interconnect`` connects them.
+
+    Each input is driven by the output of the same name (inputs no system outputs are exogenous and leave
+    the state matrix alone).  With every system x+ = A x + B u, y = C x + D u stacked, and the connection
+    u = M y + (exogenous): y = (I - D M)^-1 C x, so A_cl = A + B M (I - D M)^-1 C.  The same matrix as
+    ``control.interconnect(...).A`` (tests/test_dob.py compares their poles); ``interconnect`` builds a
+    nonlinear interconnected system and linearises it numerically, which costs ~10 ms a loop against
+    ~0.1 ms here, and the stability checks assemble hundreds of loops.
+    """
+    mats, ins, outs = [], [], []
+    for s in systems:
+        ss = s if isinstance(s, control.StateSpace) else control.ss(s)
+        mats.append((np.atleast_2d(ss.A), np.atleast_2d(ss.B), np.atleast_2d(ss.C), np.atleast_2d(ss.D)))
+        ins.extend(ss.input_labels)
+        outs.extend(ss.output_labels)
+    nx = sum(A.shape[0] for A, _, _, _ in mats)
+    A = np.zeros((nx, nx))
+    B = np.zeros((nx, len(ins)))
+    C = np.zeros((len(outs), nx))
+    D = np.zeros((len(outs), len(ins)))
+    i = j = k = 0
+    for Ai, Bi, Ci, Di in mats:
+        n, m, q = Ai.shape[0], Di.shape[1], Di.shape[0]
+        A[i:i + n, i:i + n], B[i:i + n, j:j + m], C[k:k + q, i:i + n], D[k:k + q, j:j + m] = Ai, Bi, Ci, Di
+        i, j, k = i + n, j + m, k + q
+    where = {}
+    for idx, name in enumerate(outs):
+        if name in where:
+            raise ValueError(f"interconnected_a: signal {name!r} is the output of two systems")
+        where[name] = idx
+    M = np.zeros((len(ins), len(outs)))
+    for idx, name in enumerate(ins):
+        if name in where:
+            M[idx, where[name]] = 1.0
+    Y = np.linalg.solve(np.eye(len(outs)) - D @ M, C)
+    return A + B @ M @ Y
+
+
 def closed_loop_poles(scenario, method: str = "fixed", theta: float = 1.0, theta_m: float = 1.0,
                       switched: bool = False, loop=None) -> np.ndarray:
     """Poles of the whole linear loop (plant, controller, DOB if ``+dob``) at the operating point
-    (``loop``: the analysis loop of ``method``, if already built)."""
+    (``loop``: the analysis loop of ``method``, if already built): the eigenvalues of
+    :func:`interconnected_a` of the blocks' python-control systems."""
     loop = loop if loop is not None else _analysis_loop(scenario, method)
     op = {"theta": theta, "theta_m": theta_m, "switched": switched}
-    return np.asarray(_interconnect(loop_systems(loop, op), ["d_ext"], ["e"]).poles())
+    A = interconnected_a(loop_systems(loop, op))
+    return np.linalg.eigvals(A) if A.size else np.zeros(0, complex)
 
 
 def dob_inner_loop_poles(scenario, theta: float = 1.0, theta_m: float = 1.0, switched: bool = False,
@@ -188,30 +230,40 @@ def check_loop_stability(scenario) -> None:
     """The frozen-theta loop theta P C / (1 + theta P C) without the DOB, with P and with P' if the plant
     switches: refused (UnstableModelError) when unstable at theta = 1 unless ``[controller]
     allow_unstable_loop``; a StabilityWarning naming theta and the pole when unstable at a point of
-    :func:`theta_grid` (:func:`check_dob_stability` adds the DOB).  Called when a scenario is built."""
+    :func:`theta_grid` (:func:`check_dob_stability` adds the DOB).  Called when a scenario is built; the
+    roots are computed once per set of values they read (P, P', C and the bounds, :func:`_loop_roots`)."""
     cn, cd = coefficients(scenario.controller_tf)
     plants = [("P", scenario.plant_tf)] + ([("P'", scenario.switch_tf)] if scenario.switch_tf is not None else [])
+    b = scenario.method.bounds
+    thetas = tuple(float(t) for t in theta_grid(b)) if b is not None else ()
     for label, P in plants:
         pn, pd = coefficients(P)
-
-        def char(theta, pn=pn, pd=pd):
-            return np.polyadd(np.polymul(pd, cd), theta * np.polymul(pn, cn))
-
-        kind, poles = stability(char(1.0))
+        (kind, poles), unstable = _loop_roots(tuple(pn), tuple(pd), tuple(cn), tuple(cd), thetas)
         if kind == "unstable" and not scenario.controller.allow_unstable_loop:
             raise UnstableModelError(
                 f"controller: the nominal closed loop with {label} (theta = 1) is unstable, poles "
                 f"{', '.join(f'{p:.6g}' for p in poles)}; expected a stabilising controller (or set "
                 "[controller] allow_unstable_loop = true)")
-        if scenario.method.bounds is not None:
-            for theta in theta_grid(scenario.method.bounds):
-                kind, poles = stability(char(theta))
-                if kind == "unstable":
-                    worst = poles[np.argmax(np.abs(poles))]
-                    warnings.warn(f"{scenario.name}: the closed loop with {label} is unstable at theta = {theta:.4g} "
-                                  f"inside the bounds: pole {worst:.6g} (|p| = {abs(worst):.6g})",
-                                  StabilityWarning, stacklevel=5)
-                    break
+        if unstable is not None:
+            theta, worst = unstable
+            warnings.warn(f"{scenario.name}: the closed loop with {label} is unstable at theta = {theta:.4g} "
+                          f"inside the bounds: pole {worst:.6g} (|p| = {abs(worst):.6g})",
+                          StabilityWarning, stacklevel=5)
+
+
+@functools.lru_cache(maxsize=1024)
+def _loop_roots(pn: tuple, pd: tuple, cn: tuple, cd: tuple, thetas: tuple):
+    """(stability at theta = 1, (poles)), and the first theta of ``thetas`` with an unstable loop and its
+    largest pole (or None): the roots of A_P A_C + theta B_P B_C."""
+    def char(theta):
+        return np.polyadd(np.polymul(pd, cd), theta * np.polymul(pn, cn))
+
+    nominal = stability(char(1.0))
+    for theta in thetas:
+        kind, poles = stability(char(theta))
+        if kind == "unstable":
+            return nominal, (theta, poles[np.argmax(np.abs(poles))])
+    return nominal, None
 
 
 _DOB_CHECKED: dict = {}
@@ -251,11 +303,16 @@ def unstable_frozen_points(scenario, method) -> list[tuple[float, float, bool, c
     it came from, is checked again."""
     m = method if isinstance(method, Method) else parse_method(method)
     name = m.without_ilc().name
+    memo = getattr(scenario, "memo", None)
+    if memo is not None and ("unstable_frozen_points", name) in memo:  # the same (immutable) scenario again
+        return memo[("unstable_frozen_points", name)]
     loop = _analysis_loop(scenario, name)
     points = tuple(frozen_points(scenario, m))
     switches = (False, True) if scenario.plant.switch is not None else (False,)
     key = (name, tuple(b.lti_key() for b in loop.blocks), points, switches)
     if key in _DOB_CHECKED:
+        if memo is not None:
+            memo[("unstable_frozen_points", name)] = _DOB_CHECKED[key]
         return _DOB_CHECKED[key]
     bad = []
     for theta, theta_m in points:
@@ -265,6 +322,8 @@ def unstable_frozen_points(scenario, method) -> list[tuple[float, float, bool, c
             if abs(worst) > 1.0 + 1e-9:
                 bad.append((theta, theta_m, switched, complex(worst)))
     _DOB_CHECKED[key] = bad
+    if memo is not None:
+        memo[("unstable_frozen_points", name)] = bad
     while len(_DOB_CHECKED) > DOB_CHECK_CACHE_SIZE:  # oldest first out
         _DOB_CHECKED.pop(next(iter(_DOB_CHECKED)))
     return bad

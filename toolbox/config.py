@@ -1,9 +1,12 @@
 """Run-time defaults, in one documented table (python-control's ``config.defaults`` is the model).
 
 ``defaults["compiled"]``
-    Whether :func:`toolbox.simulate` runs the rolled loop as generated C when a call does not say.
-    ``None`` (the default): read ``VPMFF_COMPILED=1`` from the environment at the call, so that
-    sweep worker processes, which inherit the environment, follow the parent.
+    Whether :func:`toolbox.simulate` runs the loop as generated C when a call does not say.
+    ``None`` (the default): compiled, unless ``VPMFF_COMPILED=0`` is in the environment at the call
+    (read then, so that sweep worker processes, which inherit the environment, follow the parent).
+    Each loop structure is compiled once and cached on disk (:func:`toolbox.loop.compile_loops`);
+    without a C compiler the CasADi VM runs, with one :class:`toolbox.loop.CompilerWarning`.  The
+    two give the same numbers (bit for bit on x86_64; tests/test_codegen.py bounds them at 1e-12).
 ``defaults["loop_cache_size"]``
     How many loop structures :mod:`toolbox.loop` keeps built (least recently used first out).
 
@@ -39,8 +42,8 @@ def use(**values: Any) -> Iterator[None]:
 
 
 def compiled_default() -> bool:
-    """``defaults["compiled"]``, or where that is None, ``VPMFF_COMPILED=1`` in the environment now."""
+    """``defaults["compiled"]``, or where that is None, True unless ``VPMFF_COMPILED=0`` in the environment now."""
     value = defaults["compiled"]
     if value is None:
-        return os.environ.get("VPMFF_COMPILED", "") == "1"
+        return os.environ.get("VPMFF_COMPILED", "") != "0"
     return bool(value)

@@ -68,6 +68,9 @@ def exact_inverse(model: control.TransferFunction, name: str = "model",
         outside the unit circle).
     """
     num, den = coefficients(model)
+    key = (num.tobytes(), den.tobytes(), model.dt, float(radius))
+    if key in _EXACT:  # the loops of a study invert the same few models thousands of times
+        return _EXACT[key]
     if not np.any(num):
         raise ModelError(f"{name}: numerator is identically zero; a model with zero gain has no inverse")
     _, unc = split_zeros(model, radius)
@@ -80,7 +83,14 @@ def exact_inverse(model: control.TransferFunction, name: str = "model",
         )
     d = relative_degree(model)
     F = control.tf(den, np.concatenate([num, np.zeros(d)]), model.dt)
+    _EXACT[key] = (F, d)
+    while len(_EXACT) > 256:  # oldest first out
+        _EXACT.pop(next(iter(_EXACT)))
     return F, d
+
+
+#: exact_inverse results by (numerator, denominator, Ts, radius); successes only (an error names its model).
+_EXACT: dict[tuple, tuple[control.TransferFunction, int]] = {}
 
 
 def _tf_from_zinv(n: np.ndarray, d: np.ndarray, dt: float) -> control.TransferFunction:

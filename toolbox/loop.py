@@ -18,14 +18,17 @@ so a new run with other numbers (theta rules, gains, coefficients) reuses them.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import shutil
 import subprocess
 import tempfile
+import threading
 import warnings
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,7 +40,8 @@ from . import config
 from .blocks import Block
 from .errors import ModelError
 
-__all__ = ["Loop", "RawRun", "clear_cache", "cache_info", "compile_function", "CompilerWarning", "cache_dir"]
+__all__ = ["Loop", "RawRun", "clear_cache", "cache_info", "compile_function", "compile_loops", "run_loops",
+           "CompiledLoop", "CompilerWarning", "cache_dir"]
 
 # structure key -> {"step": Function, N: rolled Function, ("compiled", N): compiled rolled Function}, least
 # recently used first; at most config.defaults["loop_cache_size"] structures
@@ -108,6 +112,209 @@ def compile_function(fn: ca.Function) -> ca.Function:
                 return fn
             os.replace(partial, target)  # atomic: parallel workers never load a half-written library
     return ca.external(fn.name(), str(target))
+
+
+#: Flags of the system C compiler for the loop's driver library (part of its cache key).  ``-O1``: chosen
+#: by measurement (benchmarks/bench_suite.py, "compile level"): against -O2 it compiles the paper's
+#: structures in about 0.7x the time and runs them in about 1.3x, which the main job (a few runs per
+#: structure) and a sweep (hundreds) both come out ahead on; -O0 compiles little faster but runs 2x slower.
+#: ``-ffp-contract=off`` as :data:`CFLAGS`: the driver rounds as the VM does (identical here, bit for bit).
+DRIVER_CFLAGS = ("-O1", "-ffp-contract=off", "-fPIC", "-shared")
+
+# The driver: R runs of N samples each, back to back, each sample one call of the generated sample
+# Function; x(k) is read from the column the previous sample wrote.  Written once per structure
+# beside CasADi's own C of the sample Function; ctypes calls it without the GIL.
+_DRIVER_C = r"""
+#include <stdlib.h>
+CASADI_SYMBOL_EXPORT int vpmff_run(long long R, long long N, const casadi_real* x0, const casadi_real* W,
+                                   const casadi_real* p, casadi_real* X, casadi_real* OUT) {
+  const casadi_real* arg[%(sz_arg)d];
+  casadi_real* res[%(sz_res)d];
+  casadi_int iw[%(sz_iw)d];
+  casadi_real* w = (casadi_real*)malloc(sizeof(casadi_real) * %(sz_w)d);
+  long long r, k;
+  if (!w) return -1;
+  for (r = 0; r < R; ++r) {
+    const casadi_real* x0r = x0 + r * %(nx)d;
+    const casadi_real* Wr = W + r * N * %(nw)d;
+    const casadi_real* pr = p + r * %(np)d;
+    casadi_real* Xr = X + r * N * %(nx)d;
+    casadi_real* Or = OUT + r * N * %(nrec)d;
+    for (k = 0; k < N; ++k) {
+      arg[0] = k ? Xr + (k - 1) * %(nx)d : x0r;
+      arg[1] = Wr + k * %(nw)d;
+      arg[2] = pr;
+      res[0] = Xr + k * %(nx)d;
+      res[1] = Or + k * %(nrec)d;
+      if (loop_step(arg, res, iw, w, 0)) { free(w); return (int)(r + 1); }
+    }
+  }
+  free(w);
+  return 0;
+}
+"""
+#: Bytes of stacked inputs and outputs per call of the driver (runs beyond it go in further calls).
+BATCH_BYTES = 64 * 2**20
+
+
+class CompiledLoop:
+    """One loop structure as a C library: the generated sample Function and a driver over samples and runs.
+
+    ``self(x0, W, p, X, OUT)`` runs R runs of N samples in one call: ``x0`` (R, nx), ``W`` (R, N, nw),
+    ``p`` (R, np) in, ``X`` (R, N, nx) and ``OUT`` (R, N, nrec) out, all C-contiguous float64; row k of
+    ``X[r]`` is x(k + 1).  The call releases the GIL (ctypes), so threads can run structures side by side.
+    """
+
+    def __init__(self, path: Path, sizes: tuple[int, int, int, int]) -> None:
+        self.path = path
+        self.nx, self.nw, self.np, self.nrec = sizes
+        fn = ctypes.CDLL(str(path)).vpmff_run
+        fn.argtypes = [ctypes.c_longlong, ctypes.c_longlong] + [ctypes.c_void_p] * 5
+        fn.restype = ctypes.c_int
+        self._fn = fn
+
+    def __call__(self, x0: np.ndarray, W: np.ndarray, p: np.ndarray, X: np.ndarray, OUT: np.ndarray) -> None:
+        R, N = W.shape[0], W.shape[1]
+        want = {"x0": (x0, (R, self.nx)), "W": (W, (R, N, self.nw)), "p": (p, (R, self.np)),
+                "X": (X, (R, N, self.nx)), "OUT": (OUT, (R, N, self.nrec))}
+        for name, (a, shape) in want.items():
+            if a.shape != shape or a.dtype != np.float64 or not a.flags.c_contiguous:
+                raise ModelError(f"compiled loop: {name} is {a.dtype} {a.shape}; expected C-contiguous float64 "
+                                 f"{shape}")
+        rc = self._fn(R, N, x0.ctypes.data, W.ctypes.data, p.ctypes.data, X.ctypes.data, OUT.ctypes.data)
+        if rc:
+            raise ModelError(f"compiled loop {self.path.name}: the driver failed (code {rc})")
+
+
+def _driver_source(F: ca.Function) -> str:
+    """CasADi's C of the sample Function ``loop_step`` followed by the driver, as one translation unit."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator("loop_step.c", {"with_header": False})
+        cg.add(F)
+        src = Path(cg.generate(tmp + os.sep)).read_text()
+    sizes = {"sz_arg": max(1, F.sz_arg()), "sz_res": max(1, F.sz_res()), "sz_iw": max(1, F.sz_iw()),
+             "sz_w": max(1, F.sz_w()), "nx": F.size1_in(0), "nw": F.size1_in(1), "np": F.size1_in(2),
+             "nrec": F.size1_out(1)}
+    return src + _DRIVER_C % sizes
+
+
+def _library_path(source: str, cc: str) -> Path:
+    key = hashlib.sha256((source + ca.__version__ + " ".join((cc, *DRIVER_CFLAGS))).encode()).hexdigest()[:24]
+    return cache_dir() / f"loop_{key}.so"
+
+
+def _compile_source(source: str, target: Path, cc: str) -> str | None:
+    """Compile ``source`` to ``target`` (atomically); the compiler's message on failure, else None."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tag = f"{os.getpid()}.{threading.get_ident()}"
+    src_path = target.with_suffix(f".{tag}.c")
+    partial = target.with_suffix(f".{tag}.tmp")
+    src_path.write_text(source)
+    try:
+        proc = subprocess.run([cc, *DRIVER_CFLAGS, str(src_path), "-o", str(partial), "-lm"], capture_output=True,
+                              text=True)
+        if proc.returncode != 0:
+            return proc.stderr.strip()[:200] or f"exit code {proc.returncode}"
+        os.replace(partial, target)  # atomic: parallel workers never load a half-written library
+        return None
+    finally:
+        for f in (src_path, partial):
+            f.unlink(missing_ok=True)
+
+
+def _warn_once(reason: str, message: str) -> None:
+    if reason not in _WARNED:
+        _WARNED.add(reason)
+        warnings.warn(message, CompilerWarning, stacklevel=4)
+
+
+def compile_loops(loops: Sequence[Loop], jobs: int | None = None) -> list[CompiledLoop | None]:
+    """The compiled library of each loop's structure (:class:`CompiledLoop`), compiling what is missing.
+
+    Each structure is compiled once: kept in memory with the loop's other Functions and on disk under a
+    SHA-256 of its C source, the CasADi version, the compiler and :data:`DRIVER_CFLAGS` (a second process
+    pays no compile).  Missing libraries compile side by side on ``jobs`` threads (default: the CPU count),
+    each a compiler process.  Without a C compiler, or where compiling fails, the entry is None (the
+    caller runs the VM) and one :class:`CompilerWarning` per reason is issued.
+    """
+    cc = _compiler()
+    if cc is None:
+        if loops:
+            _warn_once("none", "no C compiler found (set CC, or install cc/gcc/clang): running the CasADi VM instead")
+        return [None] * len(loops)
+    todo: dict[tuple, tuple[Loop, str, Path]] = {}
+    for lp in loops:
+        entry = _cached(lp.key)
+        if "driver" not in entry and lp.key not in todo:
+            F = lp.step()
+            source = _driver_source(F)
+            todo[lp.key] = (lp, source, _library_path(source, cc))
+    missing = [(k, src, path) for k, (_, src, path) in todo.items() if not path.is_file()]
+    if missing:
+        n = max(1, min(len(missing), jobs or os.cpu_count() or 1))
+        with ThreadPoolExecutor(n) as pool:
+            errors = dict(zip([k for k, _, _ in missing],
+                              pool.map(lambda m: _compile_source(m[1], m[2], cc), missing)))
+    else:
+        errors = {}
+    for k, (lp, _, path) in todo.items():
+        if errors.get(k):
+            _warn_once("fail", f"compiling the loop with {cc} failed ({errors[k]}): running the CasADi VM instead")
+            _cached(k)["driver"] = None
+            continue
+        F = lp.step()
+        _cached(k)["driver"] = CompiledLoop(path, (F.size1_in(0), F.size1_in(1), F.size1_in(2), F.size1_out(1)))
+    return [_CACHE.get(lp.key, {}).get("driver") for lp in loops]
+
+
+def run_loops(loops: Sequence[Loop], N: int | Sequence[int], x0s: Sequence[Mapping[str, Any] | None] | None = None,
+              compiled: bool | None = None) -> list[RawRun]:
+    """Run many loops (``N``: the samples of each, or one number for all); equal structures share a call.
+
+    The same results as ``[lp.run(n, x0, compiled) for lp, n, x0 in zip(loops, N, x0s)]``, bit for bit:
+    the runs of one structure and length are stacked (at most :data:`BATCH_BYTES` a call) and the compiled
+    driver loops over them; every missing structure compiles first, side by side (:func:`compile_loops`).
+    On the VM (no compiler, or ``compiled = False``) each runs alone.
+    """
+    Ns = [int(N)] * len(loops) if isinstance(N, (int, np.integer)) else [int(n) for n in N]
+    x0s = list(x0s) if x0s is not None else [None] * len(loops)
+    if not len(x0s) == len(Ns) == len(loops):
+        raise ValueError(f"run_loops: {len(loops)} loops, {len(Ns)} lengths and {len(x0s)} initial states")
+    use_c = config.compiled_default() if compiled is None else compiled
+    drivers = compile_loops(loops) if use_c else [None] * len(loops)
+    out: list[RawRun | None] = [None] * len(loops)
+    groups: dict[tuple, list[int]] = {}
+    for i, (lp, drv) in enumerate(zip(loops, drivers)):
+        if drv is None:
+            out[i] = lp._run_vm(Ns[i], x0s[i])
+        else:
+            groups.setdefault((lp.key, Ns[i]), []).append(i)
+    for (_, n), idx in groups.items():
+        drv = drivers[idx[0]]
+        step = max(1, BATCH_BYTES // max(1, 8 * n * (drv.nw + drv.nx + drv.nrec)))
+        for start in range(0, len(idx), step):
+            part = idx[start:start + step]
+            for i, raw in zip(part, _run_compiled(drv, [loops[i] for i in part], n, [x0s[i] for i in part])):
+                out[i] = raw
+    return out  # type: ignore[return-value]
+
+
+def _run_compiled(drv: CompiledLoop, loops: Sequence[Loop], N: int,
+                  x0s: Sequence[Mapping[str, Any] | None]) -> list[RawRun]:
+    R = len(loops)
+    x0 = np.empty((R, drv.nx))
+    W = np.empty((R, N, drv.nw))
+    p = np.empty((R, drv.np))
+    for r, (lp, x0_r) in enumerate(zip(loops, x0s)):
+        x0[r] = lp.pack_x0(x0_r)
+        W[r] = lp.pack_signals(N).T
+        p[r] = lp.pack_params()
+    X = np.empty((R, N, drv.nx))
+    OUT = np.empty((R, N, drv.nrec))
+    drv(x0, W, p, X, OUT)
+    return [RawRun({name: OUT[r, :, i] for i, name in enumerate(lp.record)}, np.vstack([x0[r][None, :], X[r]]),
+                   lp.state_index) for r, lp in enumerate(loops)]
+
 
 
 def clear_cache() -> None:
@@ -312,11 +519,19 @@ class Loop:
     def run(self, N: int, x0: Mapping[str, Any] | None = None, compiled: bool | None = None) -> RawRun:
         """Roll the loop over N samples and return the recorded signals and the states.
 
-        The rolled Function is evaluated through a CasADi ``FunctionBuffer`` on numpy
-        memory: no conversion to and from ``DM`` (which costs as much as the loop).
-        ``compiled``: use the generated-C loop (default: :func:`toolbox.config.compiled_default`).
+        ``compiled`` (default: :func:`toolbox.config.compiled_default`, on where a C compiler is found):
+        the structure's C library (:func:`compile_loops`: the generated sample Function driven by a C
+        loop over the samples); else the CasADi VM (:meth:`rolled`).  Both give the same numbers.
         """
         use_c = config.compiled_default() if compiled is None else compiled
+        drv = compile_loops([self])[0] if use_c else None
+        if drv is None:
+            return self._run_vm(N, x0)
+        return _run_compiled(drv, [self], N, [x0])[0]
+
+    def _run_vm(self, N: int, x0: Mapping[str, Any] | None = None) -> RawRun:
+        """The rolled Function on the CasADi VM, evaluated through a ``FunctionBuffer`` on numpy memory (no
+        conversion to and from ``DM``, which costs as much as the loop)."""
         x_init = self.pack_x0(x0)
         W = np.ascontiguousarray(self.pack_signals(N).T)   # (N, nw): column-major (nw, N)
         p = self.pack_params()
@@ -328,7 +543,7 @@ class Loop:
         x_k = x_init
         for start in range(0, N, CHUNK):
             n = min(CHUNK, N - start)
-            buf, evaluate = self.rolled(n, use_c).buffer()
+            buf, evaluate = self.rolled(n).buffer()
             args = (np.ascontiguousarray(x_k), W[start:start + n], p)  # kept alive until evaluate()
             results = (X[start:start + n], OUT[start:start + n])
             for i, a in enumerate(args):

@@ -101,6 +101,16 @@ class VariableGainPlant(Block):
         P'(z), used from sample ``switch_k`` on.
     switch_form : str
         ``"difference_equation"`` or ``"output_map"`` (module docstring).
+
+    Notes
+    -----
+    One structure serves every scenario of a ``theta_acts_on`` and a switch form (issue 17: cases that
+    differ only in data share one built and compiled loop).  The noise, the switch and the output
+    feedback of (43) are always in the loop: absent, they are data that change nothing, and change no
+    bit, of what is computed: y_meas = y + 0, d = d_ext + 0 cos(0 y(k-1)), and a switch signal that
+    stays 0 selects (b, a) with ``b_switch, a_switch = b, a``.  (The one exception, IEEE's -0 + 0 = +0,
+    cannot change a sum or a product.)  Only the difference-equation form can share: the output map
+    has a different state.
     """
 
     model: control.TransferFunction = field(repr=False)
@@ -130,29 +140,18 @@ class VariableGainPlant(Block):
         return self.switch_model is not None and self.switch_form == "output_map"
 
     def state_layout(self):
-        layout = [("v", self.n) if self._output_map else ("lti", 2 * self.n)]
-        if self.feedback_disturbance is not None:
-            layout.append(("y_prev", 1))
-        return tuple(layout)
+        # y_prev: y(k-1) for the output feedback of (43), kept (and multiplied by 0) when there is none
+        return (("v", self.n) if self._output_map else ("lti", 2 * self.n), ("y_prev", 1))
 
     def params(self):
         df = DirectForm.from_tf(self.model)
-        out = {"b": df.b, "a": df.a}
-        if self.switch_model is not None:
-            df2 = DirectForm.from_tf(self.switch_model)
-            out.update({"b_switch": df2.b, "a_switch": df2.a})
-        if self.feedback_disturbance is not None:
-            out["d_amplitude"] = np.array([self.feedback_disturbance[0]])
-            out["d_gain"] = np.array([self.feedback_disturbance[1]])
-        return out
+        df2 = DirectForm.from_tf(self.switch_model) if self.switch_model is not None else df
+        amplitude, gain = self.feedback_disturbance if self.feedback_disturbance is not None else (0.0, 0.0)
+        return {"b": df.b, "a": df.a, "b_switch": df2.b, "a_switch": df2.a,
+                "d_amplitude": np.array([amplitude]), "d_gain": np.array([gain])}
 
     def exogenous(self):
-        ex = {"theta_true": 1, "d_ext": 1}
-        if self.noise is not None:
-            ex["noise"] = 1
-        if self.switch_model is not None:
-            ex["switch"] = 1
-        return ex
+        return {"theta_true": 1, "d_ext": 1, "noise": 1, "switch": 1}
 
     def signals(self, N: int):
         def row(v: np.ndarray | None, what: str) -> np.ndarray:
@@ -161,16 +160,11 @@ class VariableGainPlant(Block):
                 raise ModelError(f"plant: {what} has shape {arr.shape}; expected ({N},)")
             return arr[None, :]
 
-        out = {"theta_true": row(self.theta, "theta"), "d_ext": row(self.disturbance, "disturbance")}
-        if self.noise is not None:
-            out["noise"] = row(self.noise, "noise")
-        if self.switch_model is not None:
-            out["switch"] = (np.arange(N) >= self.switch_k).astype(float)[None, :]
-        return out
+        switch = (np.arange(N) >= self.switch_k).astype(float) if self.switch_model is not None else None
+        return {"theta_true": row(self.theta, "theta"), "d_ext": row(self.disturbance, "disturbance"),
+                "noise": row(self.noise, "noise"), "switch": row(switch, "switch")}
 
     def _coeffs(self, s, p):
-        if self.switch_model is None:
-            return p["b"], p["a"]
         on = s["switch"] > 0.5
         return ca.if_else(on, p["b_switch"], p["b"]), ca.if_else(on, p["a_switch"], p["a"])
 
@@ -181,10 +175,8 @@ class VariableGainPlant(Block):
         else:
             w = DirectForm.output(x["lti"], 0.0, b, a, self.n)   # strictly proper: u(k) not needed
         y = s["theta_true"] * w if self.theta_acts_on == "output" else w
-        d = s["d_ext"]
-        if self.feedback_disturbance is not None:
-            d = d + p["d_amplitude"] * ca.cos(p["d_gain"] * x["y_prev"])
-        y_meas = y + s["noise"] if self.noise is not None else y
+        d = s["d_ext"] + p["d_amplitude"] * ca.cos(p["d_gain"] * x["y_prev"])
+        y_meas = y + s["noise"]
         return {"plant_w": w, "y": y, "y_meas": y_meas, "d": d}
 
     def update(self, x, s, p):
@@ -195,8 +187,7 @@ class VariableGainPlant(Block):
             out = {"v": shift_window(x["v"], v - ca.dot(p["a"], x["v"]))}
         else:
             out = {"lti": DirectForm.update(x["lti"], v, s["plant_w"], self.n)}
-        if self.feedback_disturbance is not None:
-            out["y_prev"] = s["y"]
+        out["y_prev"] = s["y"]
         return out
 
     def lti_key(self):
@@ -214,9 +205,7 @@ class VariableGainPlant(Block):
                 control.summing_junction(["y"], "y_meas", name=f"{self.name}_sensor")]
 
     def structure(self):
-        return ("VariableGainPlant", self.name, self.n, self.theta_acts_on,
-                self.feedback_disturbance is not None, self.noise is not None, self.switch_model is not None,
-                self._output_map)
+        return ("VariableGainPlant", self.name, self.n, self.theta_acts_on, self._output_map)
 
 
 @dataclass(frozen=True)

@@ -638,6 +638,13 @@ class Scenario:
     def _mvpm_model(self):
         return MultiParameterModel.from_settings(self.model_tf, self.mvpm, self.method.bounds)
 
+    @functools.cached_property
+    def memo(self) -> dict:
+        """Results of pure checks on this scenario (:mod:`toolbox.analysis` keeps its frozen-point checks
+        here): the scenario is immutable, so they hold for its life.  Not data: not in :meth:`to_dict`,
+        equality or the hash of the manifest."""
+        return {}
+
     def with_values(self, values: Mapping[str, Any]) -> Scenario:
         """A copy with dotted keys set, e.g. ``{"plant.theta.amplitude": 0.2}``; validated again."""
         d = self.to_dict()

@@ -10,7 +10,10 @@ loop itself is one call of a ``mapaccum`` Function.
 from __future__ import annotations
 
 import functools
-from collections.abc import Iterable, Mapping
+import multiprocessing
+import os
+from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -19,13 +22,14 @@ import numpy as np
 from .analysis import check_dob_stability
 from .assemble import ESTIMATOR_RECORDED, RECORDED, build_loop, resolve_estimator, resolve_method
 from .errors import SimulationError
-from .loop import Loop
+from .loop import Loop, run_loops
 from .methods import Method, parse_method
 from .metrics import tracking_metrics
 from .registry import trial_runner
 from .scenario import Scenario, load_scenario
 
-__all__ = ["RECORDED", "ESTIMATOR_RECORDED", "Result", "build_loop", "simulate", "simulate_methods"]
+__all__ = ["RECORDED", "ESTIMATOR_RECORDED", "Result", "Run", "build_loop", "simulate", "simulate_many",
+           "simulate_methods"]
 
 
 @dataclass(frozen=True)
@@ -113,6 +117,15 @@ def simulate(scenario: Scenario | str, method: str | Method | None = None, *, es
     SimulationError
         A signal became NaN or infinite (the message names the first sample and signal).
     """
+    prepared = _prepare(scenario, method, estimator, u_ilc)
+    if isinstance(prepared, Result):
+        return prepared
+    sc, m, est, loop = prepared
+    return _result(sc, m, est, loop, loop.run(sc.N, x0, compiled))
+
+
+def _prepare(scenario, method, estimator, u_ilc=None):
+    """What simulate() does before the run: the loop to roll, or the Result of an ILC method (its trials)."""
     sc = load_scenario(scenario)
     m = resolve_method(sc, method)
     if m.ilc is not None:
@@ -123,10 +136,107 @@ def simulate(scenario: Scenario | str, method: str | Method | None = None, *, es
         check_dob_stability(sc, m)
     if u_ilc is not None and np.shape(u_ilc) != (sc.N,):
         raise SimulationError(f"u_ilc has shape {np.shape(u_ilc)}; expected ({sc.N},)")
-    loop = build_loop(sc, m, est, u_ilc)
-    raw = loop.run(sc.N, x0, compiled)
+    return sc, m, est, build_loop(sc, m, est, u_ilc)
+
+
+def _result(sc, m, est, loop, raw) -> Result:
     _check_finite(raw.signals, sc.Ts)
     return Result(scenario=sc, method=m, estimator=est, t=sc.t, signals=raw.signals, loop=loop, states=raw.states)
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of :func:`simulate_many`: the arguments of :func:`simulate` (a scenario, built-in name or file)."""
+
+    scenario: Any
+    method: str | Method | None = None
+    estimator: str | None = None
+
+
+#: Runs prepared and rolled together by :func:`simulate_many` (their signals are held until ``reduce``).
+MANY_CHUNK = 64
+
+
+def simulate_many(runs: Iterable[Run | tuple], *, reduce: Callable[[Result], Any] | None = None, workers: int = 1,
+                  group: Callable[[Run], Hashable] | None = None, compiled: bool | None = None) -> list[Any]:
+    """Many :func:`simulate` calls, with the runs of equal loop structure rolled by one call of the compiled driver.
+
+    Parameters
+    ----------
+    runs : iterable of Run or (scenario, method, estimator) tuples
+        The returned list is in this order.
+    reduce : callable, optional
+        Applied to each Result where it was computed (in the worker), so that only what it returns is kept
+        and sent back, e.g. a function returning ``r.metrics["rms_e"]`` (module-level when ``workers > 1``).
+        Default: the Results themselves.
+    workers : int
+        Processes (``fork`` where the platform has it, so workers inherit what is imported and built);
+        1: this process.  The runs of one ``group`` stay in one worker (so a structure compiles once), and
+        the groups go to the least loaded worker, largest first.
+    group : callable, optional
+        Run -> a hashable, equal for runs of one loop structure; default: (method, estimator) as written.
+    compiled : bool, optional
+        As :func:`simulate`.
+
+    Returns
+    -------
+    list
+        Per run, ``reduce(result)`` (or the Result), or the :class:`~toolbox.errors.SimulationError` the run
+        raised (a diverged run does not stop the others).  Every entry equals what :func:`simulate` gives,
+        bit for bit (tests/test_loop.py).
+    """
+    jobs = [r if isinstance(r, Run) else Run(*r) for r in runs]
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"simulate_many: workers = {workers!r}; expected an integer >= 1")
+    if workers == 1 or len(jobs) < 2:
+        return _simulate_part(jobs, reduce, compiled)
+    key = group or (lambda r: (str(r.method), r.estimator))
+    groups: dict[Hashable, list[int]] = {}
+    for i, job in enumerate(jobs):
+        groups.setdefault(key(job), []).append(i)
+    load, parts = [0] * workers, [[] for _ in range(workers)]
+    for idx in sorted(groups.values(), key=len, reverse=True):
+        w = load.index(min(load))
+        parts[w].extend(idx)
+        load[w] += len(idx)
+    parts = [sorted(p) for p in parts if p]
+    methods = multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context("fork" if "fork" in methods and os.name == "posix" else "spawn")
+    out: list[Any] = [None] * len(jobs)
+    with ProcessPoolExecutor(len(parts), mp_context=ctx) as pool:
+        futures = [pool.submit(_simulate_part, [jobs[i] for i in p], reduce, compiled) for p in parts]
+        for p, f in zip(parts, futures):
+            for i, x in zip(p, f.result()):
+                out[i] = x
+    return out
+
+
+def _simulate_part(jobs: Sequence[Run], reduce, compiled) -> list[Any]:
+    out: list[Any] = []
+    for start in range(0, len(jobs), MANY_CHUNK):
+        chunk = jobs[start:start + MANY_CHUNK]
+        done: list[Any] = [None] * len(chunk)
+        todo = []
+        for i, job in enumerate(chunk):
+            try:
+                prepared = _prepare(job.scenario, job.method, job.estimator)
+            except SimulationError as exc:
+                done[i] = exc
+                continue
+            if isinstance(prepared, Result):
+                done[i] = reduce(prepared) if reduce is not None else prepared
+            else:
+                todo.append((i, prepared))
+        raws = run_loops([p[3] for _, p in todo], [p[0].N for _, p in todo], compiled=compiled)
+        for (i, (sc, m, est, loop)), raw in zip(todo, raws):
+            try:
+                res = _result(sc, m, est, loop, raw)
+            except SimulationError as exc:
+                done[i] = exc
+                continue
+            done[i] = reduce(res) if reduce is not None else res
+        out.extend(done)
+    return out
 
 
 def simulate_methods(scenario: Scenario | str, methods: Iterable[str | Method],

@@ -26,6 +26,7 @@ and seeds, the verdict grid and the seek settings in force).
 from __future__ import annotations
 
 import itertools
+import os
 import statistics
 import time
 from collections.abc import Mapping, Sequence
@@ -36,13 +37,13 @@ from typing import Any
 import numpy as np
 
 from .. import paper
-from ..analysis import check_dob_stability, unstable_frozen_points
+from ..analysis import unstable_frozen_points
 from ..errors import SimulationError
 from ..feedforward import DEFAULT_INVERSE_ORDER
 from ..output import markdown_table, scenario_hash, write_csv, write_manifest
 from ..registry import estimator_names
 from ..scenario import Scenario
-from ..simulate import simulate
+from ..simulate import Run, simulate, simulate_many
 from ..vpm import DEFAULT_QS_INPUT
 from ._main import study_main
 
@@ -125,6 +126,8 @@ class Config:
     verdict: str = "full"
     verdict_cases: Sequence[str] | None = None   # None: the cases of VERDICT_CASES among ``cases``
     verdict_grid: VerdictGrid = field(default_factory=VerdictGrid)
+    # processes for the verdict's runs (toolbox.simulate_many); None: the CPU count.  Changes no number.
+    workers: int | None = None
 
 
 def _scenario(case: str, config: Config, **values: Any) -> Scenario:
@@ -153,19 +156,29 @@ def _runs(case: str, config: Config):
         yield m, None, plain
 
 
+def _metrics_and_trace(res) -> tuple[dict[str, float], Any]:
+    """What run() keeps of a run: its metrics, and the Result itself where a figure draws it."""
+    return res.metrics, (res if res.estimator in (None, "seek") else None)
+
+
 def run(config: Config = Config()) -> dict[str, Any]:
-    rows, traces, used = [], {}, []
+    jobs, used = [], []   # (case, method as tabled, estimator, trace key)
     for case in config.cases:
         for method, est, sc in _runs(case, config):
-            res = simulate(sc, method, estimator=est)
+            jobs.append(((case, method, est, (case, method, est)), Run(sc, method, est)))
             used.append(sc)
-            rows.append(_row(case, method, est, res.metrics))
-            if est in (None, "seek"):
-                traces[(case, method, est)] = res
         if case in FIG4:  # Fig. 4 also on the PD-only loop, the estimator observing
-            res = simulate(_scenario(case, config), "none", estimator="seek")
-            traces[(case, "pd_only", "seek")] = res
-            rows.append(_row(case, "none (PD only, estimating)", "seek", res.metrics))
+            jobs.append(((case, "none (PD only, estimating)", "seek", (case, "pd_only", "seek")),
+                         Run(_scenario(case, config), "none", "seek")))
+    rows, traces = [], {}
+    for (case, method, est, trace), got in zip([j for j, _ in jobs], simulate_many([r for _, r in jobs],
+                                                                                     reduce=_metrics_and_trace)):
+        if isinstance(got, SimulationError):
+            raise got
+        metrics, res = got
+        rows.append(_row(case, method, est, metrics))
+        if res is not None and (est in (None, "seek")):
+            traces[trace] = res
     out = {"rows": rows, "traces": traces, "scenarios": used}
     if config.ablation:
         out["ablation"] = ablation(config)
@@ -176,24 +189,31 @@ def run(config: Config = Config()) -> dict[str, Any]:
 
 def ablation(config: Config) -> list[dict[str, Any]]:
     """The measurements behind the defaults inverse_order = "pre" and qs_input = "u"."""
-    rows = []
+    specs, runs = [], []
     for case in ("fig5a", "fig5b", "fig5c", "fig5d", "fig5e"):
         for order in ("pre", "post"):
+            sc = _scenario(case, config, **{"method.inverse_order": order})
             for method, est in (("vpm", "closed_form"), ("vpm+dob", "closed_form"), ("vpm+dob", "seek"),
                                 ("oracle", None), ("oracle_raw", None)):
-                sc = _scenario(case, config, **{"method.inverse_order": order})
-                m = simulate(sc, method, estimator=est).metrics
-                rows.append({"ablation": "inverse_order", "case": case, "setting": order, "method": method,
-                             "estimator": est or "", "rms_e": m["rms_e"],
-                             "rms_theta_error": m.get("rms_theta_error", "")})
+                specs.append(("inverse_order", case, order, method, est))
+                runs.append(Run(sc, method, est))
     for case in ("fig4b", "fig4d", "fig5c_caption"):
         for qs in ("u", "u_minus_ud", "parallel_loop"):
             sc = _scenario(case, config, **{"method.qs_input": qs})
             for method in ("vpm+dob", "vpm"):
-                m = simulate(sc, method, estimator="seek").metrics
-                rows.append({"ablation": "qs_input", "case": case, "setting": qs, "method": method,
-                             "estimator": "seek", "rms_e": m["rms_e"], "rms_theta_error": m["rms_theta_error"]})
+                specs.append(("qs_input", case, qs, method, "seek"))
+                runs.append(Run(sc, method, "seek"))
+    rows = []
+    for (ablation, case, setting, method, est), m in zip(specs, simulate_many(runs, reduce=_metrics)):
+        if isinstance(m, SimulationError):
+            raise m
+        rows.append({"ablation": ablation, "case": case, "setting": setting, "method": method,
+                     "estimator": est or "", "rms_e": m["rms_e"], "rms_theta_error": m.get("rms_theta_error", "")})
     return rows
+
+
+def _metrics(res) -> dict[str, float]:
+    return res.metrics
 
 
 def fair_comparison(rows: list[dict[str, Any]], cases: Sequence[str]) -> list[dict[str, Any]]:
@@ -277,12 +297,17 @@ def _robustly_stable(sc: Scenario) -> bool:
     return not unstable_frozen_points(sc, "vpm+dob")
 
 
-def _rms_e(sc: Scenario, method: str, estimator: str | None) -> float:
-    """rms_e of one run; inf when the loop diverges (SimulationError), which loses the comparison."""
-    try:
-        return float(simulate(sc, method, estimator=estimator).metrics["rms_e"])
-    except SimulationError:
-        return float("inf")
+def _verdict_cell(res) -> tuple[float, bool]:
+    """What the verdict keeps of a run (computed in the worker): rms_e, and whether the loop with the DOB is
+    unstable at some frozen (theta, theta_m) in the bounds (:func:`toolbox.analysis.unstable_frozen_points`:
+    simulate()'s StabilityWarning; for vpm+dob, also the negation of :func:`_robustly_stable`)."""
+    return float(res.metrics["rms_e"]), bool(unstable_frozen_points(res.scenario, res.method))
+
+
+def _structure(run: Run) -> tuple:
+    """Runs of the verdict with one loop structure (what simulate_many keeps in one worker)."""
+    m = run.scenario.method
+    return str(run.method), run.estimator, m.qs_input, m.inverse_order
 
 
 def _winner(ratio: float) -> str:
@@ -339,34 +364,41 @@ def verdict(config: Config) -> dict[str, Any]:
             aliases[case] = same
     invariance = _fixed_dob_invariance(cases[0], config, scenario_for) if cases else None
     reuse = invariance is None or invariance["identical"]
-    rows, n_vpm, n_fixed = [], 0, 0
+    runs: list[Run] = []
+    cells: list[tuple[str, dict, Scenario, int, int]] = []   # case, point, its scenario, vpm+dob run, fixed+dob run
     for case in cases:
-        fixed_rms: dict[tuple, tuple[float, bool]] = {}
+        fixed_run: dict[tuple, int] = {}
         for point in points:
             sc = scenario_for(case, _verdict_values(point, grid, fixed=False))
             fkey = (point["q_d_cutoff_hz"], point["noise_sigma"]) + (
                 () if reuse else (point["qs_input"], point["inverse_order"]))
-            if fkey not in fixed_rms:
+            if fkey not in fixed_run:
                 plain_values = _verdict_values(point, grid, fixed=True)
                 if not reuse:
                     plain_values.update({k: v for k, v in _verdict_values(point, grid, fixed=False).items()
                                          if k in ("method.qs_input", "method.inverse_order")})
-                plain = scenario_for(case, plain_values)
-                fixed_rms[fkey] = (_rms_e(plain, "fixed+dob", None), bool(check_dob_stability(plain, "fixed+dob")))
-                n_fixed += 1
-            rms_v = _rms_e(sc, "vpm+dob", point["estimator"])
-            n_vpm += 1
-            rms_f, warn_f = fixed_rms[fkey]
-            ratio = rms_v / rms_f if rms_f > 0 else float("nan")
-            warned = [m for m, w in (("vpm+dob", bool(check_dob_stability(sc, "vpm+dob"))), ("fixed+dob", warn_f))
-                      if w]
-            rows.append({"case": case, **point, "estimator_settings": _estimator_settings(sc, point["estimator"]),
-                         "q_d_filter": "eq. (44)" if point["q_d_cutoff_hz"] == PAPER_Q_D_CUTOFF_HZ
-                         else "butterworth order 2",
-                         "noise_seed": grid.noise_seed if point["noise_sigma"] > 0 else "",
-                         "rms_e_vpm_dob": rms_v, "rms_e_fixed_dob": rms_f, "ratio": ratio, "winner": _winner(ratio),
-                         "stability_warning": "; ".join(warned), "vpm_dob_robustly_stable": _robustly_stable(sc),
-                         "scenario_hash": scenario_hash(sc)})
+                fixed_run[fkey] = len(runs)
+                runs.append(Run(scenario_for(case, plain_values), "fixed+dob", None))
+            runs.append(Run(sc, "vpm+dob", point["estimator"]))
+            cells.append((case, point, sc, len(runs) - 1, fixed_run[fkey]))
+    n_fixed = len(runs) - len(cells)
+    out = simulate_many(runs, reduce=_verdict_cell, workers=config.workers or os.cpu_count() or 1, group=_structure)
+    for i, (run, got) in enumerate(zip(runs, out)):
+        if isinstance(got, SimulationError):  # diverged: loses the comparison
+            out[i] = (float("inf"), bool(unstable_frozen_points(run.scenario, run.method)))
+    rows = []
+    for case, point, sc, iv, jf in cells:
+        (rms_v, bad_v), (rms_f, bad_f) = out[iv], out[jf]
+        ratio = rms_v / rms_f if rms_f > 0 else float("nan")
+        warned = [m for m, w in (("vpm+dob", bad_v), ("fixed+dob", bad_f)) if w]
+        rows.append({"case": case, **point, "estimator_settings": _estimator_settings(sc, point["estimator"]),
+                     "q_d_filter": "eq. (44)" if point["q_d_cutoff_hz"] == PAPER_Q_D_CUTOFF_HZ
+                     else "butterworth order 2",
+                     "noise_seed": grid.noise_seed if point["noise_sigma"] > 0 else "",
+                     "rms_e_vpm_dob": rms_v, "rms_e_fixed_dob": rms_f, "ratio": ratio, "winner": _winner(ratio),
+                     "stability_warning": "; ".join(warned), "vpm_dob_robustly_stable": not bad_v,
+                     "scenario_hash": scenario_hash(sc)})
+    n_vpm = len(cells)
     return {"rows": rows, "summary": verdict_summary(rows), "aliases": aliases, "fixed_dob_invariance": invariance,
             "scenarios": list(scenarios.values()), "mode": config.verdict, "points": len(points),
             "runs": {"vpm+dob": n_vpm, "fixed+dob": n_fixed}, "seconds": time.perf_counter() - t0,
