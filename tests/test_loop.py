@@ -228,8 +228,8 @@ def test_run_loops_batches_one_structure_into_one_driver_call(monkeypatch):
              for c in ("fig5b", "fig5d", "fig5e")]
     calls = []
     real = L.CompiledLoop.__call__
-    monkeypatch.setattr(L.CompiledLoop, "__call__", lambda self, x0, W, *a: calls.append(W.shape[0]) or
-                        real(self, x0, W, *a))
+    monkeypatch.setattr(L.CompiledLoop, "__call__", lambda self, W, *a: calls.append(W.shape[0]) or
+                        real(self, W, *a))
     raws = L.run_loops(loops, 1750, compiled=True)
     assert calls == [3]
     for lp, raw in zip(loops, raws):

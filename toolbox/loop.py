@@ -126,8 +126,9 @@ DRIVER_CFLAGS = ("-O1", "-ffp-contract=off", "-fPIC", "-shared")
 # beside CasADi's own C of the sample Function; ctypes calls it without the GIL.
 _DRIVER_C = r"""
 #include <stdlib.h>
-CASADI_SYMBOL_EXPORT int vpmff_run(long long R, long long N, const casadi_real* x0, const casadi_real* W,
-                                   const casadi_real* p, casadi_real* X, casadi_real* OUT) {
+/* X holds R trajectories of N + 1 states each: row 0 of a run is x(0) (the caller's), row k + 1 is x(k + 1) */
+CASADI_SYMBOL_EXPORT int vpmff_run(long long R, long long N, const casadi_real* W, const casadi_real* p,
+                                   casadi_real* X, casadi_real* OUT) {
   const casadi_real* arg[%(sz_arg)d];
   casadi_real* res[%(sz_res)d];
   casadi_int iw[%(sz_iw)d];
@@ -135,16 +136,15 @@ CASADI_SYMBOL_EXPORT int vpmff_run(long long R, long long N, const casadi_real* 
   long long r, k;
   if (!w) return -1;
   for (r = 0; r < R; ++r) {
-    const casadi_real* x0r = x0 + r * %(nx)d;
     const casadi_real* Wr = W + r * N * %(nw)d;
     const casadi_real* pr = p + r * %(np)d;
-    casadi_real* Xr = X + r * N * %(nx)d;
+    casadi_real* Xr = X + r * (N + 1) * %(nx)d;
     casadi_real* Or = OUT + r * N * %(nrec)d;
     for (k = 0; k < N; ++k) {
-      arg[0] = k ? Xr + (k - 1) * %(nx)d : x0r;
+      arg[0] = Xr + k * %(nx)d;
       arg[1] = Wr + k * %(nw)d;
       arg[2] = pr;
-      res[0] = Xr + k * %(nx)d;
+      res[0] = Xr + (k + 1) * %(nx)d;
       res[1] = Or + k * %(nrec)d;
       if (loop_step(arg, res, iw, w, 0)) { free(w); return (int)(r + 1); }
     }
@@ -160,28 +160,29 @@ BATCH_BYTES = 64 * 2**20
 class CompiledLoop:
     """One loop structure as a C library: the generated sample Function and a driver over samples and runs.
 
-    ``self(x0, W, p, X, OUT)`` runs R runs of N samples in one call: ``x0`` (R, nx), ``W`` (R, N, nw),
-    ``p`` (R, np) in, ``X`` (R, N, nx) and ``OUT`` (R, N, nrec) out, all C-contiguous float64; row k of
-    ``X[r]`` is x(k + 1).  The call releases the GIL (ctypes), so threads can run structures side by side.
+    ``self(W, p, X, OUT)`` runs R runs of N samples in one call: ``W`` (R, N, nw) and ``p`` (R, np) in,
+    ``X`` (R, N + 1, nx) with x(0) in row 0 of each run, ``OUT`` (R, N, nrec) out, all C-contiguous
+    float64; the driver writes x(k + 1) into row k + 1 (so the trajectory needs no copy).  The call
+    releases the GIL (ctypes), so threads can run structures side by side.
     """
 
     def __init__(self, path: Path, sizes: tuple[int, int, int, int]) -> None:
         self.path = path
         self.nx, self.nw, self.np, self.nrec = sizes
         fn = ctypes.CDLL(str(path)).vpmff_run
-        fn.argtypes = [ctypes.c_longlong, ctypes.c_longlong] + [ctypes.c_void_p] * 5
+        fn.argtypes = [ctypes.c_longlong, ctypes.c_longlong] + [ctypes.c_void_p] * 4
         fn.restype = ctypes.c_int
         self._fn = fn
 
-    def __call__(self, x0: np.ndarray, W: np.ndarray, p: np.ndarray, X: np.ndarray, OUT: np.ndarray) -> None:
+    def __call__(self, W: np.ndarray, p: np.ndarray, X: np.ndarray, OUT: np.ndarray) -> None:
         R, N = W.shape[0], W.shape[1]
-        want = {"x0": (x0, (R, self.nx)), "W": (W, (R, N, self.nw)), "p": (p, (R, self.np)),
-                "X": (X, (R, N, self.nx)), "OUT": (OUT, (R, N, self.nrec))}
+        want = {"W": (W, (R, N, self.nw)), "p": (p, (R, self.np)), "X": (X, (R, N + 1, self.nx)),
+                "OUT": (OUT, (R, N, self.nrec))}
         for name, (a, shape) in want.items():
             if a.shape != shape or a.dtype != np.float64 or not a.flags.c_contiguous:
                 raise ModelError(f"compiled loop: {name} is {a.dtype} {a.shape}; expected C-contiguous float64 "
                                  f"{shape}")
-        rc = self._fn(R, N, x0.ctypes.data, W.ctypes.data, p.ctypes.data, X.ctypes.data, OUT.ctypes.data)
+        rc = self._fn(R, N, W.ctypes.data, p.ctypes.data, X.ctypes.data, OUT.ctypes.data)
         if rc:
             raise ModelError(f"compiled loop {self.path.name}: the driver failed (code {rc})")
 
@@ -204,22 +205,38 @@ def _library_path(source: str, cc: str) -> Path:
 
 
 def _compile_source(source: str, target: Path, cc: str) -> str | None:
-    """Compile ``source`` to ``target`` (atomically); the compiler's message on failure, else None."""
+    """Compile ``source`` to ``target`` (atomically); the compiler's message on failure, else None.
+
+    A lock file beside the target makes a second process that wants the same library wait for the first
+    and then load it, instead of compiling it again (the paper study's workers share structures)."""
     target.parent.mkdir(parents=True, exist_ok=True)
     tag = f"{os.getpid()}.{threading.get_ident()}"
     src_path = target.with_suffix(f".{tag}.c")
     partial = target.with_suffix(f".{tag}.tmp")
-    src_path.write_text(source)
+    with open(target.with_suffix(".lock"), "a") as lock:
+        _lock(lock)
+        if target.is_file():   # compiled by another process meanwhile
+            return None
+        src_path.write_text(source)
+        try:
+            proc = subprocess.run([cc, *DRIVER_CFLAGS, str(src_path), "-o", str(partial), "-lm"],
+                                  capture_output=True, text=True)
+            if proc.returncode != 0:
+                return proc.stderr.strip()[:200] or f"exit code {proc.returncode}"
+            os.replace(partial, target)  # atomic: parallel workers never load a half-written library
+            return None
+        finally:
+            for f in (src_path, partial):
+                f.unlink(missing_ok=True)
+
+
+def _lock(f) -> None:
+    """An exclusive lock on an open file, released when it is closed (no-op where fcntl is missing)."""
     try:
-        proc = subprocess.run([cc, *DRIVER_CFLAGS, str(src_path), "-o", str(partial), "-lm"], capture_output=True,
-                              text=True)
-        if proc.returncode != 0:
-            return proc.stderr.strip()[:200] or f"exit code {proc.returncode}"
-        os.replace(partial, target)  # atomic: parallel workers never load a half-written library
-        return None
-    finally:
-        for f in (src_path, partial):
-            f.unlink(missing_ok=True)
+        import fcntl
+    except ImportError:  # Windows: two processes may compile the same library; the rename keeps it whole
+        return
+    fcntl.flock(f.fileno(), fcntl.LOCK_EX)
 
 
 def _warn_once(reason: str, message: str) -> None:
@@ -302,18 +319,17 @@ def run_loops(loops: Sequence[Loop], N: int | Sequence[int], x0s: Sequence[Mappi
 def _run_compiled(drv: CompiledLoop, loops: Sequence[Loop], N: int,
                   x0s: Sequence[Mapping[str, Any] | None]) -> list[RawRun]:
     R = len(loops)
-    x0 = np.empty((R, drv.nx))
     W = np.empty((R, N, drv.nw))
     p = np.empty((R, drv.np))
+    X = np.empty((R, N + 1, drv.nx))
     for r, (lp, x0_r) in enumerate(zip(loops, x0s)):
-        x0[r] = lp.pack_x0(x0_r)
+        X[r, 0] = lp.pack_x0(x0_r)
         W[r] = lp.pack_signals(N).T
         p[r] = lp.pack_params()
-    X = np.empty((R, N, drv.nx))
     OUT = np.empty((R, N, drv.nrec))
-    drv(x0, W, p, X, OUT)
-    return [RawRun({name: OUT[r, :, i] for i, name in enumerate(lp.record)}, np.vstack([x0[r][None, :], X[r]]),
-                   lp.state_index) for r, lp in enumerate(loops)]
+    drv(W, p, X, OUT)
+    return [RawRun({name: OUT[r, :, i] for i, name in enumerate(lp.record)}, X[r], lp.state_index)
+            for r, lp in enumerate(loops)]
 
 
 

@@ -52,8 +52,18 @@ def write_csv(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> None:
 
 
 def scenario_hash(scenario: Scenario) -> str:
-    """SHA-256 of the scenario's resolved TOML (first 16 hex digits)."""
-    return hashlib.sha256(scenario.to_toml(resolve_files=True).encode()).hexdigest()[:16]
+    """SHA-256 of the scenario's resolved TOML (first 16 hex digits); computed once per (immutable) scenario."""
+    memo = scenario.memo
+    if "hash" not in memo:
+        memo["hash"] = hashlib.sha256(scenario.to_toml(resolve_files=True).encode()).hexdigest()[:16]
+    return memo["hash"]
+
+
+def scenario_entry(scenario: Scenario) -> dict[str, Any]:
+    """What a manifest records of a scenario: name, hash and seeds (small: workers send it back instead)."""
+    return {"name": scenario.name, "hash": scenario_hash(scenario),
+            "noise_seed": scenario.noise.seed if scenario.noise else None,
+            "seek_seed": scenario.estimator.seek.seed}
 
 
 def _git_commit() -> str | None:
@@ -70,14 +80,14 @@ def _git_commit() -> str | None:
         return None
 
 
-def _scenario_entries(scenarios: Sequence[Scenario]) -> list[dict[str, Any]]:
+def _scenario_entries(scenarios: Sequence[Scenario | Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One entry per distinct scenario (by hash); an item may be a Scenario or its :func:`scenario_entry`."""
     out, seen = [], set()
     for s in scenarios:
-        h = scenario_hash(s)
-        if h not in seen:
-            seen.add(h)
-            out.append({"name": s.name, "hash": h, "noise_seed": s.noise.seed if s.noise else None,
-                        "seek_seed": s.estimator.seek.seed})
+        entry = dict(s) if isinstance(s, Mapping) else scenario_entry(s)
+        if entry["hash"] not in seen:
+            seen.add(entry["hash"])
+            out.append(entry)
     return out
 
 

@@ -28,8 +28,8 @@ from .metrics import tracking_metrics
 from .registry import trial_runner
 from .scenario import Scenario, load_scenario
 
-__all__ = ["RECORDED", "ESTIMATOR_RECORDED", "Result", "Run", "build_loop", "simulate", "simulate_many",
-           "simulate_methods"]
+__all__ = ["RECORDED", "ESTIMATOR_RECORDED", "PendingRuns", "Result", "Run", "build_loop", "simulate",
+           "simulate_many", "simulate_methods", "submit_many"]
 
 
 @dataclass(frozen=True)
@@ -146,11 +146,14 @@ def _result(sc, m, est, loop, raw) -> Result:
 
 @dataclass(frozen=True)
 class Run:
-    """One run of :func:`simulate_many`: the arguments of :func:`simulate` (a scenario, built-in name or file)."""
+    """One run of :func:`simulate_many`: the arguments of :func:`simulate` (a scenario, built-in name or file),
+    and ``values``, dotted keys set on it (:meth:`Scenario.with_values`) where the run is prepared, so that a
+    worker builds the variant instead of receiving it (runs naming the same scenario and values share one)."""
 
     scenario: Any
     method: str | Method | None = None
     estimator: str | None = None
+    values: Mapping[str, Any] | None = None
 
 
 #: Runs prepared and rolled together by :func:`simulate_many` (their signals are held until ``reduce``).
@@ -185,11 +188,39 @@ def simulate_many(runs: Iterable[Run | tuple], *, reduce: Callable[[Result], Any
         raised (a diverged run does not stop the others).  Every entry equals what :func:`simulate` gives,
         bit for bit (tests/test_loop.py).
     """
+    return submit_many(runs, reduce=reduce, workers=workers, group=group, compiled=compiled).result()
+
+
+class PendingRuns:
+    """Runs of :func:`submit_many` under way in worker processes; :meth:`result` waits for them."""
+
+    def __init__(self, n: int, parts=None, futures=None, pool=None, done: list | None = None) -> None:
+        self._n, self._parts, self._futures, self._pool, self._done = n, parts, futures, pool, done
+
+    def result(self) -> list[Any]:
+        """The list :func:`simulate_many` returns (waits for the workers, then shuts them down)."""
+        if self._done is None:
+            out: list[Any] = [None] * self._n
+            try:
+                for p, f in zip(self._parts, self._futures):
+                    for i, x in zip(p, f.result()):
+                        out[i] = x
+            finally:
+                self._pool.shutdown()
+            self._done = out
+        return self._done
+
+
+def submit_many(runs: Iterable[Run | tuple], *, reduce: Callable[[Result], Any] | None = None, workers: int = 1,
+                group: Callable[[Run], Hashable] | None = None, compiled: bool | None = None) -> PendingRuns:
+    """:func:`simulate_many` without waiting: with ``workers > 1`` the runs go to worker processes at once and
+    this process may go on with other work (the paper study runs its table while the verdict runs); with
+    ``workers = 1`` they run here, now."""
     jobs = [r if isinstance(r, Run) else Run(*r) for r in runs]
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"simulate_many: workers = {workers!r}; expected an integer >= 1")
     if workers == 1 or len(jobs) < 2:
-        return _simulate_part(jobs, reduce, compiled)
+        return PendingRuns(len(jobs), done=_simulate_part(jobs, reduce, compiled))
     key = group or (lambda r: (str(r.method), r.estimator))
     groups: dict[Hashable, list[int]] = {}
     for i, job in enumerate(jobs):
@@ -202,24 +233,30 @@ def simulate_many(runs: Iterable[Run | tuple], *, reduce: Callable[[Result], Any
     parts = [sorted(p) for p in parts if p]
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("fork" if "fork" in methods and os.name == "posix" else "spawn")
-    out: list[Any] = [None] * len(jobs)
-    with ProcessPoolExecutor(len(parts), mp_context=ctx) as pool:
-        futures = [pool.submit(_simulate_part, [jobs[i] for i in p], reduce, compiled) for p in parts]
-        for p, f in zip(parts, futures):
-            for i, x in zip(p, f.result()):
-                out[i] = x
-    return out
+    pool = ProcessPoolExecutor(len(parts), mp_context=ctx)
+    futures = [pool.submit(_simulate_part, [jobs[i] for i in p], reduce, compiled) for p in parts]
+    return PendingRuns(len(jobs), parts, futures, pool)
 
 
 def _simulate_part(jobs: Sequence[Run], reduce, compiled) -> list[Any]:
     out: list[Any] = []
+    variants: dict[tuple, Any] = {}   # (scenario, values) -> the Scenario, built once here
+
+    def scenario_of(job: Run):
+        if not job.values:
+            return job.scenario
+        key = (job.scenario if isinstance(job.scenario, str) else id(job.scenario), repr(sorted(job.values.items())))
+        if key not in variants:
+            variants[key] = load_scenario(job.scenario).with_values(job.values)
+        return variants[key]
+
     for start in range(0, len(jobs), MANY_CHUNK):
         chunk = jobs[start:start + MANY_CHUNK]
         done: list[Any] = [None] * len(chunk)
         todo = []
         for i, job in enumerate(chunk):
             try:
-                prepared = _prepare(job.scenario, job.method, job.estimator)
+                prepared = _prepare(scenario_of(job), job.method, job.estimator)
             except SimulationError as exc:
                 done[i] = exc
                 continue

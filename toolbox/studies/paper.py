@@ -40,10 +40,10 @@ from .. import paper
 from ..analysis import unstable_frozen_points
 from ..errors import SimulationError
 from ..feedforward import DEFAULT_INVERSE_ORDER
-from ..output import markdown_table, scenario_hash, write_csv, write_manifest
+from ..output import markdown_table, scenario_entry, write_csv, write_manifest
 from ..registry import estimator_names
 from ..scenario import Scenario
-from ..simulate import Run, simulate, simulate_many
+from ..simulate import Run, simulate, simulate_many, submit_many
 from ..vpm import DEFAULT_QS_INPUT
 from ._main import study_main
 
@@ -162,6 +162,8 @@ def _metrics_and_trace(res) -> tuple[dict[str, float], Any]:
 
 
 def run(config: Config = Config()) -> dict[str, Any]:
+    # the verdict's runs go to worker processes first; the table and the ablation run here meanwhile
+    pending = verdict_submit(config) if config.verdict != "off" else None
     jobs, used = [], []   # (case, method as tabled, estimator, trace key)
     for case in config.cases:
         for method, est, sc in _runs(case, config):
@@ -182,8 +184,8 @@ def run(config: Config = Config()) -> dict[str, Any]:
     out = {"rows": rows, "traces": traces, "scenarios": used}
     if config.ablation:
         out["ablation"] = ablation(config)
-    if config.verdict != "off":
-        out["verdict"] = verdict(config)
+    if pending is not None:
+        out["verdict"] = verdict_collect(pending)
     return out
 
 
@@ -297,17 +299,25 @@ def _robustly_stable(sc: Scenario) -> bool:
     return not unstable_frozen_points(sc, "vpm+dob")
 
 
-def _verdict_cell(res) -> tuple[float, bool]:
-    """What the verdict keeps of a run (computed in the worker): rms_e, and whether the loop with the DOB is
-    unstable at some frozen (theta, theta_m) in the bounds (:func:`toolbox.analysis.unstable_frozen_points`:
-    simulate()'s StabilityWarning; for vpm+dob, also the negation of :func:`_robustly_stable`)."""
-    return float(res.metrics["rms_e"]), bool(unstable_frozen_points(res.scenario, res.method))
+def _verdict_cell(res) -> tuple[float, bool, dict[str, Any], str]:
+    """What the verdict keeps of a run (computed in the worker): :func:`_cell` of its scenario and rms_e."""
+    return _cell(res.scenario, res.method, res.estimator, float(res.metrics["rms_e"]))
+
+
+def _cell(sc: Scenario, method, estimator: str | None, rms_e: float) -> tuple[float, bool, dict[str, Any], str]:
+    """rms_e; whether the loop with the DOB is unstable at some frozen (theta, theta_m) in the bounds
+    (:func:`toolbox.analysis.unstable_frozen_points`: simulate()'s StabilityWarning; for vpm+dob, also the
+    negation of :func:`_robustly_stable`); the scenario's manifest entry; the estimator's settings."""
+    return (rms_e, bool(unstable_frozen_points(sc, method)), scenario_entry(sc),
+            _estimator_settings(sc, estimator) if estimator else "")
 
 
 def _structure(run: Run) -> tuple:
-    """Runs of the verdict with one loop structure (what simulate_many keeps in one worker)."""
-    m = run.scenario.method
-    return str(run.method), run.estimator, m.qs_input, m.inverse_order
+    """Runs of the verdict with one loop structure (what submit_many keeps in one worker): the method, the
+    estimator, and the values that change the graph (the other values are data of one structure)."""
+    v = run.values or {}
+    return (str(run.method), run.estimator, v.get("method.qs_input", DEFAULT_QS_INPUT),
+            v.get("method.inverse_order", DEFAULT_INVERSE_ORDER))
 
 
 def _winner(ratio: float) -> str:
@@ -342,6 +352,13 @@ def verdict(config: Config) -> dict[str, Any]:
     configuration.  Each distinct scenario is validated once (a cache; the estimator is an argument of
     simulate(), not part of the scenario, except qp's window).
     """
+    return verdict_collect(verdict_submit(config))
+
+
+def verdict_submit(config: Config) -> dict[str, Any]:
+    """The first half of :func:`verdict`: its runs handed to ``config.workers`` processes (toolbox.submit_many),
+    each building its scenarios from (case, values), so that this process can go on (:func:`run` computes the
+    table meanwhile).  :func:`verdict_collect` waits and assembles the rows."""
     t0 = time.perf_counter()
     grid = config.verdict_grid
     points = verdict_points(grid, config.verdict)
@@ -364,12 +381,12 @@ def verdict(config: Config) -> dict[str, Any]:
             aliases[case] = same
     invariance = _fixed_dob_invariance(cases[0], config, scenario_for) if cases else None
     reuse = invariance is None or invariance["identical"]
+    duration = {} if config.duration is None else {"duration": config.duration}
     runs: list[Run] = []
-    cells: list[tuple[str, dict, Scenario, int, int]] = []   # case, point, its scenario, vpm+dob run, fixed+dob run
+    cells: list[tuple[str, dict, int, int]] = []   # case, point, its vpm+dob run, its fixed+dob run
     for case in cases:
         fixed_run: dict[tuple, int] = {}
         for point in points:
-            sc = scenario_for(case, _verdict_values(point, grid, fixed=False))
             fkey = (point["q_d_cutoff_hz"], point["noise_sigma"]) + (
                 () if reuse else (point["qs_input"], point["inverse_order"]))
             if fkey not in fixed_run:
@@ -378,30 +395,44 @@ def verdict(config: Config) -> dict[str, Any]:
                     plain_values.update({k: v for k, v in _verdict_values(point, grid, fixed=False).items()
                                          if k in ("method.qs_input", "method.inverse_order")})
                 fixed_run[fkey] = len(runs)
-                runs.append(Run(scenario_for(case, plain_values), "fixed+dob", None))
-            runs.append(Run(sc, "vpm+dob", point["estimator"]))
-            cells.append((case, point, sc, len(runs) - 1, fixed_run[fkey]))
-    n_fixed = len(runs) - len(cells)
-    out = simulate_many(runs, reduce=_verdict_cell, workers=config.workers or os.cpu_count() or 1, group=_structure)
+                runs.append(Run(case, "fixed+dob", None, {**duration, **plain_values}))
+            runs.append(Run(case, "vpm+dob", point["estimator"],
+                            {**duration, **_verdict_values(point, grid, fixed=False)}))
+            cells.append((case, point, len(runs) - 1, fixed_run[fkey]))
+    pending = submit_many(runs, reduce=_verdict_cell, workers=config.workers or os.cpu_count() or 1,
+                          group=_structure)
+    return {"t0": t0, "config": config, "points": points, "cases": cases, "aliases": aliases,
+            "invariance": invariance, "runs": runs, "cells": cells, "pending": pending,
+            "scenarios": list(scenarios.values())}
+
+
+def verdict_collect(state: Mapping[str, Any]) -> dict[str, Any]:
+    """The second half of :func:`verdict`: wait for the runs of :func:`verdict_submit`, assemble the rows."""
+    config, runs = state["config"], state["runs"]
+    grid = config.verdict_grid
+    out = state["pending"].result()
     for i, (run, got) in enumerate(zip(runs, out)):
         if isinstance(got, SimulationError):  # diverged: loses the comparison
-            out[i] = (float("inf"), bool(unstable_frozen_points(run.scenario, run.method)))
-    rows = []
-    for case, point, sc, iv, jf in cells:
-        (rms_v, bad_v), (rms_f, bad_f) = out[iv], out[jf]
+            sc = _scenario(run.scenario, config, **run.values)
+            out[i] = _cell(sc, run.method, run.estimator, float("inf"))
+    rows, entries = [], list(state["scenarios"])
+    for case, point, iv, jf in state["cells"]:
+        (rms_v, bad_v, entry, settings), (rms_f, bad_f, entry_f, _) = out[iv], out[jf]
+        entries += [entry, entry_f]
         ratio = rms_v / rms_f if rms_f > 0 else float("nan")
         warned = [m for m, w in (("vpm+dob", bad_v), ("fixed+dob", bad_f)) if w]
-        rows.append({"case": case, **point, "estimator_settings": _estimator_settings(sc, point["estimator"]),
+        rows.append({"case": case, **point, "estimator_settings": settings,
                      "q_d_filter": "eq. (44)" if point["q_d_cutoff_hz"] == PAPER_Q_D_CUTOFF_HZ
                      else "butterworth order 2",
                      "noise_seed": grid.noise_seed if point["noise_sigma"] > 0 else "",
                      "rms_e_vpm_dob": rms_v, "rms_e_fixed_dob": rms_f, "ratio": ratio, "winner": _winner(ratio),
                      "stability_warning": "; ".join(warned), "vpm_dob_robustly_stable": not bad_v,
-                     "scenario_hash": scenario_hash(sc)})
-    n_vpm = len(cells)
-    return {"rows": rows, "summary": verdict_summary(rows), "aliases": aliases, "fixed_dob_invariance": invariance,
-            "scenarios": list(scenarios.values()), "mode": config.verdict, "points": len(points),
-            "runs": {"vpm+dob": n_vpm, "fixed+dob": n_fixed}, "seconds": time.perf_counter() - t0,
+                     "scenario_hash": entry["hash"]})
+    cases, cells = state["cases"], state["cells"]
+    return {"rows": rows, "summary": verdict_summary(rows), "aliases": state["aliases"],
+            "fixed_dob_invariance": state["invariance"], "scenarios": entries, "mode": config.verdict,
+            "points": len(state["points"]), "runs": {"vpm+dob": len(cells), "fixed+dob": len(runs) - len(cells)},
+            "seconds": time.perf_counter() - state["t0"],
             "seek_settings": asdict(paper.scenario(cases[0]).estimator.seek) if cases else None}
 
 
