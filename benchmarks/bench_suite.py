@@ -1,24 +1,41 @@
-"""The benchmark suite (not part of CI's pass/fail): every figure side by side in one process, as ratios.
+"""The benchmark suite (not part of CI's pass/fail): the figures of issue 17 side by side in one run, as ratios.
 
-    python benchmarks/bench_suite.py [--quick]
+    python benchmarks/bench_suite.py [--out benchmarks/results] [--baseline REV] [--tiny]
 
-1. One 10,000-sample Fig. 5(b) ``vpm+dob`` run (seek, N_max = 20): the toolbox on the CasADi VM and
-   compiled, each with numpy in/out (``simulate``) and with inputs already converted (the rolled
-   Function evaluated alone); the same loop written as a plain per-sample numpy loop; the same numpy
-   step as a python-control ``nlsys`` run by ``input_output_response``.  All four are checked to give
-   the same y first.
-2. The whole paper study (every Fig. 4 and Fig. 5 run, no ablation), after warm-up, VM and compiled.
-3. Estimator cost per call (closed form, seek, OSQP direct, cvxpy): toolbox.studies.estimators.costs.
-4. Sweep throughput with 1 and 2 workers.
-5. The generated C controller's time per step (harness), against the 4 ms period.
+Writes ``OUT/suite.json``: a description of the machine, and per section every figure and ratio, with the
+goal it is held against.  ``python studies/update_readme.py --bench OUT/suite.json`` regenerates the
+README's performance table from it (never typed by hand).  Timings are noisy: each figure is the best of a
+few repeats, and ratios are taken between figures measured side by side in this one run.
+
+1. ``main_job``: ``python -m toolbox study paper`` in a fresh process with an empty compile cache (every
+   compile counts), then again with the cache filled.  ``--baseline REV`` also runs the main job of the
+   commit REV (a git worktree, imported first on the PYTHONPATH) in the same sitting.
+2. ``single_run``: one 10,000-sample Fig. 5(b) ``vpm+dob`` run with the closed-form theta: the hand-written
+   C loop of the same equations (``benchmarks/limit_loop.c``, gcc -O2; its e is checked against the
+   toolbox's to 1e-12 first), the compiled driver on prepared inputs, ``Loop.run``, ``simulate()`` end to
+   end on a built structure, the CasADi VM, and the same equations as a plain Python loop
+   (``tests/reference_vpm_loop.py``).
+3. ``sweep``: the marginal cost of a sweep run (fig5b, vpm+dob, closed form: the difference of two sweep
+   lengths over the difference of their runs) on 1 and on 2 workers.
+4. ``controller_step``: the generated C controller (``python -m toolbox codegen``), ns per step from its
+   harness, with the closed-form theta and with the 20-step seek.
+5. ``compile_level``: the compile time and run time of the driver library of the seek loop at -O0, -O1
+   and -O2 (the choice of ``toolbox.loop.DRIVER_CFLAGS``).
+
+``--tiny`` runs every section at a tiny size (a few hundred samples, a few sweep points): it checks that the
+suite runs (tests/test_bench_suite.py), not the timings.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
+import json
+import os
 import platform
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -27,15 +44,24 @@ import casadi as ca
 import control
 import numpy as np
 
-import toolbox
-from toolbox import codegen, paper
-from toolbox.estimators import NUMPY, estimator_step, seek_candidates
-from toolbox.feedforward import exact_inverse
-from toolbox.signals import reference_signal
-from toolbox.systems import DirectForm
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import toolbox  # noqa: E402
+import toolbox.loop as L  # noqa: E402
+from toolbox import codegen, paper  # noqa: E402
+from toolbox.assemble import plant_block  # noqa: E402
+from toolbox.feedforward import exact_inverse  # noqa: E402
+from toolbox.signals import reference_signal  # noqa: E402
+from toolbox.systems import DirectForm  # noqa: E402
+
+#: Issue 17's figures at filing (measured then on this machine class; the "before" of the README's table).
+AT_FILING = {"main_job_s": 33.0, "single_run_compiled_ms": 3.73, "single_run_vm_ms": 8.75, "plain_python_ms": 28.5,
+             "hand_c_ms": 0.30, "sweep_marginal_ms": 18.7, "sweep_marginal_compiled_ms": 11.2,
+             "controller_step_seek_ns": 206.0}
 
 
-def best(fn, repeat):
+def best(fn, repeat: int) -> float:
     t = np.inf
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -44,181 +70,235 @@ def best(fn, repeat):
     return t
 
 
-class NumpyVPMDOB:
-    """Fig. 3 (vpm+dob, seek, theta on the output) as a plain per-sample numpy step on a flat state."""
-
-    def __init__(self, sc):
-        self.sc = sc
-        self.P = DirectForm.from_tf(sc.plant_tf)
-        self.M = DirectForm.from_tf(sc.model_tf)
-        self.C = DirectForm.from_tf(sc.controller_tf)
-        F, self.d = exact_inverse(sc.model_tf)
-        self.F = DirectForm.from_tf(F)
-        self.Q = DirectForm.from_tf(sc.q_tf)
-        self.Qd = DirectForm.from_tf(sc.q_d_tf)
-        self.blocks = [("P", self.P), ("M", self.M), ("Q", self.Q), ("C", self.C), ("F", self.F), ("I", self.F),
-                       ("Qd", self.Qd)]
-        sizes = [2 * df.n for _, df in self.blocks] + [1, 1]  # + theta_prev, u_delay
-        self.sl, start = {}, 0
-        for (name, _), n in zip(self.blocks + [("theta", None), ("udel", None)], sizes):
-            self.sl[name] = slice(start, start + n)
-            start += n
-        self.nx = start
-        self.settings, self.bounds = sc.estimator, sc.method.bounds
-        self.r = reference_signal(sc.reference, sc.N, self.d, sc.Ts)
-        self.cand = seek_candidates(sc.estimator.seek, sc.N)
-        self.guard = sc.estimator.guard_for(self.r[: sc.N])
-
-    def x0(self):
-        x = np.zeros(self.nx)
-        x[self.sl["Q"]] = 1.0
-        x[self.sl["theta"]] = 1.0
-        return x
-
-    @staticmethod
-    def _out(df, h, u):
-        n = df.n
-        return -df.a @ h[:n] + df.b[0] * u + df.b[1:] @ h[n:] if n else df.b[0] * u
-
-    @staticmethod
-    def _upd(df, h, u, y):
-        n = df.n
-        return np.concatenate([[y], h[: n - 1], [u], h[n: 2 * n - 1]]) if n else h
-
-    def step(self, x, k, theta_true):
-        s, o, up = self.sl, self._out, self._upd
-        w = o(self.P, x[s["P"]], 0.0)
-        y = theta_true * w
-        phi = o(self.M, x[s["M"]], 0.0)
-        lo, hi = self.bounds.lo, self.bounds.hi
-        cands = [lo + f * (hi - lo) for f in self.cand[:, k]]
-        th, _, _ = estimator_step(NUMPY, "seek", self.settings, y, phi, float(x[s["theta"]][0]), lo, hi,
-                                  self.guard, {}, cands)
-        thm = o(self.Q, x[s["Q"]], th)
-        e = self.r[k] - y
-        u_fb = o(self.C, x[s["C"]], e)
-        v = self.r[k + self.d] / thm
-        u_ff = o(self.F, x[s["F"]], v)
-        y_in = y / thm
-        pinv = o(self.F, x[s["I"]], y_in)
-        wd = x[s["udel"]][0] - pinv
-        u_d = o(self.Qd, x[s["Qd"]], wd)
-        u = u_fb + u_ff + u_d
-        xn = np.concatenate([up(self.P, x[s["P"]], u, w), up(self.M, x[s["M"]], u, phi), up(self.Q, x[s["Q"]], th, thm),
-                             up(self.C, x[s["C"]], e, u_fb), up(self.F, x[s["F"]], v, u_ff),
-                             up(self.F, x[s["I"]], y_in, pinv), up(self.Qd, x[s["Qd"]], wd, u_d), [th], [u]])
-        return xn, y
-
-    def run(self, theta):
-        x = self.x0()
-        ys = np.empty(self.sc.N)
-        for k in range(self.sc.N):
-            x, ys[k] = self.step(x, k, theta[k])
-        return ys
+def machine() -> dict:
+    cpu = "?"
+    try:
+        cpu = next(ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                   if ln.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    cc = L._compiler()
+    ccv = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout.splitlines()[0] if cc else None
+    return {"platform": platform.platform(), "machine": platform.machine(), "cpu": cpu, "cores": os.cpu_count(),
+            "python": platform.python_version(), "casadi": ca.__version__, "control": control.__version__,
+            "numpy": np.__version__, "compiler": ccv, "driver_cflags": list(L.DRIVER_CFLAGS)}
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="fewer repeats and a 200-run sweep")
-    args = ap.parse_args()
-    rep = 3 if args.quick else 7
-    print(f"# machine: {platform.machine()}, {platform.processor() or '?'}, python {platform.python_version()}, "
-          f"casadi {ca.__version__}, control {control.__version__}, numpy {np.__version__}")
+# ---------------------------------------------------------------------------- 1. the main job
+def _study_command(tiny: bool, out: Path) -> list[str]:
+    if not tiny:
+        return [sys.executable, "-m", "toolbox", "study", "paper", "--out", str(out)]
+    code = ("from toolbox.studies import paper; paper.main(%r, paper.Config(cases=('fig5a', 'fig5b'), "
+            "duration=1.0, verdict='axes', ablation=False))" % str(out))
+    return [sys.executable, "-c", code]
 
-    # 1. one run, four ways
-    sc = paper.scenario("fig5b")
-    theta = sc.theta()
-    toolbox.simulate(sc, "vpm+dob")
-    ref = toolbox.simulate(sc, "vpm+dob", compiled=True)
-    loop = toolbox.build_loop(sc, "vpm+dob")
-    t_vm = best(lambda: toolbox.simulate(sc, "vpm+dob", compiled=False), rep)
-    t_c = best(lambda: toolbox.simulate(sc, "vpm+dob", compiled=True), rep)
-    R_vm, R_c = loop.rolled(sc.N), loop.rolled(sc.N, compiled=True)
-    x0, W, p = ca.DM(loop.pack_x0()), ca.DM(loop.pack_signals(sc.N)), ca.DM(loop.pack_params())
-    t_vm_dm = best(lambda: R_vm(x0, W, p), rep)
-    t_c_dm = best(lambda: R_c(x0, W, p), rep)
-    nloop = NumpyVPMDOB(sc)
+
+def _timed(cmd: list[str], env: dict) -> float:
     t0 = time.perf_counter()
-    y_np = nloop.run(theta)
-    t_np = time.perf_counter() - t0
-    assert np.max(np.abs(y_np - ref.y)) <= 1e-9 * np.max(np.abs(ref.y)), "numpy loop disagrees"
+    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
+    return time.perf_counter() - t0
 
-    def upd(t, x, u, params):
-        return nloop.step(x, int(round(t / sc.Ts)), u[0])[0]
 
-    def out(t, x, u, params):
-        return np.array([nloop.step(x, int(round(t / sc.Ts)), u[0])[1]])
+def main_job(tmp: Path, tiny: bool, baseline: str | None) -> dict:
+    env = {**os.environ, "VPMFF_CACHE_DIR": str(tmp / "cache_main")}
+    cold = _timed(_study_command(tiny, tmp / "paper_cold"), env)
+    warm = _timed(_study_command(tiny, tmp / "paper_warm"), env)
+    same = (tmp / "paper_cold" / "table.csv").read_bytes() == (tmp / "paper_warm" / "table.csv").read_bytes()
+    out = {"cold_cache_s": cold, "warm_cache_s": warm, "table_csv_identical_cold_warm": same,
+           "goal": "cold_cache_s <= 8 (issue 17, goal 1)"}
+    if baseline:
+        tree = tmp / "baseline"
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), baseline], check=True,
+                       capture_output=True)
+        try:
+            benv = {**os.environ, "PYTHONPATH": str(tree), "VPMFF_CACHE_DIR": str(tmp / "cache_base")}
+            t0 = time.perf_counter()
+            subprocess.run(_study_command(tiny, tmp / "paper_base"), env=benv, check=True, cwd=tree,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            base = time.perf_counter() - t0
+            out.update({"baseline": baseline, "baseline_s": base, "speedup_cold": base / cold,
+                        "speedup_warm": base / warm,
+                        "table_csv_identical_to_baseline": (tmp / "paper_base" / "table.csv").read_bytes()
+                        == (tmp / "paper_cold" / "table.csv").read_bytes()})
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
+    return out
 
-    sys = control.nlsys(upd, out, inputs=1, outputs=1, states=nloop.nx, dt=sc.Ts)
+
+# ---------------------------------------------------------------------------- 2. one run
+def _limit_library(tmp: Path) -> ctypes.CDLL | None:
+    cc = L._compiler()
+    if cc is None:
+        return None
+    so = tmp / "limit_loop.so"
+    subprocess.run([cc, "-O2", "-ffp-contract=off", "-fPIC", "-shared", str(ROOT / "benchmarks" / "limit_loop.c"),
+                    "-o", str(so), "-lm"], check=True)
+    return ctypes.CDLL(str(so))
+
+
+def limit_loop(lib: ctypes.CDLL, sc):
+    """A call of the hand-written C loop on ``sc`` (vpm+dob, closed form, pre, QS input u) and its outputs."""
+    F, p = exact_inverse(sc.model_tf)
+    dfs = [DirectForm.from_tf(t) for t in (sc.plant_tf, sc.switch_tf or sc.plant_tf, sc.controller_tf, F, sc.q_tf,
+                                           sc.q_d_tf)]
+    D = ctypes.POINTER(ctypes.c_double)
+    n = (ctypes.c_int * 6)(*[d.n for d in dfs])
+    keep = [np.ascontiguousarray(d.b, float) for d in dfs] + [np.concatenate([d.a, [0.0]]) for d in dfs]
+    B = (D * 6)(*[x.ctypes.data_as(D) for x in keep[:6]])
+    A = (D * 6)(*[x.ctypes.data_as(D) for x in keep[6:]])
+    r = reference_signal(sc.reference, sc.N, p, sc.Ts)
+    r = np.ascontiguousarray(r[:, 0] if r.ndim > 1 else r, float)
+    theta = np.ascontiguousarray(sc.theta(), float)
+    d_ext = np.ascontiguousarray(sc.disturbance_exogenous(), float)
+    fb = plant_block(sc).feedback_disturbance or (0.0, 0.0)
+    b = sc.method.bounds
+    e, u, th = (np.empty(sc.N) for _ in range(3))
+    fn = lib.limit_loop
+    fn.argtypes = [ctypes.c_long, ctypes.c_int, ctypes.POINTER(ctypes.c_int), D * 6, D * 6, D, D, D, ctypes.c_double,
+                   ctypes.c_double, ctypes.c_long, ctypes.c_double, ctypes.c_double, ctypes.c_double, D, D, D]
+    args = (sc.N, p, n, B, A, r.ctypes.data_as(D), theta.ctypes.data_as(D), d_ext.ctypes.data_as(D), fb[0], fb[1],
+            sc.switch_k if sc.switch_k is not None else -1, b.lo, b.hi, sc.estimator.guard_for(r[:sc.N]),
+            e.ctypes.data_as(D), u.ctypes.data_as(D), th.ctypes.data_as(D))
+
+    def call(keep=keep, r=r, theta=theta, d_ext=d_ext):  # the arrays the pointers point into stay alive
+        fn(*args)
+
+    return call, e
+
+
+def single_run(tmp: Path, tiny: bool, rep: int) -> dict:
+    sc = paper.scenario("fig5b").with_values({"duration": 2.0} if tiny else {})
+    est = "closed_form"
+    ref = toolbox.simulate(sc, "vpm+dob", estimator=est, compiled=False)
+    out: dict = {"case": "fig5b", "method": "vpm+dob", "estimator": est, "samples": sc.N}
+    lib = _limit_library(tmp)
+    if lib is not None:
+        call, e = limit_loop(lib, sc)
+        call()
+        out["hand_c_max_rel_diff_e"] = float(np.max(np.abs(e - ref.e)) / np.max(np.abs(ref.e)))
+        if not out["hand_c_max_rel_diff_e"] <= 1e-12:
+            raise AssertionError(f"benchmarks/limit_loop.c disagrees with simulate(): {out['hand_c_max_rel_diff_e']}")
+        out["hand_c_ms"] = best(call, rep * 3) * 1e3
+    loop = toolbox.build_loop(sc, "vpm+dob", est)
+    drv = L.compile_loops([loop])[0]
+    if drv is not None:
+        W = np.ascontiguousarray(loop.pack_signals(sc.N).T)[None]
+        p = loop.pack_params()[None]
+        X = np.empty((1, sc.N + 1, drv.nx))
+        X[0, 0] = loop.pack_x0()
+        OUT = np.empty((1, sc.N, drv.nrec))
+        out["driver_prepared_ms"] = best(lambda: drv(W, p, X, OUT), rep * 3) * 1e3
+        out["loop_run_ms"] = best(lambda: loop.run(sc.N, compiled=True), rep * 3) * 1e3
+        out["simulate_ms"] = best(lambda: toolbox.simulate(sc, "vpm+dob", estimator=est), rep * 3) * 1e3
+    out["simulate_vm_ms"] = best(lambda: toolbox.simulate(sc, "vpm+dob", estimator=est, compiled=False), rep) * 1e3
+    sys.path.insert(0, str(ROOT / "tests"))
+    import reference_vpm_loop as R
+
     t0 = time.perf_counter()
-    io = control.input_output_response(sys, sc.t, theta[None, :], nloop.x0())
-    t_pc = time.perf_counter() - t0
-    assert np.max(np.abs(np.atleast_2d(io.outputs)[0] - ref.y)) <= 1e-9 * np.max(np.abs(ref.y)), "nlsys disagrees"
-    print("\n## one 10,000-sample Fig. 5(b) vpm+dob run (seek, N_max = 20)")
-    print(f"toolbox VM, simulate() numpy in/out           {t_vm * 1e3:9.2f} ms")
-    print(f"toolbox VM, rolled Function, inputs as DM      {t_vm_dm * 1e3:9.2f} ms")
-    print(f"toolbox compiled, simulate() numpy in/out     {t_c * 1e3:9.2f} ms")
-    print(f"toolbox compiled, rolled Function, DM inputs   {t_c_dm * 1e3:9.2f} ms")
-    print(f"plain per-sample numpy loop                   {t_np * 1e3:9.2f} ms")
-    print(f"python-control nlsys + input_output_response  {t_pc * 1e3:9.2f} ms")
-    print(f"ratios: python-control / compiled {t_pc / t_c:.0f}x (numpy in/out), {t_pc / t_c_dm:.0f}x (DM inputs); "
-          f"numpy loop / compiled {t_np / t_c:.0f}x, {t_np / t_c_dm:.0f}x; VM / compiled {t_vm / t_c:.1f}x")
+    plain = R.run_case("fig5b", sc.duration, feedforward="vpm", dob=True, estimator="closed_form")
+    out["plain_python_ms"] = (time.perf_counter() - t0) * 1e3
+    out["plain_python_max_abs_diff_e"] = float(np.max(np.abs(plain["e"] - ref.e)))
+    if "hand_c_ms" in out and "driver_prepared_ms" in out:
+        out["ratio_driver_to_hand_c"] = out["driver_prepared_ms"] / out["hand_c_ms"]
+        out["ratio_loop_run_to_hand_c"] = out["loop_run_ms"] / out["hand_c_ms"]
+        out["ratio_plain_python_to_simulate"] = out["plain_python_ms"] / out["simulate_ms"]
+        out["ratio_vm_to_simulate"] = out["simulate_vm_ms"] / out["simulate_ms"]
+    out["goal"] = "Loop.run within 3x of the hand-written C loop; simulate() <= 1.5 ms (issue 17, goal 2)"
+    return out
 
-    # 2. the paper study
-    from toolbox.studies import paper as study
 
-    cfg = study.Config(ablation=False, verdict="off")  # the study as the table describes it: no verdict grid
-    times = {}
-    for compiled in (False, True):
-        with toolbox.config.use(compiled=compiled):
-            study.run(cfg)
-            times[compiled] = best(lambda: study.run(cfg), 1 if args.quick else 3)
-    n_runs = len(study.run(cfg)["rows"])
-    print(f"\n## the paper study ({n_runs} runs, no ablation, after warm-up): VM {times[False]:.2f} s, "
-          f"compiled {times[True]:.2f} s")
-
-    # 3. estimators
-    from toolbox.studies.estimators import Config, costs
-
-    c = costs(Config(cost_samples=1000 if args.quick else 2000, cost_repeat=rep))
-    e = c["estimators"]
-    print("\n## estimator cost per call")
-    for name in ("closed_form", "qp", "seek", "rls"):
-        v = e[name]
-        print(f"{name:<12} in loop {v['in_loop_casadi_us_per_sample']:7.3f} us/sample "
-              f"(loop x {v['rolled_loop_ratio_to_no_estimator']:.2f}), numpy {v['numpy_us_per_call']:7.2f} us")
-    q = e["qp"]
-    print(f"qp: OSQP direct {q['osqp_direct_us_per_solve']:.1f} us, cvxpy {q['cvxpy_osqp_us_per_solve']:.0f} us "
-          f"per solve ({q['cvxpy_over_osqp_direct']:.0f}x)")
-
-    # 4. sweeps
+# ---------------------------------------------------------------------------- 3. sweeps
+def sweep(tmp: Path, tiny: bool) -> dict:
     from toolbox.sweep import Sweep, run_sweep
 
-    n = 200 if args.quick else 1000
-    sw = Sweep.from_dict({"base": "fig5b", "methods": ["vpm+dob"], "estimator": "seek",
-                          "axes": {"plant.theta.amplitude": [0.02 * i for i in range(10)],
-                                   "plant.theta.omega": {"random": "loguniform", "low": 0.1, "high": 10.0,
-                                                         "n": n // 10, "seed": 0}}})
-    tmp = Path(tempfile.mkdtemp())
-    rates = {w: run_sweep(sw, tmp / f"w{w}", workers=w, progress=False)["runs_per_second"] for w in (1, 2)}
-    print(f"\n## sweep of {len(sw.points)} vpm+dob runs: {rates[1]:.1f} runs/s on 1 worker, {rates[2]:.1f} on 2 "
-          f"({rates[2] / rates[1]:.2f}x)")
+    def spec(n: int) -> Sweep:
+        return Sweep.from_dict({"base": "fig5b", "methods": ["vpm+dob"], "estimator": "closed_form",
+                                "axes": {"plant.theta.amplitude": [0.02 * i for i in range(10)],
+                                         "plant.theta.omega": {"random": "loguniform", "low": 0.1, "high": 10.0,
+                                                               "n": max(1, n // 10), "seed": 0}}})
 
-    # 5. the generated C controller
-    if any(shutil.which(x) for x in ("cc", "gcc", "clang")):
-        sc5 = paper.scenario("fig5d")
-        res = toolbox.simulate(sc5, "vpm+dob")
-        gen = codegen.generate(sc5, tmp / "c", "vpm+dob")
-        codegen.replay_inputs(res, gen).astype("<f8").tofile(tmp / "in.bin")
+    n1, n2 = (20, 60) if tiny else (200, 1200)
+    out: dict = {"case": "fig5b", "method": "vpm+dob", "estimator": "closed_form", "runs": [n1, n2]}
+    for w in (1, 2):
+        t = {n: run_sweep(spec(n), tmp / f"sweep_w{w}_{n}", workers=w, progress=False)["seconds"] for n in (n1, n2)}
+        out[f"marginal_ms_{w}_worker"] = (t[n2] - t[n1]) / (n2 - n1) * 1e3
+    out["ratio_2_workers_to_1"] = out["marginal_ms_1_worker"] / out["marginal_ms_2_worker"]
+    out["goal"] = "marginal run <= 2 ms on the default path (all cores), 2 workers >= 1.8x one (issue 17, goal 3)"
+    return out
+
+
+# ---------------------------------------------------------------------------- 4. the generated controller
+def controller_step(tmp: Path, tiny: bool) -> dict:
+    if L._compiler() is None:
+        return {"skipped": "no C compiler"}
+    out = {}
+    sc = paper.scenario("fig5d").with_values({"duration": 2.0} if tiny else {})
+    for est in ("closed_form", "seek"):
+        res = toolbox.simulate(sc, "vpm+dob", estimator=est)
+        gen = codegen.generate(sc, tmp / f"c_{est}", "vpm+dob", est)
+        codegen.replay_inputs(res, gen).astype("<f8").tofile(tmp / f"in_{est}.bin")
         exe = codegen.compile_harness(gen)
-        outp = subprocess.run([str(exe), str(tmp / "in.bin"), str(tmp / "out.bin"), "50"], capture_output=True,
-                              text=True).stdout.strip()
-        ns = float(outp.split()[0])
-        print(f"\n## generated C controller (vpm+dob, 20-step seek): {outp}; {4e-3 / (ns * 1e-9):.0f}x headroom on "
-              "the 4 ms period")
-    else:
-        print("\n## generated C controller: skipped (no C compiler)")
-    shutil.rmtree(tmp, ignore_errors=True)
+        text = subprocess.run([str(exe), str(tmp / f"in_{est}.bin"), str(tmp / f"out_{est}.bin"),
+                               "5" if tiny else "50"], capture_output=True, text=True, check=True).stdout.strip()
+        out[f"ns_per_step_{est}"] = float(text.split()[0])
+    out["goal"] = "<= 50 ns with the closed form, <= 150 ns with the seek at N_max = 20 (issue 17, goal 4)"
+    return out
+
+
+# ---------------------------------------------------------------------------- 5. the compile level
+def compile_level(tmp: Path, tiny: bool, rep: int) -> dict:
+    cc = L._compiler()
+    if cc is None:
+        return {"skipped": "no C compiler"}
+    sc = paper.scenario("fig5b").with_values({"duration": 2.0} if tiny else {})
+    loop = toolbox.build_loop(sc, "vpm+dob", "seek")
+    F = loop.step()
+    src = tmp / "seek_driver.c"
+    src.write_text(L._driver_source(F))
+    sizes = (F.size1_in(0), F.size1_in(1), F.size1_in(2), F.size1_out(1))
+    W = np.ascontiguousarray(loop.pack_signals(sc.N).T)[None]
+    p = loop.pack_params()[None]
+    out: dict = {"loop": "fig5b vpm+dob seek", "instructions": F.n_instructions()}
+    for level in ("-O0", "-O1", "-O2"):
+        so = tmp / f"seek{level}.so"
+        t0 = time.perf_counter()
+        subprocess.run([cc, level, "-ffp-contract=off", "-fPIC", "-shared", str(src), "-o", str(so), "-lm"], check=True)
+        out[f"compile_s{level}"] = time.perf_counter() - t0
+        drv = L.CompiledLoop(so, sizes)
+        X = np.empty((1, sc.N + 1, drv.nx))
+        X[0, 0] = loop.pack_x0()
+        OUT = np.empty((1, sc.N, drv.nrec))
+        out[f"run_ms{level}"] = best(lambda: drv(W, p, X, OUT), rep) * 1e3
+    return out
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"), help="where suite.json goes")
+    ap.add_argument("--baseline", help="a commit whose main job to time beside this one (git worktree)")
+    ap.add_argument("--tiny", action="store_true", help="every section at a tiny size (checks the suite runs)")
+    args = ap.parse_args(argv)
+    rep = 2 if args.tiny else 5
+    tmp = Path(tempfile.mkdtemp(prefix="vpmff_bench_"))
+    os.environ.setdefault("VPMFF_CACHE_DIR", str(tmp / "cache"))   # this process's compiles: a fresh cache too
+    results = {"machine": machine(), "tiny": args.tiny, "at_filing": AT_FILING,
+               "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "sections": {}}
+    try:
+        for name, fn in (("main_job", lambda: main_job(tmp, args.tiny, args.baseline)),
+                         ("single_run", lambda: single_run(tmp, args.tiny, rep)),
+                         ("sweep", lambda: sweep(tmp, args.tiny)),
+                         ("controller_step", lambda: controller_step(tmp, args.tiny)),
+                         ("compile_level", lambda: compile_level(tmp, args.tiny, rep))):
+            t0 = time.perf_counter()
+            results["sections"][name] = fn()
+            print(f"{name} ({time.perf_counter() - t0:.1f} s): {json.dumps(results['sections'][name])}")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "suite.json").write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {out / 'suite.json'}")
+    return results
 
 
 if __name__ == "__main__":

@@ -3,7 +3,9 @@
     python -m toolbox study paper --out results/paper
     python -m toolbox study seek_tuning --out results/seek_tuning
     python -m toolbox study multi_vpm --out results/multi_vpm
+    python benchmarks/bench_suite.py --out benchmarks/results [--baseline REV]
     python studies/update_readme.py results/paper [--seek results/seek_tuning] [--mvpm results/multi_vpm]
+        [--bench benchmarks/results/suite.json]
 
 Replaces the blocks between the markers ``<!-- NAME:start -->`` and ``<!-- NAME:end -->``:
 
@@ -15,7 +17,10 @@ Replaces the blocks between the markers ``<!-- NAME:start -->`` and ``<!-- NAME:
 ``seek-table``
     the chosen seek against the first round's, from ``results/seek_tuning/choice.json``;
 ``mvpm-table``
-    rms_e after the switch per case and method, from ``results/multi_vpm/table.csv``.
+    rms_e after the switch per case and method, from ``results/multi_vpm/table.csv``;
+``perf-table``
+    the benchmark suite's figures and ratios against issue 17's figures at filing and its goals, from
+    ``suite.json`` (refused if the suite ran ``--tiny``).
 
 Each block names the commit and the command beside it; ``tests/test_studies.py``,
 ``tests/test_verdict.py`` and ``tests/test_seek_tuning.py`` recompute them, so a stale README fails
@@ -105,6 +110,70 @@ def mvpm_block(results_dir: str | Path, readme: Path) -> None:
     replace_block(readme, "mvpm-table", "\n".join(table) + "\n")
 
 
+def _ms(v: float) -> str:
+    return f"{v:.3g} ms"
+
+
+def perf_rows(suite: dict) -> list[dict[str, str]]:
+    """The README's performance table: what, at filing (issue 17), now (this suite.json), goal, met."""
+    s, f = suite["sections"], suite["at_filing"]
+    mj, one, sw, cs, cl = (s.get(k, {}) for k in ("main_job", "single_run", "sweep", "controller_step",
+                                                   "compile_level"))
+    rows = []
+
+    def add(what, filing, now, goal="", met=None):
+        rows.append({"what": what, "at filing": filing, "now": now, "goal": goal,
+                     "met": "" if met is None else ("yes" if met else "no")})
+
+    add("main job (`study paper`), fresh process, empty compile cache", f"{f['main_job_s']:.3g} s",
+        f"{mj['cold_cache_s']:.3g} s" + (f" ({mj['speedup_cold']:.2f}x faster than `{mj['baseline']}`, "
+                                         f"{mj['baseline_s']:.3g} s, in the same sitting)" if "baseline" in mj else ""),
+        "<= 8 s", mj["cold_cache_s"] <= 8.0)
+    add("main job, compile cache filled", "", f"{mj['warm_cache_s']:.3g} s")
+    if "ratio_driver_to_hand_c" in one:
+        add("one 10,000-sample run (fig5b vpm+dob, closed form), compiled, on prepared inputs / hand-written C "
+            "(`benchmarks/limit_loop.c`, e identical)", f"{f['single_run_compiled_ms']:.3g} / {f['hand_c_ms']:.3g} ms "
+            f"({f['single_run_compiled_ms'] / f['hand_c_ms']:.1f}x)",
+            f"{_ms(one['driver_prepared_ms'])} / {_ms(one['hand_c_ms'])} ({one['ratio_driver_to_hand_c']:.2f}x)",
+            "<= 3x", one["ratio_driver_to_hand_c"] <= 3.0)
+        add("the same through `Loop.run` (packing the inputs) / hand-written C", "",
+            f"{_ms(one['loop_run_ms'])} ({one['ratio_loop_run_to_hand_c']:.2f}x)")
+        add("`simulate()` end to end, structure built", "", _ms(one["simulate_ms"]), "<= 1.5 ms",
+            one["simulate_ms"] <= 1.5)
+        add("the same equations as a plain Python loop / `simulate()`", f"{f['plain_python_ms']:.3g} ms",
+            f"{_ms(one['plain_python_ms'])} ({one['ratio_plain_python_to_simulate']:.0f}x)")
+        add("`simulate()` on the CasADi VM (`compiled=False`) / compiled", f"{f['single_run_vm_ms']:.3g} ms",
+            f"{_ms(one['simulate_vm_ms'])} ({one['ratio_vm_to_simulate']:.1f}x)")
+    add("sweep, marginal run (fig5b vpm+dob, closed form): 2 workers (the default on 2 cores) / 1 worker",
+        f"{f['sweep_marginal_ms']:.3g} ms (VM), {f['sweep_marginal_compiled_ms']:.3g} ms (compiled), 1 worker",
+        f"{_ms(sw['marginal_ms_2_worker'])} / {_ms(sw['marginal_ms_1_worker'])}", "<= 2 ms (stretch 1 ms)",
+        sw["marginal_ms_2_worker"] <= 2.0)
+    add("sweep: 2 workers / 1 worker on the marginal run", "", f"{sw['ratio_2_workers_to_1']:.2f}x", ">= 1.8x",
+        sw["ratio_2_workers_to_1"] >= 1.8)
+    if "ns_per_step_seek" in cs:
+        add("generated C controller step (`codegen`), closed form", "", f"{cs['ns_per_step_closed_form']:.3g} ns",
+            "<= 50 ns", cs["ns_per_step_closed_form"] <= 50.0)
+        add("generated C controller step, the seek at N_max = 20", f"{f['controller_step_seek_ns']:.3g} ns",
+            f"{cs['ns_per_step_seek']:.3g} ns", "<= 150 ns", cs["ns_per_step_seek"] <= 150.0)
+    if "compile_s-O1" in cl:
+        add(f"compile / run of the seek loop's library ({cl['instructions']} instructions a sample) at -O0, -O1 "
+            "(used), -O2", "", ", ".join(f"{cl[f'compile_s{o}']:.2f} s / {_ms(cl[f'run_ms{o}'])}"
+                                        for o in ("-O0", "-O1", "-O2")))
+    return rows
+
+
+def bench_block(suite_json: str | Path, readme: Path) -> None:
+    suite = json.loads(Path(suite_json).read_text())
+    if suite.get("tiny"):
+        raise SystemExit(f"{suite_json}: the suite ran --tiny; its timings are not the README's")
+    m = suite["machine"]
+    head = (f"_From `python benchmarks/bench_suite.py` on {suite['created']} ({m['cpu']}, {m['cores']} cores, "
+            f"Python {m['python']}, casadi {m['casadi']}, python-control {m['control']}, {m['compiler']}, "
+            f"driver flags `{' '.join(m['driver_cflags'])}`); best of a few repeats, side by side in one run; "
+            "\"at filing\": the figures of issue 17 when it was filed._\n\n")
+    replace_block(readme, "perf-table", head + markdown_table(perf_rows(suite)))
+
+
 def main(argv: list[str] | None = None) -> None:
     import argparse
 
@@ -112,16 +181,21 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("paper", nargs="?", default="results/paper", help="output of `study paper`")
     ap.add_argument("--seek", help="output of `study seek_tuning`")
     ap.add_argument("--mvpm", help="output of `study multi_vpm`")
+    ap.add_argument("--bench", help="suite.json of benchmarks/bench_suite.py")
+    ap.add_argument("--only-bench", action="store_true", help="update the perf-table block alone")
     ap.add_argument("--readme", default="README.md")
     args = ap.parse_args(argv)
     path = Path(args.readme)
-    paper_blocks(args.paper, path)
+    if not args.only_bench:
+        paper_blocks(args.paper, path)
     if args.seek:
         seek_block(args.seek, path)
     if args.mvpm:
         mvpm_block(args.mvpm, path)
-    print(f"updated {args.readme} (and docs/fig5.png) from " + ", ".join(
-        d for d in (args.paper, args.seek, args.mvpm) if d))
+    if args.bench:
+        bench_block(args.bench, path)
+    print(f"updated {args.readme} from " + ", ".join(
+        d for d in ((None if args.only_bench else args.paper), args.seek, args.mvpm, args.bench) if d))
 
 
 if __name__ == "__main__":

@@ -272,3 +272,18 @@ def test_stability_check_poles_equal_control_interconnect(case, method):
         assert len(ours) == len(ref)
         assert max(np.min(np.abs(p - ref)) for p in ours) < 1e-9
         assert max(np.min(np.abs(p - ours)) for p in ref) < 1e-9
+
+
+@pytest.mark.parametrize("method, estimator", [("vpm+dob", "seek"), ("vpm+dob", "rls"), ("fixed+dob", "seek"),
+                                               ("oracle+dob", None), ("mvpm+dob", "closed_form")])
+def test_the_simulation_loop_keys_the_dob_check_as_the_analysis_loop_does(method, estimator):
+    """simulate() keys the frozen-point check by its own loop's LTI blocks (no second build): they must be the
+    analysis loop's, or the cache would hold one design under two keys, or, worse, two designs under one."""
+    from toolbox import analysis, build_loop
+
+    sc = paper.scenario("fig5e")
+    keys = [[b.lti_key() for b in lp.blocks if b.lti_key() is not None]
+            for lp in (build_loop(sc, method, estimator), analysis._analysis_loop(sc, method))]
+    assert keys[0] == keys[1]
+    assert analysis.unstable_frozen_points(sc, method, build_loop(sc, method, estimator)) == \
+        analysis.unstable_frozen_points(paper.scenario("fig5e"), method)

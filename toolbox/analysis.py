@@ -293,27 +293,32 @@ def frozen_points(scenario, method) -> list[tuple[float, float]]:
     return matched + [(float(t), float(tm)) for t in grid for tm in grid if t != tm]
 
 
-def unstable_frozen_points(scenario, method) -> list[tuple[float, float, bool, complex]]:
+def unstable_frozen_points(scenario, method, loop=None) -> list[tuple[float, float, bool, complex]]:
     """(theta, theta_m, switched, pole) of every frozen point of :func:`frozen_points` where the loop with the
     DOB has a pole outside the unit circle (with P, and with P' if the plant switches).
 
     Cached by the values the check reads: what each block's LTI form reads (``Block.lti_key``: the plant's
     P and P', the controller, the DOB's inverse and Q_d...) and the frozen points, so a sweep over signals,
     estimators, QS inputs or noise pays it once, and a change of any of those coefficients, whichever key
-    it came from, is checked again."""
+    it came from, is checked again.  ``loop``: the simulation's loop of ``method`` for this scenario, if built:
+    its blocks with an LTI form are those of the analysis loop (the estimator, QS and the feedforward have none;
+    tests/test_dob.py checks it), or refine them (a learned input u_ilc adds a term to u), so their keys give
+    the cache key without building the analysis loop, which is built on a miss only."""
     m = method if isinstance(method, Method) else parse_method(method)
     name = m.without_ilc().name
     memo = getattr(scenario, "memo", None)
     if memo is not None and ("unstable_frozen_points", name) in memo:  # the same (immutable) scenario again
         return memo[("unstable_frozen_points", name)]
-    loop = _analysis_loop(scenario, name)
+    key_loop = loop if loop is not None else _analysis_loop(scenario, name)
     points = tuple(frozen_points(scenario, m))
     switches = (False, True) if scenario.plant.switch is not None else (False,)
-    key = (name, tuple(b.lti_key() for b in loop.blocks), points, switches)
+    lti_keys = tuple(k for k in (b.lti_key() for b in key_loop.blocks) if k is not None)
+    key = (name, lti_keys, points, switches)
     if key in _DOB_CHECKED:
         if memo is not None:
             memo[("unstable_frozen_points", name)] = _DOB_CHECKED[key]
         return _DOB_CHECKED[key]
+    loop = _analysis_loop(scenario, name)
     bad = []
     for theta, theta_m in points:
         for switched in switches:
@@ -329,13 +334,13 @@ def unstable_frozen_points(scenario, method) -> list[tuple[float, float, bool, c
     return bad
 
 
-def check_dob_stability(scenario, method) -> list[tuple[float, float, bool, complex]]:
+def check_dob_stability(scenario, method, loop=None) -> list[tuple[float, float, bool, complex]]:
     """Warn (StabilityWarning, naming theta, theta_m and the pole) when the loop with the DOB is unstable at
-    some frozen point of :func:`frozen_points`.  Returns :func:`unstable_frozen_points`."""
+    some frozen point of :func:`frozen_points`.  Returns :func:`unstable_frozen_points` (``loop``: as there)."""
     m = method if isinstance(method, Method) else parse_method(method)
     if not m.dob:
         return []
-    bad = unstable_frozen_points(scenario, m)
+    bad = unstable_frozen_points(scenario, m, loop)
     if bad:
         theta, theta_m, switched, pole = bad[0]
         model = " with P'" if switched else ""

@@ -357,8 +357,8 @@ def _seek(ops: Ops, s: SeekSettings, y, phi, theta_prev, lo, hi, candidates):
     J_start, _ = cost(theta_prev)
     for c in candidates:
         Jc, _ = cost(c)
-        better = Jc < J_start
-        start, J_start = ops.where(better, c, start), ops.where(better, Jc, J_start)
+        # fmin is the select of J by ``better`` for J >= 0 (a tie keeps an equal value): 1 operation against 4
+        start, J_start = ops.where(Jc < J_start, c, start), ops.fmin(Jc, J_start)
     th = start
     J, eps = cost(th)
     best_th, best_J = th, J
@@ -383,13 +383,17 @@ def _seek(ops: Ops, s: SeekSettings, y, phi, theta_prev, lo, hi, candidates):
         th_new = ops.clip(start + xi_new, lo, hi)
         J_new, eps_new = cost(th_new)
         better = ops.land(active, J_new < best_J)
-        best_th, best_J = ops.where(better, th_new, best_th), ops.where(better, J_new, best_J)
-        eps_prev = ops.where(active, eps, eps_prev)
-        xi, th, eps = ops.where(active, xi_new, xi), ops.where(active, th_new, th), ops.where(active, eps_new, eps)
-        steps = steps + ops.where(active, 1.0, 0.0)
+        # Once done, the iterates run on unread: every output is gated by ``active`` and ``done`` stays set, so
+        # holding xi, theta, eps and best_J (a select each, 4 SX operations; best_J is read only through
+        # ``better``) changes no bit of the result for finite inputs and saves a third of the seek's graph
+        # (its compile and run time; tests/test_reference_vpm_loop.py holds it to the reference bit for bit).
+        best_th, best_J = ops.where(better, th_new, best_th), ops.fmin(J_new, best_J)
+        eps_prev = eps
+        xi, th, eps = xi_new, th_new, eps_new
+        steps = steps + active                         # active is exactly 0 or 1
         hit_delta = ops.land(active, ops.fabs(eps_new) < s.delta)
-        by_delta = ops.where(hit_delta, 1.0, by_delta)
-        by_xi = ops.where(ops.land(active, over), 1.0, by_xi)
+        by_delta = ops.lor(by_delta, hit_delta)        # flags, exactly 0 or 1
+        by_xi = ops.lor(by_xi, ops.land(active, over))
         done = ops.lor(done, ops.lor(over, hit_delta))
     return best_th, steps, by_delta, by_xi
 

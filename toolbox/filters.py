@@ -11,6 +11,7 @@ constant disturbance the DOB removes.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -67,7 +68,11 @@ class FilterSpec:
         return {"kind": "butterworth", "order": self.order, "cutoff_hz": self.cutoff_hz}
 
     def tf(self, Ts: float, where: str = "q_filter") -> control.TransferFunction:
-        """The validated filter at sampling time Ts (proper, stable, unit DC gain)."""
+        """The validated filter at sampling time Ts (proper, stable, unit DC gain); designed and checked once
+        per (filter, Ts, where): a sweep builds thousands of scenarios over the same two filters."""
+        return _filter_tf(self, float(Ts), where)
+
+    def _design(self, Ts: float, where: str) -> control.TransferFunction:
         if self.kind == "butterworth":
             nyq = 0.5 / Ts
             if not self.cutoff_hz < nyq:
@@ -84,6 +89,11 @@ class FilterSpec:
             raise ModelError(f"{where}: DC gain Q(1) = {dc!r}; expected 1 (within {DC_GAIN_TOL}): a Q filter "
                              "must pass constants unchanged")
         return tf
+
+
+@functools.lru_cache(maxsize=256)
+def _filter_tf(spec: FilterSpec, Ts: float, where: str) -> control.TransferFunction:
+    return spec._design(Ts, where)
 
 
 #: Q = Q_d of eq. (44) as printed.

@@ -19,6 +19,7 @@ so a new run with other numbers (theta rules, gains, coefficients) reuses them.
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import shutil
@@ -68,11 +69,16 @@ def cache_dir() -> Path:
 
 
 def _compiler() -> str | None:
-    cc = os.environ.get("CC")
-    if cc and shutil.which(cc):
+    """``$CC`` if it is on the PATH, else the first of cc, gcc, clang that is (looked up once per CC and PATH)."""
+    return _find_compiler(os.environ.get("CC"), os.environ.get("PATH"))
+
+
+@functools.lru_cache(maxsize=8)
+def _find_compiler(cc: str | None, path: str | None) -> str | None:
+    if cc and shutil.which(cc, path=path):
         return cc
     for name in ("cc", "gcc", "clang"):
-        if shutil.which(name):
+        if shutil.which(name, path=path):
             return name
     return None
 
@@ -254,6 +260,9 @@ def compile_loops(loops: Sequence[Loop], jobs: int | None = None) -> list[Compil
     each a compiler process.  Without a C compiler, or where compiling fails, the entry is None (the
     caller runs the VM) and one :class:`CompilerWarning` per reason is issued.
     """
+    known = [_CACHE.get(lp.key, {}) for lp in loops]
+    if all("driver" in entry for entry in known):   # every structure built before: nothing to look up
+        return [entry["driver"] for entry in known]
     cc = _compiler()
     if cc is None:
         if loops:

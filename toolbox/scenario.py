@@ -124,6 +124,17 @@ def _coeffs(value: Any, where: str) -> tuple[float, ...]:
 
 
 # ---------------------------------------------------------------------------- specs
+@functools.lru_cache(maxsize=512)
+def _lti_tf(spec: LTISpec, Ts: float) -> control.TransferFunction:
+    return control.tf(list(spec.num), list(spec.den), Ts)
+
+
+@functools.lru_cache(maxsize=512)
+def _pd_tf(kp: float, kd: float, Ts: float) -> control.TransferFunction:
+    """C of eq. (37)."""
+    return control.tf([kp + kd / Ts, -kd / Ts], [1.0, 0.0], Ts)
+
+
 @dataclass(frozen=True)
 class LTISpec:
     """A discrete model by its coefficients, optionally remembering the continuous model it came from."""
@@ -134,7 +145,8 @@ class LTISpec:
     discretize: str | None = None
 
     def tf(self, Ts: float) -> control.TransferFunction:
-        return control.tf(list(self.num), list(self.den), Ts)
+        """The model at Ts (one object per (model, Ts): scenarios of a sweep share it; never changed in place)."""
+        return _lti_tf(self, float(Ts))
 
     def to_table(self) -> dict[str, Any]:
         if self.continuous is not None:
@@ -222,7 +234,7 @@ class ControllerSpec:
 
     def tf(self, Ts: float) -> control.TransferFunction:
         if self.kind == "pd":
-            return control.tf([self.kp + self.kd / Ts, -self.kd / Ts], [1.0, 0.0], Ts)
+            return _pd_tf(self.kp, self.kd, float(Ts))
         return self.model.tf(Ts)
 
     def to_table(self) -> dict[str, Any]:

@@ -77,6 +77,8 @@ class Result:
 
 
 def _check_finite(signals: Mapping[str, np.ndarray], Ts: float) -> None:
+    if all(np.isfinite(v).all() for v in signals.values()):
+        return
     first = None
     for name, v in signals.items():
         bad = np.flatnonzero(~np.isfinite(v))
@@ -132,11 +134,12 @@ def _prepare(scenario, method, estimator, u_ilc=None):
         ilc = trial_runner()(sc, m)
         return replace(ilc.last, method=m, trials=ilc.metrics)
     est = resolve_estimator(sc, estimator)
-    if m.dob:
-        check_dob_stability(sc, m)
     if u_ilc is not None and np.shape(u_ilc) != (sc.N,):
         raise SimulationError(f"u_ilc has shape {np.shape(u_ilc)}; expected ({sc.N},)")
-    return sc, m, est, build_loop(sc, m, est, u_ilc)
+    loop = build_loop(sc, m, est, u_ilc)
+    if m.dob:
+        check_dob_stability(sc, m, loop)
+    return sc, m, est, loop
 
 
 def _result(sc, m, est, loop, raw) -> Result:
@@ -156,8 +159,9 @@ class Run:
     values: Mapping[str, Any] | None = None
 
 
-#: Runs prepared and rolled together by :func:`simulate_many` (their signals are held until ``reduce``).
-MANY_CHUNK = 64
+#: Runs prepared and rolled together by :func:`simulate_many` (their signals are held until ``reduce``): 16 runs
+#: as fast per run as 64 in steady state, with a quarter of the memory (~3 MB of states and signals a run).
+MANY_CHUNK = 16
 
 
 def simulate_many(runs: Iterable[Run | tuple], *, reduce: Callable[[Result], Any] | None = None, workers: int = 1,

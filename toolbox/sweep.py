@@ -48,7 +48,7 @@ from .output import manifest
 from .registry import load_plugins, loaded_plugins
 from .scenario import Scenario, builtin_scenario_names, load_scenario, read_toml
 from .schema import check_int, check_number, check_string, check_table
-from .simulate import simulate
+from .simulate import Run, simulate_many
 
 __all__ = ["DERIVED", "Sweep", "load_sweep", "run_sweep", "read_results", "plot_sweep", "BUILTIN_SWEEPS"]
 
@@ -176,19 +176,46 @@ def _columns(sweep: Sweep) -> list[str]:
 
 def run_point(base: dict, base_dir: str | None, point: dict, methods: Sequence[str], estimator: str | None,
               index: int, plugins: Sequence[str] = ()) -> list[dict[str, Any]]:
-    """One sweep point, every method: the rows of results.csv.  A top-level function, so that local
-    process pools and Dask workers can run it; ``plugins`` are imported first (a worker process
-    starts with the built-in kinds only: :func:`toolbox.registry.load_plugins`)."""
+    """One sweep point, every method: the rows of results.csv (:func:`run_points` of one point)."""
+    return run_points(base, base_dir, [(index, point)], methods, estimator, plugins)
+
+
+def run_points(base: dict, base_dir: str | None, points: Sequence[tuple[int, dict]], methods: Sequence[str],
+               estimator: str | None, plugins: Sequence[str] = ()) -> list[dict[str, Any]]:
+    """Sweep points (index, values), every method: the rows of results.csv, point by point.
+
+    A top-level function, so that local process pools and Dask workers can run it; ``plugins`` are imported
+    first (a worker process starts with the built-in kinds only: :func:`toolbox.registry.load_plugins`).
+    The base scenario is validated once per call and the runs go through :func:`toolbox.simulate_many`, so
+    the runs of one loop structure (every point of a method: the axes change data) share driver calls."""
     load_plugins(plugins)
-    sc = Scenario.from_dict(base, base_dir=base_dir).with_values(_scenario_values(point))
+    sc0 = Scenario.from_dict(base, base_dir=base_dir)
+    runs, keys = [], []
+    for index, point in points:
+        sc = sc0.with_values(_scenario_values(point))
+        for name in methods:
+            m = parse_method(name)
+            estimates = m.kind.needs_estimator
+            s = sc if estimates else sc.with_values({"method.estimator": None})
+            runs.append(Run(s, m, estimator if estimates else None))
+            keys.append((index, name, point))
     rows = []
-    for name in methods:
-        m = parse_method(name)
-        estimates = m.kind.needs_estimator
-        s = sc if estimates else sc.with_values({"method.estimator": None})
-        metrics = simulate(s, m, estimator=estimator if estimates else None).metrics
+    for (index, name, point), metrics in zip(keys, simulate_many(runs, reduce=_metrics)):
+        if isinstance(metrics, Exception):
+            raise metrics
         rows.append({"point": index, "method": name, **point, **metrics})
     return rows
+
+
+def _metrics(res) -> dict[str, float]:
+    return res.metrics
+
+
+#: Points per task of a sweep: enough to batch the runs of one structure, few enough that every worker
+#: gets several tasks and that a killed sweep loses little (at most this many points per worker).
+POINTS_PER_TASK = 16
+#: Seconds between fsync() of results.csv (every row is flushed to the OS when its task ends).
+FSYNC_SECONDS = 1.0
 
 
 def read_results(out: str | Path) -> list[dict[str, Any]]:
@@ -283,33 +310,42 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, dask: s
     bar = _Progress(len(sweep.points), len(finished)) if progress else None
     t0 = time.perf_counter()
     plugins = loaded_plugins()  # the workers register the same kinds before they run
-    args = [(sweep.base, sweep.base_dir, sweep.points[i], sweep.methods, sweep.estimator, i, plugins) for i in todo]
+    n_workers = 1 if dask is None and (workers or os.cpu_count() or 1) <= 1 else (workers or os.cpu_count() or 2)
+    per_task = max(1, min(POINTS_PER_TASK, -(-len(todo) // (4 * n_workers))))
+    args = [(sweep.base, sweep.base_dir, [(i, sweep.points[i]) for i in todo[s:s + per_task]], sweep.methods,
+             sweep.estimator, plugins) for s in range(0, len(todo), per_task)]
     with open(res_path, "a", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=columns, restval="")
+        synced = [time.perf_counter()]
 
         def emit(rows):
             writer.writerows(rows)
             fh.flush()
-            os.fsync(fh.fileno())
+            if time.perf_counter() - synced[0] >= FSYNC_SECONDS:
+                os.fsync(fh.fileno())
+                synced[0] = time.perf_counter()
             if bar:
-                bar.update()
+                for _ in {r["point"] for r in rows}:
+                    bar.update()
 
         if dask:
             from dask.distributed import Client
             from dask.distributed import as_completed as dask_completed
 
             with Client(dask) as client:
-                futures = [client.submit(run_point, *a, pure=False) for a in args]
+                futures = [client.submit(run_points, *a, pure=False) for a in args]
                 for fut in dask_completed(futures):
                     emit(fut.result())
-        elif (workers or os.cpu_count() or 1) <= 1:
+        elif n_workers <= 1:
             for a in args:
-                emit(run_point(*a))
+                emit(run_points(*a))
         else:
-            with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
-                futures = [pool.submit(run_point, *a) for a in args]
+            with ProcessPoolExecutor(max_workers=n_workers) as pool:
+                futures = [pool.submit(run_points, *a) for a in args]
                 for fut in as_completed(futures):
                     emit(fut.result())
+        fh.flush()
+        os.fsync(fh.fileno())
     if bar:
         bar.close()
     elapsed = time.perf_counter() - t0
