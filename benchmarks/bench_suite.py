@@ -88,8 +88,8 @@ def machine() -> dict:
 def _study_command(tiny: bool, out: Path) -> list[str]:
     if not tiny:
         return [sys.executable, "-m", "toolbox", "study", "paper", "--out", str(out)]
-    code = ("from toolbox.studies import paper; paper.main(%r, paper.Config(cases=('fig5a', 'fig5b'), "
-            "duration=1.0, verdict='axes', ablation=False))" % str(out))
+    code = (f"from toolbox.studies import paper; paper.main({str(out)!r}, paper.Config(cases=('fig5a', 'fig5b'), "
+            "duration=1.0, verdict='axes', ablation=False))")
     return [sys.executable, "-c", code]
 
 
