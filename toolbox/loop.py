@@ -172,10 +172,10 @@ class CompiledLoop:
     releases the GIL (ctypes), so threads can run structures side by side.
     """
 
-    def __init__(self, path: Path, sizes: tuple[int, int, int, int]) -> None:
+    def __init__(self, path: Path, sizes: tuple[int, int, int, int], symbol: str = "vpmff_run") -> None:
         self.path = path
         self.nx, self.nw, self.np, self.nrec = sizes
-        fn = ctypes.CDLL(str(path)).vpmff_run
+        fn = getattr(ctypes.CDLL(str(path)), symbol)
         fn.argtypes = [ctypes.c_longlong, ctypes.c_longlong] + [ctypes.c_void_p] * 4
         fn.restype = ctypes.c_int
         self._fn = fn
@@ -194,7 +194,8 @@ class CompiledLoop:
 
 
 def _driver_source(F: ca.Function) -> str:
-    """CasADi's C of the sample Function ``loop_step`` followed by the driver, as one translation unit."""
+    """CasADi's C of the sample Function ``loop_step`` followed by the driver ``vpmff_run``: one structure's
+    translation unit, which also names its library (:func:`_library_path`)."""
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator("loop_step.c", {"with_header": False})
         cg.add(F)
@@ -205,35 +206,61 @@ def _driver_source(F: ca.Function) -> str:
     return src + _DRIVER_C % sizes
 
 
+def _digest(source: str, cc: str) -> str:
+    return hashlib.sha256((source + ca.__version__ + " ".join((cc, *DRIVER_CFLAGS))).encode()).hexdigest()[:24]
+
+
 def _library_path(source: str, cc: str) -> Path:
-    key = hashlib.sha256((source + ca.__version__ + " ".join((cc, *DRIVER_CFLAGS))).encode()).hexdigest()[:24]
-    return cache_dir() / f"loop_{key}.so"
+    return cache_dir() / f"loop_{_digest(source, cc)}.so"
 
 
-def _compile_source(source: str, target: Path, cc: str) -> str | None:
-    """Compile ``source`` to ``target`` (atomically); the compiler's message on failure, else None.
+def _renamed(source: str, digest: str) -> str:
+    """One structure's unit with its public names made unique (``loop_step_<digest>``, ``vpmff_run_<digest>``;
+    CasADi prefixes its internal names by the function's), so several structures share one unit: the
+    arithmetic is the same text, so the same bits."""
+    return ("#undef CASADI_PREFIX\n" + source.replace("loop_step", f"loop_step_{digest}")
+            .replace("vpmff_run", f"vpmff_run_{digest}"))
 
-    A lock file beside the target makes a second process that wants the same library wait for the first
-    and then load it, instead of compiling it again (the paper study's workers share structures)."""
-    target.parent.mkdir(parents=True, exist_ok=True)
+
+def _compile_batch(items: Sequence[tuple[str, str, Path]], cc: str) -> str | None:
+    """Compile the structures ``items`` (digest, source, target) as one translation unit, so a batch pays one
+    compiler start, header parse and link (about 50 ms each) instead of one per structure; each target
+    becomes (a hard link to) the batch library.  Returns the compiler's message on failure, else None.
+
+    Lock files beside the targets (taken in sorted order) make a second process that wants the same
+    libraries wait for the first and then load them, instead of compiling them again."""
+    directory = cache_dir()
+    directory.mkdir(parents=True, exist_ok=True)
     tag = f"{os.getpid()}.{threading.get_ident()}"
-    src_path = target.with_suffix(f".{tag}.c")
-    partial = target.with_suffix(f".{tag}.tmp")
-    with open(target.with_suffix(".lock"), "a") as lock:
-        _lock(lock)
-        if target.is_file():   # compiled by another process meanwhile
+    locks = [open(directory / f"loop_{d}.lock", "a") for d, _, _ in sorted(items)]
+    try:
+        for f in locks:
+            _lock(f)
+        todo = [(d, s, t) for d, s, t in items if not t.is_file()]   # others may have compiled some meanwhile
+        if not todo:
             return None
-        src_path.write_text(source)
+        name = hashlib.sha256("".join(d for d, _, _ in todo).encode()).hexdigest()[:24]
+        src_path, partial = directory / f"batch_{name}.{tag}.c", directory / f"batch_{name}.{tag}.so"
+        src_path.write_text("".join(_renamed(s, d) for d, s, _ in todo))
         try:
             proc = subprocess.run([cc, *DRIVER_CFLAGS, str(src_path), "-o", str(partial), "-lm"],
                                   capture_output=True, text=True)
             if proc.returncode != 0:
                 return proc.stderr.strip()[:200] or f"exit code {proc.returncode}"
-            os.replace(partial, target)  # atomic: parallel workers never load a half-written library
+            for d, _, target in todo:
+                tmp = target.with_suffix(f".{tag}.tmp")
+                try:
+                    os.link(partial, tmp)
+                except OSError:   # no hard links here: a copy
+                    shutil.copyfile(partial, tmp)
+                os.replace(tmp, target)   # atomic: parallel workers never load a half-written library
             return None
         finally:
             for f in (src_path, partial):
                 f.unlink(missing_ok=True)
+    finally:
+        for f in locks:
+            f.close()
 
 
 def _lock(f) -> None:
@@ -268,28 +295,36 @@ def compile_loops(loops: Sequence[Loop], jobs: int | None = None) -> list[Compil
         if loops:
             _warn_once("none", "no C compiler found (set CC, or install cc/gcc/clang): running the CasADi VM instead")
         return [None] * len(loops)
-    todo: dict[tuple, tuple[Loop, str, Path]] = {}
+    todo: dict[tuple, tuple[Loop, str, str, Path]] = {}
     for lp in loops:
         entry = _cached(lp.key)
         if "driver" not in entry and lp.key not in todo:
-            F = lp.step()
-            source = _driver_source(F)
-            todo[lp.key] = (lp, source, _library_path(source, cc))
-    missing = [(k, src, path) for k, (_, src, path) in todo.items() if not path.is_file()]
+            source = _driver_source(lp.step())
+            digest = _digest(source, cc)
+            todo[lp.key] = (lp, source, digest, cache_dir() / f"loop_{digest}.so")
+    missing = [(k, d, s, p) for k, (_, s, d, p) in todo.items() if not p.is_file()]
+    errors: dict[tuple, str | None] = {}
     if missing:
+        # a unit per compiler process, balanced by source length, largest first
         n = max(1, min(len(missing), jobs or os.cpu_count() or 1))
+        batches: list[list] = [[] for _ in range(n)]
+        size = [0] * n
+        for m in sorted(missing, key=lambda m: -len(m[2])):
+            i = size.index(min(size))
+            batches[i].append(m)
+            size[i] += len(m[2])
         with ThreadPoolExecutor(n) as pool:
-            errors = dict(zip([k for k, _, _ in missing],
-                              pool.map(lambda m: _compile_source(m[1], m[2], cc), missing)))
-    else:
-        errors = {}
-    for k, (lp, _, path) in todo.items():
+            for batch, err in zip(batches, pool.map(lambda b: _compile_batch([(d, s, p) for _, d, s, p in b], cc),
+                                                    batches)):
+                errors.update({k: err for k, _, _, _ in batch})
+    for k, (lp, _, digest, path) in todo.items():
         if errors.get(k):
             _warn_once("fail", f"compiling the loop with {cc} failed ({errors[k]}): running the CasADi VM instead")
             _cached(k)["driver"] = None
             continue
         F = lp.step()
-        _cached(k)["driver"] = CompiledLoop(path, (F.size1_in(0), F.size1_in(1), F.size1_in(2), F.size1_out(1)))
+        _cached(k)["driver"] = CompiledLoop(path, (F.size1_in(0), F.size1_in(1), F.size1_in(2), F.size1_out(1)),
+                                            f"vpmff_run_{digest}")
     return [_CACHE.get(lp.key, {}).get("driver") for lp in loops]
 
 
@@ -325,15 +360,28 @@ def run_loops(loops: Sequence[Loop], N: int | Sequence[int], x0s: Sequence[Mappi
     return out  # type: ignore[return-value]
 
 
+_SCRATCH = threading.local()
+
+
+def _scratch(shape: tuple[int, ...]) -> np.ndarray:
+    """A float64 buffer of ``shape`` kept per thread (first-touching fresh memory for every batch of inputs cost
+    as much as the closed-form loop itself: 0.5 ms a 10,000-sample run)."""
+    need = int(np.prod(shape))
+    buf = getattr(_SCRATCH, "buf", None)
+    if buf is None or buf.size < need:
+        buf = _SCRATCH.buf = np.empty(max(need, 1))
+    return buf[:need].reshape(shape)
+
+
 def _run_compiled(drv: CompiledLoop, loops: Sequence[Loop], N: int,
                   x0s: Sequence[Mapping[str, Any] | None]) -> list[RawRun]:
     R = len(loops)
-    W = np.empty((R, N, drv.nw))
+    W = _scratch((R, N, drv.nw))   # inputs only: no result points into them, so one buffer serves every call
     p = np.empty((R, drv.np))
     X = np.empty((R, N + 1, drv.nx))
     for r, (lp, x0_r) in enumerate(zip(loops, x0s)):
         X[r, 0] = lp.pack_x0(x0_r)
-        W[r] = lp.pack_signals(N).T
+        lp.pack_signals(N, out=W[r])
         p[r] = lp.pack_params()
     OUT = np.empty((R, N, drv.nrec))
     drv(W, p, X, OUT)
@@ -532,13 +580,25 @@ class Loop:
             x0[idx[name]] = v
         return x0
 
-    def pack_signals(self, N: int) -> np.ndarray:
-        """The exogenous inputs, shape (nw, N), stored column-major (sample by sample) as CasADi reads them."""
+    def pack_signals(self, N: int, out: np.ndarray | None = None) -> np.ndarray:
+        """The exogenous inputs, shape (nw, N), stored column-major (sample by sample) as CasADi reads them.
+
+        ``out``: an (N, nw) C-contiguous array to fill instead of a new one (every entry is written)."""
         idx = self.exo_index
-        W = np.zeros((N, sum(n for _, n in self._meta["exo"])))
+        nw = sum(n for _, n in self._meta["exo"])
+        if out is None:
+            W = np.empty((N, nw))
+        elif out.shape != (N, nw) or not out.flags.c_contiguous:
+            raise ValueError(f"pack_signals: out has shape {out.shape}; expected C-contiguous ({N}, {nw})")
+        else:
+            W = out
+        filled = 0
         for b in self.blocks:
             for k, v in b.signals(N).items():
                 W[:, idx[k]] = np.asarray(v, float).T
+                filled += idx[k].stop - idx[k].start
+        if filled != nw:
+            raise ModelError(f"loop: the blocks' signals fill {filled} of the {nw} exogenous entries")
         return W.T
 
     def run(self, N: int, x0: Mapping[str, Any] | None = None, compiled: bool | None = None) -> RawRun:

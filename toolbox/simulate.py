@@ -19,10 +19,11 @@ from typing import Any
 
 import numpy as np
 
+from . import config
 from .analysis import check_dob_stability
 from .assemble import ESTIMATOR_RECORDED, RECORDED, build_loop, resolve_estimator, resolve_method
 from .errors import SimulationError
-from .loop import Loop, run_loops
+from .loop import Loop, compile_loops, run_loops
 from .methods import Method, parse_method
 from .metrics import tracking_metrics
 from .registry import trial_runner
@@ -223,9 +224,9 @@ def submit_many(runs: Iterable[Run | tuple], *, reduce: Callable[[Result], Any] 
     jobs = [r if isinstance(r, Run) else Run(*r) for r in runs]
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"simulate_many: workers = {workers!r}; expected an integer >= 1")
+    key = group or _default_group
     if workers == 1 or len(jobs) < 2:
-        return PendingRuns(len(jobs), done=_simulate_part(jobs, reduce, compiled))
-    key = group or (lambda r: (str(r.method), r.estimator))
+        return PendingRuns(len(jobs), done=_simulate_part(jobs, reduce, compiled, key))
     groups: dict[Hashable, list[int]] = {}
     for i, job in enumerate(jobs):
         groups.setdefault(key(job), []).append(i)
@@ -238,11 +239,15 @@ def submit_many(runs: Iterable[Run | tuple], *, reduce: Callable[[Result], Any] 
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("fork" if "fork" in methods and os.name == "posix" else "spawn")
     pool = ProcessPoolExecutor(len(parts), mp_context=ctx)
-    futures = [pool.submit(_simulate_part, [jobs[i] for i in p], reduce, compiled) for p in parts]
+    futures = [pool.submit(_simulate_part, [jobs[i] for i in p], reduce, compiled, key) for p in parts]
     return PendingRuns(len(jobs), parts, futures, pool)
 
 
-def _simulate_part(jobs: Sequence[Run], reduce, compiled) -> list[Any]:
+def _default_group(run: Run) -> tuple:
+    return str(run.method), run.estimator
+
+
+def _simulate_part(jobs: Sequence[Run], reduce, compiled, group=_default_group) -> list[Any]:
     out: list[Any] = []
     variants: dict[tuple, Any] = {}   # (scenario, values) -> the Scenario, built once here
 
@@ -254,6 +259,21 @@ def _simulate_part(jobs: Sequence[Run], reduce, compiled) -> list[Any]:
             variants[key] = load_scenario(job.scenario).with_values(job.values)
         return variants[key]
 
+    if len(jobs) > MANY_CHUNK and (config.compiled_default() if compiled is None else compiled):
+        # one run of each group first, so that their structures compile together (toolbox.loop.compile_loops:
+        # one compiler process per core, several structures a unit) instead of a chunk at a time
+        firsts = {}
+        for job in jobs:
+            firsts.setdefault(group(job), job)
+        loops = []
+        for job in firsts.values():
+            try:
+                prepared = _prepare(scenario_of(job), job.method, job.estimator)
+            except SimulationError:
+                continue
+            if not isinstance(prepared, Result):
+                loops.append(prepared[3])
+        compile_loops(loops)
     for start in range(0, len(jobs), MANY_CHUNK):
         chunk = jobs[start:start + MANY_CHUNK]
         done: list[Any] = [None] * len(chunk)

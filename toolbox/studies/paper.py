@@ -511,7 +511,9 @@ def _legend(axes, **kw) -> None:
 def plot_fig4(traces: dict, path: Path, bounds=paper.THETA_BOUNDS) -> None:
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10, 7), layout="constrained")
+    # fixed margins, not layout="constrained": the solver costs as much as drawing (0.45 of 1.07 s for both)
+    fig = Figure(figsize=(10, 7))
+    fig.subplots_adjust(left=0.07, right=0.98, top=0.91, bottom=0.08, hspace=0.25, wspace=0.18)
     axes = fig.subplots(2, 2, sharex=True).ravel()
     for ax, case in zip(axes, FIG4):
         loop = traces.get((case, "vpm+dob", "seek"))
@@ -538,7 +540,8 @@ def plot_fig4(traces: dict, path: Path, bounds=paper.THETA_BOUNDS) -> None:
 def plot_fig5(traces: dict, path: Path) -> None:
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10, 11), layout="constrained")
+    fig = Figure(figsize=(10, 11))
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.95, bottom=0.05, hspace=0.3)
     axes = fig.subplots(len(FIG5), 1, sharex=True)
     styles = (("none", None, "without compensation"), ("fixed", None, "traditional (fixed)"),
               ("fixed+dob", None, "fixed + DOB (fair baseline)"), ("vpm+dob", "seek", "proposed (vpm + DOB, seek)"))
