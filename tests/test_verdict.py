@@ -201,3 +201,24 @@ def test_readme_verdict_summary_comes_from_the_code():
                 assert float(got) == pytest.approx(want, rel=5e-4), (r["case"], col)
             else:
                 assert got == str(want), (r["case"], col)
+
+
+def test_a_failed_fixed_dob_invariance_runs_fixed_dob_per_configuration(monkeypatch):
+    """The verdict submits its runs assuming fixed+dob does not depend on the QS input or the inverse order and
+    checks that (on the first case) while the workers run; were the check to fail, fixed+dob runs per
+    configuration, and every row's rms_e_fixed_dob is that configuration's own run."""
+    grid = study.VerdictGrid(estimators=("seek",), qs_inputs=("u", "u_minus_ud"), inverse_orders=("pre",),
+                             q_d_cutoffs_hz=(62.5,), noise_sigmas=(0.0,))
+    config = study.Config(cases=("fig5b",), estimators=("seek",), ablation=False, duration=2.0,
+                          verdict_cases=("fig5b",), verdict_grid=grid, workers=1)
+    real = study._fixed_dob_invariance
+    monkeypatch.setattr(study, "_fixed_dob_invariance",
+                        lambda *a: {**real(*a), "identical": False})
+    v = study.verdict(config)
+    assert v["runs"] == {"vpm+dob": 2, "fixed+dob": 2}
+    for row in v["rows"]:
+        values = {"duration": 2.0, "method.estimator": None}
+        if row["qs_input"] != "u":
+            values["method.qs_input"] = row["qs_input"]
+        sc = paper.scenario("fig5b").with_values(values)
+        assert row["rms_e_fixed_dob"] == simulate(sc, "fixed+dob").metrics["rms_e"]

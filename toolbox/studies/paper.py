@@ -379,11 +379,24 @@ def verdict_submit(config: Config) -> dict[str, Any]:
             cases.append(case)
         else:
             aliases[case] = same
+    runs, cells = _verdict_runs(config, cases, points, reuse=True)
+    pending = submit_many(runs, reduce=_verdict_cell, workers=config.workers or os.cpu_count() or 1,
+                          group=_structure)
+    # checked while the workers run; should it fail, verdict_collect runs fixed+dob per configuration
     invariance = _fixed_dob_invariance(cases[0], config, scenario_for) if cases else None
-    reuse = invariance is None or invariance["identical"]
+    return {"t0": t0, "config": config, "points": points, "cases": cases, "aliases": aliases,
+            "invariance": invariance, "runs": runs, "cells": cells, "pending": pending,
+            "scenarios": list(scenarios.values())}
+
+
+def _verdict_runs(config: Config, cases: Sequence[str], points: Sequence[Mapping[str, Any]], reuse: bool
+                  ) -> tuple[list[Run], list[tuple[str, Mapping[str, Any], int, int]]]:
+    """The verdict's runs, and per row (case, point, its vpm+dob run, its fixed+dob run); ``reuse``: one fixed+dob
+    run per (case, Q_d, noise), else one per configuration."""
+    grid = config.verdict_grid
     duration = {} if config.duration is None else {"duration": config.duration}
     runs: list[Run] = []
-    cells: list[tuple[str, dict, int, int]] = []   # case, point, its vpm+dob run, its fixed+dob run
+    cells: list[tuple[str, Mapping[str, Any], int, int]] = []
     for case in cases:
         fixed_run: dict[tuple, int] = {}
         for point in points:
@@ -399,24 +412,25 @@ def verdict_submit(config: Config) -> dict[str, Any]:
             runs.append(Run(case, "vpm+dob", point["estimator"],
                             {**duration, **_verdict_values(point, grid, fixed=False)}))
             cells.append((case, point, len(runs) - 1, fixed_run[fkey]))
-    pending = submit_many(runs, reduce=_verdict_cell, workers=config.workers or os.cpu_count() or 1,
-                          group=_structure)
-    return {"t0": t0, "config": config, "points": points, "cases": cases, "aliases": aliases,
-            "invariance": invariance, "runs": runs, "cells": cells, "pending": pending,
-            "scenarios": list(scenarios.values())}
+    return runs, cells
 
 
 def verdict_collect(state: Mapping[str, Any]) -> dict[str, Any]:
     """The second half of :func:`verdict`: wait for the runs of :func:`verdict_submit`, assemble the rows."""
-    config, runs = state["config"], state["runs"]
+    config, runs, cells = state["config"], state["runs"], state["cells"]
     grid = config.verdict_grid
     out = state["pending"].result()
+    inv = state["invariance"]
+    if inv is not None and not inv["identical"]:   # fixed+dob depends on the QS input or the order: run it per row
+        runs, cells = _verdict_runs(config, state["cases"], state["points"], reuse=False)
+        out = simulate_many(runs, reduce=_verdict_cell, workers=config.workers or os.cpu_count() or 1,
+                            group=_structure)
     for i, (run, got) in enumerate(zip(runs, out)):
         if isinstance(got, SimulationError):  # diverged: loses the comparison
             sc = _scenario(run.scenario, config, **run.values)
             out[i] = _cell(sc, run.method, run.estimator, float("inf"))
     rows, entries = [], list(state["scenarios"])
-    for case, point, iv, jf in state["cells"]:
+    for case, point, iv, jf in cells:
         (rms_v, bad_v, entry, settings), (rms_f, bad_f, entry_f, _) = out[iv], out[jf]
         entries += [entry, entry_f]
         ratio = rms_v / rms_f if rms_f > 0 else float("nan")
@@ -428,7 +442,7 @@ def verdict_collect(state: Mapping[str, Any]) -> dict[str, Any]:
                      "rms_e_vpm_dob": rms_v, "rms_e_fixed_dob": rms_f, "ratio": ratio, "winner": _winner(ratio),
                      "stability_warning": "; ".join(warned), "vpm_dob_robustly_stable": not bad_v,
                      "scenario_hash": entry["hash"]})
-    cases, cells = state["cases"], state["cells"]
+    cases = state["cases"]
     return {"rows": rows, "summary": verdict_summary(rows), "aliases": state["aliases"],
             "fixed_dob_invariance": state["invariance"], "scenarios": entries, "mode": config.verdict,
             "points": len(state["points"]), "runs": {"vpm+dob": len(cells), "fixed+dob": len(runs) - len(cells)},
