@@ -384,10 +384,11 @@ def _seek(ops: Ops, s: SeekSettings, y, phi, theta_prev, lo, hi, candidates):
         J_new, eps_new = cost(th_new)
         better = ops.land(active, J_new < best_J)
         # Once done, the iterates run on unread: every output is gated by ``active`` and ``done`` stays set, so
-        # holding xi, theta, eps and best_J (a select each, 4 SX operations; best_J is read only through
-        # ``better``) changes no bit of the result for finite inputs and saves a third of the seek's graph
-        # (its compile and run time; tests/test_reference_vpm_loop.py holds it to the reference bit for bit).
-        best_th, best_J = ops.where(better, th_new, best_th), ops.fmin(J_new, best_J)
+        # holding xi, theta and eps (a select each, 4 SX operations) changes no bit of the result for finite
+        # inputs and takes a fifth off the seek's graph (compile time; tests/test_reference_vpm_loop.py holds it
+        # to the reference bit for bit).  best_J keeps its select: as fmin(J_new, best_J), the same values,
+        # it put an fmin on the loop-carried chain and the generated controller step went from 231 to 271 ns.
+        best_th, best_J = ops.where(better, th_new, best_th), ops.where(better, J_new, best_J)
         eps_prev = eps
         xi, th, eps = xi_new, th_new, eps_new
         steps = steps + active                         # active is exactly 0 or 1

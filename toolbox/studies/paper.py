@@ -185,7 +185,21 @@ def run(config: Config = Config()) -> dict[str, Any]:
     if config.ablation:
         out["ablation"] = ablation(config)
     if pending is not None:
+        # drawn here, while the verdict's workers finish, rather than after them in write()
+        out["figures"] = render_figures(traces)
         out["verdict"] = verdict_collect(pending)
+    return out
+
+
+def render_figures(traces: dict) -> dict[str, bytes]:
+    """``fig4.png`` and ``fig5.png`` (:func:`plot_fig4`, :func:`plot_fig5`) as PNG bytes."""
+    import io
+
+    out = {}
+    for name, plot in (("fig4.png", plot_fig4), ("fig5.png", plot_fig5)):
+        buf = io.BytesIO()
+        plot(traces, buf)
+        out[name] = buf.getvalue()
     return out
 
 
@@ -522,7 +536,8 @@ def _legend(axes, **kw) -> None:
             return
 
 
-def plot_fig4(traces: dict, path: Path, bounds=paper.THETA_BOUNDS) -> None:
+def plot_fig4(traces: dict, path, bounds=paper.THETA_BOUNDS) -> None:
+    """Fig. 4 into ``path`` (a file name or a binary file object), PNG."""
     from matplotlib.figure import Figure
 
     # fixed margins, not layout="constrained": the solver costs as much as drawing (0.45 of 1.07 s for both)
@@ -548,10 +563,11 @@ def plot_fig4(traces: dict, path: Path, bounds=paper.THETA_BOUNDS) -> None:
     for ax in axes[2:]:
         ax.set_xlabel("t [s]")
     fig.suptitle("Fig. 4: identification of theta by the multi-step seek (Algorithm 1)")
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, format="png")
 
 
-def plot_fig5(traces: dict, path: Path) -> None:
+def plot_fig5(traces: dict, path) -> None:
+    """Fig. 5 into ``path`` (a file name or a binary file object), PNG."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(10, 11))
@@ -571,7 +587,7 @@ def plot_fig5(traces: dict, path: Path) -> None:
     _legend(axes, fontsize="x-small", ncol=2, loc="lower right")
     axes[-1].set_xlabel("t [s]")
     fig.suptitle("Fig. 5: tracking errors (log scale)")
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, format="png")
 
 
 def verdict_markdown(v: Mapping[str, Any]) -> str:
@@ -626,8 +642,9 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
         extra["verdict"] = {k: v[k] for k in ("mode", "points", "runs", "seconds", "aliases", "fixed_dob_invariance",
                                               "seek_settings")}
     (out / "table.md").write_text("".join(md))
-    plot_fig4(results["traces"], out / "fig4.png")
-    plot_fig5(results["traces"], out / "fig5.png")
+    figures = results.get("figures") or render_figures(results["traces"])
+    for name, png in figures.items():
+        (out / name).write_bytes(png)
     write_manifest(out, scenarios, extra)
 
 
