@@ -217,10 +217,13 @@ def sweep(tmp: Path, tiny: bool) -> dict:
                                          "plant.theta.omega": {"random": "loguniform", "low": 0.1, "high": 10.0,
                                                                "n": max(1, n // 10), "seed": 0}}})
 
-    n1, n2 = (20, 60) if tiny else (200, 1200)
+    # the difference of two lengths takes out the fixed costs (pool start, first compile); best of two sittings,
+    # as one sitting varied the 2-worker ratio from 1.5x to 2.2x at 200 / 1,200 runs
+    n1, n2 = (20, 60) if tiny else (400, 2400)
     out: dict = {"case": "fig5b", "method": "vpm+dob", "estimator": "closed_form", "runs": [n1, n2]}
     for w in (1, 2):
-        t = {n: run_sweep(spec(n), tmp / f"sweep_w{w}_{n}", workers=w, progress=False)["seconds"] for n in (n1, n2)}
+        t = {n: min(run_sweep(spec(n), tmp / f"sweep_w{w}_{n}_{i}", workers=w, progress=False)["seconds"]
+                    for i in range(1 if tiny else 2)) for n in (n1, n2)}
         out[f"marginal_ms_{w}_worker"] = (t[n2] - t[n1]) / (n2 - n1) * 1e3
     out["ratio_2_workers_to_1"] = out["marginal_ms_1_worker"] / out["marginal_ms_2_worker"]
     out["goal"] = "marginal run <= 2 ms on the default path (all cores), 2 workers >= 1.8x one (issue 17, goal 3)"

@@ -140,7 +140,8 @@ def perf_rows(suite: dict) -> list[dict[str, str]]:
             f"{_ms(one['loop_run_ms'])} ({one['ratio_loop_run_to_hand_c']:.2f}x)")
         add("`simulate()` end to end, structure built", "", _ms(one["simulate_ms"]), "<= 1.5 ms",
             one["simulate_ms"] <= 1.5)
-        add("the same equations as a plain Python loop / `simulate()`", f"{f['plain_python_ms']:.3g} ms",
+        add("the same equations as a plain Python loop (`tests/reference_vpm_loop.py`; at filing another one) / "
+            "`simulate()`", f"{f['plain_python_ms']:.3g} ms",
             f"{_ms(one['plain_python_ms'])} ({one['ratio_plain_python_to_simulate']:.0f}x)")
         add("`simulate()` on the CasADi VM (`compiled=False`) / compiled", f"{f['single_run_vm_ms']:.3g} ms",
             f"{_ms(one['simulate_vm_ms'])} ({one['ratio_vm_to_simulate']:.1f}x)")
