@@ -146,3 +146,22 @@ def test_compiled_is_the_default_and_a_failing_compiler_falls_back_to_the_vm_onc
     assert len(msgs) == 1 and "failed" in str(msgs[0].message)
     np.testing.assert_array_equal(a.e, vm.e)
     L.clear_cache()
+
+
+@needs_cc
+def test_a_foreign_library_under_a_loop_name_is_compiled_again(tmp_path):
+    """A library in the cache that is cut or of another layout (no such symbol) is replaced, not loaded: a fresh
+    process finds garbage under the structure's name, compiles it again and gives the VM's numbers."""
+    import os
+
+    code = ("import sys, numpy as np, toolbox; sc = toolbox.paper.scenario('fig5b').with_values({'duration': 1.0}); "
+            "np.save(sys.argv[1], toolbox.simulate(sc, 'vpm+dob', compiled=True).e)")
+    env = {**os.environ}
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "a.npy")], check=True, env=env)
+    (lib,) = (tmp_path / "cache").glob("loop_*.so")
+    lib.unlink()
+    lib.write_bytes(b"not a library")   # a new file: the name, not the inode, another process loaded
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "b.npy")], check=True, env=env)
+    sc = paper.scenario("fig5b").with_values({"duration": 1.0})
+    np.testing.assert_array_equal(np.load(tmp_path / "b.npy"), simulate(sc, "vpm+dob", compiled=False).e)
+    assert lib.read_bytes()[:4] == b"\x7fELF"

@@ -206,8 +206,14 @@ def _driver_source(F: ca.Function) -> str:
     return src + _DRIVER_C % sizes
 
 
+#: The layout of a driver library (its symbol names and calling convention), part of every library's name, so
+#: a library of an earlier layout in a shared cache is never loaded as this one.
+DRIVER_ABI = "batch-2"
+
+
 def _digest(source: str, cc: str) -> str:
-    return hashlib.sha256((source + ca.__version__ + " ".join((cc, *DRIVER_CFLAGS))).encode()).hexdigest()[:24]
+    text = source + ca.__version__ + DRIVER_ABI + " ".join((cc, *DRIVER_CFLAGS))
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
 def _library_path(source: str, cc: str) -> Path:
@@ -317,14 +323,22 @@ def compile_loops(loops: Sequence[Loop], jobs: int | None = None) -> list[Compil
             for batch, err in zip(batches, pool.map(lambda b: _compile_batch([(d, s, p) for _, d, s, p in b], cc),
                                                     batches)):
                 errors.update({k: err for k, _, _, _ in batch})
-    for k, (lp, _, digest, path) in todo.items():
+    for k, (lp, source, digest, path) in todo.items():
         if errors.get(k):
             _warn_once("fail", f"compiling the loop with {cc} failed ({errors[k]}): running the CasADi VM instead")
             _cached(k)["driver"] = None
             continue
         F = lp.step()
-        _cached(k)["driver"] = CompiledLoop(path, (F.size1_in(0), F.size1_in(1), F.size1_in(2), F.size1_out(1)),
-                                            f"vpmff_run_{digest}")
+        sizes = (F.size1_in(0), F.size1_in(1), F.size1_in(2), F.size1_out(1))
+        try:
+            drv = CompiledLoop(path, sizes, f"vpmff_run_{digest}")
+        except (OSError, AttributeError):   # a cut or foreign file under the name: compiled again, once
+            path.unlink(missing_ok=True)
+            err = _compile_batch([(digest, source, path)], cc)
+            drv = None if err else CompiledLoop(path, sizes, f"vpmff_run_{digest}")
+            if err:
+                _warn_once("fail", f"compiling the loop with {cc} failed ({err}): running the CasADi VM instead")
+        _cached(k)["driver"] = drv
     return [_CACHE.get(lp.key, {}).get("driver") for lp in loops]
 
 
