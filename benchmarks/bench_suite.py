@@ -21,6 +21,8 @@ few repeats, and ratios are taken between figures measured side by side in this 
    harness, with the closed-form theta and with the 20-step seek.
 5. ``compile_level``: the compile time and run time of the driver library of the seek loop at -O0, -O1
    and -O2 (the choice of ``toolbox.loop.DRIVER_CFLAGS``).
+6. ``nonlinear``: the EMPS loop (an ODE by RK4 at 10 sub-steps a sample, the cascade controller) compiled,
+   against python-control's ``nlsys`` running the same RK4 in numpy (checked to give the same y first).
 
 ``--tiny`` runs every section at a tiny size (a few hundred samples, a few sweep points): it checks that the
 suite runs (tests/test_bench_suite.py), not the timings.
@@ -275,6 +277,48 @@ def compile_level(tmp: Path, tiny: bool, rep: int) -> dict:
     return out
 
 
+# ---------------------------------------------------------------------------- 6. a nonlinear plant
+def nonlinear(tmp: Path, tiny: bool, rep: int) -> dict:
+    """The EMPS loop (``none``: the ODE by RK4 at 10 sub-steps, the cascade, the drive's limit), compiled, against
+    the same closed loop as a python-control ``nlsys`` whose update runs the same RK4 in numpy (issue 18)."""
+    from toolbox import machines
+
+    sc = machines.scenario("emps").with_values({"duration": 0.5 if tiny else 2.0})
+    res = toolbox.simulate(sc, "none")
+    t_c = best(lambda: toolbox.simulate(sc, "none"), rep)
+    E = machines.EMPS
+    n, Ts = 10, sc.Ts
+    h = Ts / n
+    r = reference_signal(sc.reference, sc.N, 0, sc.Ts)
+
+    def f(x, u):
+        return np.array([x[1], (E["gain"] * u - E["viscous"] * x[1] - E["coulomb"] * np.sign(x[1])
+                                - E["offset"]) / E["mass"]])
+
+    def update(t, x, u, params):   # state: q, v, y(k-1); input: r(k)
+        y = x[0]
+        uu = min(max(E["kv"] * (E["kp"] * (u[0] - y) - (y - x[2]) / Ts), -10.0), 10.0)
+        z = x[:2]
+        for _ in range(n):
+            k1 = f(z, uu)
+            k2 = f(z + h / 2 * k1, uu)
+            k3 = f(z + h / 2 * k2, uu)
+            k4 = f(z + h * k3, uu)
+            z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return np.array([z[0], z[1], y])
+
+    sys_ = control.nlsys(update, lambda t, x, u, params: x[:1], inputs=1, outputs=1, states=3, dt=Ts)
+    t0 = time.perf_counter()
+    io = control.input_output_response(sys_, sc.t, r[None, :], np.zeros(3))
+    t_nl = time.perf_counter() - t0
+    diff = float(np.max(np.abs(np.atleast_2d(io.outputs)[0] - res.y)) / np.max(np.abs(res.y)))
+    if not diff <= 1e-9:
+        raise AssertionError(f"the nlsys EMPS loop disagrees with simulate(): {diff}")
+    return {"case": "emps", "method": "none", "samples": sc.N, "substeps": n, "nlsys_max_rel_diff_y": diff,
+            "toolbox_us_per_sample": t_c / sc.N * 1e6, "nlsys_us_per_sample": t_nl / sc.N * 1e6,
+            "ratio_nlsys_to_toolbox": t_nl / t_c}
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"), help="where suite.json goes")
@@ -291,7 +335,8 @@ def main(argv: list[str] | None = None) -> dict:
                          ("single_run", lambda: single_run(tmp, args.tiny, rep)),
                          ("sweep", lambda: sweep(tmp, args.tiny)),
                          ("controller_step", lambda: controller_step(tmp, args.tiny)),
-                         ("compile_level", lambda: compile_level(tmp, args.tiny, rep))):
+                         ("compile_level", lambda: compile_level(tmp, args.tiny, rep)),
+                         ("nonlinear", lambda: nonlinear(tmp, args.tiny, rep))):
             t0 = time.perf_counter()
             results["sections"][name] = fn()
             print(f"{name} ({time.perf_counter() - t0:.1f} s): {json.dumps(results['sections'][name])}")

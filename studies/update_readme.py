@@ -160,6 +160,12 @@ def perf_rows(suite: dict) -> list[dict[str, str]]:
         add(f"compile / run of the seek loop's library ({cl['instructions']} instructions a sample) at -O0, -O1 "
             "(used), -O2", "", ", ".join(f"{cl[f'compile_s{o}']:.2f} s / {_ms(cl[f'run_ms{o}'])}"
                                         for o in ("-O0", "-O1", "-O2")))
+    nl = s.get("nonlinear", {})
+    if "ratio_nlsys_to_toolbox" in nl:
+        add(f"nonlinear plant: the EMPS loop (ODE by RK4, {nl['substeps']} sub-steps a sample, cascade), compiled / "
+            "python-control `nlsys` with the same RK4 (same y)", "",
+            f"{nl['toolbox_us_per_sample']:.3g} / {nl['nlsys_us_per_sample']:.3g} us a sample "
+            f"({nl['ratio_nlsys_to_toolbox']:.0f}x)")
     return rows
 
 

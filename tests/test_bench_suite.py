@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-SECTIONS = ("main_job", "single_run", "sweep", "controller_step", "compile_level")
+SECTIONS = ("main_job", "single_run", "sweep", "controller_step", "compile_level", "nonlinear")
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +34,7 @@ def test_suite_runs_at_a_tiny_size_and_writes_every_section(suite):
         assert one["hand_c_max_rel_diff_e"] <= 1e-12
     assert one["plain_python_max_abs_diff_e"] == 0.0
     assert suite["sections"]["sweep"]["marginal_ms_1_worker"] > 0
+    assert suite["sections"]["nonlinear"]["nlsys_max_rel_diff_y"] <= 1e-9
 
 
 def test_readme_performance_table_comes_from_a_full_suite_run(suite, tmp_path):

@@ -16,6 +16,7 @@ from . import (  # assemble registers the built-in kinds
     assemble,
     config,
     errors,
+    machines,  # registers the EMPS drive (emps, emps_payload) as built-ins
     paper,  # registers the paper's scenarios as built-ins
     registry,
     systems,
@@ -51,6 +52,7 @@ __all__ = [
     "errors",
     "load_plugins",
     "load_scenario",
+    "machines",
     "paper",
     "registry",
     "parse_method",

@@ -27,11 +27,12 @@ import numpy as np
 
 from .blocks import Block, ILCInput, LTIBlock, Reference, Sum
 from .dob import DisturbanceObserver
-from .errors import ScenarioKeyError, SimulationError
+from .errors import ModelError, ScenarioKeyError, SimulationError
 from .feedforward import FixedFeedforward, ThetaModel, VPMFeedforward, ZeroFeedforward, approximate_inverse
 from .loop import Loop
 from .methods import Method, parse_method
 from .mvpm import MVPMDisturbanceObserver, MVPMEstimator, MVPMFeedforward, MVPMIdentification, MVPMThetaModel
+from .nonlinear import InverseDynamicsFeedforward, ODEPlant, check_ode_params
 from .plant import Actuator, VariableGainPlant
 from .registry import (
     FeedforwardKind,
@@ -105,17 +106,18 @@ class Context:
         sc = self.scenario
         return sc.estimator.guard_for(reference_signal(sc.reference, sc.N, preview, sc.Ts)[:sc.N])
 
-    def dob(self, theta_signal: str = "theta_m") -> tuple[Block, ...]:
-        """The DOB of Fig. 3 on the scenario's model, with the method's inverse (empty without ``+dob``)."""
+    def dob(self, theta_signal: str = "theta_m", compensated: str | None = None) -> tuple[Block, ...]:
+        """The DOB of Fig. 3 on the scenario's model, with the method's inverse (empty without ``+dob``);
+        ``compensated``: the part of u the feedforward spends beyond the linear model (the DOB reads u minus it)."""
         if not self.method.dob:
             return ()
         sc, cfg = self.scenario, self.scenario.method
         if self.inverse_kind == "exact":
             return (DisturbanceObserver(model=sc.model_tf, q_d=sc.q_d_tf, order=cfg.inverse_order,
-                                        theta_signal=theta_signal),)
+                                        theta_signal=theta_signal, compensated=compensated),)
         G, p = self.inverse()
         return (DisturbanceObserver(model=sc.model_tf, q_d=sc.q_d_tf, order=cfg.inverse_order, inverse=G,
-                                    inverse_delay=p, theta_signal=theta_signal),)
+                                    inverse_delay=p, theta_signal=theta_signal, compensated=compensated),)
 
     def unit_gain(self) -> tuple[Block, ...]:
         """theta_m = 1 for the DOB of a fixed model (nothing without ``+dob``)."""
@@ -138,6 +140,22 @@ def _vpm_feedforward(ctx: Context, q_on_u_ff: bool) -> VPMFeedforward:
     sc, cfg = ctx.scenario, ctx.scenario.method
     G, p = ctx.inverse()
     return VPMFeedforward(F=G, preview=p, order=cfg.inverse_order, q_uff=sc.q_tf if q_on_u_ff else None)
+
+
+def _axis_parameters(scenario, what: str) -> tuple:
+    p = scenario.plant.parameters
+    if scenario.plant.kind != "ode" or "ode" in p:
+        raise ScenarioKeyError(f"{what} inverts the axis library's model: it needs [plant] kind = 'ode' without "
+                               f"'ode' (the scenario's plant is {scenario.plant.kind!r}"
+                               + (", a user ODE)" if "ode" in p else ")"))
+    return scenario.plant.params
+
+
+def _build_invdyn(ctx: Context) -> Parts:
+    sc = ctx.scenario
+    ff = InverseDynamicsFeedforward(_axis_parameters(sc, "method invdyn"), float(sc.Ts))
+    front = ctx.unit_gain()
+    return Parts(ff, front, ctx.dob(compensated="u_ff_nl"), ("u_ff_nl",) + (("theta_m",) if front else ()))
 
 
 def _build_vpm(ctx: Context) -> Parts:
@@ -195,6 +213,9 @@ for _kind in (
     FeedforwardKind("none", _build_none, "no feedforward (the 'without compensation' curves of Fig. 5)",
                     takes_inverse=False),
     FeedforwardKind("fixed", _build_fixed, "the traditional fixed-model inverse z^-d M^-1 (Fig. 1)"),
+    FeedforwardKind("invdyn", _build_invdyn, "model-based nonlinear feedforward: the axis library's inverse "
+                    "dynamics with friction and offset, (M r'' + F_v r' + F_c s(r') + offset) / g",
+                    takes_inverse=False, check_scenario=lambda sc: _axis_parameters(sc, "method invdyn")),
     FeedforwardKind("vpm", _build_vpm, "F(z, theta) with the estimated theta, Q on theta (Fig. 3, (21)-(22))",
                     needs_estimator=True, model_gain="theta", estimated_gain=True),
     FeedforwardKind("mvpm", _build_mvpm, "the multi-parameter VPM: a gain per numerator coefficient",
@@ -239,6 +260,30 @@ def _no_params(params, where: str) -> None:
         raise ScenarioKeyError(f"{where}: the variable_gain plant takes no parameters; got {', '.join(params)}")
 
 
+def _ode_plant(scenario) -> ODEPlant:
+    """``[plant] kind = "ode"``: the ODE of ``[plant.params]`` (toolbox.nonlinear), with the scenario's theta
+    rule on its named parameter, the disturbance (43) and the seeded noise; the ``[plant]`` LTI model is its
+    linear part."""
+    if scenario.plant.switch is not None:
+        raise ModelError("plant.switch: an ode plant has no model switch; vary a parameter with [plant.theta] "
+                         "(theta_parameter) instead")
+    if scenario.plant.theta_acts_on != "output":
+        raise ModelError(f"plant.theta_acts_on = {scenario.plant.theta_acts_on!r}: an ode plant scales the "
+                         "parameter named by [plant.params] theta_parameter instead")
+    N, dist = scenario.N, scenario.disturbance
+    fb_dist = None
+    if dist.kind == "output_cosine":
+        s = dist.as_dict()
+        fb_dist = (s["amplitude"], s["gain"])
+    noise = scenario.noise.sample(N) if scenario.noise is not None and scenario.noise.sigma > 0 else None
+    return ODEPlant(model=scenario.plant_tf, params_table=scenario.plant.params, theta=scenario.theta(),
+                    disturbance=scenario.disturbance_exogenous() if dist.kind != "none" else None,
+                    feedback_disturbance=fb_dist, noise=noise, Ts=float(scenario.Ts))
+
+
+register_plant(PlantKind("ode", _ode_plant, check_ode_params,
+                         "x' = f(x, u, p, d) by RK4 between samples: the axis library (mass, friction, offset, "
+                         "saturation, encoder) or your own ODE (toolbox.nonlinear)"))
 register_plant(PlantKind("variable_gain", _variable_gain_plant, _no_params,
                          "y = theta(k) P[u + d] (or P[theta (u + d)]), with the switch P -> P', (43) and noise"))
 
@@ -272,9 +317,28 @@ def plant_block(scenario) -> Block:
     return plant_kind(scenario.plant.kind).build(scenario)
 
 
+def _controller_blocks(scenario, feedforward: Block) -> tuple[tuple, tuple]:
+    """The controller's blocks and the extra terms of u.
+
+    One degree of freedom: u_fb = C[e_meas].  Two (``cascade``, ``two_dof``): u_fb = C_e[e_meas] - C_y[y_meas],
+    and a feedforward then adds C_y[r]: with y = r the loop needs u = P^-1[r] (divided by theta for the VPM,
+    (21)), and the controller gives -C_y[r] of it, so u_ff = P^-1[r] / theta + C_y[r]; the 1/theta of (21)
+    scales only the inverse, the C_y[r] part undoes the controller's own feedback of the reference.  The DOB
+    reads u and y, so it inverts the plant whatever the controller is."""
+    ce, cy = scenario.controller_parts
+    if cy is None:
+        return (LTIBlock("controller", ce, "e_meas", "u_fb"),), ()
+    blocks = (LTIBlock("controller", ce, "e_meas", "u_fb_e"), LTIBlock("controller_y", cy, "y_meas", "u_fb_y"),
+              Sum("controller_sum", "u_fb", ((1.0, "u_fb_e"), (-1.0, "u_fb_y"))))
+    if isinstance(feedforward, ZeroFeedforward):
+        return blocks, ()
+    return blocks + (LTIBlock("feedforward_cy", cy, "r", "u_ff_cy"),), ((1.0, "u_ff_cy"),)
+
+
 def _tail_blocks(scenario, ff: Block, dob: tuple, u_ilc: np.ndarray | None) -> tuple:
     """e, e_meas, the controller, the feedforward, the DOB, a learned input and u (-> actuator)."""
-    terms = ((1.0, "u_fb"), (1.0, "u_ff")) + (((1.0, "u_d"),) if dob else ()) + \
+    controller, extra = _controller_blocks(scenario, ff)
+    terms = ((1.0, "u_fb"), (1.0, "u_ff")) + extra + (((1.0, "u_d"),) if dob else ()) + \
         (((1.0, "u_ilc"),) if u_ilc is not None else ())
     learned = (ILCInput(np.asarray(u_ilc, float)),) if u_ilc is not None else ()
     act = scenario.actuator
@@ -285,7 +349,7 @@ def _tail_blocks(scenario, ff: Block, dob: tuple, u_ilc: np.ndarray | None) -> t
     return (
         Sum("error", "e", ((1.0, "r"), (-1.0, "y"))),
         Sum("error_meas", "e_meas", ((1.0, "r"), (-1.0, "y_meas"))),
-        LTIBlock("controller", scenario.controller_tf, "e_meas", "u_fb"),
+        *controller,
         ff,
         *dob,
         *learned,
@@ -316,6 +380,9 @@ def build_loop(scenario, method: str | Method | None = None, estimator: str | No
     ident: tuple = ()
     if est is not None and kind.observes:
         cfg = scenario.method
+        if cfg.qs_input == "parallel_loop" and scenario.controller_parts[1] is not None:
+            raise ScenarioKeyError(f"method.qs_input = 'parallel_loop' copies a one-degree-of-freedom controller; "
+                                   f"the scenario's is {scenario.controller.kind!r}: use 'u' or 'u_minus_ud'")
         ident = (
             IdentificationSystem(model=scenario.model_tf, qs_input=cfg.qs_input, controller=scenario.controller_tf),
             EstimatorBlock(kind=est, settings=scenario.estimator, bounds=cfg.bounds,

@@ -42,13 +42,13 @@ __all__ = ["DisturbanceObserver", "dob_lti"]
 
 
 def dob_lti(inverse: control.TransferFunction, delay: int, q_d: control.TransferFunction, theta_m: float,
-            name: str = "dob") -> list:
+            name: str = "dob", u_signal: str = "u") -> list:
     """The DOB of (26)-(27) at a frozen model gain, as python-control systems named by the loop's signals:
     u_d = Q_d [z^-p u - (G_c / theta_m) y_meas], with G_c the (approximate) inverse and p its delay
     (the single-gain DOB and, at equal gains, the multi-parameter one)."""
     z_p = control.tf([1.0], [1.0] + [0.0] * delay, inverse.dt)
     return [control.ss(inverse * (1.0 / theta_m), inputs="y_meas", outputs="_dob_est", name=f"{name}_inverse"),
-            control.ss(z_p, inputs="u", outputs="_dob_u_delayed", name=f"{name}_delay"),
+            control.ss(z_p, inputs=u_signal, outputs="_dob_u_delayed", name=f"{name}_delay"),
             control.summing_junction(["_dob_u_delayed", "-_dob_est"], "_dob_w", name=f"{name}_w"),
             control.ss(q_d, inputs="_dob_w", outputs="u_d", name=f"{name}_q_d")]
 
@@ -65,6 +65,9 @@ class DisturbanceObserver(Block):
     inverse_delay: int | None = None
     zero_radius: float = 1.0
     theta_signal: str = "theta_m"   # the model gain of y(k): theta_m, or the oracle's unpreviewed theta_now
+    # a part of u that a feedforward spends on what the model leaves out (invdyn's friction and offset): the DOB
+    # reads u minus it, else it would estimate that part as a disturbance too and compensate it a second time
+    compensated: str | None = None
     name: str = "dob"
 
     def __post_init__(self) -> None:
@@ -120,7 +123,7 @@ class DisturbanceObserver(Block):
         di, dq = self._dfs
         out = {
             "inverse": DirectForm.update(x["inverse"], s["_dob_y_in"], s["_dob_pinv"], di.n),
-            "u_delay": shift_window(x["u_delay"], s["u"]),
+            "u_delay": shift_window(x["u_delay"], s["u"] - s[self.compensated] if self.compensated else s["u"]),
             "q_d": DirectForm.update(x["q_d"], s["_dob_w"], s["u_d"], dq.n),
         }
         if self.order == "post":
@@ -129,8 +132,13 @@ class DisturbanceObserver(Block):
 
     def lti(self, op):
         """u_d = Q_d [z^-p u - G_c y_meas / theta_m] at frozen ``op["theta_m"]``."""
-        return dob_lti(self.inverse, self.inverse_delay, self.q_d, float(op.get("theta_m", 1.0)), self.name)
+        systems = dob_lti(self.inverse, self.inverse_delay, self.q_d, float(op.get("theta_m", 1.0)), self.name,
+                          "_dob_u" if self.compensated else "u")
+        if self.compensated:   # the compensated part is a reference-path signal: an exogenous input here
+            systems.append(control.summing_junction(["u", f"-{self.compensated}"], "_dob_u", name=f"{self.name}_u"))
+        return systems
 
     def structure(self):
         di, dq = self._dfs
-        return ("DisturbanceObserver", self.name, di.n, dq.n, self.inverse_delay, self.order, self.theta_signal)
+        return ("DisturbanceObserver", self.name, di.n, dq.n, self.inverse_delay, self.order, self.theta_signal,
+                self.compensated)

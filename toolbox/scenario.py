@@ -123,6 +123,10 @@ def _coeffs(value: Any, where: str) -> tuple[float, ...]:
     return out
 
 
+#: ``[controller] kind``: eq. (37), any C(z) on e, the position/velocity cascade, a general 2-DOF controller.
+CONTROLLER_KINDS = ("pd", "tf", "cascade", "two_dof")
+
+
 # ---------------------------------------------------------------------------- specs
 @functools.lru_cache(maxsize=512)
 def _lti_tf(spec: LTISpec, Ts: float) -> control.TransferFunction:
@@ -231,16 +235,39 @@ class ControllerSpec:
     kd: float | None = None
     model: LTISpec | None = None
     allow_unstable_loop: bool = False
+    kv: float | None = None             # cascade: the velocity gain (kp is then the position loop's, 1/s)
+    model_y: LTISpec | None = None      # two_dof: C_y (``model`` is C_e)
 
     def tf(self, Ts: float) -> control.TransferFunction:
+        """The feedback C of the loop, as y sees it: C_e + C_y for a 2-DOF controller (the loop's stability,
+        the QS model's loop and ILC's sensitivity read this)."""
         if self.kind == "pd":
             return _pd_tf(self.kp, self.kd, float(Ts))
-        return self.model.tf(Ts)
+        if self.kind == "tf":
+            return self.model.tf(Ts)
+        ce, cy = self.two_dof(Ts)
+        return ce + cy
+
+    def two_dof(self, Ts: float) -> tuple[control.TransferFunction, control.TransferFunction | None]:
+        """(C_e, C_y) of u_fb = C_e[e_meas] - C_y[y_meas]; C_y is None for the one-degree-of-freedom kinds.
+
+        ``cascade`` (the EMPS's structure): u = k_v (k_p (r - y) - v_hat), v_hat(k) = (y(k) - y(k-1)) / Ts, so
+        C_e = k_v k_p and C_y = k_v (1 - z^-1) / Ts, both on the measured position."""
+        if self.kind in ("pd", "tf"):
+            return self.tf(Ts), None
+        if self.kind == "cascade":
+            return (_lti_tf(LTISpec((self.kv * self.kp,), (1.0,)), float(Ts)),
+                    _lti_tf(LTISpec((self.kv / Ts, -self.kv / Ts), (1.0, 0.0)), float(Ts)))
+        return self.model.tf(Ts), self.model_y.tf(Ts)
 
     def to_table(self) -> dict[str, Any]:
         extra = {"allow_unstable_loop": True} if self.allow_unstable_loop else {}
         if self.kind == "pd":
             return {"kind": "pd", "kp": self.kp, "kd": self.kd, **extra}
+        if self.kind == "cascade":
+            return {"kind": "cascade", "kp": self.kp, "kv": self.kv, **extra}
+        if self.kind == "two_dof":
+            return {"kind": "two_dof", "e": self.model.to_table(), "y": self.model_y.to_table(), **extra}
         return {"kind": "tf", **self.model.to_table(), **extra}
 
 
@@ -425,7 +452,13 @@ class Scenario:
 
     @functools.cached_property
     def controller_tf(self) -> control.TransferFunction:
+        """The loop's feedback C as y sees it (C_e + C_y for a 2-DOF controller)."""
         return self.controller.tf(self.Ts)
+
+    @functools.cached_property
+    def controller_parts(self) -> tuple[control.TransferFunction, control.TransferFunction | None]:
+        """(C_e, C_y) of u_fb = C_e[e_meas] - C_y[y_meas] (C_y None for one degree of freedom)."""
+        return self.controller.two_dof(self.Ts)
 
     @functools.cached_property
     def q_tf(self) -> control.TransferFunction:
@@ -572,9 +605,28 @@ class Scenario:
         c = {"kind": "tf", "tf": c} if isinstance(c, control.TransferFunction) else check_table(c, "controller")
         if "kind" not in c:
             raise ScenarioKeyError("controller: missing required key 'kind' (pd or tf)")
-        ckind = check_string(c["kind"], "controller.kind", ("pd", "tf"))
+        ckind = check_string(c["kind"], "controller.kind", CONTROLLER_KINDS)
         allow_loop = check_bool(c.get("allow_unstable_loop", False), "controller.allow_unstable_loop")
-        if ckind == "pd":
+        if ckind == "cascade":
+            check_table(c, "controller", ("kind", "kp", "kv", "allow_unstable_loop"))
+            for k in ("kp", "kv"):
+                if k not in c:
+                    raise ScenarioKeyError(f"controller: missing required key {k!r} for kind 'cascade' (u = kv (kp "
+                                           "(r - y) - v_hat))")
+            controller = ControllerSpec("cascade", kp=check_number(c["kp"], "controller.kp", positive=True),
+                                        kv=check_number(c["kv"], "controller.kv", positive=True),
+                                        allow_unstable_loop=allow_loop)
+        elif ckind == "two_dof":
+            check_table(c, "controller", ("kind", "e", "y", "allow_unstable_loop"))
+            for k in ("e", "y"):
+                if k not in c:
+                    raise ScenarioKeyError(f"controller: missing required table {k!r} for kind 'two_dof' (u = C_e[e] "
+                                           "- C_y[y])")
+            controller = ControllerSpec("two_dof", model=LTISpec.read(check_table(c["e"], "controller.e"),
+                                                                      "controller.e", Ts),
+                                        model_y=LTISpec.read(check_table(c["y"], "controller.y"), "controller.y", Ts),
+                                        allow_unstable_loop=allow_loop)
+        elif ckind == "pd":
             check_table(c, "controller", ("kind", "kp", "kd", "allow_unstable_loop"))
             for k in ("kp", "kd"):
                 if k not in c:
