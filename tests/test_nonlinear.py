@@ -17,7 +17,7 @@ from toolbox.signals import reference_signal
 RK4_RTOL = 1e-9
 
 
-def _independent_emps_loop(sc, friction=lambda v: math.copysign(1.0, v) if v else 0.0):
+def _independent_emps_loop(sc, friction=lambda v: math.copysign(1.0, v) if v else 0.0, stribeck=(0.0, 1.0)):
     """The EMPS loop without feedforward, written from the paper of Janot et al. and the module docstring of
     toolbox.machines, not from the toolbox's code: RK4 with the same sub-steps under a zero-order hold, the cascade
     u = k_v (k_p (r - y) - (y - y_prev) / Ts) clipped to +-10 V."""
@@ -31,7 +31,9 @@ def _independent_emps_loop(sc, friction=lambda v: math.copysign(1.0, v) if v els
 
     def f(x, u, mass):
         q, v = x
-        return np.array([v, (g * u - Fv * v - Fc * friction(v) - off) / mass])
+        s = friction(v)
+        return np.array([v, (g * u - Fv * v - Fc * s - stribeck[0] * math.exp(-(v / stribeck[1]) ** 2) * s
+                             - off) / mass])
 
     x, y_prev = np.zeros(2), 0.0
     ys, us = np.empty(sc.N), np.empty(sc.N)
@@ -186,3 +188,38 @@ def test_invdyn_needs_the_axis_library():
 
     with pytest.raises(ScenarioKeyError, match="invdyn inverts the axis library's model"):
         simulate(paper.scenario("fig5b"), "invdyn")
+
+
+def test_the_axis_linear_part_is_derived_when_left_out():
+    """[plant] kind = "ode" with the axis library and no num/den: the linear part is the ZOH of g / (M s^2 + F_v s),
+    the model emps states explicitly (its ZOH zero at -0.99929, near -1: the scenarios use ZPETC)."""
+    from toolbox.scenario import Scenario
+    from toolbox.systems import split_zeros
+
+    d = machines.scenario_dict("emps")
+    for k in ("continuous", "discretize"):
+        d["plant"].pop(k)
+    derived, stated = Scenario.from_dict(d), machines.scenario("emps")
+    assert derived.plant.model == stated.plant.model
+    _, unc = split_zeros(stated.plant_tf, 0.999)
+    assert unc.size == 1 and unc[0].real == pytest.approx(-0.99929, abs=1e-5)
+
+
+def test_stribeck_term_equals_the_independent_rk4():
+    """The Stribeck term F_s exp(-(v / v_st)^2) s(v) of the axis library against the RK4 written here."""
+    sc = machines.scenario("emps").with_values({"duration": 3.0, "plant.params.stribeck": 8.0,
+                                                "plant.params.stribeck_velocity": 0.01})
+    res = simulate(sc, "none")
+    y, _ = _independent_emps_loop(sc, stribeck=(8.0, 0.01))
+    assert np.max(np.abs(res.y - y)) <= RK4_RTOL * np.max(np.abs(y))
+    assert np.max(np.abs(res.y - simulate(machines.scenario("emps").with_values({"duration": 3.0}), "none").y)) > 1e-7
+
+
+def test_encoder_quantisation_rounds_the_measurement_only():
+    """quantization = q: y_meas = q floor(y / q + 1/2) (no noise), e = r - y uses the true position."""
+    q = 5e-6
+    sc = machines.scenario("emps").with_values({"duration": 2.0, "plant.params.quantization": q})
+    res = simulate(sc, "fixed")
+    np.testing.assert_array_equal(res.y_meas, q * np.floor(res.y / q + 0.5))
+    np.testing.assert_allclose(res.e, res.r - res.y, rtol=0, atol=1e-15)
+    assert np.max(np.abs(res.y_meas - res.y)) <= q / 2 + 1e-15 and np.any(res.y_meas != res.y)

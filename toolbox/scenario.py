@@ -15,11 +15,21 @@ The schema (a public contract: keys may be added, these keep working)::
     [plant.theta]                    # constant | line | sine | step | table (toolbox.signals); default constant 1
     [plant.switch]                   # optional: P -> P' at `at` seconds (num/den or continuous);
                                      #   form = "difference_equation" | "output_map" (toolbox.plant)
+    kind = "variable_gain"           # or "ode": a nonlinear plant integrated by RK4 (toolbox.nonlinear), whose
+                                     #   [plant.params] are the axis library (mass, gain, viscous, coulomb,
+                                     #   friction = "sign" | "tanh", velocity_scale, stribeck, stribeck_velocity,
+                                     #   offset, saturation, quantization, substeps, theta_parameter = "mass" |
+                                     #   "gain") or ode = "package.module:function" with states, parameters,
+                                     #   output, theta_parameter, theta_scaling; the num/den above are then its
+                                     #   linear part (for the axis library derived if left out)
     [model]                          # optional: the model the feedforward inverts (default: the nominal P)
     [disturbance]                    # optional; none | constant | sine | output_cosine | table
     [reference]                      # sine | multisine | scurve | table
-    [controller]                     # pd (kp, kd; eq. (37)) | tf (num, den)
-    [method]                         # feedforward = none | fixed | vpm | mvpm | oracle | oracle_raw (default fixed)
+    [controller]                     # pd (kp, kd; eq. (37)) | tf (num, den) | cascade (kp [1/s], kv: u = kv (kp
+                                     #   (r - y) - v_hat)) | two_dof (e = {num, den}, y = {num, den}: u = C_e[e]
+                                     #   - C_y[y]); with C_y a feedforward adds C_y[r] (toolbox.assemble)
+    [method]                         # feedforward = none | fixed | vpm | mvpm | oracle | oracle_raw | invdyn
+                                     #   (default fixed; invdyn: the ode axis's inverse dynamics, toolbox.nonlinear)
                                      # inverse = "exact" | "zpetc" | "zmetc" | "npz_ignore" | "fir"; zero_radius
                                      #   (zeros with |z| < radius are cancelable, default 1.0)
                                      # fir = {taps, preview, w_max, w_min, grid, n_freq, u_max} (the
@@ -571,6 +581,13 @@ class Scenario:
         p_kind = check_string(plant_t.get("kind", PlantSpec.kind), "plant.kind")
         p_params = dict(check_table(plant_t.get("params", {}), "plant.params"))
         plant_kind(p_kind).check(p_params, "plant.params")
+        if p_kind == "ode" and "ode" not in p_params and not any(k in plant_t for k in ("num", "continuous", "tf")):
+            # the axis library's linear part, derived: the ZOH of g / (M s^2 + F_v s) (toolbox.nonlinear)
+            from .nonlinear import axis_linear_part
+
+            num, den = axis_linear_part(p_params)
+            plant_t = {**plant_t, "continuous": {"num": num, "den": den},
+                       "discretize": plant_t.get("discretize", "zoh")}
         p_model = LTISpec.read(plant_t, "plant", Ts)
         theta = Rule.from_table(plant_t.get("theta", {"kind": "constant", "value": 1.0}), "plant.theta",
                                 "theta", THETA_KINDS, base)
