@@ -223,3 +223,21 @@ def test_encoder_quantisation_rounds_the_measurement_only():
     np.testing.assert_array_equal(res.y_meas, q * np.floor(res.y / q + 0.5))
     np.testing.assert_allclose(res.e, res.r - res.y, rtol=0, atol=1e-15)
     assert np.max(np.abs(res.y_meas - res.y)) <= q / 2 + 1e-15 and np.any(res.y_meas != res.y)
+
+
+def test_a_python_ode_function_is_kept_by_its_import_path():
+    """In Python the ODE may be the function itself; the scenario keeps "package.module:function" (what the
+    manifest writes and workers import), and a function no one can import by name is refused."""
+    from toolbox.scenario import Scenario
+
+    from . import ode_example
+
+    d = machines.scenario("emps").to_dict()
+    d["plant"]["params"] = {"ode": ode_example.axis, "states": 2,
+                            "parameters": {k: machines.EMPS[k] for k in ("mass", "gain", "viscous", "coulomb",
+                                                                         "offset")}}
+    sc = Scenario.from_dict(d)
+    assert sc.plant.parameters["ode"] == "tests.ode_example:axis"
+    d["plant"]["params"]["ode"] = lambda x, u, p, dd: [x[1], u]
+    with pytest.raises(ScenarioTypeError, match="importable"):
+        Scenario.from_dict(d)

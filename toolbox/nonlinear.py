@@ -18,7 +18,8 @@ Two ways to give f:
   subtracts it).  d is an input disturbance in the units of u, added after the drive's saturation.
   ``saturation`` clips u inside the plant, where the controller cannot see it; a drive whose applied input the
   DOB and the identification should see (their anti-windup) is the loop's ``[actuator] limit`` instead.
-* **your own ODE** (``ode = "package.module:function"``): ``function(x, u, p, d)`` returns x' as a list
+* **your own ODE** (``ode = "package.module:function"``, or in Python the function itself, which must be
+  importable under that name): ``function(x, u, p, d)`` returns x' as a list
   or CasADi column; ``x`` is a CasADi SX column of ``states`` entries, ``u`` and ``d`` SX scalars, ``p`` a
   dict of the SX scalars of ``[plant.params.parameters]``.  Use CasADi operations only (arithmetic,
   ``ca.sin``, ``ca.exp``, ``ca.tanh``, ``ca.sign``, ``ca.fabs``, ``ca.fmin``/``fmax``, ``ca.if_else``), never
@@ -55,7 +56,7 @@ from .errors import ModelError, ScenarioKeyError, ScenarioTypeError
 from .schema import check_number
 
 __all__ = ["AXIS_KEYS", "FRICTION_KINDS", "InverseDynamicsFeedforward", "ODEPlant", "axis_linear_part",
-           "axis_dynamics", "check_ode_params", "import_function", "rk4_step"]
+           "axis_dynamics", "check_ode_params", "function_path", "import_function", "rk4_step"]
 
 FRICTION_KINDS = ("sign", "tanh")
 #: ``[plant.params]`` keys of the axis library, with their defaults (None: required).
@@ -81,6 +82,22 @@ def import_function(path: str, where: str) -> Callable:
     if not callable(fn):
         raise ScenarioTypeError(f"{where} = {path!r}: not a function")
     return fn
+
+
+def function_path(fn: Callable, where: str) -> str:
+    """The ``"package.module:function"`` that names ``fn`` (a Python ODE given as a function object): it must be
+    importable under that name, so that the manifest can write it and sweep workers can import it."""
+    module, name = getattr(fn, "__module__", None), getattr(fn, "__qualname__", "")
+    path = f"{module}:{name}"
+    try:
+        ok = module not in (None, "__main__") and "<" not in name and import_function(path, where) is fn
+    except (ScenarioKeyError, ScenarioTypeError):
+        ok = False
+    if not ok:
+        raise ScenarioTypeError(f"{where} = {fn!r}: expected a function importable as 'package.module:function' "
+                                "(define it in a module, not in __main__, a notebook cell or a lambda), so that the "
+                                "manifest can name it and sweep workers can import it")
+    return path
 
 
 def check_ode_params(params: Mapping[str, Any], where: str) -> None:

@@ -580,6 +580,12 @@ class Scenario:
                                        "params"))
         p_kind = check_string(plant_t.get("kind", PlantSpec.kind), "plant.kind")
         p_params = dict(check_table(plant_t.get("params", {}), "plant.params"))
+        if p_kind == "ode":   # a Python ODE given as a function: kept as its import path (the manifest, workers)
+            from .nonlinear import function_path
+
+            for key in ("ode", "output"):
+                if callable(p_params.get(key)):
+                    p_params[key] = function_path(p_params[key], f"plant.params.{key}")
         plant_kind(p_kind).check(p_params, "plant.params")
         if p_kind == "ode" and "ode" not in p_params and not any(k in plant_t for k in ("num", "continuous", "tf")):
             # the axis library's linear part, derived: the ZOH of g / (M s^2 + F_v s) (toolbox.nonlinear)
