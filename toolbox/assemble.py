@@ -386,7 +386,9 @@ def build_loop(scenario, method: str | Method | None = None, estimator: str | No
         ident = (
             IdentificationSystem(model=scenario.model_tf, qs_input=cfg.qs_input, controller=scenario.controller_tf),
             EstimatorBlock(kind=est, settings=scenario.estimator, bounds=cfg.bounds,
-                           guard=scenario.estimator.guard_for(ref.values[:N])),
+                           guard=scenario.estimator.guard_for(ref.values[:N] if cfg.identification == "level"
+                                                              else np.diff(ref.values[:N], prepend=0.0)),
+                           identification=cfg.identification),
         )
     blocks = (ref, plant_block(scenario), *ident, *parts.front, *_tail_blocks(scenario, parts.feedforward,
                                                                                  parts.dob, u_ilc))

@@ -41,6 +41,8 @@ The schema (a public contract: keys may be added, these keep working)::
                                      # estimator = "seek" | "closed_form" | "qp" | "rls" (optional)
                                      # bounds = [lo, hi] (required with an estimator; 0 < lo < hi)
                                      # qs_input = "u" | "u_minus_ud" | "parallel_loop" (toolbox.vpm)
+                                     # identification = "level" | "differenced": what theta is fitted to
+                                     #   (toolbox.vpm.EstimatorBlock.regression)
     [estimator]                      # optional: guard, and [estimator.seek] / .qp / .rls settings
                                      # (toolbox.estimators; defaults documented there)
     [actuator]                       # optional: limit, rate_limit (> 0): saturation with DOB anti-windup
@@ -94,7 +96,7 @@ from .registry import estimator_names, feedforward_kind, feedforward_names, plan
 from .schema import check_bool, check_number, check_numbers, check_string, check_table
 from .signals import DISTURBANCE_KINDS, REFERENCE_KINDS, THETA_KINDS, Rule, disturbance_signal, theta_signal
 from .systems import DISCRETIZE_METHODS, as_tf, check_dt, check_stable, coefficients, discretize
-from .vpm import DEFAULT_QS_INPUT, QS_INPUTS
+from .vpm import DEFAULT_QS_INPUT, IDENTIFICATIONS, QS_INPUTS
 
 __all__ = [
     "GRID_TOL",
@@ -306,8 +308,12 @@ class MethodConfig:
     oracle_preview: int = 0
     zero_radius: float = DEFAULT_ZERO_RADIUS
     fir: FIRSettings = FIRSettings()
+    identification: str = "level"
 
     def __post_init__(self) -> None:
+        if self.identification not in IDENTIFICATIONS:
+            raise ScenarioKeyError(f"method.identification = {self.identification!r}: expected one of "
+                                   f"{', '.join(IDENTIFICATIONS)}")
         if self.inverse not in INVERSES:
             raise ScenarioKeyError(f"method.inverse = {self.inverse!r}: expected one of {', '.join(INVERSES)}")
         if not (isinstance(self.zero_radius, (int, float)) and not isinstance(self.zero_radius, bool)
@@ -345,6 +351,8 @@ class MethodConfig:
                     "q_d_filter": self.q_d_filter.to_table(), "q_on": self.q_on,
                     "inverse_order": self.inverse_order, "oracle_preview": self.oracle_preview,
                     "zero_radius": self.zero_radius, "fir": self.fir.to_table()})
+        if self.identification != "level":   # written only when set: the hashes of earlier scenarios hold
+            out["identification"] = self.identification
         return out
 
 
@@ -664,7 +672,8 @@ class Scenario:
 
         mt = check_table(data.get("method", {}), "method")
         check_table(mt, "method", ("feedforward", "inverse", "dob", "estimator", "bounds", "qs_input", "q_filter",
-                                   "q_d_filter", "q_on", "inverse_order", "oracle_preview", "zero_radius", "fir"))
+                                   "q_d_filter", "q_on", "inverse_order", "oracle_preview", "zero_radius", "fir",
+                                   "identification"))
         ff = check_string(mt.get("feedforward", "fixed"), "method.feedforward", (*feedforward_names(), ILC))
         inv = check_string(mt.get("inverse", "exact"), "method.inverse", INVERSES)
         parse_method(scenario_method_name(ff, inv))  # refuses what this version cannot run
@@ -690,7 +699,8 @@ class Scenario:
                                   INVERSE_ORDERS),
             oracle_preview=mt.get("oracle_preview", 0),
             zero_radius=check_number(mt.get("zero_radius", DEFAULT_ZERO_RADIUS), "method.zero_radius"),
-            fir=FIRSettings.from_table(mt.get("fir", {})))
+            fir=FIRSettings.from_table(mt.get("fir", {})),
+            identification=check_string(mt.get("identification", "level"), "method.identification", IDENTIFICATIONS))
         actuator = None
         if "actuator" in data:
             at = check_table(data["actuator"], "actuator")

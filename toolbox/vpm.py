@@ -55,7 +55,7 @@ import control
 import numpy as np
 
 from .blocks import Block
-from .errors import AlgebraicLoopError
+from .errors import AlgebraicLoopError, ModelError
 from .estimators import (
     CASADI,
     Bounds,
@@ -149,6 +149,10 @@ class IdentificationSystem(Block):
         return ("IdentificationSystem", self.name, self._df.n, self.qs_input, nc)
 
 
+#: ``[method] identification``: what the estimator regresses (EstimatorBlock.regression).
+IDENTIFICATIONS = ("level", "differenced")
+
+
 @dataclass(frozen=True)
 class EstimatorBlock(Block):
     """theta_hat(k) from y_meas(k) and phi(k) by a registered estimator (:mod:`toolbox.registry`; the
@@ -166,7 +170,13 @@ class EstimatorBlock(Block):
     bounds: Bounds
     guard: float
     theta0: float = 1.0
+    identification: str = "level"   # ``[method] identification`` (IDENTIFICATIONS)
     name: str = "estimator"
+
+    def __post_init__(self) -> None:
+        if self.identification not in IDENTIFICATIONS:
+            raise ModelError(f"method.identification = {self.identification!r}: expected one of "
+                             f"{', '.join(IDENTIFICATIONS)}")
 
     @property
     def _kind(self):
@@ -177,13 +187,16 @@ class EstimatorBlock(Block):
         return self.settings.of(self.kind)
 
     def state_layout(self):
-        return (("theta", 1), *_state_layout(self.kind, self.settings))
+        diff = (("y_prev", 1), ("phi_prev", 1)) if self.identification == "differenced" else ()
+        return (("theta", 1), *_state_layout(self.kind, self.settings), *diff)
 
     def x0(self):
         # Remark 1 starts theta at 1; inside the bounds, which may exclude 1
         x = {"theta": np.array([float(np.clip(self.theta0, self.bounds.lo, self.bounds.hi))])}
         for k, n, v in state_layout(self.kind, self.settings):
             x[k] = np.full(n, float(v))
+        if self.identification == "differenced":   # y(-1) = phi(-1) = 0: the loop starts at rest
+            x["y_prev"], x["phi_prev"] = np.zeros(1), np.zeros(1)
         return x
 
     def params(self):
@@ -219,8 +232,23 @@ class EstimatorBlock(Block):
             fr = s["estimator_candidates"]
             cands = [lo + fr[i] * (hi - lo) for i in range(fr.numel())]
         state = {k: x[k] for k, _ in _state_layout(self.kind, self.settings)}
-        return self._kind.step(CASADI, self._symbolic_settings(p), s["y_meas"], s["phi"], x["theta"], lo, hi,
+        y, phi = self.regression(x, s)
+        return self._kind.step(CASADI, self._symbolic_settings(p), y, phi, x["theta"], lo, hi,
                                p["guard"], state, cands)
+
+    def regression(self, x, s):
+        """The (y, phi) the estimator fits y = theta phi to (``[method] identification``):
+
+        ``level``: y_meas(k) and phi(k), the paper's (10).  ``differenced``: delta y = theta delta phi, with
+        delta y = y_meas(k) - y_meas(k-1) and delta phi = phi(k) - phi(k-1): a constant output offset b
+        (y = theta phi + b) cancels, and so does any term that is constant over a sample; what remains is
+        identified where delta phi is excited (the guard is then on |delta phi|: ``EstimatorBlock.guard``,
+        by default 1e-3 of max |delta r|, toolbox.assemble).  An input-side offset or Coulomb friction enters
+        through the plant (P[1] is a ramp on an integrating plant, whose difference is constant, not zero):
+        differencing does not remove those."""
+        if self.identification == "differenced":
+            return s["y_meas"] - x["y_prev"], s["phi"] - x["phi_prev"]
+        return s["y_meas"], s["phi"]
 
     def output(self, x, s, p):
         theta, new_state, diag = self._step(x, s, p)
@@ -233,10 +261,12 @@ class EstimatorBlock(Block):
         out = {"theta": s["theta_hat"]}
         for k, _ in _state_layout(self.kind, self.settings):
             out[k] = s[f"_estimator_state_{k}"]
+        if self.identification == "differenced":
+            out["y_prev"], out["phi_prev"] = s["y_meas"], s["phi"]
         return out
 
     def metrics(self, signals, scenario):
         return theta_metrics(signals["theta_hat"], signals["theta_true"], self.bounds, signals["estimator_steps"])
 
     def structure(self):
-        return ("EstimatorBlock", self.name, self.kind, self._kind.structure(self._sub))
+        return ("EstimatorBlock", self.name, self.kind, self._kind.structure(self._sub), self.identification)
