@@ -1,9 +1,10 @@
-"""theta identification beyond y = theta P[u] (issue 19, part 1): ``[method] identification = "differenced"``.
+"""theta identification beyond y = theta P[u] (issue 19): ``[method] identification``.
 
-The regression delta y = theta delta phi cancels what is constant over a sample (an output offset) and a
-persistent plant offset that no gain describes (the numerator change of an integrating plant under the
-difference-equation switch).  It does not cancel input-side offsets or friction, and with theta itself
-varying as fast as phi it adds a bias of its own (delta theta phi / delta phi), measured below.
+``differenced``: the regression delta y = theta delta phi cancels what is constant over a sample (an output
+offset) and a persistent plant offset that no gain describes (the numerator change of an integrating plant
+under the difference-equation switch); with theta itself varying as fast as phi it adds a bias of its own
+(delta theta phi / delta phi), measured below.  ``bias``: theta is fitted together with an output offset, a
+force offset (P[1]) and Coulomb friction (P[sign(v_hat)]) by RLS, which removes the input-side offsets too.
 """
 
 from __future__ import annotations
@@ -89,7 +90,59 @@ def test_identification_is_a_structure_and_is_validated():
     b = build_loop(paper.scenario("fig5b").with_values({"method.identification": "differenced"}), "vpm+dob",
                    "closed_form")
     assert a.key != b.key and "estimator.y_prev" in b.state_index
-    with pytest.raises(ScenarioKeyError, match=r"method.identification = 'bias'"):
-        paper.scenario("fig5b").with_values({"method.identification": "bias"})
+    with pytest.raises(ScenarioKeyError, match=r"method.identification = 'levels'"):
+        paper.scenario("fig5b").with_values({"method.identification": "levels"})
     # the default is not written, so the hashes of earlier scenarios (and verdict.csv's column) stay
     assert "identification" not in paper.scenario("fig5b").to_toml()
+
+
+def _bias(sc: Scenario, identification: str = "bias", forgetting: float = 0.995):
+    return sc.with_values({"method.identification": identification, "method.estimator": "rls",
+                           "estimator.rls.forgetting": forgetting})
+
+
+CONSTANT_THETA = {"plant.theta": {"kind": "constant", "value": 1.1}, "duration": 20.0}
+
+
+@pytest.mark.parametrize("case, values", [
+    ("output offset", {"plant.kind": "offset_plant", "plant.params": {"offset": 0.05}}),
+    ("force offset", {"disturbance": {"kind": "constant", "value": 0.01}}),
+])
+def test_bias_identification_removes_offsets_at_constant_theta(case, values):
+    """``identification = "bias"`` fits y = theta phi + b + c_f P[1] + c_c P[sign(v_hat)] by RLS (lambda 0.995):
+    with theta = 1.1 and a constant output offset, or a constant force at the plant input (d = 0.01, whose
+    response through the integrating plant is a ramp), theta_hat is within 1e-3 of 1.1 on 95 % of the samples
+    after 2 s and never at a bound, where the level regression is off by more than 4 % on 5 % of them
+    (measured: p95 7e-6 and 1.2e-5 against 0.054 and 0.085)."""
+    sc = paper.scenario("fig5b").with_values({**values, **CONSTANT_THETA})
+    after = slice(500, None)
+    bias = simulate(_bias(sc), "vpm+dob", estimator="rls")
+    level = simulate(_bias(sc, "level"), "vpm+dob", estimator="rls")
+    assert np.percentile(np.abs(bias.theta_hat[after] - 1.1), 95) < 1e-3
+    assert bias.metrics["at_bound_fraction"] == 0.0
+    assert np.percentile(np.abs(level.theta_hat[after] - 1.1), 95) > 0.04
+
+
+def test_bias_identification_survives_coulomb_friction_on_the_emps():
+    """On the EMPS (sign friction and the offset, theta = 1) the level estimate sits at a bound for 45 % of the
+    run; with the bias terms it never does and its RMS error falls from 0.31 to 0.033, and vpm+dob then tracks as
+    well as fixed+dob (1.5e-7 m rms; the DOB carries the rest)."""
+    from toolbox import machines
+
+    sc = machines.scenario("emps")
+    level = simulate(_bias(sc, "level"), "vpm+dob", estimator="rls")
+    bias = simulate(_bias(sc), "vpm+dob", estimator="rls")
+    assert level.metrics["at_bound_fraction"] > 0.3
+    assert bias.metrics["at_bound_fraction"] == 0.0 and bias.metrics["rms_theta_error"] < 0.05
+    assert bias.metrics["rms_e"] < 1.2 * simulate(sc, "fixed+dob").metrics["rms_e"]
+
+
+def test_bias_identification_is_validated():
+    sc = paper.scenario("fig5b")
+    with pytest.raises(ScenarioKeyError, match="needs estimator = 'rls', not 'seek'"):
+        sc.with_values({"method.identification": "bias"})
+    with pytest.raises(ScenarioKeyError, match=r"method.bias_terms\[\] = 'viscous'"):
+        sc.with_values({"method.bias_terms": ["output", "viscous"]})
+    only = _bias(sc).with_values({"method.bias_terms": ["output"]})
+    loop = build_loop(only, "vpm+dob", "rls")
+    assert loop.state_index["estimator.cov"].stop - loop.state_index["estimator.cov"].start == 4

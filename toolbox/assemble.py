@@ -388,7 +388,8 @@ def build_loop(scenario, method: str | Method | None = None, estimator: str | No
             EstimatorBlock(kind=est, settings=scenario.estimator, bounds=cfg.bounds,
                            guard=scenario.estimator.guard_for(ref.values[:N] if cfg.identification == "level"
                                                               else np.diff(ref.values[:N], prepend=0.0)),
-                           identification=cfg.identification),
+                           identification=cfg.identification, model=scenario.model_tf,
+                           bias_terms=cfg.bias_terms, Ts=float(scenario.Ts)),
         )
     blocks = (ref, plant_block(scenario), *ident, *parts.front, *_tail_blocks(scenario, parts.feedforward,
                                                                                  parts.dob, u_ilc))

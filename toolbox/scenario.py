@@ -41,8 +41,9 @@ The schema (a public contract: keys may be added, these keep working)::
                                      # estimator = "seek" | "closed_form" | "qp" | "rls" (optional)
                                      # bounds = [lo, hi] (required with an estimator; 0 < lo < hi)
                                      # qs_input = "u" | "u_minus_ud" | "parallel_loop" (toolbox.vpm)
-                                     # identification = "level" | "differenced": what theta is fitted to
-                                     #   (toolbox.vpm.EstimatorBlock.regression)
+                                     # identification = "level" | "differenced" | "bias": what theta is fitted
+                                     #   to (toolbox.vpm.EstimatorBlock); bias_terms = ["output", "force",
+                                     #   "coulomb"] (bias: recursive least squares, estimator = "rls")
     [estimator]                      # optional: guard, and [estimator.seek] / .qp / .rls settings
                                      # (toolbox.estimators; defaults documented there)
     [actuator]                       # optional: limit, rate_limit (> 0): saturation with DOB anti-windup
@@ -96,7 +97,7 @@ from .registry import estimator_names, feedforward_kind, feedforward_names, plan
 from .schema import check_bool, check_number, check_numbers, check_string, check_table
 from .signals import DISTURBANCE_KINDS, REFERENCE_KINDS, THETA_KINDS, Rule, disturbance_signal, theta_signal
 from .systems import DISCRETIZE_METHODS, as_tf, check_dt, check_stable, coefficients, discretize
-from .vpm import DEFAULT_QS_INPUT, IDENTIFICATIONS, QS_INPUTS
+from .vpm import BIAS_TERMS, DEFAULT_QS_INPUT, IDENTIFICATIONS, QS_INPUTS
 
 __all__ = [
     "GRID_TOL",
@@ -137,6 +138,12 @@ def _coeffs(value: Any, where: str) -> tuple[float, ...]:
 
 #: ``[controller] kind``: eq. (37), any C(z) on e, the position/velocity cascade, a general 2-DOF controller.
 CONTROLLER_KINDS = ("pd", "tf", "cascade", "two_dof")
+
+
+def _string_list(v: Any, where: str) -> list:
+    if isinstance(v, (str, bytes)) or not isinstance(v, (list, tuple)):
+        raise ScenarioTypeError(f"{where} = {v!r}: expected a list of names")
+    return list(v)
 
 
 # ---------------------------------------------------------------------------- specs
@@ -309,8 +316,16 @@ class MethodConfig:
     zero_radius: float = DEFAULT_ZERO_RADIUS
     fir: FIRSettings = FIRSettings()
     identification: str = "level"
+    bias_terms: tuple[str, ...] = BIAS_TERMS
 
     def __post_init__(self) -> None:
+        bad = [t for t in self.bias_terms if t not in BIAS_TERMS]
+        if bad or not self.bias_terms or len(set(self.bias_terms)) != len(self.bias_terms):
+            raise ScenarioKeyError(f"method.bias_terms = {list(self.bias_terms)!r}: expected distinct entries of "
+                                   f"{', '.join(BIAS_TERMS)}")
+        if self.identification == "bias" and self.estimator not in (None, "rls"):
+            raise ScenarioKeyError(f"method.identification = 'bias' fits theta and the offset terms by recursive "
+                                   f"least squares: it needs estimator = 'rls', not {self.estimator!r}")
         if self.identification not in IDENTIFICATIONS:
             raise ScenarioKeyError(f"method.identification = {self.identification!r}: expected one of "
                                    f"{', '.join(IDENTIFICATIONS)}")
@@ -353,6 +368,8 @@ class MethodConfig:
                     "zero_radius": self.zero_radius, "fir": self.fir.to_table()})
         if self.identification != "level":   # written only when set: the hashes of earlier scenarios hold
             out["identification"] = self.identification
+        if tuple(self.bias_terms) != BIAS_TERMS:
+            out["bias_terms"] = list(self.bias_terms)
         return out
 
 
@@ -673,7 +690,7 @@ class Scenario:
         mt = check_table(data.get("method", {}), "method")
         check_table(mt, "method", ("feedforward", "inverse", "dob", "estimator", "bounds", "qs_input", "q_filter",
                                    "q_d_filter", "q_on", "inverse_order", "oracle_preview", "zero_radius", "fir",
-                                   "identification"))
+                                   "identification", "bias_terms"))
         ff = check_string(mt.get("feedforward", "fixed"), "method.feedforward", (*feedforward_names(), ILC))
         inv = check_string(mt.get("inverse", "exact"), "method.inverse", INVERSES)
         parse_method(scenario_method_name(ff, inv))  # refuses what this version cannot run
@@ -700,7 +717,9 @@ class Scenario:
             oracle_preview=mt.get("oracle_preview", 0),
             zero_radius=check_number(mt.get("zero_radius", DEFAULT_ZERO_RADIUS), "method.zero_radius"),
             fir=FIRSettings.from_table(mt.get("fir", {})),
-            identification=check_string(mt.get("identification", "level"), "method.identification", IDENTIFICATIONS))
+            identification=check_string(mt.get("identification", "level"), "method.identification", IDENTIFICATIONS),
+            bias_terms=tuple(check_string(t, "method.bias_terms[]", BIAS_TERMS)
+                             for t in _string_list(mt.get("bias_terms", list(BIAS_TERMS)), "method.bias_terms")))
         actuator = None
         if "actuator" in data:
             at = check_table(data["actuator"], "actuator")

@@ -51,6 +51,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
+import casadi as ca
 import control
 import numpy as np
 
@@ -150,7 +151,9 @@ class IdentificationSystem(Block):
 
 
 #: ``[method] identification``: what the estimator regresses (EstimatorBlock.regression).
-IDENTIFICATIONS = ("level", "differenced")
+IDENTIFICATIONS = ("level", "differenced", "bias")
+#: The offset terms of ``identification = "bias"`` besides theta phi (EstimatorBlock.regression_bias).
+BIAS_TERMS = ("output", "force", "coulomb")
 
 
 @dataclass(frozen=True)
@@ -171,12 +174,33 @@ class EstimatorBlock(Block):
     guard: float
     theta0: float = 1.0
     identification: str = "level"   # ``[method] identification`` (IDENTIFICATIONS)
+    model: control.TransferFunction | None = field(default=None, repr=False)   # QS's P, for the bias terms
+    bias_terms: tuple[str, ...] = BIAS_TERMS
+    Ts: float = 1.0
     name: str = "estimator"
 
     def __post_init__(self) -> None:
         if self.identification not in IDENTIFICATIONS:
             raise ModelError(f"method.identification = {self.identification!r}: expected one of "
                              f"{', '.join(IDENTIFICATIONS)}")
+        if self.identification == "bias":
+            if self.kind != "rls":
+                raise ModelError(f"method.identification = 'bias' fits theta and the offset terms together by "
+                                 f"recursive least squares: it runs with estimator = 'rls', not {self.kind!r}")
+            if self.model is None:
+                raise ModelError("method.identification = 'bias' needs QS's model P (for P[1] and P[sign(v)])")
+            bad = [t for t in self.bias_terms if t not in BIAS_TERMS]
+            if bad or not self.bias_terms:
+                raise ModelError(f"method.bias_terms = {list(self.bias_terms)!r}: expected a non-empty subset of "
+                                 f"{', '.join(BIAS_TERMS)}")
+
+    @property
+    def _n_bias(self) -> int:
+        return 1 + len(self.bias_terms)
+
+    @property
+    def _model_df(self):
+        return DirectForm.from_tf(self.model)
 
     @property
     def _kind(self):
@@ -187,6 +211,9 @@ class EstimatorBlock(Block):
         return self.settings.of(self.kind)
 
     def state_layout(self):
+        if self.identification == "bias":
+            n, nm = self._n_bias, self._model_df.nx
+            return (("theta", 1), ("coef", n - 1), ("cov", n * n), ("p_one", nm), ("p_sign", nm), ("y_prev", 1))
         diff = (("y_prev", 1), ("phi_prev", 1)) if self.identification == "differenced" else ()
         return (("theta", 1), *_state_layout(self.kind, self.settings), *diff)
 
@@ -197,10 +224,18 @@ class EstimatorBlock(Block):
             x[k] = np.full(n, float(v))
         if self.identification == "differenced":   # y(-1) = phi(-1) = 0: the loop starts at rest
             x["y_prev"], x["phi_prev"] = np.zeros(1), np.zeros(1)
+        if self.identification == "bias":
+            n, nm = self._n_bias, self._model_df.nx
+            x = {"theta": x["theta"], "coef": np.zeros(n - 1),
+                 "cov": (float(self.settings.rls.p0) * np.eye(n)).ravel(), "p_one": np.zeros(nm),
+                 "p_sign": np.zeros(nm), "y_prev": np.zeros(1)}
         return x
 
     def params(self):
         out = {"lo": np.array([self.bounds.lo]), "hi": np.array([self.bounds.hi]), "guard": np.array([self.guard])}
+        if self.identification == "bias":
+            df = self._model_df
+            out.update({"m_b": df.b, "m_a": df.a, "inv_Ts": np.array([1.0 / self.Ts])})
         sub = self._sub
         for f in self._kind.continuous:
             out[f] = np.array([float(getattr(sub, f))])
@@ -250,7 +285,39 @@ class EstimatorBlock(Block):
             return s["y_meas"] - x["y_prev"], s["phi"] - x["phi_prev"]
         return s["y_meas"], s["phi"]
 
+    def _bias_step(self, x, s, p):
+        """``identification = "bias"``: y_meas = theta phi + c . z by recursive least squares with the forgetting
+        of ``[estimator.rls]``, theta projected into the bounds after each update.  The terms z: ``output`` 1 (a
+        constant output offset), ``force`` P[1] (a constant force at the plant input, whose response through an
+        integrating P is a ramp), ``coulomb`` P[sign(v_hat)] with v_hat = (y(k) - y(k-1)) / Ts (Coulomb friction
+        on the measured velocity).  Identifiable where phi and the terms are not collinear over the memory
+        1 / (1 - lambda): a reference that moves (and reverses, for the Coulomb term)."""
+        df = self._model_df
+        terms = {"output": ca.SX(1.0),
+                 "force": DirectForm.output(x["p_one"], 0.0, p["m_b"], p["m_a"], df.n),
+                 "coulomb": DirectForm.output(x["p_sign"], 0.0, p["m_b"], p["m_a"], df.n)}
+        z = ca.vertcat(s["phi"], *[terms[t] for t in self.bias_terms])
+        n = self._n_bias
+        P = ca.reshape(x["cov"], n, n)
+        w = ca.vertcat(x["theta"], x["coef"])
+        lam = p["forgetting"]   # a parameter, not a constant: a sweep over it shares the structure
+        Pz = ca.mtimes(P, z)
+        den = lam + ca.dot(z, Pz)
+        K = Pz / den
+        w_new = w + K * (s["y_meas"] - ca.dot(w, z))
+        theta = ca.fmin(ca.fmax(w_new[0], p["lo"]), p["hi"])
+        P_new = (P - ca.mtimes(K, Pz.T)) / lam
+        P_new = 0.5 * (P_new + P_new.T)   # symmetric to rounding
+        P_new = ca.fmin(P_new, p["p_max"])
+        state = {"coef": w_new[1:], "cov": ca.reshape(P_new, n * n, 1), "terms": terms}
+        return theta, state
+
     def output(self, x, s, p):
+        if self.identification == "bias":
+            theta, state = self._bias_step(x, s, p)
+            return {"theta_hat": theta, "estimator_steps": ca.SX(1.0), "_estimator_bias_coef": state["coef"],
+                    "_estimator_bias_cov": state["cov"], "_estimator_p_one": state["terms"]["force"],
+                    "_estimator_p_sign": state["terms"]["coulomb"]}
         theta, new_state, diag = self._step(x, s, p)
         out = {"theta_hat": theta, "estimator_steps": diag["steps"]}
         out.update({f"estimator_{d}": diag[d] for d in self._kind.diagnostics})
@@ -258,6 +325,13 @@ class EstimatorBlock(Block):
         return out
 
     def update(self, x, s, p):
+        if self.identification == "bias":
+            df = self._model_df
+            sign_v = ca.sign((s["y_meas"] - x["y_prev"]) * p["inv_Ts"])
+            return {"theta": s["theta_hat"], "coef": s["_estimator_bias_coef"], "cov": s["_estimator_bias_cov"],
+                    "p_one": DirectForm.update(x["p_one"], 1.0, s["_estimator_p_one"], df.n),
+                    "p_sign": DirectForm.update(x["p_sign"], sign_v, s["_estimator_p_sign"], df.n),
+                    "y_prev": s["y_meas"]}
         out = {"theta": s["theta_hat"]}
         for k, _ in _state_layout(self.kind, self.settings):
             out[k] = s[f"_estimator_state_{k}"]
@@ -269,4 +343,5 @@ class EstimatorBlock(Block):
         return theta_metrics(signals["theta_hat"], signals["theta_true"], self.bounds, signals["estimator_steps"])
 
     def structure(self):
-        return ("EstimatorBlock", self.name, self.kind, self._kind.structure(self._sub), self.identification)
+        bias = (self._model_df.n, self.bias_terms) if self.identification == "bias" else ()
+        return ("EstimatorBlock", self.name, self.kind, self._kind.structure(self._sub), self.identification, *bias)
