@@ -241,3 +241,19 @@ def test_a_python_ode_function_is_kept_by_its_import_path():
     d["plant"]["params"]["ode"] = lambda x, u, p, dd: [x[1], u]
     with pytest.raises(ScenarioTypeError, match="importable"):
         Scenario.from_dict(d)
+
+
+@pytest.mark.parametrize("case", ["emps", "emps_payload"])
+def test_run_emps_from_the_command_line(case, tmp_path):
+    """Issue 18's done-when: ``python -m toolbox run emps --methods none,fixed,fixed+dob,vpm+dob --out DIR``."""
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / case
+    subprocess.run([sys.executable, "-m", "toolbox", "run", case, "--methods", "none,fixed,fixed+dob,vpm+dob",
+                    "--out", str(out)], check=True, capture_output=True, text=True)
+    metrics = json.loads((out / "metrics.json").read_text())["methods"]
+    assert set(metrics) == {"none", "fixed", "fixed+dob", "vpm+dob"}
+    # the drive tracks: fixed+dob beats no feedforward by three orders of magnitude on either case
+    assert metrics["fixed+dob"]["rms_e"] < 1e-3 * metrics["none"]["rms_e"]
