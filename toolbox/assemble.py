@@ -234,21 +234,26 @@ for _kind in (
 
 
 # ---------------------------------------------------------------------------- the built-in plant kind
-def _variable_gain_plant(scenario) -> VariableGainPlant:
-    """The plant of Fig. 1 with theta, the disturbance, the seeded noise and the switch P -> P'."""
-    N, dist = scenario.N, scenario.disturbance
+def _plant_signals(scenario) -> dict[str, Any]:
+    """What every plant kind reads of the scenario besides its model: the exogenous disturbance, the output
+    feedback of (43) (amplitude, gain) and the seeded measurement noise (None where absent)."""
+    dist = scenario.disturbance
     fb_dist = None
     if dist.kind == "output_cosine":
         s = dist.as_dict()
         fb_dist = (s["amplitude"], s["gain"])
-    noise = scenario.noise.sample(N) if scenario.noise is not None and scenario.noise.sigma > 0 else None
+    noise = scenario.noise.sample(scenario.N) if scenario.noise is not None and scenario.noise.sigma > 0 else None
+    return {"disturbance": scenario.disturbance_exogenous() if dist.kind != "none" else None,
+            "feedback_disturbance": fb_dist, "noise": noise}
+
+
+def _variable_gain_plant(scenario) -> VariableGainPlant:
+    """The plant of Fig. 1 with theta, the disturbance, the seeded noise and the switch P -> P'."""
     return VariableGainPlant(
         model=scenario.plant_tf,
         theta=scenario.theta(),
         theta_acts_on=scenario.plant.theta_acts_on,
-        disturbance=scenario.disturbance_exogenous() if dist.kind != "none" else None,
-        feedback_disturbance=fb_dist,
-        noise=noise,
+        **_plant_signals(scenario),
         switch_model=scenario.switch_tf,
         switch_k=scenario.switch_k,
         switch_form=scenario.plant.switch.form if scenario.plant.switch is not None else "difference_equation",
@@ -270,15 +275,8 @@ def _ode_plant(scenario) -> ODEPlant:
     if scenario.plant.theta_acts_on != "output":
         raise ModelError(f"plant.theta_acts_on = {scenario.plant.theta_acts_on!r}: an ode plant scales the "
                          "parameter named by [plant.params] theta_parameter instead")
-    N, dist = scenario.N, scenario.disturbance
-    fb_dist = None
-    if dist.kind == "output_cosine":
-        s = dist.as_dict()
-        fb_dist = (s["amplitude"], s["gain"])
-    noise = scenario.noise.sample(N) if scenario.noise is not None and scenario.noise.sigma > 0 else None
     return ODEPlant(model=scenario.plant_tf, params_table=scenario.plant.params, theta=scenario.theta(),
-                    disturbance=scenario.disturbance_exogenous() if dist.kind != "none" else None,
-                    feedback_disturbance=fb_dist, noise=noise, Ts=float(scenario.Ts))
+                    Ts=float(scenario.Ts), **_plant_signals(scenario))
 
 
 register_plant(PlantKind("ode", _ode_plant, check_ode_params,

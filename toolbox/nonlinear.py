@@ -53,6 +53,7 @@ import numpy as np
 
 from .blocks import Block
 from .errors import ModelError, ScenarioKeyError, ScenarioTypeError
+from .plant import gain_plant_lti
 from .schema import check_number
 
 __all__ = ["AXIS_KEYS", "FRICTION_KINDS", "InverseDynamicsFeedforward", "ODEPlant", "axis_linear_part",
@@ -321,10 +322,7 @@ class ODEPlant(Block):
     def lti(self, op):
         """y = theta P (u + d_ext) at frozen ``op["theta"]``: the stated linear part (the friction, the offset,
         the saturation and the quantisation are outside it)."""
-        th = float(op.get("theta", 1.0))
-        return [control.summing_junction(["u", "d_ext"], "_plant_v", name=f"{self.name}_input"),
-                control.ss(th * self.model, inputs="_plant_v", outputs="y", name=self.name),
-                control.summing_junction(["y"], "y_meas", name=f"{self.name}_sensor")]
+        return gain_plant_lti(self.model, float(op.get("theta", 1.0)), self.name)
 
     def structure(self):
         t = self.table

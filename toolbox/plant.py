@@ -37,7 +37,7 @@ from .blocks import Block
 from .errors import AlgebraicLoopError, ModelError
 from .systems import DirectForm, relative_degree, shift_window
 
-__all__ = ["THETA_ACTS_ON", "SWITCH_FORMS", "VariableGainPlant", "Actuator", "check_plant_models"]
+__all__ = ["THETA_ACTS_ON", "SWITCH_FORMS", "VariableGainPlant", "Actuator", "check_plant_models", "gain_plant_lti"]
 
 THETA_ACTS_ON = ("output", "input")
 SWITCH_FORMS = ("difference_equation", "output_map")
@@ -78,6 +78,14 @@ def check_plant_models(model: control.TransferFunction, switch_model: control.Tr
                     f"coefficients {np.round(a1, 9).tolist()} and P {np.round(a0, 9).tolist()}; expected the same "
                     "(or form = 'difference_equation')"
                 )
+
+
+def gain_plant_lti(P: control.TransferFunction, theta: float, name: str = "plant") -> list:
+    """The python-control systems of y = theta P (u + d_ext), y_meas = y, named by the loop's signals (the LTI
+    form of a plant block at a frozen gain; the nonlinear plants give their linear part this way too)."""
+    return [control.summing_junction(["u", "d_ext"], "_plant_v", name=f"{name}_input"),
+            control.ss(theta * P, inputs="_plant_v", outputs="y", name=name),
+            control.summing_junction(["y"], "y_meas", name=f"{name}_sensor")]
 
 
 @dataclass(frozen=True)
@@ -199,10 +207,7 @@ class VariableGainPlant(Block):
         """y = theta P (u + d_ext) at frozen ``op["theta"]`` (P' if ``op["switched"]``); y_meas = y.
         The output-dependent part of (43) and the noise are outside the LTI model."""
         P = self.switch_model if op.get("switched") and self.switch_model is not None else self.model
-        th = float(op.get("theta", 1.0))
-        return [control.summing_junction(["u", "d_ext"], "_plant_v", name=f"{self.name}_input"),
-                control.ss(th * P, inputs="_plant_v", outputs="y", name=self.name),
-                control.summing_junction(["y"], "y_meas", name=f"{self.name}_sensor")]
+        return gain_plant_lti(P, float(op.get("theta", 1.0)), self.name)
 
     def structure(self):
         return ("VariableGainPlant", self.name, self.n, self.theta_acts_on, self._output_map)
