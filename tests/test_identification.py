@@ -146,3 +146,15 @@ def test_bias_identification_is_validated():
     only = _bias(sc).with_values({"method.bias_terms": ["output"]})
     loop = build_loop(only, "vpm+dob", "rls")
     assert loop.state_index["estimator.cov"].stop - loop.state_index["estimator.cov"].start == 4
+
+
+def test_the_dob_check_of_a_bias_scenario_builds_its_analysis_loop():
+    """The frozen-point check builds the vpm loop with an estimator that can run the scenario's identification
+    (the closed form cannot run the bias mode): a first check, with nothing cached, succeeds."""
+    from toolbox import analysis
+
+    analysis._DOB_CHECKED.clear()
+    sc = _bias(paper.scenario("fig5b").with_values({"duration": 2.0, "method.q_d_filter": {
+        "kind": "butterworth", "order": 2, "cutoff_hz": 40.0}}))
+    assert analysis.unstable_frozen_points(sc, "vpm+dob") == []
+    simulate(sc, "vpm+dob", estimator="rls")

@@ -97,9 +97,12 @@ def loop_systems(loop, op: Mapping[str, Any]) -> list:
 
 def _analysis_loop(scenario, method: str):
     """The simulator's loop for ``method``; the estimator is irrelevant at a frozen theta (it has no LTI
-    form), so it is dropped, except that vpm needs one to build (any: the closed form)."""
+    form), so it is dropped, except that vpm needs one to build (any: the closed form, or under
+    ``identification = "bias"``, which the closed form cannot run, the scenario's own)."""
     if parse_method(method).kind.needs_estimator:
-        return build_loop(scenario, method, "closed_form")
+        cfg = scenario.method
+        est = cfg.estimator if cfg.identification == "bias" and cfg.estimator else "closed_form"
+        return build_loop(scenario, method, est)
     return build_loop(scenario, method, observe=False)
 
 
