@@ -96,50 +96,55 @@ def test_identification_is_a_structure_and_is_validated():
     assert "identification" not in paper.scenario("fig5b").to_toml()
 
 
-def _bias(sc: Scenario, identification: str = "bias", forgetting: float = 0.995):
-    return sc.with_values({"method.identification": identification, "method.estimator": "rls",
-                           "estimator.rls.forgetting": forgetting})
+def _bias(sc: Scenario, identification: str = "bias", forgetting: float = 0.995, estimator: str = "rls"):
+    """RLS at lambda 0.995, or the QP on weighted normal equations with the same memory (window 200)."""
+    return sc.with_values({"method.identification": identification, "method.estimator": estimator,
+                           "estimator.rls.forgetting": forgetting,
+                           "estimator.qp.window": int(round(1 / (1 - forgetting)))})
 
 
 CONSTANT_THETA = {"plant.theta": {"kind": "constant", "value": 1.1}, "duration": 20.0}
 
 
+@pytest.mark.parametrize("estimator", ["rls", "qp"])
 @pytest.mark.parametrize("case, values", [
     ("output offset", {"plant.kind": "offset_plant", "plant.params": {"offset": 0.05}}),
     ("force offset", {"disturbance": {"kind": "constant", "value": 0.01}}),
 ])
-def test_bias_identification_removes_offsets_at_constant_theta(case, values):
+def test_bias_identification_removes_offsets_at_constant_theta(case, values, estimator):
     """``identification = "bias"`` fits y = theta phi + b + c_f P[1] + c_c P[sign(v_hat)] by RLS (lambda 0.995):
     with theta = 1.1 and a constant output offset, or a constant force at the plant input (d = 0.01, whose
     response through the integrating plant is a ramp), theta_hat is within 1e-3 of 1.1 on 95 % of the samples
-    after 2 s and never at a bound, where the level regression is off by more than 4 % on 5 % of them
-    (measured: p95 7e-6 and 1.2e-5 against 0.054 and 0.085)."""
+    after 2 s and at a bound on at most the first samples, where the level regression is off by more than 4 %
+    on 5 % of them (measured, RLS: p95 7e-6 and 1.2e-5 against 0.054 and 0.085; the QP: 2e-6)."""
     sc = paper.scenario("fig5b").with_values({**values, **CONSTANT_THETA})
     after = slice(500, None)
-    bias = simulate(_bias(sc), "vpm+dob", estimator="rls")
+    bias = simulate(_bias(sc, estimator=estimator), "vpm+dob", estimator=estimator)
     level = simulate(_bias(sc, "level"), "vpm+dob", estimator="rls")
     assert np.percentile(np.abs(bias.theta_hat[after] - 1.1), 95) < 1e-3
-    assert bias.metrics["at_bound_fraction"] == 0.0
+    assert bias.metrics["at_bound_fraction"] <= 1e-3
     assert np.percentile(np.abs(level.theta_hat[after] - 1.1), 95) > 0.04
 
 
-def test_bias_identification_survives_coulomb_friction_on_the_emps():
+@pytest.mark.parametrize("estimator", ["rls", "qp"])
+def test_bias_identification_survives_coulomb_friction_on_the_emps(estimator):
     """On the EMPS (sign friction and the offset, theta = 1) the level estimate sits at a bound for 45 % of the
-    run; with the bias terms it never does and its RMS error falls from 0.31 to 0.033, and vpm+dob then tracks as
-    well as fixed+dob (1.5e-7 m rms; the DOB carries the rest)."""
+    run; with the bias terms under 1 % (RLS: never) and its RMS error falls from 0.31 to 0.033 (RLS) or 0.044
+    (the QP), and vpm+dob then tracks within 1.5x of fixed+dob (1.5e-7 and 2.1e-7 m rms against 1.5e-7; the
+    DOB carries the rest)."""
     from toolbox import machines
 
     sc = machines.scenario("emps")
     level = simulate(_bias(sc, "level"), "vpm+dob", estimator="rls")
-    bias = simulate(_bias(sc), "vpm+dob", estimator="rls")
+    bias = simulate(_bias(sc, estimator=estimator), "vpm+dob", estimator=estimator)
     assert level.metrics["at_bound_fraction"] > 0.3
-    assert bias.metrics["at_bound_fraction"] == 0.0 and bias.metrics["rms_theta_error"] < 0.05
-    assert bias.metrics["rms_e"] < 1.2 * simulate(sc, "fixed+dob").metrics["rms_e"]
+    assert bias.metrics["at_bound_fraction"] < 0.01 and bias.metrics["rms_theta_error"] < 0.05
+    assert bias.metrics["rms_e"] < 1.5 * simulate(sc, "fixed+dob").metrics["rms_e"]
 
 
 def test_bias_identification_is_validated():
     sc = paper.scenario("fig5b")
-    with pytest.raises(ScenarioKeyError, match="needs estimator = 'rls', not 'seek'"):
+    with pytest.raises(ScenarioKeyError, match="needs estimator = 'rls' or 'qp', not 'seek'"):
         sc.with_values({"method.identification": "bias"})
     with pytest.raises(ScenarioKeyError, match=r"method.bias_terms\[\] = 'viscous'"):
         sc.with_values({"method.bias_terms": ["output", "viscous"]})

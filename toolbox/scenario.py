@@ -323,9 +323,9 @@ class MethodConfig:
         if bad or not self.bias_terms or len(set(self.bias_terms)) != len(self.bias_terms):
             raise ScenarioKeyError(f"method.bias_terms = {list(self.bias_terms)!r}: expected distinct entries of "
                                    f"{', '.join(BIAS_TERMS)}")
-        if self.identification == "bias" and self.estimator not in (None, "rls"):
-            raise ScenarioKeyError(f"method.identification = 'bias' fits theta and the offset terms by recursive "
-                                   f"least squares: it needs estimator = 'rls', not {self.estimator!r}")
+        if self.identification == "bias" and self.estimator not in (None, "rls", "qp"):
+            raise ScenarioKeyError(f"method.identification = 'bias' fits theta and the offset terms by least squares: "
+                                   f"it needs estimator = 'rls' or 'qp', not {self.estimator!r}")
         if self.identification not in IDENTIFICATIONS:
             raise ScenarioKeyError(f"method.identification = {self.identification!r}: expected one of "
                                    f"{', '.join(IDENTIFICATIONS)}")

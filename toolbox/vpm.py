@@ -154,6 +154,9 @@ class IdentificationSystem(Block):
 IDENTIFICATIONS = ("level", "differenced", "bias")
 #: The offset terms of ``identification = "bias"`` besides theta phi (EstimatorBlock.regression_bias).
 BIAS_TERMS = ("output", "force", "coulomb")
+#: The estimators of the bias mode: recursive least squares (RLS, theta clipped after each update), or the exact
+#: bounded least squares of the QP on exponentially weighted normal equations (memory ``[estimator.qp] window``).
+BIAS_ESTIMATORS = ("rls", "qp")
 
 
 @dataclass(frozen=True)
@@ -184,9 +187,9 @@ class EstimatorBlock(Block):
             raise ModelError(f"method.identification = {self.identification!r}: expected one of "
                              f"{', '.join(IDENTIFICATIONS)}")
         if self.identification == "bias":
-            if self.kind != "rls":
-                raise ModelError(f"method.identification = 'bias' fits theta and the offset terms together by "
-                                 f"recursive least squares: it runs with estimator = 'rls', not {self.kind!r}")
+            if self.kind not in BIAS_ESTIMATORS:
+                raise ModelError(f"method.identification = 'bias' fits theta and the offset terms together by least "
+                                 f"squares: it runs with estimator = 'rls' or 'qp', not {self.kind!r}")
             if self.model is None:
                 raise ModelError("method.identification = 'bias' needs QS's model P (for P[1] and P[sign(v)])")
             bad = [t for t in self.bias_terms if t not in BIAS_TERMS]
@@ -213,7 +216,8 @@ class EstimatorBlock(Block):
     def state_layout(self):
         if self.identification == "bias":
             n, nm = self._n_bias, self._model_df.nx
-            return (("theta", 1), ("coef", n - 1), ("cov", n * n), ("p_one", nm), ("p_sign", nm), ("y_prev", 1))
+            fit = (("cov", n * n),) if self.kind == "rls" else (("normal", n * n), ("rhs", n))
+            return (("theta", 1), ("coef", n - 1), *fit, ("p_one", nm), ("p_sign", nm), ("y_prev", 1))
         diff = (("y_prev", 1), ("phi_prev", 1)) if self.identification == "differenced" else ()
         return (("theta", 1), *_state_layout(self.kind, self.settings), *diff)
 
@@ -225,10 +229,9 @@ class EstimatorBlock(Block):
         if self.identification == "differenced":   # y(-1) = phi(-1) = 0: the loop starts at rest
             x["y_prev"], x["phi_prev"] = np.zeros(1), np.zeros(1)
         if self.identification == "bias":
-            n, nm = self._n_bias, self._model_df.nx
-            x = {"theta": x["theta"], "coef": np.zeros(n - 1),
-                 "cov": (float(self.settings.rls.p0) * np.eye(n)).ravel(), "p_one": np.zeros(nm),
-                 "p_sign": np.zeros(nm), "y_prev": np.zeros(1)}
+            x = {"theta": x["theta"], **{k: np.zeros(n) for k, n in self.state_layout()[1:]}}
+            if self.kind == "rls":
+                x["cov"] = (float(self.settings.rls.p0) * np.eye(self._n_bias)).ravel()
         return x
 
     def params(self):
@@ -298,6 +301,8 @@ class EstimatorBlock(Block):
                  "coulomb": DirectForm.output(x["p_sign"], 0.0, p["m_b"], p["m_a"], df.n)}
         z = ca.vertcat(s["phi"], *[terms[t] for t in self.bias_terms])
         n = self._n_bias
+        if self.kind == "qp":
+            return self._bias_exact(x, s, p, z, terms)
         P = ca.reshape(x["cov"], n, n)
         w = ca.vertcat(x["theta"], x["coef"])
         lam = p["forgetting"]   # a parameter, not a constant: a sweep over it shares the structure
@@ -312,11 +317,33 @@ class EstimatorBlock(Block):
         state = {"coef": w_new[1:], "cov": ca.reshape(P_new, n * n, 1), "terms": terms}
         return theta, state
 
+    def _bias_exact(self, x, s, p, z, terms):
+        """``identification = "bias"`` with ``qp``: the exponentially weighted least squares of y = theta phi + c.z
+        with a memory of ``window`` samples (lambda = 1 - 1 / window), plus rho (theta - theta(k-1))^2, with theta
+        in the bounds, solved exactly every sample from the weighted normal equations (the states): minimising
+        over c for each theta leaves a convex quadratic in theta, so the bounded optimum is the unconstrained
+        theta clipped, and c solves the reduced system.  A ridge of 1e-9 of the normal matrix's mean diagonal
+        keeps it invertible while the memory fills.  (A sliding window of explicit samples needs a state per
+        sample: with 4 parameters it is ill-conditioned below some hundred samples, 18 % at a bound at 25.)"""
+        n = self._n_bias
+        lam = 1.0 - 1.0 / self.settings.qp.window
+        S = lam * ca.reshape(x["normal"], n, n) + ca.mtimes(z, z.T)
+        b = lam * x["rhs"] + z * s["y_meas"]
+        e0 = ca.DM.zeros(n, 1)
+        e0[0] = 1.0
+        A = S + p["rho"] * ca.mtimes(e0, e0.T) + (1e-9 * ca.trace(S) / n + 1e-300) * ca.DM.eye(n)
+        rhs = b + p["rho"] * x["theta"] * e0
+        theta = ca.fmin(ca.fmax(ca.solve(A, rhs)[0], p["lo"]), p["hi"])
+        rest = ca.solve(A[1:, 1:], rhs[1:] - A[1:, 0] * theta)
+        return theta, {"coef": rest, "normal": ca.reshape(S, n * n, 1), "rhs": b, "terms": terms}
+
     def output(self, x, s, p):
         if self.identification == "bias":
             theta, state = self._bias_step(x, s, p)
+            fit = {"_estimator_bias_cov": state["cov"]} if self.kind == "rls" else \
+                {"_estimator_bias_normal": state["normal"], "_estimator_bias_rhs": state["rhs"]}
             return {"theta_hat": theta, "estimator_steps": ca.SX(1.0), "_estimator_bias_coef": state["coef"],
-                    "_estimator_bias_cov": state["cov"], "_estimator_p_one": state["terms"]["force"],
+                    **fit, "_estimator_p_one": state["terms"]["force"],
                     "_estimator_p_sign": state["terms"]["coulomb"]}
         theta, new_state, diag = self._step(x, s, p)
         out = {"theta_hat": theta, "estimator_steps": diag["steps"]}
@@ -328,7 +355,9 @@ class EstimatorBlock(Block):
         if self.identification == "bias":
             df = self._model_df
             sign_v = ca.sign((s["y_meas"] - x["y_prev"]) * p["inv_Ts"])
-            return {"theta": s["theta_hat"], "coef": s["_estimator_bias_coef"], "cov": s["_estimator_bias_cov"],
+            fit = {"cov": s["_estimator_bias_cov"]} if self.kind == "rls" else \
+                {"normal": s["_estimator_bias_normal"], "rhs": s["_estimator_bias_rhs"]}
+            return {"theta": s["theta_hat"], "coef": s["_estimator_bias_coef"], **fit,
                     "p_one": DirectForm.update(x["p_one"], 1.0, s["_estimator_p_one"], df.n),
                     "p_sign": DirectForm.update(x["p_sign"], sign_v, s["_estimator_p_sign"], df.n),
                     "y_prev": s["y_meas"]}
@@ -344,4 +373,6 @@ class EstimatorBlock(Block):
 
     def structure(self):
         bias = (self._model_df.n, self.bias_terms) if self.identification == "bias" else ()
+        if self.identification == "bias" and self.kind == "qp":
+            bias += (self._sub.window,)   # lambda = 1 - 1 / window is a constant of the graph
         return ("EstimatorBlock", self.name, self.kind, self._kind.structure(self._sub), self.identification, *bias)

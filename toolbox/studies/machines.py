@@ -7,8 +7,8 @@ plant offset that no gain describes), theta = 1, over 20 s.
 
 Methods: none, fixed, fixed+dob; on the EMPS the model-based nonlinear feedforward ``invdyn`` and
 ``invdyn+dob``; vpm+dob under each theta identification (``[method] identification``: level, differenced,
-bias) with RLS at the forgetting ``Config.forgetting`` (the bias mode is an RLS), and with the scenario's own
-closed form at level; ILC (``fixed+ilc:inverse`` and ``fixed+dob+ilc:inverse``, the last of the scenario's
+bias) with RLS at the forgetting ``Config.forgetting``, the bias mode also by the QP's exact bounded least squares
+with the same memory, and with the scenario's own closed form at level; ILC (``fixed+ilc:inverse`` and ``fixed+dob+ilc:inverse``, the last of the scenario's
 trials, the same reference each trial).
 
 Reports per case and method: rms_e, max |e|, max |u|, the time the drive spends saturated (|u_cmd| at the
@@ -78,6 +78,10 @@ def _runs(case: str, sc: Scenario, config: Config) -> list[tuple[dict[str, Any],
         s = sc.with_values({"method.identification": ident, "method.estimator": "rls",
                             "estimator.rls.forgetting": config.forgetting})
         out.append(({"method": "vpm+dob", "estimator": "rls", "identification": ident}, Run(s, "vpm+dob", "rls")))
+    # the bias mode's exact bounded least squares (the QP) with the same memory as RLS
+    s = sc.with_values({"method.identification": "bias", "method.estimator": "qp",
+                        "estimator.qp.window": int(round(1 / (1 - config.forgetting)))})
+    out.append(({"method": "vpm+dob", "estimator": "qp", "identification": "bias"}, Run(s, "vpm+dob", "qp")))
     if config.ilc:
         plain = sc.with_values({"method.estimator": None})
         out += [({"method": m, "estimator": "", "identification": ""}, Run(plain, m))
