@@ -7,9 +7,9 @@ plant offset that no gain describes), theta = 1, over 20 s.
 
 Methods: none, fixed, fixed+dob; on the EMPS the model-based nonlinear feedforward ``invdyn`` and
 ``invdyn+dob``; vpm+dob under each theta identification (``[method] identification``: level, differenced,
-bias) with RLS at the forgetting ``Config.forgetting``, the bias mode also by the QP's exact bounded least squares
-with the same memory, and with the scenario's own closed form at level; ILC (``fixed+ilc:inverse`` and ``fixed+dob+ilc:inverse``, the last of the scenario's
-trials, the same reference each trial).
+bias) with RLS at the forgetting ``Config.forgetting``, the bias mode also by the QP's exact bounded least
+squares with the same memory, and with the scenario's own closed form at level; ILC (``fixed+ilc:inverse``
+and ``fixed+dob+ilc:inverse``, the last of the scenario's trials, the same reference each trial).
 
 Reports per case and method: rms_e, max |e|, max |u|, the time the drive spends saturated (|u_cmd| at the
 ``[actuator] limit``), the fraction of samples theta_hat sits at a bound and its RMS error.  Writes
