@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import functools
+import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,7 +18,30 @@ from toolbox.loop import compile_function
 #: compiled and VM evaluate the same expression graph: identical here; the issue's bound is 1e-12
 COMPILED_TOL = 1e-12
 HAS_CC = any(shutil.which(c) for c in ("cc", "gcc", "clang"))
-needs_cc = pytest.mark.skipif(not HAS_CC, reason="no C compiler (cc, gcc or clang) on this machine")
+#: On CI (``CI=true``) a missing compiler fails the compiled-loop and codegen tests instead of skipping them: a
+#: skip there would hide a broken codegen (CI machines have a compiler).
+IN_CI = os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
+NO_CC = "no C compiler (cc, gcc or clang) on this machine"
+
+
+def needs_cc(fn):
+    """Skip the test without a C compiler, or fail it when CI is set."""
+    if HAS_CC:
+        return fn
+    if not IN_CI:
+        return pytest.mark.skip(reason=NO_CC)(fn)
+
+    @functools.wraps(fn)
+    def fail(*args, **kwargs):
+        pytest.fail(f"CI=true and {NO_CC}: the compiled loop and codegen would go untested")
+
+    return fail
+
+
+def require_cc() -> None:
+    """Inside a test: skip without a C compiler, or fail when CI is set."""
+    if not HAS_CC:
+        (pytest.fail if IN_CI else pytest.skip)(f"{NO_CC}" + (" (CI=true)" if IN_CI else ""))
 
 
 @pytest.fixture(autouse=True)
@@ -165,3 +191,17 @@ def test_a_foreign_library_under_a_loop_name_is_compiled_again(tmp_path):
     sc = paper.scenario("fig5b").with_values({"duration": 1.0})
     np.testing.assert_array_equal(np.load(tmp_path / "b.npy"), simulate(sc, "vpm+dob", compiled=False).e)
     assert lib.read_bytes()[:4] == b"\x7fELF"
+
+
+def test_ci_fails_instead_of_skipping_without_a_compiler(tmp_path):
+    """With CI=true and no compiler on the PATH the compiled-loop tests fail; without CI they skip."""
+    node = "tests/test_codegen.py::test_compiled_loop_is_cached_on_disk"
+    root = Path(__file__).resolve().parent.parent
+    base = {k: v for k, v in os.environ.items() if k not in ("CC", "CI")}
+    base.update({"PATH": str(tmp_path), "VPMFF_CACHE_DIR": str(tmp_path / "cache")})
+    ci = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", node],
+                        cwd=root, env={**base, "CI": "true"}, capture_output=True, text=True)
+    assert ci.returncode != 0 and "CI=true and no C compiler" in ci.stdout
+    local = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", node],
+                           cwd=root, env=base, capture_output=True, text=True)
+    assert local.returncode == 0 and "1 skipped" in local.stdout

@@ -220,10 +220,9 @@ def test_run_loops_batches_one_structure_into_one_driver_call(monkeypatch):
     """Loops of one structure (fig5b and fig5e differ in data only) go through one call of the C driver."""
     import toolbox.loop as L
 
-    from .test_codegen import HAS_CC
+    from .test_codegen import require_cc
 
-    if not HAS_CC:
-        pytest.skip("no C compiler")
+    require_cc()
     loops = [build_loop(paper.scenario(c).with_values({"duration": 7.0}), "vpm+dob", "seek")
              for c in ("fig5b", "fig5d", "fig5e")]
     calls = []

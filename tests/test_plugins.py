@@ -148,8 +148,11 @@ def test_plugin_in_a_two_worker_sweep_and_on_a_dask_cluster(plugin, tmp_path):
 
 
 def test_plugin_blocks_compile(plugin):
-    """The plugin's blocks are CasADi-symbolic: the compiled loop equals the VM (needs a C compiler, which
-    CI has; without one simulate() warns and runs the VM, and the equality is trivial)."""
+    """The plugin's blocks are CasADi-symbolic: the compiled loop equals the VM (needs a C compiler: skipped
+    without one, failed without one on CI, where the equality would be trivial)."""
+    from .test_codegen import require_cc
+
+    require_cc()
     sc = paper.scenario("fig5b").with_values({"duration": 2.0})
     vm = simulate(sc, "vpm+dob", estimator="nlms", compiled=False)
     c = simulate(sc, "vpm+dob", estimator="nlms", compiled=True)
