@@ -27,6 +27,7 @@ from .methods import Method, parse_method
 from .registry import load_plugins
 from .scenario import Scenario, load_scenario
 from .simulate import Result, Run, build_loop, simulate, simulate_many, simulate_methods
+from .sweep import read_sweep
 
 
 @_functools.wraps(trials.run_trials)
@@ -58,6 +59,7 @@ __all__ = [
     "parse_method",
     "simulate",
     "simulate_many",
+    "read_sweep",
     "simulate_methods",
     "Run",
     "systems",

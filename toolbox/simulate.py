@@ -67,6 +67,39 @@ class Result:
         """The method name as written (the key in metrics.json)."""
         return self.method.name
 
+    def to_timeresponse(self):
+        """The run as a ``control.TimeResponseData`` on its N sample times (python-control's ``.plot()``,
+        ``.to_pandas()``): outputs y and e, inputs u, u_ff and u_d (zero without a DOB), and the named states
+        at the N samples (x(0) .. x(N-1): the trajectory's last row, x(N), is dropped, as python-control pairs a
+        state with each time), labelled ``block.state[i]``; one trace (arrays signal x trace x time), labelled
+        by the method."""
+        import control
+
+        N = len(self.t)
+        zeros = np.zeros(N)
+        inputs = [self.signals.get(k, zeros) for k in ("u", "u_ff", "u_d")]
+        labels = []
+        for name, sl in self.loop.state_index.items():
+            n = sl.stop - sl.start
+            labels += [name] if n == 1 else [f"{name}[{i}]" for i in range(n)]
+        states = np.asarray(self.states[:N]).T[:, None, :]
+        # one trace (python-control's multi-trace layout: signal x trace x time), labelled by the method
+        return control.TimeResponseData(
+            self.t, np.vstack([self.signals["y"], self.signals["e"]])[:, None, :],
+            states=states if states.size else None, inputs=np.vstack(inputs)[:, None, :],
+            output_labels=["y", "e"], input_labels=["u", "u_ff", "u_d"], state_labels=labels or None,
+            title=f"{self.scenario.name}: {self.name}", sysname=self.scenario.name, multi_trace=True,
+            trace_labels=[self.name], trace_types=["forced"], issiso=False)
+
+    def to_pandas(self):
+        """Every recorded signal as a column of a ``pandas.DataFrame`` (float64), indexed by the time ``t``
+        [s].  Needs pandas (``pip install 'vpmff-toolbox[data]'``)."""
+        pd = _pandas()
+        frame = pd.DataFrame({k: np.asarray(v, dtype=float) for k, v in self.signals.items()},
+                             index=pd.Index(np.asarray(self.t, dtype=float), name="t"))
+        frame.attrs.update({"scenario": self.scenario.name, "method": self.name, "Ts": self.scenario.Ts})
+        return frame
+
     @functools.cached_property
     def metrics(self) -> dict[str, float]:
         """Tracking metrics, then every block's own (an estimator's identification metrics, the
@@ -75,6 +108,14 @@ class Result:
         for b in self.loop.blocks:
             out.update(b.metrics(self.signals, self.scenario))
         return out
+
+
+def _pandas():
+    try:
+        import pandas
+    except ImportError:
+        raise ImportError("pandas is not installed: pip install 'vpmff-toolbox[data]' (pandas and pyarrow)") from None
+    return pandas
 
 
 def _check_finite(signals: Mapping[str, np.ndarray], Ts: float) -> None:

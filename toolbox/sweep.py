@@ -50,7 +50,8 @@ from .scenario import Scenario, builtin_scenario_names, load_scenario, read_toml
 from .schema import check_int, check_number, check_string, check_table
 from .simulate import Run, simulate_many
 
-__all__ = ["DERIVED", "Sweep", "load_sweep", "run_sweep", "read_results", "plot_sweep", "BUILTIN_SWEEPS"]
+__all__ = ["DERIVED", "Sweep", "load_sweep", "run_sweep", "read_results", "read_sweep", "plot_sweep",
+           "BUILTIN_SWEEPS"]
 
 #: Derived axes: name -> (function of the value giving scenario values, description).
 DERIVED: dict[str, tuple[Callable[[float], dict[str, Any]], str]] = {
@@ -218,6 +219,50 @@ POINTS_PER_TASK = 16
 FSYNC_SECONDS = 1.0
 
 
+def read_sweep(out: str | Path):
+    """A sweep's finished rows as a typed ``pandas.DataFrame``: ``point`` int64, ``method`` string, the axes
+    and the metrics float64 (NaN where a metric does not apply).  Reads ``results.parquet`` when the sweep wrote
+    it (pyarrow installed), else ``results.csv`` (a cut last line dropped, as ``--resume`` does).  Needs pandas
+    (``pip install 'vpmff-toolbox[data]'``)."""
+    from .simulate import _pandas
+
+    pd = _pandas()
+    out = Path(out)
+    parquet, csv_path = out / "results.parquet", out / "results.csv"
+    if parquet.is_file() and (not csv_path.is_file() or parquet.stat().st_mtime >= csv_path.stat().st_mtime):
+        return pd.read_parquet(parquet)   # written after the CSV's last row: the same table, typed
+    return _typed_frame(pd, read_results(out))
+
+
+def _typed_frame(pd, rows: list[dict[str, Any]]):
+    frame = pd.DataFrame(rows)
+    if frame.empty:
+        return frame
+    for col in frame.columns:
+        if col == "point":
+            frame[col] = frame[col].astype("int64")
+        elif col == "method":
+            frame[col] = frame[col].astype("string")
+        else:
+            frame[col] = pd.to_numeric(frame[col].replace("", float("nan")), errors="coerce").astype("float64")
+    return frame
+
+
+def _write_parquet(out: Path) -> Path | None:
+    """``results.parquet`` beside ``results.csv`` (the typed table of :func:`read_sweep`), where pandas and pyarrow
+    are installed; the CSV stays the streamed, resumable record."""
+    try:
+        import pandas as pd
+        import pyarrow  # noqa: F401
+    except ImportError:
+        return None
+    path = out / "results.parquet"
+    partial = path.with_suffix(".parquet.tmp")
+    _typed_frame(pd, read_results(out)).to_parquet(partial, index=False)
+    os.replace(partial, path)
+    return path
+
+
 def read_results(out: str | Path) -> list[dict[str, Any]]:
     """The finished rows of ``results.csv`` (an incomplete last line, from a kill, is dropped)."""
     path = Path(out) / "results.csv"
@@ -349,6 +394,7 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, dask: s
     if bar:
         bar.close()
     elapsed = time.perf_counter() - t0
+    _write_parquet(out)
     return {"points": len(sweep.points), "ran": len(todo), "kept": len(finished), "seconds": elapsed,
             "runs_per_second": len(todo) / elapsed if elapsed > 0 and todo else float("nan")}
 
