@@ -105,6 +105,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     info = run_sweep(sw, args.out, workers=args.workers, dask=args.dask, resume=args.resume)
     print(f"sweep {sw.name}: ran {info['ran']} points ({info['kept']} kept from before) in {info['seconds']:.1f} s, "
           f"{info['runs_per_second']:.2f} runs/s; wrote {args.out}/results.csv, sweep.json")
+    if info["failed"]:   # the sweep finished; some runs did not (their rows say why; --resume runs them again)
+        print(f"sweep {sw.name}: {info['failed']} run(s) failed (status = failed in results.csv; --resume retries "
+              "them)", file=sys.stderr)
+        return 3
     return 0
 
 

@@ -34,7 +34,7 @@ import sys
 import time
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -171,8 +171,19 @@ def load_sweep(spec: str | Path) -> Sweep:
 
 
 # ---------------------------------------------------------------------------- running
+#: The columns every row ends with: ``status`` ``ok`` | ``failed`` and the ``error`` of a failed run.
+STATUS_COLUMNS = ("status", "error")
+#: Times a task whose worker died is run again before its runs are recorded as failed.
+MAX_RETRIES = 3
+
+
 def _columns(sweep: Sweep) -> list[str]:
-    return [*_COLUMNS_FIXED, *sweep.axes, *METRIC_KEYS, *THETA_METRIC_KEYS]
+    return [*_COLUMNS_FIXED, *sweep.axes, *METRIC_KEYS, *THETA_METRIC_KEYS, *STATUS_COLUMNS]
+
+
+def _failed_rows(points: Sequence[tuple[int, dict]], methods: Sequence[str], error: str) -> list[dict[str, Any]]:
+    one_line = " ".join(str(error).split())[:300]
+    return [{"point": i, "method": m, **pt, "status": "failed", "error": one_line} for i, pt in points for m in methods]
 
 
 def run_point(base: dict, base_dir: str | None, point: dict, methods: Sequence[str], estimator: str | None,
@@ -191,21 +202,36 @@ def run_points(base: dict, base_dir: str | None, points: Sequence[tuple[int, dic
     the runs of one loop structure (every point of a method: the axes change data) share driver calls."""
     load_plugins(plugins)
     sc0 = Scenario.from_dict(base, base_dir=base_dir)
-    runs, keys = [], []
+    runs, keys, rows = [], [], []
     for index, point in points:
-        sc = sc0.with_values(_scenario_values(point))
-        for name in methods:
-            m = parse_method(name)
-            estimates = m.kind.needs_estimator
-            s = sc if estimates else sc.with_values({"method.estimator": None})
-            runs.append(Run(s, m, estimator if estimates else None))
-            keys.append((index, name, point))
-    rows = []
-    for (index, name, point), metrics in zip(keys, simulate_many(runs, reduce=_metrics)):
+        try:   # a point the scenario refuses (an unstable loop, a bad value) is a failed row, and the sweep goes on
+            sc = sc0.with_values(_scenario_values(point))
+            planned = []
+            for name in methods:
+                m = parse_method(name)
+                estimates = m.kind.needs_estimator
+                s = sc if estimates else sc.with_values({"method.estimator": None})
+                planned.append((Run(s, m, estimator if estimates else None), (index, name, point)))
+        except Exception as exc:  # noqa: BLE001  (recorded with its type and message)
+            rows += _failed_rows([(index, point)], methods, f"{type(exc).__name__}: {exc}")
+            continue
+        runs += [r for r, _ in planned]
+        keys += [k for _, k in planned]
+    try:
+        results = simulate_many(runs, reduce=_metrics)
+    except Exception:  # noqa: BLE001  (one run broke the batch: run them one by one, each failure recorded)
+        results = []
+        for r in runs:
+            try:
+                results.append(simulate_many([r], reduce=_metrics)[0])
+            except Exception as exc:  # noqa: BLE001
+                results.append(exc)
+    for (index, name, point), metrics in zip(keys, results):
         if isinstance(metrics, Exception):
-            raise metrics
-        rows.append({"point": index, "method": name, **point, **metrics})
-    return rows
+            rows += _failed_rows([(index, point)], [name], f"{type(metrics).__name__}: {metrics}")
+        else:
+            rows.append({"point": index, "method": name, **point, **metrics, "status": "ok", "error": ""})
+    return sorted(rows, key=lambda r: (r["point"], list(methods).index(r["method"])))
 
 
 def _metrics(res) -> dict[str, float]:
@@ -241,7 +267,7 @@ def _typed_frame(pd, rows: list[dict[str, Any]]):
     for col in frame.columns:
         if col == "point":
             frame[col] = frame[col].astype("int64")
-        elif col == "method":
+        elif col in ("method", "status", "error"):
             frame[col] = frame[col].astype("string")
         else:
             frame[col] = pd.to_numeric(frame[col].replace("", float("nan")), errors="coerce").astype("float64")
@@ -264,28 +290,32 @@ def _write_parquet(out: Path) -> Path | None:
 
 
 def read_results(out: str | Path) -> list[dict[str, Any]]:
-    """The finished rows of ``results.csv`` (an incomplete last line, from a kill, is dropped)."""
+    """The finished rows of ``results.csv``: a last line without its newline (cut by a kill, a power loss or a
+    full disk, even inside its last number) is dropped, as is a row of the wrong cell count."""
     path = Path(out) / "results.csv"
     if not path.is_file():
         return []
     rows = []
-    with open(path, newline="") as fh:
-        reader = csv.reader(fh)
-        try:
-            header = next(reader)
-        except StopIteration:
-            return []
-        for cells in reader:
-            if len(cells) != len(header):
-                continue
-            row = {}
-            for k, v in zip(header, cells):
-                try:
-                    row[k] = float(v) if k != "method" else v
-                except ValueError:
-                    row[k] = v
-            row["point"] = int(row["point"])
-            rows.append(row)
+    text = path.read_text()
+    lines = text.splitlines(keepends=True)
+    if lines and not lines[-1].endswith("\n"):   # cut mid-write (power loss, disk full, kill): not a finished row,
+        lines = lines[:-1]                        # even where the cut fell inside the last number
+    reader = csv.reader(lines)
+    try:
+        header = next(reader)
+    except StopIteration:
+        return []
+    for cells in reader:
+        if len(cells) != len(header):
+            continue
+        row = {}
+        for k, v in zip(header, cells):
+            try:
+                row[k] = float(v) if k not in ("method", "status", "error") else v
+            except ValueError:
+                row[k] = v
+        row["point"] = int(row["point"])
+        rows.append(row)
     return rows
 
 
@@ -329,6 +359,11 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, dask: s
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     meta_path, res_path = out / "sweep.json", out / "results.csv"
+    with _SweepLock(out):
+        return _run_sweep(sweep, out, meta_path, res_path, workers, dask, resume, progress)
+
+
+def _run_sweep(sweep, out, meta_path, res_path, workers, dask, resume, progress) -> dict[str, Any]:
     meta = {"name": sweep.name, "spec": sweep.spec, "spec_hash": sweep.spec_hash, "axes": sweep.axes,
             "methods": list(sweep.methods), "n_points": len(sweep.points)}
     if res_path.exists() and not resume:
@@ -340,9 +375,9 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, dask: s
                                 f"{sweep.spec_hash}); expected the same spec")
     meta_path.write_text(json.dumps({**meta, "manifest": manifest([sweep.scenario(sweep.points[0])])}, indent=2,
                                     default=str) + "\n")
-    done_rows = read_results(out) if resume else []
+    done_rows = [r for r in read_results(out) if r.get("status", "ok") in ("ok", "")] if resume else []
     by_point: dict[int, set] = {}
-    for r in done_rows:
+    for r in done_rows:   # failed rows are run again on --resume
         by_point.setdefault(r["point"], set()).add(r["method"])
     finished = {p for p, ms in by_point.items() if ms >= set(sweep.methods)}
     todo = [i for i in range(len(sweep.points)) if i not in finished]
@@ -385,18 +420,116 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, dask: s
             for a in args:
                 emit(run_points(*a))
         else:
-            with ProcessPoolExecutor(max_workers=n_workers) as pool:
-                futures = [pool.submit(run_points, *a) for a in args]
-                for fut in as_completed(futures):
-                    emit(fut.result())
+            _run_pool(args, n_workers, emit)
         fh.flush()
         os.fsync(fh.fileno())
     if bar:
         bar.close()
     elapsed = time.perf_counter() - t0
     _write_parquet(out)
+    failed = sum(1 for r in read_results(out) if r.get("status") == "failed")
     return {"points": len(sweep.points), "ran": len(todo), "kept": len(finished), "seconds": elapsed,
-            "runs_per_second": len(todo) / elapsed if elapsed > 0 and todo else float("nan")}
+            "runs_per_second": len(todo) / elapsed if elapsed > 0 and todo else float("nan"), "failed": failed}
+
+
+def _run_pool(args: list[tuple], n_workers: int, emit: Callable[[list], None]) -> None:
+    """The tasks on a local process pool that survives dead workers.
+
+    A worker killed (SIGKILL, out of memory) breaks the whole pool: every pending future fails.  So at most
+    2 x ``n_workers`` tasks are in flight; when the pool breaks, each of them is charged one retry and submitted
+    again to a new pool, and a task charged more than :data:`MAX_RETRIES` times has its runs recorded as failed
+    rows (a run that kills its worker every time stops being retried; the sweep goes on)."""
+    from collections import deque
+    from concurrent.futures import FIRST_COMPLETED, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    pending = deque(range(len(args)))
+    retries: dict[int, int] = {}
+    pool = ProcessPoolExecutor(max_workers=n_workers)
+    in_flight: dict[Any, int] = {}
+    try:
+        while pending or in_flight:
+            while pending and len(in_flight) < 2 * n_workers:
+                i = pending.popleft()
+                in_flight[pool.submit(run_points, *args[i])] = i
+            done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+            broken = False
+            for fut in done:
+                i = in_flight.pop(fut)
+                try:
+                    emit(fut.result())
+                except BrokenProcessPool:
+                    broken = True
+                    retries[i] = retries.get(i, 0) + 1
+                    if retries[i] > MAX_RETRIES:
+                        emit(_failed_rows(args[i][2], args[i][3], f"the worker died {retries[i]} times running these "
+                                                                   "points (killed or out of memory)"))
+                    else:
+                        pending.appendleft(i)
+            if broken:   # the others in flight fail too: charge them, then start a new pool
+                for fut in list(in_flight):
+                    i = in_flight.pop(fut)
+                    retries[i] = retries.get(i, 0) + 1
+                    pending.appendleft(i)
+                print("sweep: a worker process died (killed or out of memory); its tasks run again on a new pool "
+                      f"(at most {MAX_RETRIES} times each)", file=sys.stderr)
+                pool.shutdown(wait=False, cancel_futures=True)
+                pool = ProcessPoolExecutor(max_workers=n_workers)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _SweepLock:
+    """``OUT/.sweep.lock`` (pid and host) while a sweep writes OUT: a second sweep on the same folder is refused
+    with a clear error; a stale lock from this host (its pid is gone) is taken over with a warning; a lock from
+    another host is refused, naming the host (its process cannot be checked from here)."""
+
+    def __init__(self, out: Path) -> None:
+        self.path = out / ".sweep.lock"
+
+    def __enter__(self):
+        import socket
+        import warnings
+
+        me = {"pid": os.getpid(), "host": socket.gethostname()}
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                try:
+                    held = json.loads(self.path.read_text())
+                except (OSError, ValueError):
+                    held = {}
+                if held.get("host") not in (None, me["host"]):
+                    raise ScenarioError(f"{self.path.parent}: a sweep on host {held['host']!r} (pid {held.get('pid')}) "
+                                        f"holds {self.path.name}; expected no other sweep on this folder (remove the "
+                                        "lock if that sweep is gone)") from None
+                pid = held.get("pid")
+                if isinstance(pid, int) and pid != me["pid"] and _alive(pid):
+                    raise ScenarioError(f"{self.path.parent}: another sweep (pid {pid}) is writing this folder; "
+                                        "expected one sweep per output folder (wait for it, or choose another --out)"
+                                        ) from None
+                warnings.warn(f"{self.path}: a stale lock (pid {pid} is gone) taken over", RuntimeWarning,
+                              stacklevel=3)
+                self.path.unlink(missing_ok=True)
+                continue
+            with os.fdopen(fd, "w") as fh:
+                json.dump(me, fh)
+            return self
+        raise ScenarioError(f"{self.path}: could not take the lock")
+
+    def __exit__(self, *exc) -> None:
+        self.path.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:   # another user's live process
+        return True
+    return True
 
 
 def plot_sweep(out: str | Path, metric: str = "rms_e", x: str | None = None, y: str | None = None,
