@@ -126,3 +126,68 @@ def test_a_second_sweep_on_the_same_folder_is_refused(tmp_path):
     lock.write_text(json.dumps({"pid": 1, "host": "elsewhere.example"}))
     with pytest.raises(ScenarioError, match="host 'elsewhere.example'"):
         run_sweep(spec, out, workers=1, resume=True, progress=False)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_dask_worker_lost_mid_sweep(tmp_path):
+    """The deployment a user runs: a real ``dask scheduler`` and two ``dask worker`` processes on loopback,
+    started here.  One worker's process tree (nanny and worker, so it does not just restart) is killed part-way;
+    the scheduler gives its tasks to the other worker, the sweep completes, and the table equals an
+    uninterrupted run's."""
+    import psutil
+
+    dask_cli = Path(sys.executable).with_name("dask")
+    if not dask_cli.is_file():
+        pytest.skip("the dask command is not installed (pip install 'vpmff-toolbox[dask]')")
+    spec = _spec(60)
+    ref = tmp_path / "ref"
+    run_sweep(Sweep.from_dict(spec), ref, workers=1, progress=False)
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    procs = [subprocess.Popen([str(dask_cli), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        time.sleep(1.0)
+        for _ in range(2):
+            procs.append(subprocess.Popen([str(dask_cli), "worker", address, "--nworkers", "1", "--nthreads", "1",
+                                           "--no-dashboard"], env=env, stdout=subprocess.DEVNULL,
+                                          stderr=subprocess.DEVNULL))
+        from dask.distributed import Client
+
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=60)
+        path = tmp_path / "faults.toml"
+        import tomli_w
+
+        path.write_text(tomli_w.dumps(spec))
+        out = tmp_path / "out"
+        sweep = subprocess.Popen([sys.executable, "-m", "toolbox", "sweep", str(path), "--out", str(out), "--dask",
+                                  address], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        killed = False
+        deadline = time.time() + 120
+        while not killed and time.time() < deadline and sweep.poll() is None:
+            if (out / "results.csv").is_file() and len(read_results(out)) >= 4:
+                tree = psutil.Process(procs[1].pid)
+                for p in [*tree.children(recursive=True), tree]:
+                    p.kill()
+                killed = True
+            time.sleep(0.02)
+        stdout, stderr = sweep.communicate(timeout=300)
+        assert killed, "the sweep ended before a worker could be killed"
+        assert sweep.returncode == 0, stderr
+        assert _table(out) == _table(ref)
+    finally:
+        for p in procs:
+            try:
+                for c in psutil.Process(p.pid).children(recursive=True):
+                    c.kill()
+            except psutil.NoSuchProcess:
+                pass
+            p.kill()
+            p.wait()

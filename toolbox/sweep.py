@@ -413,9 +413,13 @@ def _run_sweep(sweep, out, meta_path, res_path, workers, dask, resume, progress)
             from dask.distributed import as_completed as dask_completed
 
             with Client(dask) as client:
-                futures = [client.submit(run_points, *a, pure=False) for a in args]
-                for fut in dask_completed(futures):
-                    emit(fut.result())
+                futures = {client.submit(run_points, *a, pure=False): a for a in args}
+                for fut in dask_completed(list(futures)):
+                    try:   # a lost worker's tasks the scheduler runs again by itself (up to its allowed failures)
+                        emit(fut.result())
+                    except Exception as exc:  # noqa: BLE001  (KilledWorker and the like: recorded, the sweep goes on)
+                        a = futures[fut]
+                        emit(_failed_rows(a[2], a[3], f"{type(exc).__name__}: {exc}"))
         elif n_workers <= 1:
             for a in args:
                 emit(run_points(*a))
