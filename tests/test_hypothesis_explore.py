@@ -25,6 +25,7 @@ PROPERTIES = (
     "tests/test_systems.py::test_casadi_step_is_an_exact_realisation",
     "tests/test_zpetc.py::test_zpetc_certificate_on_random_plants",
     "tests/test_zpetc.py::test_zmetc_and_npz_ignore_certificates",
+    "tests/test_scenario_fuzz.py::test_random_leaf_changes_of_valid_scenarios_parse_or_raise_a_named_error",
 )
 
 

@@ -101,6 +101,7 @@ from .vpm import BIAS_TERMS, DEFAULT_QS_INPUT, IDENTIFICATIONS, QS_INPUTS
 
 __all__ = [
     "GRID_TOL",
+    "MAX_SAMPLES",
     "LTISpec",
     "SwitchSpec",
     "PlantSpec",
@@ -117,6 +118,9 @@ __all__ = [
 
 #: duration / Ts must be within GRID_TOL of an integer.
 GRID_TOL = 1e-9
+#: At most this many samples a run (N = duration / Ts), refused at construction before any signal is allocated:
+#: it admits the 10^7-sample streamed run and keeps a typo (duration = 1e300) from asking for the machine's memory.
+MAX_SAMPLES = 10 ** 8
 
 _TOP_KEYS = ("name", "description", "Ts", "duration", "plant", "model", "disturbance", "reference",
              "controller", "method", "estimator", "actuator", "ilc", "noise", "mvpm")
@@ -423,6 +427,9 @@ class Scenario:
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise ScenarioTypeError(f"duration = {self.duration!r}: expected a number of seconds > 0")
         ratio = self.duration / self.Ts
+        if not ratio <= MAX_SAMPLES:
+            raise ScenarioError(f"duration = {self.duration!r} at Ts = {self.Ts!r} is {ratio:.4g} samples; expected at "
+                                f"most MAX_SAMPLES = {MAX_SAMPLES:.0e} a run")
         if abs(ratio - round(ratio)) > GRID_TOL:
             raise ScenarioError(
                 f"duration = {self.duration!r} is not a whole number of samples of Ts = {self.Ts!r} "

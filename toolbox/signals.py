@@ -133,7 +133,7 @@ class Rule:
         if "kind" not in table:
             raise ScenarioKeyError(f"{where}: missing required key 'kind' (one of {', '.join(kinds)})")
         kind = table["kind"]
-        if kind not in kinds:
+        if not isinstance(kind, str) or kind not in kinds:   # a list or a table is no kind either (not a TypeError)
             raise ScenarioKeyError(f"{where}.kind = {kind!r}: unknown kind; expected one of {', '.join(kinds)}")
         schema = kinds[kind]
         check_table_keys(table, where, ("kind", *schema), context=f" for kind {kind!r}")

@@ -1,0 +1,112 @@
+"""Fuzzing the scenario parser (issue 21, part 4): hypothesis-generated documents of random keys, types and
+nesting, with numbers including NaN, inf and huge values, never end in a traceback: either a valid scenario, or a
+named error (toolbox.errors.ToolboxError, which the CLI turns into exit 2)."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import tomli_w
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from toolbox import paper
+from toolbox.errors import ToolboxError
+from toolbox.scenario import MAX_SAMPLES, Scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+KEYS = ("Ts", "duration", "name", "plant", "num", "den", "continuous", "discretize", "theta", "kind", "value",
+        "amplitude", "omega", "offset", "slope", "at", "before", "after", "switch", "controller", "kp", "kd", "kv",
+        "reference", "method", "feedforward", "estimator", "bounds", "inverse", "dob", "noise", "sigma", "seed",
+        "disturbance", "actuator", "limit", "params", "mass", "gain", "ode", "states", "identification", "e", "y",
+        "file", "distance", "v_max", "a_max", "j_max", "dwell", "q_filter", "cutoff_hz", "order", "zzz")
+numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10 ** 30, 10 ** 30),
+                    st.sampled_from([0.0, 1e-300, 1e308, -1e308, 1e9, 4e-3, 40.0, 1.0]))
+scalars = st.one_of(numbers, st.booleans(), st.text(max_size=12),
+                    st.sampled_from(["sine", "pd", "fixed", "vpm", "seek", "zoh", "ode", "constant", "scurve"]))
+values = st.recursive(scalars, lambda inner: st.one_of(st.lists(inner, max_size=4),
+                                                         st.dictionaries(st.sampled_from(KEYS), inner, max_size=5)),
+                      max_leaves=20)
+documents = st.dictionaries(st.sampled_from(KEYS), values, max_size=8)
+
+
+def _mutated(base: dict, doc: dict) -> dict:
+    """The paper's fig5b with the generated keys written over it (so that many documents get deep)."""
+    out = dict(base)
+    out.update(doc)
+    return out
+
+
+def _parse(doc: dict) -> None:
+    try:
+        Scenario.from_dict(doc)
+    except ToolboxError:
+        pass
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(documents)
+def test_random_documents_parse_or_raise_a_named_error(doc):
+    _parse(doc)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(documents)
+def test_random_changes_to_a_valid_scenario_parse_or_raise_a_named_error(doc):
+    _parse(_mutated(paper.scenario_dict("fig5b"), doc))
+
+
+def _leaves(d: dict, prefix=()) -> list[tuple]:
+    out = []
+    for k, v in d.items():
+        out += _leaves(v, prefix + (k,)) if isinstance(v, dict) and v else [prefix + (k,)]
+    return out
+
+
+def _set(d: dict, path: tuple, value) -> None:
+    for k in path[:-1]:
+        d = d[k] if isinstance(d.get(k), dict) else d.setdefault(k, {})
+    d[path[-1]] = value
+
+
+BASES = ("fig5b", "fig5e", "fig5d")
+PATHS = sorted({p for b in BASES for p in _leaves(paper.scenario_dict(b))})
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(BASES), st.lists(st.tuples(st.sampled_from(PATHS), values), min_size=1, max_size=3),
+       st.lists(st.tuples(st.sampled_from(PATHS), st.sampled_from(KEYS), values), max_size=2))
+def test_random_leaf_changes_of_valid_scenarios_parse_or_raise_a_named_error(base, changes, additions):
+    """Deep: 1-3 leaves of a valid scenario replaced by random values (NaN, inf, huge numbers, strings, lists,
+    tables), and random keys added beside them."""
+    d = paper.scenario_dict(base)
+    for path, value in changes:
+        _set(d, path, value)
+    for path, key, value in additions:
+        _set(d, path[:-1] + (key,), value)
+    _parse(d)
+
+
+def test_a_huge_duration_is_refused_before_any_allocation():
+    """N = duration / Ts above MAX_SAMPLES (10^8, which still admits the 10^7-sample streamed run) is refused by
+    name at construction, before a signal is computed."""
+    import pytest
+
+    assert MAX_SAMPLES >= 10 ** 7
+    with pytest.raises(ToolboxError, match="samples"):
+        paper.scenario("fig5b").with_values({"duration": 1e300})
+    with pytest.raises(ToolboxError, match="samples"):
+        paper.scenario("fig5b").with_values({"duration": MAX_SAMPLES * 0.004 * 1.01})
+    assert paper.scenario("fig5b").with_values({"duration": 10 ** 7 * 0.004}).N == 10 ** 7
+
+
+def test_the_cli_gives_exit_2_and_one_line_for_a_bad_document(tmp_path):
+    doc = _mutated(paper.scenario_dict("fig5b"), {"duration": math.inf, "plant": {"num": ["x"], "den": [1e308]}})
+    path = tmp_path / "bad.toml"
+    path.write_text(tomli_w.dumps(doc))
+    proc = subprocess.run([sys.executable, "-m", "toolbox", "show", str(path)], cwd=ROOT, capture_output=True,
+                          text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr and proc.stderr.strip()
