@@ -30,3 +30,45 @@ def test_the_million_sample_run_stays_within_its_memory_bound(tmp_path):
     proc = subprocess.run([sys.executable, "-c", CODE], cwd=ROOT, capture_output=True, text=True, check=True)
     peak_mb = float(proc.stdout.strip().splitlines()[-1])
     assert 100 < peak_mb < MAX_RSS_MB, f"peak RSS {peak_mb:.0f} MB (bound {MAX_RSS_MB} MB)"
+
+
+def test_a_streamed_run_equals_simulate_bit_for_bit(tmp_path):
+    """simulate_stream writes every signal to disk in chunks, each starting from the state the last ended in: the
+    same numbers as simulate(), compiled and on the VM, with chunks that do not divide N."""
+    import numpy as np
+
+    from toolbox import paper, simulate, simulate_stream
+
+    sc = paper.scenario("fig5d").with_values({"duration": 8.0})
+    ref = simulate(sc, "vpm+dob", compiled=False)
+    for compiled in (True, False):
+        out = simulate_stream(sc, "vpm+dob", tmp_path / f"c{compiled}", chunk=333, compiled=compiled)
+        for name, v in ref.signals.items():
+            np.testing.assert_array_equal(out["signals"][name], v, err_msg=name)
+        np.testing.assert_array_equal(out["final_state"], ref.states[-1])
+        assert out["metrics"]["rms_e"] == ref.metrics["rms_e"]
+        assert (tmp_path / f"c{compiled}" / "run.json").is_file()
+
+
+STREAM_CODE = """
+import resource, sys, tempfile, toolbox
+sc = toolbox.paper.scenario("fig5b").with_values({"duration": 40000.0, "method.estimator": None})
+out = toolbox.simulate_stream(sc, "fixed+dob", sys.argv[1], chunk=200_000)
+assert sc.N == 10 ** 7 and out["signals"]["e"].shape == (10 ** 7,)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+"""
+#: Peak RSS of the streamed 10^7-sample fixed+dob run, measured 720 MB: the libraries (about 150 MB), the inputs
+#: the blocks hold (theta, the reference window, the disturbance, noise and switch rows: 80 MB per row), one chunk,
+#: and the three signals the metrics read back; not the trajectory (its 17 states and 12 recorded signals would be
+#: 2.3 GB).  The signals go to the files by plain appends, not a writable memory map, whose written pages stay
+#: resident (1.49 GB measured that way).
+MAX_STREAM_RSS_MB = 1024
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="ru_maxrss is POSIX")
+def test_a_ten_million_sample_run_streams_without_holding_its_trajectory(tmp_path):
+    proc = subprocess.run([sys.executable, "-c", STREAM_CODE, str(tmp_path / "run")], cwd=ROOT, capture_output=True,
+                          text=True, check=True)
+    peak_mb = float(proc.stdout.strip().splitlines()[-1])
+    assert peak_mb < MAX_STREAM_RSS_MB, f"peak RSS {peak_mb:.0f} MB (bound {MAX_STREAM_RSS_MB} MB)"
+    assert (tmp_path / "run" / "e.npy").stat().st_size >= 8 * 10 ** 7

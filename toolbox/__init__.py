@@ -26,7 +26,7 @@ from . import ilc as _ilc
 from .methods import Method, parse_method
 from .registry import load_plugins
 from .scenario import Scenario, load_scenario
-from .simulate import Result, Run, build_loop, simulate, simulate_many, simulate_methods
+from .simulate import Result, Run, build_loop, simulate, simulate_many, simulate_methods, simulate_stream
 from .sweep import read_sweep
 
 
@@ -59,6 +59,7 @@ __all__ = [
     "parse_method",
     "simulate",
     "simulate_many",
+    "simulate_stream",
     "read_sweep",
     "simulate_methods",
     "Run",

@@ -628,6 +628,75 @@ class Loop:
             return self._run_vm(N, x0)
         return _run_compiled(drv, [self], N, [x0])[0]
 
+    def run_stream(self, N: int, directory: str | Path, chunk: int = 100_000, x0: Mapping[str, Any] | None = None,
+                   compiled: bool | None = None) -> tuple[dict[str, np.ndarray], np.ndarray, bool]:
+        """Roll the loop over N samples ``chunk`` at a time, appending every recorded signal to
+        ``directory/<name>.npy`` as it goes, so that no trajectory of N samples is held in memory: only the
+        exogenous inputs the blocks hold, one chunk of inputs and outputs, and the state.
+
+        Returns the signals (read-only memory maps of the files), x(N) and whether every value was finite.  Each
+        chunk starts from the state the last one ended in, so the numbers equal :meth:`run`'s bit for bit
+        (tests/test_memory.py).
+        """
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+            raise ValueError(f"run_stream: chunk = {chunk!r}; expected an integer >= 1")
+        use_c = config.compiled_default() if compiled is None else compiled
+        drv = compile_loops([self])[0] if use_c else None
+        idx = self.exo_index
+        full = {k: np.asarray(v, float) for b in self.blocks for k, v in b.signals(N).items()}   # (size, N) each
+        nw, nrec = sum(n for _, n in self._meta["exo"]), len(self.record)
+        # plain appends behind a .npy header, not a writable memory map: written pages of a map stay resident
+        # (they count in the RSS) until the kernel writes them back, which would hold the trajectory after all
+        files = {}
+        for r in self.record:
+            fh = open(directory / f"{r}.npy", "wb")
+            np.lib.format.write_array_header_1_0(fh, {"descr": "<f8", "fortran_order": False, "shape": (N,)})
+            files[r] = fh
+        x_k = self.pack_x0(x0)
+        p = self.pack_params()
+        finite = True
+        for start in range(0, N, chunk):
+            n = min(chunk, N - start)
+            W = np.empty((n, nw))
+            for k, v in full.items():
+                W[:, idx[k]] = v[:, start:start + n].T
+            if drv is not None:
+                X = np.empty((1, n + 1, self.nx))
+                X[0, 0] = x_k
+                OUT = np.empty((1, n, nrec))
+                drv(W[None], p[None], X, OUT)
+                out, x_k = OUT[0], X[0, -1].copy()
+            else:
+                out, x_k = self._vm_chunk(n, x_k, W, p)
+            finite = finite and bool(np.isfinite(out).all())   # checked here: reading the files back would map them
+            for i, r in enumerate(self.record):
+                files[r].write(np.ascontiguousarray(out[:, i], dtype="<f8").tobytes())
+        for f in files.values():
+            f.close()
+        signals = {r: np.load(directory / f"{r}.npy", mmap_mode="r") for r in self.record}
+        return signals, x_k, finite
+
+    def _vm_chunk(self, n: int, x_k: np.ndarray, W: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """n samples on the VM from x_k: (OUT (n, nrec), x(n)), in CHUNK-sample pieces."""
+        OUT = np.empty((n, len(self.record)))
+        X = np.empty((n, self.nx))
+        for s in range(0, n, CHUNK):
+            m = min(CHUNK, n - s)
+            buf, evaluate = self.rolled(m).buffer()
+            args = (np.ascontiguousarray(x_k), np.ascontiguousarray(W[s:s + m]), p)
+            results = (X[s:s + m], OUT[s:s + m])
+            for i, a in enumerate(args):
+                if a.size:
+                    buf.set_arg(i, memoryview(a))
+            for i, a in enumerate(results):
+                if a.size:
+                    buf.set_res(i, memoryview(a))
+            evaluate()
+            x_k = X[s + m - 1].copy() if self.nx else x_k
+        return OUT, x_k
+
     def _run_vm(self, N: int, x0: Mapping[str, Any] | None = None) -> RawRun:
         """The rolled Function on the CasADi VM, evaluated through a ``FunctionBuffer`` on numpy memory (no
         conversion to and from ``DM``, which costs as much as the loop)."""

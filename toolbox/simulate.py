@@ -30,7 +30,7 @@ from .registry import trial_runner
 from .scenario import Scenario, load_scenario
 
 __all__ = ["RECORDED", "ESTIMATOR_RECORDED", "PendingRuns", "Result", "Run", "build_loop", "simulate",
-           "simulate_many", "simulate_methods", "submit_many"]
+           "simulate_many", "simulate_methods", "simulate_stream", "submit_many"]
 
 
 @dataclass(frozen=True)
@@ -166,6 +166,41 @@ def simulate(scenario: Scenario | str, method: str | Method | None = None, *, es
         return prepared
     sc, m, est, loop = prepared
     return _result(sc, m, est, loop, loop.run(sc.N, x0, compiled))
+
+
+def simulate_stream(scenario: Scenario | str, method: str | Method | None = None, directory=None, *,
+                    estimator: str | None = None, chunk: int = 100_000, compiled: bool | None = None
+                    ) -> dict[str, Any]:
+    """A long run streamed to ``directory`` in chunks (:meth:`toolbox.loop.Loop.run_stream`): every recorded
+    signal as ``<name>.npy``, the metrics and the final state in ``run.json``, no trajectory held in memory (a
+    10^7-sample run: tests/test_memory.py).  Returns ``{"signals": memory maps, "metrics", "final_state",
+    "directory"}``; the numbers equal :func:`simulate`'s bit for bit.
+
+    Raises
+    ------
+    SimulationError
+        A signal became NaN or infinite (checked on the written signals).
+    """
+    import json
+    from pathlib import Path
+
+    if directory is None:
+        raise ValueError("simulate_stream: directory (where the signals go) is required")
+    prepared = _prepare(scenario, method, estimator)
+    if isinstance(prepared, Result):
+        raise SimulationError("simulate_stream: an ILC method learns over trials; stream its last trial with "
+                              "simulate() instead")
+    sc, m, est, loop = prepared
+    signals, x_end, finite = loop.run_stream(sc.N, directory, chunk=chunk, compiled=compiled)
+    if not finite:   # find and name the first bad sample (reads the files; only when there is one)
+        _check_finite(signals, sc.Ts)
+    metrics = tracking_metrics(signals, sc.Ts)
+    for b in loop.blocks:
+        metrics.update(b.metrics(signals, sc))
+    Path(directory, "run.json").write_text(json.dumps(
+        {"scenario": sc.name, "method": m.name, "estimator": est, "N": sc.N, "chunk": chunk, "metrics": metrics,
+         "final_state": {k: x_end[sl].tolist() for k, sl in loop.state_index.items()}}, indent=2) + "\n")
+    return {"signals": signals, "metrics": metrics, "final_state": x_end, "directory": Path(directory)}
 
 
 def _prepare(scenario, method, estimator, u_ilc=None):
