@@ -110,3 +110,20 @@ def test_the_cli_gives_exit_2_and_one_line_for_a_bad_document(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "toolbox", "show", str(path)], cwd=ROOT, capture_output=True,
                           text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and proc.stderr.strip()
+
+
+def test_a_huge_table_file_is_refused_before_it_is_read(tmp_path):
+    """A table file larger than 64 bytes a needed row (plus a header's slack) is refused by its size, naming it,
+    before a byte of it is read."""
+    import pytest
+
+    from toolbox.signals import TABLE_BYTES_PER_ROW, TABLE_SLACK_BYTES
+
+    sc = paper.scenario("fig5b").with_values({"duration": 1.0})
+    path = tmp_path / "theta.csv"
+    with open(path, "wb") as fh:   # sparse: the size without the disk
+        fh.truncate(TABLE_BYTES_PER_ROW * sc.N + TABLE_SLACK_BYTES + 1)
+    d = sc.to_dict()
+    d["plant"]["theta"] = {"kind": "table", "file": str(path)}
+    with pytest.raises(ToolboxError, match=r"theta.csv is \d+ bytes; expected at most"):
+        Scenario.from_dict(d).theta()

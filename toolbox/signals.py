@@ -74,6 +74,14 @@ _POSITIVE_KEYS = {"distance", "v_max", "a_max", "j_max"}
 _NONNEGATIVE_KEYS = {"dwell"}
 
 
+#: A table file may hold at most this many bytes a row (a float with 17 significant digits, an exponent, a sign,
+#: padding and the newline fit in 40; 64 leaves room for comments and blank lines) plus the slack for a header.
+TABLE_BYTES_PER_ROW = 64
+TABLE_SLACK_BYTES = 4096
+#: Rows of a table file read without an expected count (the scenario's MAX_SAMPLES otherwise bounds them).
+MAX_TABLE_ROWS = 10 ** 8
+
+
 def read_table(path: Path, where: str, expected_rows: int | None = None, hint: str = "") -> np.ndarray:
     """Read a table file: one numeric column, an optional header line, blank lines ignored.
 
@@ -87,6 +95,12 @@ def read_table(path: Path, where: str, expected_rows: int | None = None, hint: s
     """
     if not path.is_file():
         raise ScenarioFileNotFoundError(f"{where}: table file {str(path)!r} not found")
+    size = path.stat().st_size
+    limit = TABLE_BYTES_PER_ROW * (expected_rows if expected_rows is not None else MAX_TABLE_ROWS) + TABLE_SLACK_BYTES
+    if size > limit:   # refused before reading: a table is one number a row
+        raise TableFileError(f"{where}: table file {path.name} is {size} bytes; expected at most {limit} "
+                             f"({TABLE_BYTES_PER_ROW} bytes a row for "
+                             f"{expected_rows if expected_rows is not None else MAX_TABLE_ROWS} rows, plus a header)")
     lines = [ln.strip() for ln in path.read_text().splitlines()]
     rows = [(i + 1, ln) for i, ln in enumerate(lines) if ln and not ln.startswith("#")]
     values: list[float] = []
