@@ -110,7 +110,10 @@ def _loops(draw):
     m = draw(st.integers(0, n - 1))
     zeros = [draw(st.floats(-0.9, 0.9)) for _ in range(m)]
     num = list(draw(st.floats(0.05, 2.0)) * (np.poly(zeros) if m else np.array([1.0])))
-    kp, kd = draw(st.floats(0.0, 1.0)), draw(st.floats(0.0, 0.2))
+    # gains are 0 or at least 1e-6: python-control's transfer-function arithmetic drops coefficients near 1e-16
+    # (the randomized pass found kp = 6e-16, where forced_response gives exactly 0 and the loop 1e-16)
+    kp = draw(st.one_of(st.just(0.0), st.floats(1e-6, 1.0)))
+    kd = draw(st.one_of(st.just(0.0), st.floats(1e-6, 0.2)))
     return num, list(np.poly(poles)), kp, kd
 
 

@@ -68,7 +68,9 @@ def _leaves(d: dict, prefix=()) -> list[tuple]:
 
 def _set(d: dict, path: tuple, value) -> None:
     for k in path[:-1]:
-        d = d[k] if isinstance(d.get(k), dict) else d.setdefault(k, {})
+        if not isinstance(d.get(k), dict):   # a scalar on the way becomes a table (itself a random change)
+            d[k] = {}
+        d = d[k]
     d[path[-1]] = value
 
 
