@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from .basis import BasisFeedforward, basis_matrix, fit_theta
 from .blocks import Block, ILCInput, LTIBlock, Reference, Sum
 from .dob import DisturbanceObserver
 from .errors import ModelError, ScenarioKeyError, SimulationError
@@ -44,6 +45,7 @@ from .registry import (
     register_plant,
 )
 from .signals import reference_signal, theta_signal
+from .systems import coefficients
 from .vpm import EstimatorBlock, IdentificationSystem
 
 __all__ = ["RECORDED", "ESTIMATOR_RECORDED", "Parts", "Context", "resolve_method", "resolve_estimator",
@@ -158,6 +160,27 @@ def _build_invdyn(ctx: Context) -> Parts:
     return Parts(ff, front, ctx.dob(compensated="u_ff_nl"), ("u_ff_nl",) + (("theta_m",) if front else ()))
 
 
+def _build_bf(ctx: Context) -> Parts:
+    """u_ff = Psi(r) theta_ff (toolbox.basis): theta_ff from ``[bf] theta``, or the least-squares fit of Psi to the
+    model's inverse (the method's ``fixed`` feedforward signal) over this run's reference."""
+    import scipy.signal
+
+    sc = ctx.scenario
+    cfg = sc.bf
+    pb = cfg.preview
+    if cfg.theta is not None:
+        theta = np.asarray(cfg.theta, float)
+    else:
+        G, p = ctx.inverse()
+        r = reference_signal(sc.reference, sc.N, max(p, pb), sc.Ts)
+        num, den = coefficients(G)
+        target = scipy.signal.lfilter(num, den, r)[p:p + sc.N]   # u_ff(k) = G[r](k + p), the fixed feedforward
+        theta = fit_theta(basis_matrix(r, sc.N, sc.Ts, cfg.terms), target)
+    ff = BasisFeedforward(cfg.terms, theta, float(sc.Ts))
+    front = ctx.unit_gain()
+    return Parts(ff, front, ctx.dob(), ("theta_m",) if front else ())
+
+
 def _build_vpm(ctx: Context) -> Parts:
     sc, cfg = ctx.scenario, ctx.scenario.method
     ff = _vpm_feedforward(ctx, cfg.q_on == "u_ff")
@@ -216,6 +239,9 @@ for _kind in (
     FeedforwardKind("invdyn", _build_invdyn, "model-based nonlinear feedforward: the axis library's inverse "
                     "dynamics with friction and offset, (M r'' + F_v r' + F_c s(r') + offset) / g",
                     takes_inverse=False, check_scenario=lambda sc: _axis_parameters(sc, "method invdyn")),
+    FeedforwardKind("bf", _build_bf, "basis-function feedforward Psi(r) theta_ff (acc, vel, jerk, snap, coulomb, "
+                    "const by finite differences), theta_ff given or fitted to the model's inverse",
+                    takes_inverse=False),
     FeedforwardKind("vpm", _build_vpm, "F(z, theta) with the estimated theta, Q on theta (Fig. 3, (21)-(22))",
                     needs_estimator=True, model_gain="theta", estimated_gain=True),
     FeedforwardKind("mvpm", _build_mvpm, "the multi-parameter VPM: a gain per numerator coefficient",

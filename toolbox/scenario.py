@@ -52,6 +52,8 @@ The schema (a public contract: keys may be added, these keep working)::
                                      #   bounds = [[lo, hi], ...], window, rho, shape_rho, zero_radius
                                      #   (the multi-parameter VPM, toolbox.mvpm.MVPMSettings)
     [noise]                          # optional: sigma >= 0, seed (int, default 0): measurement noise on y
+    [bf]                             # optional: terms = ["acc", "vel", ...], theta = [...] (else fitted to the
+                                     #   model's inverse): the basis-function feedforward (toolbox.basis)
 
 Table files (``file = "theta.csv"``) are one numeric column with an optional header
 line, with a path relative to the TOML file.  In Python, wherever a model table is
@@ -73,6 +75,7 @@ import control
 import numpy as np
 
 from .analysis import check_loop_stability
+from .basis import BFSettings
 from .errors import (
     ScenarioError,
     ScenarioFileNotFoundError,
@@ -123,7 +126,7 @@ GRID_TOL = 1e-9
 MAX_SAMPLES = 10 ** 8
 
 _TOP_KEYS = ("name", "description", "Ts", "duration", "plant", "model", "disturbance", "reference",
-             "controller", "method", "estimator", "actuator", "ilc", "noise", "mvpm")
+             "controller", "method", "estimator", "actuator", "ilc", "noise", "mvpm", "bf")
 _LTI_KEYS = ("num", "den", "continuous", "discretize", "tf")
 
 
@@ -419,6 +422,7 @@ class Scenario:
     actuator: ActuatorSpec | None = None
     ilc: ILCSettings = field(default_factory=ILCSettings)
     mvpm: MVPMSettings = field(default_factory=MVPMSettings)
+    bf: BFSettings = field(default_factory=BFSettings)
     description: str = ""
     base_dir: Path | None = field(default=None, compare=False, repr=False)
 
@@ -566,6 +570,8 @@ class Scenario:
             d["ilc"] = self.ilc.to_table()
         if self.mvpm != MVPMSettings():
             d["mvpm"] = self.mvpm.to_table()
+        if self.bf != BFSettings():
+            d["bf"] = self.bf.to_table()
         if self.actuator is not None:
             d["actuator"] = {k: v for k, v in (("limit", self.actuator.limit),
                                                ("rate_limit", self.actuator.rate_limit)) if v is not None}
@@ -749,7 +755,8 @@ class Scenario:
         return cls(name=name, Ts=Ts, duration=duration, plant=plant, reference=ref, controller=controller,
                    disturbance=dist, method=method, noise=noise, model=model, estimator=est_settings,
                    actuator=actuator, ilc=ILCSettings.from_table(data.get("ilc", {})),
-                   mvpm=MVPMSettings.from_table(data.get("mvpm", {})), description=description,
+                   mvpm=MVPMSettings.from_table(data.get("mvpm", {})), bf=BFSettings.from_table(data.get("bf", {})),
+                   description=description,
                    base_dir=base)
 
     def mvpm_model(self):

@@ -1,0 +1,155 @@
+"""Feedforward with basis functions (issue 20, part 1): u_ff(k) = Psi(r)(k) theta_ff.
+
+The motion-control answer to a reference that changes (van der Meulen, Tousain, Bosgra 2008; Bolder, Oomen
+2014-2015): the feedforward is a few physical terms of the reference, so parameters fitted on one reference
+carry over to another.  The basis is built from the previewed reference by exact finite differences at Ts, each
+one stencil over r(k..k+4), forward from k (the held u(k) acts over [k, k+1], and a plant of relative degree d
+needs r(k+d)):
+
+=========  ====================================================  =======
+term       psi(k)                                                preview
+=========  ====================================================  =======
+const      1                                                     0
+vel        (r(k+1) - r(k)) / Ts                                  1
+coulomb    sign(vel(k))                                          1
+acc        (r(k+2) - 2 r(k+1) + r(k)) / Ts^2                     2
+jerk       (r(k+3) - 3 r(k+2) + 3 r(k+1) - r(k)) / Ts^3           3
+snap       (r(k+4) - 4 r(k+3) + 6 r(k+2) - 4 r(k+1) + r(k)) / Ts^4  4
+=========  ====================================================  =======
+
+The block previews the largest of the chosen terms.  These stencils are the exact inverse of some discrete plants:
+for P(z) = Ts^2 / (z^2 + (b Ts - 2) z + 1 - b Ts) (a double integrator with a damping b), z^-2 P^-1 gives
+u(k) = acc(k) + b vel(k), so ``terms = ["acc", "vel"]`` with theta_ff = [1, b] is its exact feedforward
+(tests/test_basis.py).
+
+theta_ff comes from ``[bf] theta`` (one number per term), or, left out, from the model: the least-squares fit of
+Psi theta_ff to the scenario's inverse of the model (``[method] inverse``, the ``fixed`` feedforward signal)
+applied to r over the run.  Learning it over trials (ILC with basis functions) and online (``adapt = "rls"``)
+come in the next parts of the issue.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .blocks import Block
+from .errors import ModelError, ScenarioKeyError, ScenarioTypeError
+from .schema import check_number, check_table
+
+__all__ = ["BF_TERMS", "BFSettings", "BasisFeedforward", "basis_matrix", "fit_theta"]
+
+#: The terms and the preview each needs (module docstring).
+BF_TERMS: dict[str, int] = {"const": 0, "vel": 1, "coulomb": 1, "acc": 2, "jerk": 3, "snap": 4}
+#: Binomial stencils of the n-th forward difference over r(k..k+n).
+_STENCILS = {1: (-1.0, 1.0), 2: (1.0, -2.0, 1.0), 3: (-1.0, 3.0, -3.0, 1.0), 4: (1.0, -4.0, 6.0, -4.0, 1.0)}
+_ORDER = {"vel": 1, "acc": 2, "jerk": 3, "snap": 4}
+
+
+@dataclass(frozen=True)
+class BFSettings:
+    """``[bf]``: the basis terms and, optionally, theta_ff (else fitted to the model's inverse)."""
+
+    terms: tuple[str, ...] = ("acc", "vel")
+    theta: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if not self.terms:
+            raise ScenarioKeyError("bf.terms = []: expected at least one of " + ", ".join(BF_TERMS))
+        bad = [t for t in self.terms if t not in BF_TERMS]
+        if bad:
+            raise ScenarioKeyError(f"bf.terms: unknown term {bad[0]!r}; expected some of {', '.join(BF_TERMS)}")
+        if len(set(self.terms)) != len(self.terms):
+            raise ScenarioKeyError(f"bf.terms = {list(self.terms)!r}: a term is repeated")
+        if self.theta is not None and len(self.theta) != len(self.terms):
+            raise ScenarioTypeError(f"bf.theta has {len(self.theta)} values for {len(self.terms)} terms "
+                                    f"({', '.join(self.terms)}); expected one per term")
+
+    @property
+    def preview(self) -> int:
+        return max(BF_TERMS[t] for t in self.terms)
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any]) -> BFSettings:
+        t = check_table(table, "bf", ("terms", "theta"))
+        terms = t.get("terms", list(cls.terms))
+        if isinstance(terms, (str, bytes)) or not isinstance(terms, (list, tuple)):
+            raise ScenarioTypeError(f"bf.terms = {terms!r}: expected a list of term names")
+        theta = t.get("theta")
+        if theta is not None:
+            if isinstance(theta, (str, bytes)) or not isinstance(theta, (list, tuple)):
+                raise ScenarioTypeError(f"bf.theta = {theta!r}: expected a list of numbers")
+            theta = tuple(check_number(v, f"bf.theta[{i}]") for i, v in enumerate(theta))
+        return cls(tuple(str(x) for x in terms), theta)
+
+    def to_table(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"terms": list(self.terms)}
+        if self.theta is not None:
+            out["theta"] = list(self.theta)
+        return out
+
+
+def _psi(window: Sequence, Ts, term: str, ops=np):
+    """psi of one term at k from r(k..k+4) (``window``); numpy or CasADi (``ops``)."""
+    if term == "const":
+        return 1.0
+    if term == "coulomb":
+        return ops.sign((window[1] - window[0]) / Ts)
+    n = _ORDER[term]
+    return sum(c * window[i] for i, c in enumerate(_STENCILS[n])) / Ts ** n
+
+
+def basis_matrix(r: np.ndarray, N: int, Ts: float, terms: Sequence[str]) -> np.ndarray:
+    """Psi, shape (N, len(terms)), from r(0..N+preview-1) by the stencils of the module docstring."""
+    p = max(BF_TERMS[t] for t in terms)
+    r = np.asarray(r, float)
+    if r.size < N + p:
+        raise ModelError(f"basis_matrix: r has {r.size} samples; {N + p} needed (N = {N}, preview {p})")
+    win = [r[i:i + N] for i in range(5) if i <= p] + [np.zeros(N)] * (4 - p)
+    return np.column_stack([np.broadcast_to(_psi(win, Ts, t), (N,)) for t in terms])
+
+
+def fit_theta(psi: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """theta_ff = argmin ||Psi theta - target||_2 (numpy's least squares; refused where Psi has no full rank)."""
+    theta, _, rank, sv = np.linalg.lstsq(psi, target, rcond=None)
+    if rank < psi.shape[1]:
+        raise ModelError(f"bf: the basis has rank {rank} over this reference for {psi.shape[1]} terms (singular values "
+                         f"{', '.join(f'{s:.3g}' for s in sv)}); expected terms the reference excites")
+    return theta
+
+
+@dataclass(frozen=True)
+class BasisFeedforward(Block):
+    """u_ff(k) = sum_i theta_i psi_i(k), from the reference window r(k..k+preview) (module docstring).
+
+    The stencils read r(0), r(1), ... from the first sample on, so they assume the plant already on the reference;
+    an exact inverse filter starts from a zero history instead and kicks a plant at rest onto a reference that is
+    already moving.  On a reference that starts at rest the two agree (tests/test_basis.py)."""
+
+    terms: tuple[str, ...]
+    theta: np.ndarray = field(repr=False)
+    Ts: float = 1.0
+    name: str = "feedforward"
+
+    @property
+    def preview(self) -> int:
+        return max(BF_TERMS[t] for t in self.terms)
+
+    def params(self):
+        return {"theta_ff": np.asarray(self.theta, float), "Ts": np.array([float(self.Ts)])}
+
+    def output(self, x, s, p):
+        r = s["r_window"]
+        window = [r[i] if i <= self.preview else 0.0 for i in range(5)]
+        Ts = p["Ts"]
+        u = 0.0
+        for i, t in enumerate(self.terms):
+            u = u + p["theta_ff"][i] * _psi(window, Ts, t, ca)
+        return {"u_ff": u}
+
+    def structure(self):
+        return ("BasisFeedforward", self.name, self.terms)
