@@ -28,8 +28,9 @@ The schema (a public contract: keys may be added, these keep working)::
     [controller]                     # pd (kp, kd; eq. (37)) | tf (num, den) | cascade (kp [1/s], kv: u = kv (kp
                                      #   (r - y) - v_hat)) | two_dof (e = {num, den}, y = {num, den}: u = C_e[e]
                                      #   - C_y[y]); with C_y a feedforward adds C_y[r] (toolbox.assemble)
-    [method]                         # feedforward = none | fixed | vpm | mvpm | oracle | oracle_raw | invdyn
-                                     #   (default fixed; invdyn: the ode axis's inverse dynamics, toolbox.nonlinear)
+    [method]                         # feedforward = none | fixed | vpm | mvpm | oracle | oracle_raw | invdyn | bf
+                                     #   (default fixed; invdyn: the ode axis's inverse dynamics, toolbox.nonlinear;
+                                     #   bf: basis functions of the reference, toolbox.basis)
                                      # inverse = "exact" | "zpetc" | "zmetc" | "npz_ignore" | "fir"; zero_radius
                                      #   (zeros with |z| < radius are cancelable, default 1.0)
                                      # fir = {taps, preview, w_max, w_min, grid, n_freq, u_max} (the
