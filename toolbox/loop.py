@@ -678,14 +678,19 @@ class Loop:
         signals = {r: np.load(directory / f"{r}.npy", mmap_mode="r") for r in self.record}
         return signals, x_k, finite
 
-    def _vm_chunk(self, n: int, x_k: np.ndarray, W: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """n samples on the VM from x_k: (OUT (n, nrec), x(n)), in CHUNK-sample pieces."""
+    def _vm_chunk(self, n: int, x_k: np.ndarray, W: np.ndarray, p: np.ndarray, X: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """n samples on the VM from x_k: (OUT (n, nrec), x(n)); the states x(1..n) go to ``X`` (n, nx) if given.
+
+        Evaluated through a ``FunctionBuffer`` on numpy memory (no conversion to and from ``DM``, which costs as
+        much as the loop), in pieces of CHUNK samples with the state carried across: building a mapaccum of 10^5
+        samples takes ~10 s, evaluating it 0.3 s, so one chunk Function serves any length (plus the remainder)."""
         OUT = np.empty((n, len(self.record)))
-        X = np.empty((n, self.nx))
+        X = np.empty((n, self.nx)) if X is None else X
         for s in range(0, n, CHUNK):
             m = min(CHUNK, n - s)
             buf, evaluate = self.rolled(m).buffer()
-            args = (np.ascontiguousarray(x_k), np.ascontiguousarray(W[s:s + m]), p)
+            args = (np.ascontiguousarray(x_k), np.ascontiguousarray(W[s:s + m]), p)  # alive until evaluate()
             results = (X[s:s + m], OUT[s:s + m])
             for i, a in enumerate(args):
                 if a.size:
@@ -698,29 +703,10 @@ class Loop:
         return OUT, x_k
 
     def _run_vm(self, N: int, x0: Mapping[str, Any] | None = None) -> RawRun:
-        """The rolled Function on the CasADi VM, evaluated through a ``FunctionBuffer`` on numpy memory (no
-        conversion to and from ``DM``, which costs as much as the loop)."""
+        """The rolled Function on the CasADi VM (:meth:`_vm_chunk` over the whole run)."""
         x_init = self.pack_x0(x0)
         W = np.ascontiguousarray(self.pack_signals(N).T)   # (N, nw): column-major (nw, N)
-        p = self.pack_params()
         X = np.empty((N, self.nx))                          # column-major (nx, N)
-        OUT = np.empty((N, len(self.record)))               # column-major (nrec, N)
-        # long runs go in chunks of CHUNK samples, the state carried across: building a mapaccum of
-        # 10^5 samples takes ~10 s, evaluating it 0.3 s, so one chunk Function serves any length
-        # (plus one for the remainder)
-        x_k = x_init
-        for start in range(0, N, CHUNK):
-            n = min(CHUNK, N - start)
-            buf, evaluate = self.rolled(n).buffer()
-            args = (np.ascontiguousarray(x_k), W[start:start + n], p)  # kept alive until evaluate()
-            results = (X[start:start + n], OUT[start:start + n])
-            for i, a in enumerate(args):
-                if a.size:
-                    buf.set_arg(i, memoryview(a))
-            for i, a in enumerate(results):
-                if a.size:
-                    buf.set_res(i, memoryview(a))
-            evaluate()
-            x_k = X[start + n - 1] if self.nx else x_k
+        OUT, _ = self._vm_chunk(N, x_init, W, self.pack_params(), X)
         states = np.vstack([x_init[None, :], X])
         return RawRun({r: OUT[:, i] for i, r in enumerate(self.record)}, states, self.state_index)
