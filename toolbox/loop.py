@@ -195,7 +195,7 @@ class CompiledLoop:
 
 def _driver_source(F: ca.Function) -> str:
     """CasADi's C of the sample Function ``loop_step`` followed by the driver ``vpmff_run``: one structure's
-    translation unit, which also names its library (:func:`_library_path`)."""
+    translation unit, whose hash names its library (:func:`_digest`)."""
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator("loop_step.c", {"with_header": False})
         cg.add(F)
@@ -214,10 +214,6 @@ DRIVER_ABI = "batch-2"
 def _digest(source: str, cc: str) -> str:
     text = source + ca.__version__ + DRIVER_ABI + " ".join((cc, *DRIVER_CFLAGS))
     return hashlib.sha256(text.encode()).hexdigest()[:24]
-
-
-def _library_path(source: str, cc: str) -> Path:
-    return cache_dir() / f"loop_{_digest(source, cc)}.so"
 
 
 def _renamed(source: str, digest: str) -> str:
