@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .basis import BasisFeedforward, basis_matrix, fit_theta
+from .basis import AdaptiveBasisFeedforward, BasisFeedforward, basis_matrix, fit_theta
 from .blocks import Block, ILCInput, LTIBlock, Reference, Sum
 from .dob import DisturbanceObserver
 from .errors import ModelError, ScenarioKeyError, SimulationError
@@ -48,7 +48,7 @@ from .signals import reference_signal, theta_signal
 from .systems import coefficients
 from .vpm import EstimatorBlock, IdentificationSystem
 
-__all__ = ["RECORDED", "ESTIMATOR_RECORDED", "Parts", "Context", "resolve_method", "resolve_estimator",
+__all__ = ["RECORDED", "ESTIMATOR_RECORDED", "Parts", "Context", "bf_theta", "resolve_method", "resolve_estimator",
            "estimator_record", "plant_block", "build_loop"]
 
 #: Signals every run records (each of shape (N,)).
@@ -160,25 +160,60 @@ def _build_invdyn(ctx: Context) -> Parts:
     return Parts(ff, front, ctx.dob(compensated="u_ff_nl"), ("u_ff_nl",) + (("theta_m",) if front else ()))
 
 
-def _build_bf(ctx: Context) -> Parts:
-    """u_ff = Psi(r) theta_ff (toolbox.basis): theta_ff from ``[bf] theta``, or the least-squares fit of Psi to the
-    model's inverse (the method's ``fixed`` feedforward signal) over this run's reference."""
+def bf_theta(scenario, ctx: Context | None = None) -> np.ndarray:
+    """theta_ff of the ``bf`` feedforward: ``[bf] theta``, or the least-squares fit of Psi theta_ff to the model's
+    inverse (the scenario's ``fixed`` feedforward signal, ``[method] inverse``) over the scenario's reference."""
     import scipy.signal
 
-    sc = ctx.scenario
-    cfg = sc.bf
-    pb = cfg.preview
+    cfg = scenario.bf
     if cfg.theta is not None:
-        theta = np.asarray(cfg.theta, float)
-    else:
-        G, p = ctx.inverse()
-        r = reference_signal(sc.reference, sc.N, max(p, pb), sc.Ts)
-        num, den = coefficients(G)
-        target = scipy.signal.lfilter(num, den, r)[p:p + sc.N]   # u_ff(k) = G[r](k + p), the fixed feedforward
-        theta = fit_theta(basis_matrix(r, sc.N, sc.Ts, cfg.terms), target)
-    ff = BasisFeedforward(cfg.terms, theta, float(sc.Ts))
+        return np.asarray(cfg.theta, float)
+    ctx = ctx or Context(scenario, parse_method("fixed"), None)
+    G, p = ctx.inverse()
+    r = reference_signal(scenario.reference, scenario.N, max(p, cfg.preview), scenario.Ts)
+    num, den = coefficients(G)
+    target = scipy.signal.lfilter(num, den, r)[p:p + scenario.N]   # u_ff(k) = G[r](k + p), the fixed feedforward
+    return fit_theta(basis_matrix(r, scenario.N, scenario.Ts, cfg.terms), target)
+
+
+def feedforward_model_loop(scenario):
+    """J = P / (1 + P (C_e + C_y)) on the model: from u_ff to y, with the controller's feedback of y (C_y = 0 for
+    one degree of freedom).  A DOB on the same exact model leaves u_ff alone (toolbox.ilc.feedforward_loop
+    interconnects the blocks and tests/test_basis.py compares the two)."""
+    import control
+
+    ce, cy = scenario.controller_parts
+    return control.feedback(scenario.model_tf, ce if cy is None else ce + cy)
+
+
+def _adaptive_bf(ctx: Context, theta0: np.ndarray):
+    """The RLS feedforward of ``[bf] adapt = "rls"`` (toolbox.basis): P(0) = p0 diag(1 / sum phi_i^2) over this
+    run's reference, phi = J Psi on the model."""
+    import scipy.signal
+
+    sc, cfg = ctx.scenario, ctx.scenario.bf
+    J = feedforward_model_loop(sc)
+    psi = basis_matrix(reference_signal(sc.reference, sc.N, cfg.preview, sc.Ts), sc.N, sc.Ts, cfg.terms)
+    num, den = coefficients(J)
+    energy = np.sum(scipy.signal.lfilter(num, den, psi, axis=0) ** 2, axis=0)
+    if not np.all(energy > 0):
+        dead = [t for t, v in zip(cfg.terms, energy) if not v > 0]
+        raise ModelError(f"bf adapt: the term(s) {', '.join(dead)} are zero over this reference; expected terms the "
+                         "reference excites")
+    return AdaptiveBasisFeedforward(cfg.terms, theta0, np.diag(cfg.p0 / energy), J, float(cfg.forgetting),
+                                    float(sc.Ts))
+
+
+def _build_bf(ctx: Context) -> Parts:
+    """u_ff = Psi(r) theta_ff (toolbox.basis), theta_ff from :func:`bf_theta`, or adapted from it online."""
+    sc = ctx.scenario
+    theta = bf_theta(sc, ctx)
     front = ctx.unit_gain()
-    return Parts(ff, front, ctx.dob(), ("theta_m",) if front else ())
+    record = ("theta_m",) if front else ()
+    if sc.bf.adapt == "rls":
+        ff = _adaptive_bf(ctx, theta)
+        return Parts(ff, front, ctx.dob(), record + ff.records)
+    return Parts(BasisFeedforward(sc.bf.terms, theta, float(sc.Ts)), front, ctx.dob(), record)
 
 
 def _build_vpm(ctx: Context) -> Parts:

@@ -24,8 +24,33 @@ u(k) = acc(k) + b vel(k), so ``terms = ["acc", "vel"]`` with theta_ff = [1, b] i
 
 theta_ff comes from ``[bf] theta`` (one number per term), or, left out, from the model: the least-squares fit of
 Psi theta_ff to the scenario's inverse of the model (``[method] inverse``, the ``fixed`` feedforward signal)
-applied to r over the run.  Learning it over trials (ILC with basis functions) and online (``adapt = "rls"``)
-come in the next parts of the issue.
+applied to r over the run.  Learned over trials it is ILC with basis functions (the law ``bf`` of
+:mod:`toolbox.ilc`: ``bf+ilc:bf``, ``bf+dob+ilc:bf``).
+
+**Online adaptation** (``[bf] adapt = "rls"``, :class:`AdaptiveBasisFeedforward`) learns theta_ff within the run
+by recursive least squares with forgetting ``lambda`` (``[bf] forgetting``).  On a linear loop the error is
+
+    e(k) = e_0(k) - J[u_ff](k),
+
+e_0 the error without feedforward and J the loop from u_ff to y.  The regression, with J the *model's* loop
+J = P / (1 + P (C_e + C_y)) (C_y = 0 for a PD controller; the DOB, built on the same exact model, leaves u_ff alone
+and is not in J), is
+
+    z(k) = e_meas(k) + J[u_ff](k)  ~  e_0(k)  =  phi(k)^T theta*,   phi(k) = (J Psi)(k),
+
+the filtered-basis ("filtered-x") least squares: both J[u_ff] and each column of J Psi are run through J inside
+the loop, from rest, and the RLS step is
+
+    K = P phi / (lambda + phi^T P phi),  theta(k+1) = theta(k) + K (z(k) - phi^T theta(k)),
+    P(k+1) = (P - K phi^T P) / lambda.
+
+So theta(k) minimises sum_i lambda^(k-i) (e_0(i) - phi(i)^T theta)^2 plus the prior, which is ||e||^2 with a
+constant theta: with lambda = 1 it reaches what one trial of ILC with basis functions (W_d = 0) reaches, without
+the trial (tests/test_basis.py).  The prior is theta(0) (``[bf] theta`` or the model's fit) with P(0) = p0
+diag(1 / sum_k phi_i(k)^2), the sums over the run's reference on the model, so ``[bf] p0`` (default 1e3) is the
+prior's weakness relative to one run's information and means the same on any plant scale.  The commanded u_ff is
+filtered (with actuator limits the applied input differs: not modelled); u_ff(k) uses theta(k), the update at k
+reads e_meas(k), which u_ff(k) has not reached yet (the plant is strictly proper).
 """
 
 from __future__ import annotations
@@ -39,15 +64,19 @@ import numpy as np
 
 from .blocks import Block
 from .errors import ModelError, ScenarioKeyError, ScenarioTypeError
-from .schema import check_number, check_table
+from .schema import check_number, check_string, check_table
+from .systems import DirectForm
 
-__all__ = ["BF_TERMS", "BFSettings", "BasisFeedforward", "basis_matrix", "fit_theta"]
+__all__ = ["BF_TERMS", "BF_ADAPT", "BFSettings", "BasisFeedforward", "AdaptiveBasisFeedforward", "basis_matrix",
+           "fit_theta"]
 
 #: The terms and the preview each needs (module docstring).
 BF_TERMS: dict[str, int] = {"const": 0, "vel": 1, "coulomb": 1, "acc": 2, "jerk": 3, "snap": 4}
 #: Binomial stencils of the n-th forward difference over r(k..k+n).
 _STENCILS = {1: (-1.0, 1.0), 2: (1.0, -2.0, 1.0), 3: (-1.0, 3.0, -3.0, 1.0), 4: (1.0, -4.0, 6.0, -4.0, 1.0)}
 _ORDER = {"vel": 1, "acc": 2, "jerk": 3, "snap": 4}
+#: ``[bf] adapt``: none (theta_ff fixed over the run) or rls (module docstring).
+BF_ADAPT = ("none", "rls")
 
 
 @dataclass(frozen=True)
@@ -56,8 +85,14 @@ class BFSettings:
 
     terms: tuple[str, ...] = ("acc", "vel")
     theta: tuple[float, ...] | None = None
+    adapt: str = "none"
+    forgetting: float = 1.0
+    p0: float = 1e3
 
     def __post_init__(self) -> None:
+        check_string(self.adapt, "bf.adapt", BF_ADAPT)
+        check_number(self.forgetting, "bf.forgetting", interval=(0.0, 1.0, "(]"))
+        check_number(self.p0, "bf.p0", positive=True)
         if not self.terms:
             raise ScenarioKeyError("bf.terms = []: expected at least one of " + ", ".join(BF_TERMS))
         bad = [t for t in self.terms if t not in BF_TERMS]
@@ -75,7 +110,7 @@ class BFSettings:
 
     @classmethod
     def from_table(cls, table: Mapping[str, Any]) -> BFSettings:
-        t = check_table(table, "bf", ("terms", "theta"))
+        t = check_table(table, "bf", ("terms", "theta", "adapt", "forgetting", "p0"))
         terms = t.get("terms", list(cls.terms))
         if isinstance(terms, (str, bytes)) or not isinstance(terms, (list, tuple)):
             raise ScenarioTypeError(f"bf.terms = {terms!r}: expected a list of term names")
@@ -84,12 +119,15 @@ class BFSettings:
             if isinstance(theta, (str, bytes)) or not isinstance(theta, (list, tuple)):
                 raise ScenarioTypeError(f"bf.theta = {theta!r}: expected a list of numbers")
             theta = tuple(check_number(v, f"bf.theta[{i}]") for i, v in enumerate(theta))
-        return cls(tuple(str(x) for x in terms), theta)
+        rest = {k: t[k] for k in ("adapt", "forgetting", "p0") if k in t}
+        return cls(tuple(str(x) for x in terms), theta, **rest)
 
     def to_table(self) -> dict[str, Any]:
         out: dict[str, Any] = {"terms": list(self.terms)}
         if self.theta is not None:
             out["theta"] = list(self.theta)
+        if self.adapt != "none":
+            out.update(adapt=self.adapt, forgetting=self.forgetting, p0=self.p0)
         return out
 
 
@@ -153,3 +191,83 @@ class BasisFeedforward(Block):
 
     def structure(self):
         return ("BasisFeedforward", self.name, self.terms)
+
+
+@dataclass(frozen=True)
+class AdaptiveBasisFeedforward(Block):
+    """u_ff(k) = psi(k)^T theta(k), theta adapted by the filtered-basis RLS of the module docstring.
+
+    ``J`` is the model's loop from u_ff to y (a strictly proper transfer function); ``theta0`` and ``P0`` the
+    prior.  Records ``theta_ff_TERM`` (theta(k), the value u_ff(k) used)."""
+
+    terms: tuple[str, ...]
+    theta0: np.ndarray = field(repr=False)
+    P0: np.ndarray = field(repr=False)
+    J: Any = field(repr=False)
+    forgetting: float = 1.0
+    Ts: float = 1.0
+    name: str = "feedforward"
+
+    def __post_init__(self) -> None:
+        if DirectForm.from_tf(self.J).feedthrough:
+            raise ModelError("bf adapt: the loop J from u_ff to y has a direct feedthrough; expected a strictly "
+                             "proper plant model")
+
+    @property
+    def preview(self) -> int:
+        return max(BF_TERMS[t] for t in self.terms)
+
+    @property
+    def records(self) -> tuple[str, ...]:
+        return tuple(f"theta_ff_{t}" for t in self.terms)
+
+    def state_layout(self):
+        n, nx = len(self.terms), DirectForm.from_tf(self.J).nx
+        return (("theta", n), ("P", n * n), ("phi", n * nx), ("ju", nx))
+
+    def x0(self):
+        x = {k: np.zeros(m) for k, m in self.state_layout()}
+        x["theta"] = np.asarray(self.theta0, float).copy()
+        x["P"] = np.asarray(self.P0, float).reshape(-1, order="F").copy()
+        return x
+
+    def params(self):
+        df = DirectForm.from_tf(self.J)
+        return {"J_b": df.b, "J_a": df.a, "lambda": np.array([float(self.forgetting)]),
+                "Ts": np.array([float(self.Ts)])}
+
+    def _psi(self, s, p):
+        r = s["r_window"]
+        window = [r[i] if i <= self.preview else 0.0 for i in range(5)]
+        return [_psi(window, p["Ts"], t, ca) for t in self.terms]
+
+    def output(self, x, s, p):
+        psi = self._psi(s, p)
+        u = 0.0
+        for i, v in enumerate(psi):
+            u = u + x["theta"][i] * v
+        out = {"u_ff": u}
+        out.update({name: x["theta"][i] for i, name in enumerate(self.records)})
+        return out
+
+    def update(self, x, s, p):
+        df = DirectForm.from_tf(self.J)
+        n, nx, m = len(self.terms), df.nx, df.n
+        psi = self._psi(s, p)
+        windows = [x["phi"][i * nx:(i + 1) * nx] for i in range(n)]
+        phi = ca.vertcat(*[DirectForm.output(w, 0.0, p["J_b"], p["J_a"], m) for w in windows])  # b[0] = 0
+        ju = DirectForm.output(x["ju"], 0.0, p["J_b"], p["J_a"], m)
+        z = s["e_meas"] + ju
+        P = ca.reshape(x["P"], n, n)
+        Pphi = P @ phi
+        lam = p["lambda"]
+        K = Pphi / (lam + ca.dot(phi, Pphi))
+        theta = x["theta"] + K * (z - ca.dot(phi, x["theta"]))
+        P_next = (P - K @ Pphi.T) / lam
+        P_next = 0.5 * (P_next + P_next.T)   # keeps P symmetric against rounding over long runs
+        return {"theta": theta, "P": ca.reshape(P_next, n * n, 1),
+                "phi": ca.vertcat(*[DirectForm.update(w, psi[i], phi[i], m) for i, w in enumerate(windows)]),
+                "ju": DirectForm.update(x["ju"], s["u_ff"], ju, m)}
+
+    def structure(self):
+        return ("AdaptiveBasisFeedforward", self.name, self.terms, DirectForm.from_tf(self.J).n)

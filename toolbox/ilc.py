@@ -24,6 +24,30 @@ learning operator L, applied offline to the whole recorded trial (non-causal is 
 At the end of a trial the last p (preview) samples of L[e] would need errors past the trial: they
 are set to zero, so the learned input never grows there (without it the model-inverse ILC with a
 Q filter diverged at the last sample, by 10x per trial, measured).
+``bf``
+    ILC with basis functions (only with the ``bf`` feedforward: ``bf+ilc:bf``, ``bf+dob+ilc:bf``): the
+    parameters theta_ff of u_ff = Psi(r) theta_ff (:mod:`toolbox.basis`) are learned instead of a signal,
+
+        theta_{j+1} = theta_j + gamma L_j e_j,   L_j = (A_j + W_d)^-1 Psi_j^T J^T W_e,
+        A_j = Psi_j^T J^T W_e J Psi_j,
+
+    the norm-optimal update of van de Wijdeven and Bosgra (2010), with gamma = 1 by default.  It
+    minimises ||e_{j+1}||^2_We + ||theta_{j+1} - theta_j||^2_Wd on the model and puts no penalty on the
+    size of theta (that would add a term W_th theta to the numerator and bias the fixed point).  J is the
+    loop from the feedforward u_ff to y on the model (theta = 1): P S for a one-degree-of-freedom
+    controller, the two-degree-of-freedom controller's loop for cascade and two_dof, and with ``+dob``
+    the loop that includes the DOB.  J Psi is computed by running each basis column through that loop
+    (python-control ``forced_response`` of the interconnected blocks): the N x N lifted J is never
+    formed (:mod:`toolbox.basis_ilc` holds the operators).  W_e = ``weight_e`` I; W_d =
+    ``weight_dtheta`` diag(A_j), so the weight is relative to each parameter's own information and
+    means the same on any plant scale.  Psi_j is the basis of trial j's reference: on a non-repetitive
+    task the parameters carry over and only L_j is rebuilt.  Before the run the update's rate
+    rho(I - gamma (A + W_d)^-1 B_theta), B_theta = Psi^T J^T W_e J_theta Psi with J_theta the loop on
+    the plant theta P, is checked for every frozen theta of ``[method] bounds`` (the model alone
+    without bounds); at theta = 1 and gamma = 1 it is rho((A + W_d)^-1 W_d).  A basis whose
+    equilibrated A, D A D with D = diag(A)^-1/2 (the condition number that units and scaling of the
+    terms do not change), has a condition number above ``max_condition`` is refused with
+    :class:`BasisConditionError`.  ``q_filter``, ``u_max`` and the signal weights do not apply.
 ``norm_optimal``
     u_{j+1} = argmin w_e ||e_{j+1}||^2 + s^2 (w_du ||u_{j+1} - u_j||^2 + w_u ||u_{j+1}||^2),
     s = ||T_lift||_2,
@@ -54,10 +78,12 @@ from .errors import ModelError, SimulationError, ToolboxError
 from .filters import FilterSpec
 from .schema import check_int, check_number, check_string, check_table
 
-__all__ = ["ILC_LAWS", "ILCSettings", "ILCConvergenceWarning", "ILCConvergenceError", "ILCResult",
-           "process_sensitivity", "learning_operator", "convergence_bound"]
+__all__ = ["ILC_LAWS", "ILCSettings", "ILCConvergenceWarning", "ILCConvergenceError", "BasisConditionError",
+           "ILCResult", "process_sensitivity", "learning_operator", "convergence_bound"]
 
-ILC_LAWS = ("inverse", "ptype", "norm_optimal")
+ILC_LAWS = ("inverse", "ptype", "norm_optimal", "bf")
+#: Laws that learn the parameters of a feedforward kind rather than an input signal: law -> the kind.
+PARAMETER_LAWS = {"bf": "bf"}
 ON_VIOLATION = ("warn", "error", "ignore")
 
 
@@ -67,6 +93,10 @@ class ILCConvergenceWarning(UserWarning):
 
 class ILCConvergenceError(ToolboxError, ValueError):
     """As :class:`ILCConvergenceWarning`, with ``on_violation = "error"``."""
+
+
+class BasisConditionError(ModelError):
+    """ILC with basis functions: Psi^T J^T W_e J Psi is too ill-conditioned to learn all the terms."""
 
 
 @dataclass(frozen=True)
@@ -85,22 +115,28 @@ class ILCSettings:
     weight_u: float = 0.0
     u_max: float | None = None
     max_samples: int = 1500         # the lifted QP is N x N
+    weight_dtheta: float = 0.0      # bf: W_d relative to diag(Psi^T J^T W_e J Psi)
+    max_condition: float = 1e8      # bf: refuse a basis whose equilibrated A is worse conditioned
 
     def __post_init__(self) -> None:
         check_string(self.law, "ilc.law", ILC_LAWS)
         check_string(self.on_violation, "ilc.on_violation", ON_VIOLATION)
         for name, minimum in (("trials", 1), ("lead", 0), ("max_samples", 1)):
             check_int(getattr(self, name), f"ilc.{name}", minimum=minimum)
-        for name in ("gamma", "divergence_factor", "weight_e", "weight_du", "weight_u"):
+        for name in ("gamma", "divergence_factor", "weight_e", "weight_du", "weight_u", "weight_dtheta"):
             if not (name == "gamma" and self.gamma is None):
                 check_number(getattr(self, name), f"ilc.{name}", nonnegative=True)
         if self.u_max is not None:
             check_number(self.u_max, "ilc.u_max", positive=True)
+        check_number(self.max_condition, "ilc.max_condition", positive=True)
+        if self.law == "bf" and self.weight_e == 0:
+            raise ModelError("ilc.weight_e = 0 with law 'bf': the update would learn from no error; expected > 0")
 
     @property
     def gain(self) -> float:
         """gamma, or the law's default (P-type: 4, which meets the condition on the paper's loop with a
-        lead of 50 samples and the default Q, sup = 0.988; inverse: 1, the one-trial inverse)."""
+        lead of 50 samples and the default Q, sup = 0.988; inverse and bf: 1, the one-trial inverse and the
+        full norm-optimal step)."""
         if self.gamma is not None:
             return float(self.gamma)
         return 4.0 if self.law == "ptype" else 1.0
@@ -275,7 +311,8 @@ class ILCResult:
     metrics: list                             # per-trial metrics dicts
     bound: dict
     diverged: bool
-    u_ilc: np.ndarray = field(repr=False)     # the last learned input
+    u_ilc: np.ndarray = field(repr=False)     # the last learned input (zeros for law bf: it learns theta_ff)
+    theta_ff: np.ndarray | None = field(default=None, repr=False)   # law bf: theta_ff of each trial, and the next
 
     @property
     def rms_e(self) -> np.ndarray:

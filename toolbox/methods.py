@@ -22,7 +22,9 @@ add theirs); this module is the grammar, the one place that reads the word ``ilc
 ``INVERSE`` is the inverse it uses (exact | zpetc | zmetc | npz_ignore | fir),
 ``+dob`` adds the disturbance observer of Fig. 3 (built on Pv = theta_m P).  ILC
 (:mod:`toolbox.ilc`): ``ilc:LAW`` learns from zero, ``FF[...]+ilc[:LAW]`` on top of FF, LAW in
-inverse | ptype | norm_optimal (default: the scenario's ``[ilc] law``).  Without
+inverse | ptype | norm_optimal (default: the scenario's ``[ilc] law``), which learn an input signal, or
+``bf``, which learns the parameters of the ``bf`` feedforward (``bf+ilc:bf``, ``bf+dob+ilc:bf``; ``bf+ilc:LAW``
+with a signal law is lifted ILC on top of bf).  Without
 ``:INVERSE`` the scenario's ``[method] inverse`` applies.  The name as written is the key
 of the method in ``metrics.json`` and in the columns of ``timeseries.csv``.
 """
@@ -34,7 +36,7 @@ from dataclasses import dataclass
 
 from .errors import MethodError
 from .feedforward import INVERSES
-from .ilc import ILC_LAWS
+from .ilc import ILC_LAWS, PARAMETER_LAWS
 from .registry import FeedforwardKind, feedforward_kind, feedforward_names
 
 # FEEDFORWARDS and IMPLEMENTED_FEEDFORWARDS are computed by the module's __getattr__
@@ -111,6 +113,9 @@ def parse_method(text: str) -> Method:
         raise MethodError(f"method {text!r}: unknown ILC law {ilc!r}; expected one of {', '.join(ILC_LAWS)}")
     if ff not in names:
         raise MethodError(f"method {text!r}: unknown feedforward {ff!r}; expected one of {', '.join(names)}")
+    if ilc in PARAMETER_LAWS and ff != PARAMETER_LAWS[ilc]:
+        raise MethodError(f"method {text!r}: the ILC law {ilc!r} learns the parameters of the "
+                          f"{PARAMETER_LAWS[ilc]!r} feedforward; write {PARAMETER_LAWS[ilc]}[+dob]+ilc:{ilc}")
     if inv is not None:
         kind = feedforward_kind(ff)
         if not kind.takes_inverse:

@@ -14,8 +14,12 @@ from typing import Any
 
 import numpy as np
 
+from .assemble import bf_theta
+from .basis import basis_matrix
+from .basis_ilc import basis_convergence, basis_learning
 from .errors import ModelError
 from .ilc import (
+    PARAMETER_LAWS,
     ILCConvergenceError,
     ILCConvergenceWarning,
     ILCResult,
@@ -28,6 +32,7 @@ from .ilc import (
 from .methods import Method, parse_method
 from .registry import register_trial_runner
 from .scenario import load_scenario
+from .signals import reference_signal
 from .simulate import simulate
 
 __all__ = ["run_trials"]
@@ -53,31 +58,27 @@ def run_trials(scenario, method, trials: int | None = None, trial_values: Sequen
         s = replace(s, law=m.ilc)
     n_trials = trials or s.trials
     values = list(trial_values or [])
+    if s.law in PARAMETER_LAWS:
+        if m.feedforward != PARAMETER_LAWS[s.law]:
+            raise ModelError(f"method {m.name!r}: [ilc] law = {s.law!r} learns the parameters of the "
+                             f"{PARAMETER_LAWS[s.law]!r} feedforward; name a signal law (inverse, ptype, norm_optimal)")
+        return _run_basis_trials(sc, m, s, n_trials, values)
     bound = convergence_bound(sc, s)
     if not bound["holds"]:
-        msg = (f"ILC {m.name}: sup |Q (1 - L T)| = {bound['sup']:.4g} >= 1 (at {bound['w_at_sup']:.4g} rad/s): "
-               "monotonic convergence is not guaranteed")
-        if s.on_violation == "error":
-            raise ILCConvergenceError(msg)
-        if s.on_violation == "warn":
-            warnings.warn(msg, ILCConvergenceWarning, stacklevel=2)
+        _violation(s, f"ILC {m.name}: sup |Q (1 - L T)| = {bound['sup']:.4g} >= 1 (at {bound['w_at_sup']:.4g} "
+                   "rad/s): monotonic convergence is not guaranteed")
     base = m.without_ilc()
     u = np.zeros(sc.N)
     results, metrics = [], []
     solver = None
     diverged = False
     for j in range(n_trials):
-        sc_j = sc.with_values(values[j]) if j < len(values) and values[j] else sc
+        sc_j = _trial_scenario(sc, values, j)
         res = simulate(sc_j, base, u_ilc=u)
         results.append(res)
-        mt = dict(res.metrics)
-        mt["trial"] = j + 1
-        mt["norm_e"] = float(np.linalg.norm(res.e))
-        metrics.append(mt)
-        if mt["norm_e"] > s.divergence_factor * metrics[0]["norm_e"] or not np.isfinite(mt["norm_e"]):
+        metrics.append(_trial_metrics(res, j))
+        if _diverging(m, s, metrics):
             diverged = True
-            warnings.warn(f"ILC {m.name}: ||e|| grew from {metrics[0]['norm_e']:.4g} to {mt['norm_e']:.4g} by trial "
-                          f"{j + 1}: diverging, stopped", ILCConvergenceWarning, stacklevel=2)
             break
         e = res.e_meas
         if s.law == "norm_optimal":
@@ -86,6 +87,71 @@ def run_trials(scenario, method, trials: int | None = None, trial_values: Sequen
         else:
             u = apply_q(s, sc.Ts, u + learning_operator(sc_j, s)[0](e))
     return ILCResult(method=m.name, trials=results, metrics=metrics, bound=bound, diverged=diverged, u_ilc=u)
+
+
+def _violation(s: ILCSettings, msg: str) -> None:
+    if s.on_violation == "error":
+        raise ILCConvergenceError(msg)
+    if s.on_violation == "warn":
+        warnings.warn(msg, ILCConvergenceWarning, stacklevel=3)
+
+
+def _trial_scenario(sc, values: list, j: int):
+    return sc.with_values(values[j]) if j < len(values) and values[j] else sc
+
+
+def _trial_metrics(res, j: int) -> dict:
+    mt = dict(res.metrics)
+    mt["trial"] = j + 1
+    mt["norm_e"] = float(np.linalg.norm(res.e))
+    return mt
+
+
+def _diverging(m: Method, s: ILCSettings, metrics: list) -> bool:
+    mt = metrics[-1]
+    if mt["norm_e"] > s.divergence_factor * metrics[0]["norm_e"] or not np.isfinite(mt["norm_e"]):
+        warnings.warn(f"ILC {m.name}: ||e|| grew from {metrics[0]['norm_e']:.4g} to {mt['norm_e']:.4g} by trial "
+                      f"{mt['trial']}: diverging, stopped", ILCConvergenceWarning, stacklevel=3)
+        return True
+    return False
+
+
+def _basis(sc) -> np.ndarray:
+    return basis_matrix(reference_signal(sc.reference, sc.N, sc.bf.preview, sc.Ts), sc.N, sc.Ts, sc.bf.terms)
+
+
+def _run_basis_trials(sc, m: Method, s: ILCSettings, n_trials: int, values: list) -> ILCResult:
+    """Law ``bf`` (:mod:`toolbox.ilc`): theta_ff learned from trial to trial, each trial the ``bf`` loop with that
+    theta_ff.  Trial 1 starts from :func:`toolbox.assemble.bf_theta` of its scenario (``[bf] theta`` or the fit to
+    the model's inverse); the operator is rebuilt on a trial whose reference (hence Psi) changed."""
+    base = m.without_ilc()
+    sc_1 = _trial_scenario(sc, values, 0)
+    psi = _basis(sc_1)
+    learning = basis_learning(sc_1, s, psi, m.dob)
+    bound = basis_convergence(sc_1, s, psi, learning, m.dob)
+    if not bound["holds"]:
+        _violation(s, f"ILC {m.name}: the basis-function update's rate rho(I - gamma (A + W_d)^-1 B_theta) = "
+                   f"{bound['sup']:.4g} >= 1 at theta = {bound['theta_at_sup']:.4g}: theta_ff diverges there")
+    theta = bf_theta(sc_1)
+    thetas = [theta]
+    results, metrics = [], []
+    diverged = False
+    for j in range(n_trials):
+        sc_j = _trial_scenario(sc, values, j)
+        if j:
+            psi_j = _basis(sc_j)
+            if psi_j.shape != psi.shape or not np.array_equal(psi_j, psi):
+                psi, learning = psi_j, basis_learning(sc_j, s, psi_j, m.dob)
+        res = simulate(sc_j.with_values({"bf.theta": [float(v) for v in theta]}), base)
+        results.append(res)
+        metrics.append(_trial_metrics(res, j))
+        if _diverging(m, s, metrics):
+            diverged = True
+            break
+        theta = theta + learning.step(res.e_meas)
+        thetas.append(theta)
+    return ILCResult(method=m.name, trials=results, metrics=metrics, bound=bound, diverged=diverged,
+                     u_ilc=np.zeros(sc.N), theta_ff=np.array(thetas))
 
 
 register_trial_runner(run_trials)
