@@ -110,6 +110,20 @@ def mvpm_block(results_dir: str | Path, readme: Path) -> None:
     replace_block(readme, "mvpm-table", "\n".join(table) + "\n")
 
 
+def basis_ff_block(results_dir: str | Path, readme: Path) -> None:
+    from toolbox.studies import basis_ff
+
+    res = Path(results_dir)
+    rows = _read_csv(res / "table.csv")
+    for r in rows:
+        r["trial"] = int(r["trial"])
+    man = json.loads((res / "manifest.json").read_text())
+    replace_block(readme, "basis-ff-table", _provenance(
+        man, "basis_ff", f"last-trial RMS e (paper: rad over {man['config']['paper_duration']:g} s; emps: m over "
+        f"10 s), {man['config']['trials']} trials, task seed {man['config']['seed']}.")
+        + markdown_table(basis_ff.readme_rows(rows)))
+
+
 def _ms(v: float) -> str:
     return f"{v:.3g} ms"
 
@@ -188,8 +202,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("paper", nargs="?", default="results/paper", help="output of `study paper`")
     ap.add_argument("--seek", help="output of `study seek_tuning`")
     ap.add_argument("--mvpm", help="output of `study multi_vpm`")
+    ap.add_argument("--basis-ff", help="output of `study basis_ff`")
     ap.add_argument("--bench", help="suite.json of benchmarks/bench_suite.py")
-    ap.add_argument("--only-bench", action="store_true", help="update the perf-table block alone")
+    ap.add_argument("--only-bench", action="store_true", help="leave the paper's blocks alone (update only the "
+                    "blocks named by the other options)")
     ap.add_argument("--readme", default="README.md")
     args = ap.parse_args(argv)
     path = Path(args.readme)
@@ -199,10 +215,13 @@ def main(argv: list[str] | None = None) -> None:
         seek_block(args.seek, path)
     if args.mvpm:
         mvpm_block(args.mvpm, path)
+    if args.basis_ff:
+        basis_ff_block(args.basis_ff, path)
     if args.bench:
         bench_block(args.bench, path)
     print(f"updated {args.readme} from " + ", ".join(
-        d for d in ((None if args.only_bench else args.paper), args.seek, args.mvpm, args.bench) if d))
+        d for d in ((None if args.only_bench else args.paper), args.seek, args.mvpm, args.basis_ff, args.bench)
+        if d))
 
 
 if __name__ == "__main__":

@@ -260,3 +260,16 @@ def test_rls_starts_from_the_given_theta_and_the_settings_are_checked():
                        ({"bf.forgetting": 0.0}, "bf.forgetting"), ({"bf.p0": -1.0}, "bf.p0")):
         with pytest.raises((ScenarioKeyError, ScenarioTypeError, ValueError), match=match):
             sc.with_values(bad)
+
+
+def test_on_the_paper_plant_the_zoh_half_sample_needs_the_jerk_term():
+    """The paper's plant (36) is a ZOH plant: its sampling zero near -1 averages u(k) and u(k - 1), so the
+    acceleration term lags half a sample and jerk carries the correction (acc(k + 1/2) = acc(k) + Ts/2 jerk(k)).
+    On an s-curve move (from rest) at theta = 1, after ILC with basis functions: acc, vel leave 3.2e-4 rms, acc,
+    vel, jerk 1.9e-5 (measured; asserted > 5x apart).  On a single sine jerk is collinear with vel (refused)."""
+    sc = paper.scenario("fig5b").with_values({"duration": 4.0, "reference": _MOVE, "method.estimator": None,
+                                               "plant.theta": {"kind": "constant", "value": 1.0}})
+    two = run_trials(sc, "bf+ilc:bf", trials=3).rms_e[-1]
+    three = run_trials(sc.with_values({"bf.terms": ["acc", "vel", "jerk"]}), "bf+ilc:bf", trials=3).rms_e[-1]
+    assert two == pytest.approx(3.2e-4, rel=0.1) and three == pytest.approx(1.9e-5, rel=0.1)
+    assert three < two / 5

@@ -20,7 +20,8 @@ from the model's fit on trial 1), ``bf[adapt=rls]`` and ``bf+dob[adapt=rls]`` (t
 as an adaptive feedforward that keeps running between tasks; trial 1 from the model's fit).  Methods that do not
 learn run each trial's scenario once.
 
-Writes ``table.csv`` (plant, task, trial, method, rms_e, max_abs_e, max_abs_u, rms_e_after_1s, status),
+Writes ``table.csv`` (plant, task, trial, reference kind, method, rms_e, max_abs_e, max_abs_u, rms_e_after_1s,
+theta_ff: the parameters the trial used, in the basis's order, for the bf methods; the RLS's at the trial's end),
 ``table.md`` (the last trial of every method, and the best per plant and task), ``trials.png`` (RMS e against
 trial) and ``manifest.json``.  A method that fails (refused, diverged, lost) is a row with its status, and the
 others still run.
@@ -56,7 +57,7 @@ TASKS = ("repetitive", "non-repetitive")
 METHODS = ("fixed", "fixed+dob", "vpm+dob", "fixed+ilc:norm_optimal", "fixed+ilc:inverse", "bf", "bf+ilc:bf",
            "bf+dob+ilc:bf", "bf[adapt=rls]", "bf+dob[adapt=rls]")
 COLUMNS = ("plant", "task", "trial", "reference", "method", "rms_e", "max_abs_e", "max_abs_u", "rms_e_after_1s",
-           "status")
+           "theta_ff", "status")
 TERMS = {"paper": ("acc", "vel"), "emps": ("acc", "vel", "coulomb", "const")}
 #: The families of the README's comparison: method -> family.
 FAMILIES = {"fixed": "model inverse", "fixed+dob": "DOB", "vpm+dob": "VPM", "fixed+ilc:norm_optimal": "lifted ILC",
@@ -114,18 +115,31 @@ def task_values(plant: str, task: str, config: Config) -> list[dict[str, Any]]:
     return out
 
 
-def _row(plant, task, trial, reference, method, metrics=None, status="ok") -> dict[str, Any]:
+def _theta_text(theta) -> str:
+    return "" if theta is None else " ".join(f"{float(v):.6g}" for v in theta)
+
+
+def _row(plant, task, trial, reference, method, metrics=None, status="ok", theta=None) -> dict[str, Any]:
     m = metrics or {}
     nan = float("nan")
     return {"plant": plant, "task": task, "trial": trial, "reference": reference, "method": method,
             "rms_e": m.get("rms_e", nan),
             "max_abs_e": m.get("max_abs_e", nan), "max_abs_u": m.get("max_abs_u", nan),
-            "rms_e_after_1s": m.get("rms_e_after_1s", nan), "status": status}
+            "rms_e_after_1s": m.get("rms_e_after_1s", nan), "theta_ff": _theta_text(theta), "status": status}
+
+
+def _bf_theta(res):
+    ff = next((b for b in res.loop.blocks if b.name == "feedforward"), None)
+    return getattr(ff, "theta", None) if getattr(ff, "terms", None) else None
 
 
 def _static(sc, method, values):
     """A method that does not learn: each trial's scenario once."""
-    return [(simulate(sc.with_values(v) if v else sc, method).metrics, "ok") for v in values]
+    out = []
+    for v in values:
+        res = simulate(sc.with_values(v) if v else sc, method)
+        out.append((res.metrics, "ok", _bf_theta(res)))
+    return out
 
 
 def _adaptive(sc, method, values, config: Config):
@@ -141,7 +155,7 @@ def _adaptive(sc, method, values, config: Config):
             vals["bf.theta"] = theta
         res = simulate(sc.with_values(vals), base)
         theta = [float(res[f"theta_ff_{t}"][-1]) for t in terms]
-        out.append((res.metrics, "ok"))
+        out.append((res.metrics, "ok", theta))
     return out
 
 
@@ -150,11 +164,11 @@ def _learning(sc, method, values, config: Config):
         warnings.simplefilter("always", ILCConvergenceWarning)
         res = run_trials(sc, method, trials=config.trials, trial_values=values)
     status = "diverged" if res.diverged else "ok"
-    out = [(m, status) for m in res.metrics]
-    out += [(None, "stopped (diverged)")] * (config.trials - len(out))
     if caught and status == "ok":
-        out = [(m, "ok; " + str(caught[0].message)[:120]) for m, _ in out]
-    return out
+        status = "ok; " + str(caught[0].message)[:120]
+    thetas = res.theta_ff if res.theta_ff is not None else [None] * len(res.metrics)
+    out = [(m, status, th) for m, th in zip(res.metrics, thetas)]
+    return out + [(None, "stopped (diverged)", None)] * (config.trials - len(out))
 
 
 def run_block(plant: str, task: str, config: Config) -> list[dict[str, Any]]:
@@ -176,7 +190,7 @@ def run_block(plant: str, task: str, config: Config) -> list[dict[str, Any]]:
             status = " ".join(f"{type(exc).__name__}: {exc}".split())[:160]
             rows += [_row(plant, task, j + 1, kinds[j], method, None, status) for j in range(config.trials)]
             continue
-        rows += [_row(plant, task, j + 1, kinds[j], method, m, s) for j, (m, s) in enumerate(got)]
+        rows += [_row(plant, task, j + 1, kinds[j], method, m, s, th) for j, (m, s, th) in enumerate(got)]
     return rows
 
 
@@ -227,6 +241,27 @@ def winners(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def column_label(plant: str, task: str, reference: str) -> str:
+    return f"{plant} {task} ({reference})"
+
+
+def readme_rows(rows: Sequence[dict[str, Any]]) -> list[dict[str, str]]:
+    """The README's table: a row per method, its family and its last-trial rms_e (3 significant digits) per plant,
+    task and reference kind; "refused" where the method did not run."""
+    final = last_trial(rows)
+    keys = list(dict.fromkeys((r["plant"], r["task"], r["reference"]) for r in final))
+    got = {(r["plant"], r["task"], r["reference"], r["method"]): r for r in final}
+    out = []
+    for method in dict.fromkeys(r["method"] for r in final):
+        row = {"method": method, "family": FAMILIES.get(method, "")}
+        for key in keys:
+            r = got.get((*key, method))
+            row[column_label(*key)] = ("" if r is None else f"{r['rms_e']:.3g}" if math.isfinite(r["rms_e"])
+                                       else "refused" if not r["status"].startswith("ok") else "nan")
+        out.append(row)
+    return out
+
+
 def plot(rows: Sequence[dict[str, Any]], path: Path, config: Config) -> None:
     from matplotlib.figure import Figure
 
@@ -256,9 +291,11 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
     out.mkdir(parents=True, exist_ok=True)
     rows = results["rows"]
     write_csv(out / "table.csv", [{k: r[k] for k in COLUMNS} for r in rows])
-    final = [{k: r[k] for k in COLUMNS if k != "trial"} for r in last_trial(rows)]
+    final = [{k: r[k] for k in COLUMNS} for r in last_trial(rows)]
+    terms = ", ".join(f"{p}: {', '.join(TERMS[p])}" for p in config.plants)
     md = ["# Basis-function feedforward: the last trial of every method and reference kind\n\n",
-          "rms_e in the plant's units (paper: rad, emps: m); status 'ok' unless refused or diverged.\n\n",
+          "rms_e in the plant's units (paper: rad, emps: m); status 'ok' unless refused or diverged; theta_ff in "
+          f"the basis's order ({terms}).\n\n",
           markdown_table(final), "\n# Best of each family per plant, task and reference kind (last trial)\n\n",
           markdown_table(winners(rows))]
     (out / "table.md").write_text("".join(md))
