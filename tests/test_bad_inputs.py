@@ -120,6 +120,17 @@ SCENARIO_ROWS = [  # (id, scenario dict, exception, regex); also written to a TO
      ScenarioFileNotFoundError, r"table file '/nonexistent/theta.csv' not found"),
     ("actuator limit negative", _sc(actuator={"limit": -3.0}), ScenarioTypeError, r"actuator.limit = -3.0"),
     ("ilc unknown law", _sc(ilc={"law": "magic"}), ScenarioKeyError, r"ilc.law = 'magic'"),
+    ("bf unknown term", _sc(bf={"terms": ["acc", "position"]}), ScenarioKeyError, r"bf.terms: unknown term 'position'"),
+    ("bf theta per term", _sc(bf={"terms": ["acc", "vel"], "theta": [1.0]}), ScenarioTypeError,
+     r"bf.theta has 1 values for 2 terms"),
+    ("bf unknown adapt", _sc(bf={"adapt": "lms"}), ScenarioKeyError, r"bf.adapt = 'lms'"),
+    ("bf forgetting above 1", _sc(bf={"adapt": "rls", "forgetting": 1.5}), ScenarioTypeError,
+     r"bf.forgetting = 1.5: expected a number in \(0, 1\]"),
+    ("bf p0 zero", _sc(bf={"adapt": "rls", "p0": 0.0}), ScenarioTypeError, r"bf.p0 = 0.0: expected a number > 0"),
+    ("ilc weight_dtheta negative", _sc(ilc={"weight_dtheta": -1.0}), ScenarioTypeError, r"ilc.weight_dtheta = -1.0"),
+    ("ilc max_condition zero", _sc(ilc={"max_condition": 0.0}), ScenarioTypeError, r"ilc.max_condition = 0.0"),
+    ("ilc bf without error weight", _sc(ilc={"law": "bf", "weight_e": 0.0}), ScenarioTypeError,
+     r"ilc.weight_e = 0 with law 'bf'"),
 ]
 
 TABLE_ROWS = [  # (id, table file content, exception, regex): theta tables of a 1 s run (250 rows)

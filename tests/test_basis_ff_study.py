@@ -15,6 +15,8 @@ from toolbox import simulate
 from toolbox.studies import basis_ff as study
 from toolbox.trials import run_trials
 
+from .readme_tables import readme_table
+
 CONFIG = study.Config(plants=("paper",), trials=3, paper_duration=2.0, workers=1)
 
 
@@ -81,3 +83,16 @@ def test_basis_ff_is_listed_by_the_command_line():
     """``python -m toolbox list`` names the study (``study basis_ff --out DIR`` runs it)."""
     out = subprocess.run([sys.executable, "-m", "toolbox", "list"], capture_output=True, text=True, check=True)
     assert "basis_ff" in out.stdout
+
+
+def test_readme_basis_ff_table_comes_from_the_code():
+    """The README's basis_ff block: the paper plant's columns recomputed at the study's default configuration (the
+    EMPS columns take 10,000-sample runs and are left to the study itself)."""
+    header, table = readme_table("basis-ff-table")
+    cfg = study.Config(plants=("paper",), workers=1)
+    fresh = study.readme_rows(study.run(cfg)["rows"])
+    cols = [c for c in header if c.startswith("paper ")]
+    assert len(cols) == 3
+    for row in fresh:
+        for c in cols:
+            assert table[row["method"]][c] == row[c], (row["method"], c)

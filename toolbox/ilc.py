@@ -74,7 +74,7 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
-from .errors import ModelError, SimulationError, ToolboxError
+from .errors import ModelError, ScenarioTypeError, SimulationError, ToolboxError
 from .filters import FilterSpec
 from .schema import check_int, check_number, check_string, check_table
 
@@ -130,7 +130,8 @@ class ILCSettings:
             check_number(self.u_max, "ilc.u_max", positive=True)
         check_number(self.max_condition, "ilc.max_condition", positive=True)
         if self.law == "bf" and self.weight_e == 0:
-            raise ModelError("ilc.weight_e = 0 with law 'bf': the update would learn from no error; expected > 0")
+            raise ScenarioTypeError("ilc.weight_e = 0 with law 'bf': the update would learn from no error; expected "
+                                    "a number > 0")
 
     @property
     def gain(self) -> float:

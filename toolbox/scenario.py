@@ -48,13 +48,15 @@ The schema (a public contract: keys may be added, these keep working)::
     [estimator]                      # optional: guard, and [estimator.seek] / .qp / .rls settings
                                      # (toolbox.estimators; defaults documented there)
     [actuator]                       # optional: limit, rate_limit (> 0): saturation with DOB anti-windup
-    [ilc]                            # optional: law, trials, gamma, lead, q_filter, ... (toolbox.ilc)
+    [ilc]                            # optional: law, trials, gamma, lead, q_filter, ... (toolbox.ilc); for the
+                                     #   law bf: weight_e, weight_dtheta, max_condition
     [mvpm]                           # optional: basis = "delta" | "z", parameters = ["beta0", "beta1"],
                                      #   bounds = [[lo, hi], ...], window, rho, shape_rho, zero_radius
                                      #   (the multi-parameter VPM, toolbox.mvpm.MVPMSettings)
     [noise]                          # optional: sigma >= 0, seed (int, default 0): measurement noise on y
     [bf]                             # optional: terms = ["acc", "vel", ...], theta = [...] (else fitted to the
-                                     #   model's inverse): the basis-function feedforward (toolbox.basis)
+                                     #   model's inverse): the basis-function feedforward (toolbox.basis);
+                                     #   adapt = "none" | "rls", forgetting in (0, 1], p0 > 0 (online RLS)
 
 Table files (``file = "theta.csv"``) are one numeric column with an optional header
 line, with a path relative to the TOML file.  In Python, wherever a model table is
