@@ -17,7 +17,9 @@ from toolbox.trials import run_trials
 
 from .readme_tables import readme_table
 
-CONFIG = study.Config(plants=("paper",), trials=3, paper_duration=2.0, workers=1)
+CONFIG = study.Config(plants=("paper",), trials=3, paper_duration=2.0, workers=1,
+                      choices=(("bf[adapt=rls]", "bf.forgetting", (0.999, 1.0)),
+                               ("bf+ilc:bf", "bf.terms", ("main", "+jerk"))))
 
 
 @pytest.fixture(scope="module")
@@ -58,10 +60,33 @@ def test_basis_ff_rows_equal_independent_runs(results):
     assert (row["rms_e"], row["max_abs_u"], row["reference"]) == (fixed["rms_e"], fixed["max_abs_u"], "scurve")
 
 
+def test_a_setting_the_issue_does_not_fix_is_rerun_and_ranked(results):
+    """choices.csv: the RLS at lambda = 1 recomputed here; the main setting's rows are the main table's; the jerk
+    term on the paper's sines is refused (collinear with vel) and says so; the rank counts the methods below it."""
+    sc = study.plant_scenario("paper", CONFIG).with_values({"method.estimator": None})
+    values = study.task_values("paper", "non-repetitive", CONFIG)
+    theta, expected = None, []
+    for v in values:
+        vals = {**v, "bf.adapt": "rls", "bf.forgetting": 1.0, **({"bf.theta": theta} if theta else {})}
+        res = simulate(sc.with_values(vals), "bf")
+        theta = [float(res[f"theta_ff_{t}"][-1]) for t in sc.bf.terms]
+        expected.append(res.metrics["rms_e"])
+    got = sorted((r for r in results["choices"] if r["value"] == "1.0"), key=lambda r: r["trial"])
+    assert [r["rms_e"] for r in got] == expected
+    main = [r for r in results["choices"] if r["value"] == "0.999"]
+    assert [r["rms_e"] for r in main] == [r["rms_e"] for r in _rows(results, "bf[adapt=rls]", "non-repetitive")]
+    summary = {(r["setting"], r["value"]): r for r in study.choice_summary(results, CONFIG)}
+    assert "BasisConditionError" in summary[("bf.terms", "acc vel jerk")]["status"]
+    assert summary[("bf.terms", "acc vel jerk")]["rank"] == ""
+    row = summary[("bf.forgetting", "1.0")]
+    others = [study._settled(_rows(results, m, "non-repetitive")) for m in CONFIG.methods if m != "bf[adapt=rls]"]
+    assert row["rank"] == 1 + sum(x < row["mean_rms_e_trials_2_on"] for x in others)
+
+
 def test_a_refused_method_is_a_row_that_says_why():
     """The lifted norm-optimal QP on the EMPS (N = 10,000 > ilc.max_samples): refused by name, the run goes on."""
     cfg = study.Config(plants=("emps",), tasks=("repetitive",), methods=("fixed+ilc:norm_optimal", "fixed"),
-                       trials=1, workers=1)
+                       trials=1, workers=1, choices=())
     rows = study.run(cfg)["rows"]
     assert "max_samples" in rows[0]["status"] and math.isnan(rows[0]["rms_e"])
     assert rows[1]["status"] == "ok" and rows[1]["rms_e"] > 0
@@ -69,7 +94,7 @@ def test_a_refused_method_is_a_row_that_says_why():
 
 def test_basis_ff_study_writes_its_files(results, tmp_path):
     study.write(results, tmp_path, CONFIG)
-    for name in ("table.csv", "table.md", "trials.png", "manifest.json"):
+    for name in ("table.csv", "table.md", "trials.png", "manifest.json", "choices.csv"):
         assert (tmp_path / name).is_file(), name
     with open(tmp_path / "table.csv") as fh:
         header = next(csv.reader(fh))
@@ -89,7 +114,7 @@ def test_readme_basis_ff_table_comes_from_the_code():
     """The README's basis_ff block: the paper plant's columns recomputed at the study's default configuration (the
     EMPS columns take 10,000-sample runs and are left to the study itself)."""
     header, table = readme_table("basis-ff-table")
-    cfg = study.Config(plants=("paper",), workers=1)
+    cfg = study.Config(plants=("paper",), workers=1, choices=())
     fresh = study.readme_rows(study.run(cfg)["rows"])
     cols = [c for c in header if c.startswith("paper ")]
     assert len(cols) == 3

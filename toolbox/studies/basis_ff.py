@@ -22,8 +22,10 @@ learn run each trial's scenario once.
 
 Writes ``table.csv`` (plant, task, trial, reference kind, method, rms_e, max_abs_e, max_abs_u, rms_e_after_1s,
 theta_ff: the parameters the trial used, in the basis's order, for the bf methods; the RLS's at the trial's end),
-``table.md`` (the last trial of every method, and the best per plant and task), ``trials.png`` (RMS e against
-trial) and ``manifest.json``.  A method that fails (refused, diverged, lost) is a row with its status, and the
+``table.md`` (the last trial of every method, the best per plant and task, and the settings' table),
+``choices.csv`` (the settings the issue does not fix, :data:`CHOICES`, one at a time on the non-repetitive task:
+W_d of ILC with basis functions, the jerk term, the RLS's forgetting), ``trials.png`` (RMS e against trial) and
+``manifest.json``.  A method that fails (refused, diverged, lost) is a row with its status, and the
 others still run.
 """
 
@@ -66,6 +68,17 @@ FAMILIES = {"fixed": "model inverse", "fixed+dob": "DOB", "vpm+dob": "VPM", "fix
             "bf+dob[adapt=rls]": "adaptive feedforward"}
 
 
+#: Settings the issue does not fix, varied one at a time on the non-repetitive task: (method, dotted key, values);
+#: the first value of each is the main table's.  ``bf.terms`` "+jerk" adds the jerk term to the plant's basis.
+CHOICES = (
+    ("bf+ilc:bf", "ilc.weight_dtheta", (0.0, 0.1, 1.0)),
+    ("bf+dob+ilc:bf", "ilc.weight_dtheta", (0.0, 1.0)),
+    ("bf+ilc:bf", "bf.terms", ("main", "+jerk")),
+    ("bf[adapt=rls]", "bf.forgetting", (0.999, 1.0, 0.995)),
+    ("bf+dob[adapt=rls]", "bf.forgetting", (0.999, 1.0, 0.995)),
+)
+
+
 @dataclass(frozen=True)
 class Config:
     plants: Sequence[str] = PLANTS
@@ -77,6 +90,8 @@ class Config:
     emps_duration: float | None = None   # None: the scenario's 10 s
     forgetting: float = 0.999            # the online RLS's lambda (a memory of 1000 samples)
     workers: int = 2                     # processes, one (plant, task) block each
+    choices: Sequence[tuple] = CHOICES   # () skips the settings' table
+    choice_task: str = "non-repetitive"
 
 
 def plant_scenario(plant: str, config: Config) -> Scenario:
@@ -142,7 +157,7 @@ def _static(sc, method, values):
     return out
 
 
-def _adaptive(sc, method, values, config: Config):
+def _adaptive(sc, method, values, config: Config, extra=None):
     """The online RLS, carrying theta_ff from the end of one trial to the start of the next."""
     base = method.split("[")[0]
     terms = sc.bf.terms
@@ -150,7 +165,7 @@ def _adaptive(sc, method, values, config: Config):
     out = []
     for v in values:
         vals = dict(v)
-        vals.update({"bf.adapt": "rls", "bf.forgetting": config.forgetting})
+        vals.update({"bf.adapt": "rls", "bf.forgetting": config.forgetting, **(extra or {})})
         if theta is not None:
             vals["bf.theta"] = theta
         res = simulate(sc.with_values(vals), base)
@@ -171,44 +186,107 @@ def _learning(sc, method, values, config: Config):
     return out + [(None, "stopped (diverged)", None)] * (config.trials - len(out))
 
 
-def run_block(plant: str, task: str, config: Config) -> list[dict[str, Any]]:
-    """Every method of ``config`` on one plant and task: the rows of ``table.csv``."""
+def _method_rows(plant: str, task: str, method: str, config: Config, extra=None) -> list[dict[str, Any]]:
+    """One method over the trials of a plant and task (``extra``: dotted values set on the scenario first)."""
     sc = plant_scenario(plant, config)
     values = task_values(plant, task, config)
-    plain = sc.with_values({"method.estimator": None})
     kinds = [v.get("reference", {}).get("kind", sc.reference.kind) for v in values]
-    rows = []
-    for method in config.methods:
-        try:
-            if method.endswith("[adapt=rls]"):
-                got = _adaptive(plain, method, values, config)
-            elif "+ilc" in method:
-                got = _learning(plain, method, values, config)
-            else:
-                got = _static(sc if method.startswith("vpm") else plain, method, values)
-        except ToolboxError as exc:  # refused or lost: a row that says so, the other methods still run
-            status = " ".join(f"{type(exc).__name__}: {exc}".split())[:160]
-            rows += [_row(plant, task, j + 1, kinds[j], method, None, status) for j in range(config.trials)]
-            continue
-        rows += [_row(plant, task, j + 1, kinds[j], method, m, s, th) for j, (m, s, th) in enumerate(got)]
-    return rows
+    try:
+        if extra and not method.endswith("[adapt=rls]"):
+            sc = sc.with_values(extra)
+        plain = sc.with_values({"method.estimator": None})
+        if method.endswith("[adapt=rls]"):
+            got = _adaptive(plain, method, values, config, extra)
+        elif "+ilc" in method:
+            got = _learning(plain, method, values, config)
+        else:
+            got = _static(sc if method.startswith("vpm") else plain, method, values)
+    except ToolboxError as exc:  # refused or lost: a row that says so, the other methods still run
+        status = " ".join(f"{type(exc).__name__}: {exc}".split())[:160]
+        return [_row(plant, task, j + 1, kinds[j], method, None, status) for j in range(config.trials)]
+    return [_row(plant, task, j + 1, kinds[j], method, m, s, th) for j, (m, s, th) in enumerate(got)]
+
+
+def run_block(plant: str, task: str, config: Config) -> list[dict[str, Any]]:
+    """Every method of ``config`` on one plant and task: the rows of ``table.csv``."""
+    return [r for method in config.methods for r in _method_rows(plant, task, method, config)]
+
+
+def choice_value(plant: str, key: str, value: Any) -> Any:
+    """The scenario value of a choice (``bf.terms``: "main" is the plant's basis, "+jerk" adds jerk after vel)."""
+    if key != "bf.terms":
+        return value
+    terms = list(TERMS[plant])
+    return terms if value == "main" else terms[:2] + ["jerk"] + terms[2:]
+
+
+def choice_label(plant: str, key: str, value: Any) -> str:
+    v = choice_value(plant, key, value)
+    return " ".join(v) if isinstance(v, (list, tuple)) else str(v)
+
+
+def run_choice(plant: str, method: str, key: str, value: Any, config: Config) -> list[dict[str, Any]]:
+    """One setting of :data:`CHOICES` on ``config.choice_task``: its rows, labelled with the setting."""
+    rows = _method_rows(plant, config.choice_task, method, config, {key: choice_value(plant, key, value)})
+    return [{**r, "setting": key, "value": choice_label(plant, key, value)} for r in rows]
 
 
 def _block(args):
+    if args[0] == "choice":
+        return run_choice(*args[1:])
     return run_block(*args)
 
 
 def run(config: Config = Config()) -> dict[str, Any]:
-    blocks = [(p, t, config) for p in config.plants for t in config.tasks]
+    blocks: list[tuple] = [(p, t, config) for p in config.plants for t in config.tasks]
+    # the main table's setting of each choice is not run again: its rows come from the main block
+    blocks += [("choice", p, m, k, v, config) for p in config.plants for m, k, vals in config.choices
+               for v in vals[1:] if m in config.methods and config.choice_task in config.tasks]
     if config.workers > 1 and len(blocks) > 1:
         with ProcessPoolExecutor(min(config.workers, len(blocks)), mp_context=get_context("fork")) as pool:
             parts = list(pool.map(_block, blocks))
     else:
         parts = [_block(b) for b in blocks]
-    rows = [r for part in parts for r in part]
+    n_main = len(config.plants) * len(config.tasks)
+    rows = [r for part in parts[:n_main] for r in part]
+    choice_rows = [r for part in parts[n_main:] for r in part]
+    for p in config.plants:
+        for m, k, vals in config.choices:
+            main = [r for r in rows if r["plant"] == p and r["task"] == config.choice_task and r["method"] == m]
+            choice_rows += [{**r, "setting": k, "value": choice_label(p, k, vals[0])} for r in main]
     scenarios = [plant_scenario(p, config) for p in config.plants]
-    return {"rows": rows, "scenarios": scenarios,
+    return {"rows": rows, "choices": choice_rows, "scenarios": scenarios,
             "values": {f"{p}/{t}": task_values(p, t, config) for p in config.plants for t in config.tasks}}
+
+
+def _settled(rows: Sequence[dict[str, Any]]) -> float:
+    """Mean rms_e over trials 2..N (the learning past its first trial); nan where a trial did not run."""
+    vals = [r["rms_e"] for r in rows if r["trial"] > 1]
+    return float(np.mean(vals)) if vals and all(math.isfinite(v) for v in vals) else float("nan")
+
+
+def choice_summary(results: dict[str, Any], config: Config) -> list[dict[str, Any]]:
+    """Per plant, method, setting and value: the mean rms_e over trials 2..N of ``config.choice_task`` and the
+    method's rank by it among the main table's other methods (1 = best); a rank that moves with the value is a
+    conclusion that flips with the setting."""
+    main = results["rows"]
+    out = []
+    for p in config.plants:
+        others = {m: _settled([r for r in main if r["plant"] == p and r["task"] == config.choice_task
+                               and r["method"] == m]) for m in config.methods}
+        for m, k, vals in config.choices:
+            for v in vals:
+                label = choice_label(p, k, v)
+                rows = sorted((r for r in results["choices"] if r["plant"] == p and r["method"] == m
+                               and r["setting"] == k and r["value"] == label), key=lambda r: r["trial"])
+                if not rows:
+                    continue
+                stat = _settled(rows)
+                rank = (1 + sum(1 for o, x in others.items() if o != m and math.isfinite(x) and x < stat)
+                        if math.isfinite(stat) else "")
+                out.append({"plant": p, "method": m, "setting": k, "value": label, "mean_rms_e_trials_2_on": stat,
+                            "rank": rank, "status": rows[-1]["status"][:60]})
+    return out
 
 
 def last_trial(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -298,6 +376,14 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
           f"the basis's order ({terms}).\n\n",
           markdown_table(final), "\n# Best of each family per plant, task and reference kind (last trial)\n\n",
           markdown_table(winners(rows))]
+    if results.get("choices"):
+        write_csv(out / "choices.csv", [{**{k: r[k] for k in COLUMNS}, "setting": r["setting"], "value": r["value"]}
+                                        for r in results["choices"]])
+        summary = choice_summary(results, config)
+        md += [f"\n# Settings the issue does not fix ({config.choice_task} task)\n\n",
+               f"Mean rms_e over trials 2-{config.trials} and the rank by it among the {len(config.methods)} "
+               "methods above (1 = best); the first value of each setting is the main table's.\n\n",
+               markdown_table(summary)]
     (out / "table.md").write_text("".join(md))
     plot(rows, out / "trials.png", config)
     write_manifest(out, results["scenarios"], {"study": "basis_ff", "config": asdict(config),
