@@ -23,6 +23,13 @@ few repeats, and ratios are taken between figures measured side by side in this 
    and -O2 (the choice of ``toolbox.loop.DRIVER_CFLAGS``).
 6. ``nonlinear``: the EMPS loop (an ODE by RK4 at 10 sub-steps a sample, the cascade controller) compiled,
    against python-control's ``nlsys`` running the same RK4 in numpy (checked to give the same y first).
+7. ``ilc_bf``: trials of ILC with basis functions (``bf+ilc:bf``) against the lifted norm-optimal ILC
+   (``fixed+ilc:norm_optimal``, an N x N QP by OSQP) and the model-inverse ILC (``fixed+ilc:inverse``) on
+   Fig. 5(b) over 4 s (N = 1000), each including its convergence check; and the memory each learning
+   operator holds (the lifted N x N matrix against J Psi, N x n), also at N = 10,000.
+
+``--only a,b`` runs those sections alone and merges them into an existing ``OUT/suite.json`` (each section
+then carries the time it was measured, ``created``; ratios stay within a section).
 
 ``--tiny`` runs every section at a tiny size (a few hundred samples, a few sweep points): it checks that the
 suite runs (tests/test_bench_suite.py), not the timings.
@@ -319,30 +326,73 @@ def nonlinear(tmp: Path, tiny: bool, rep: int) -> dict:
             "ratio_nlsys_to_toolbox": t_nl / t_c}
 
 
+# ---------------------------------------------------------------------------- 7. ILC with basis functions
+def ilc_bf(tmp: Path, tiny: bool, rep: int) -> dict:
+    """Trials of the three ILC laws side by side (module docstring, 7)."""
+    import warnings
+
+    from toolbox.trials import run_trials
+
+    sc = paper.scenario("fig5b").with_values({"duration": 1.0 if tiny else 4.0, "method.estimator": None})
+    trials = 2 if tiny else 4
+    methods = ("bf+ilc:bf", "fixed+ilc:norm_optimal", "fixed+ilc:inverse")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for m in methods:   # compile each loop structure first
+            run_trials(sc, m, trials=1)
+        t = {m: best(lambda m=m: run_trials(sc, m, trials=trials), rep) for m in methods}
+    n = len(sc.bf.terms)
+    return {"case": "fig5b", "samples": sc.N, "trials": trials, "terms": n,
+            **{f"ms_per_trial_{m}": t[m] / trials * 1e3 for m in methods},
+            "ratio_norm_optimal_to_bf": t["fixed+ilc:norm_optimal"] / t["bf+ilc:bf"],
+            "ratio_inverse_to_bf": t["fixed+ilc:inverse"] / t["bf+ilc:bf"],
+            "lifted_matrix_MB": sc.N ** 2 * 8 / 1e6, "jpsi_MB": sc.N * n * 8 / 1e6,
+            "lifted_matrix_MB_at_10000": 1e4 ** 2 * 8 / 1e6, "jpsi_MB_at_10000": 1e4 * n * 8 / 1e6}
+
+
+SECTIONS = ("main_job", "single_run", "sweep", "controller_step", "compile_level", "nonlinear", "ilc_bf")
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"), help="where suite.json goes")
     ap.add_argument("--baseline", help="a commit whose main job to time beside this one (git worktree)")
     ap.add_argument("--tiny", action="store_true", help="every section at a tiny size (checks the suite runs)")
+    ap.add_argument("--only", help="comma-separated sections, merged into an existing OUT/suite.json")
     args = ap.parse_args(argv)
+    only = [x.strip() for x in args.only.split(",")] if args.only else list(SECTIONS)
+    bad = [x for x in only if x not in SECTIONS]
+    if bad:
+        raise SystemExit(f"--only: unknown section {bad[0]!r}; expected some of {', '.join(SECTIONS)}")
     rep = 2 if args.tiny else 5
     tmp = Path(tempfile.mkdtemp(prefix="vpmff_bench_"))
     os.environ.setdefault("VPMFF_CACHE_DIR", str(tmp / "cache"))   # this process's compiles: a fresh cache too
     results = {"machine": machine(), "tiny": args.tiny, "at_filing": AT_FILING,
                "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "sections": {}}
+    out = Path(args.out)
+    if args.only:
+        if not (out / "suite.json").is_file():
+            raise SystemExit(f"--only merges into {out / 'suite.json'}, which does not exist: run the whole suite "
+                             "first")
+        results = json.loads((out / "suite.json").read_text())
+        if results.get("tiny") != args.tiny:
+            raise SystemExit(f"--only: {out / 'suite.json'} has tiny = {results.get('tiny')}; this run {args.tiny}")
+    runners = {"main_job": lambda: main_job(tmp, args.tiny, args.baseline),
+               "single_run": lambda: single_run(tmp, args.tiny, rep),
+               "sweep": lambda: sweep(tmp, args.tiny),
+               "controller_step": lambda: controller_step(tmp, args.tiny),
+               "compile_level": lambda: compile_level(tmp, args.tiny, rep),
+               "nonlinear": lambda: nonlinear(tmp, args.tiny, rep),
+               "ilc_bf": lambda: ilc_bf(tmp, args.tiny, rep)}
     try:
-        for name, fn in (("main_job", lambda: main_job(tmp, args.tiny, args.baseline)),
-                         ("single_run", lambda: single_run(tmp, args.tiny, rep)),
-                         ("sweep", lambda: sweep(tmp, args.tiny)),
-                         ("controller_step", lambda: controller_step(tmp, args.tiny)),
-                         ("compile_level", lambda: compile_level(tmp, args.tiny, rep)),
-                         ("nonlinear", lambda: nonlinear(tmp, args.tiny, rep))):
+        for name in only:
             t0 = time.perf_counter()
-            results["sections"][name] = fn()
+            results["sections"][name] = runners[name]()
+            if args.only:
+                results["sections"][name]["created"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
             print(f"{name} ({time.perf_counter() - t0:.1f} s): {json.dumps(results['sections'][name])}")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "suite.json").write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {out / 'suite.json'}")

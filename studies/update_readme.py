@@ -180,6 +180,15 @@ def perf_rows(suite: dict) -> list[dict[str, str]]:
             "python-control `nlsys` with the same RK4 (same y)", "",
             f"{nl['toolbox_us_per_sample']:.3g} / {nl['nlsys_us_per_sample']:.3g} us a sample "
             f"({nl['ratio_nlsys_to_toolbox']:.0f}x)")
+    ib = s.get("ilc_bf", {})
+    if "ratio_norm_optimal_to_bf" in ib:
+        when = f"; measured {ib['created']}" if "created" in ib else ""
+        add(f"ILC trial, fig5b over {ib['samples']} samples (with the convergence check): basis functions "
+            f"(`bf+ilc:bf`) / lifted norm-optimal QP / model inverse{when}", "",
+            f"{_ms(ib['ms_per_trial_bf+ilc:bf'])} / {_ms(ib['ms_per_trial_fixed+ilc:norm_optimal'])} / "
+            f"{_ms(ib['ms_per_trial_fixed+ilc:inverse'])} (lifted {ib['ratio_norm_optimal_to_bf']:.1f}x basis "
+            f"functions); operator memory at N = 10,000: {ib['lifted_matrix_MB_at_10000']:.0f} MB lifted, "
+            f"{ib['jpsi_MB_at_10000']:.2f} MB J Psi")
     return rows
 
 

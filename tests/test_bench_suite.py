@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-SECTIONS = ("main_job", "single_run", "sweep", "controller_step", "compile_level", "nonlinear")
+SECTIONS = ("main_job", "single_run", "sweep", "controller_step", "compile_level", "nonlinear", "ilc_bf")
 
 
 @pytest.fixture(scope="module")
@@ -35,6 +35,7 @@ def test_suite_runs_at_a_tiny_size_and_writes_every_section(suite):
     assert one["plain_python_max_abs_diff_e"] == 0.0
     assert suite["sections"]["sweep"]["marginal_ms_1_worker"] > 0
     assert suite["sections"]["nonlinear"]["nlsys_max_rel_diff_y"] <= 1e-9
+    assert suite["sections"]["ilc_bf"]["lifted_matrix_MB_at_10000"] == 800.0
 
 
 def test_readme_performance_table_comes_from_a_full_suite_run(suite, tmp_path):
