@@ -273,3 +273,25 @@ def test_on_the_paper_plant_the_zoh_half_sample_needs_the_jerk_term():
     three = run_trials(sc.with_values({"bf.terms": ["acc", "vel", "jerk"]}), "bf+ilc:bf", trials=3).rms_e[-1]
     assert two == pytest.approx(3.2e-4, rel=0.1) and three == pytest.approx(1.9e-5, rel=0.1)
     assert three < two / 5
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=8, deadline=None)
+@given(b=st.floats(0.5, 8.0), theta0=st.tuples(st.floats(-1.0, 2.0), st.floats(-3.0, 3.0)),
+       w=st.sampled_from([0.0, 0.3, 2.0]))
+def test_property_one_bf_ilc_step_contracts_by_the_stated_operator(b, theta0, w):
+    """For any damping b of the stencil plant, start theta_ff and W_d = w diag(A): theta_1 - theta* =
+    (A + W_d)^-1 W_d (theta_0 - theta*), with A and theta* from the simulator's own columns (to 1e-6 of the start)."""
+    sc = _stencil_plant({"duration": 2.0, "plant.den": [1.0, b * TS - 2.0, 1.0 - b * TS],
+                         "bf": {"terms": ["acc", "vel"], "theta": list(theta0)}})
+    e0, jpsi = _columns_by_simulation(sc)
+    optimum = np.linalg.lstsq(jpsi, e0, rcond=None)[0]
+    A = jpsi.T @ jpsi
+    M = np.linalg.solve(A + w * np.diag(np.diag(A)), w * np.diag(np.diag(A)))
+    res = run_trials(sc, "bf+ilc:bf", trials=1, settings=ILCSettings(law="bf", weight_dtheta=w))
+    scale = max(np.linalg.norm(np.asarray(theta0) - optimum), 1e-3)
+    np.testing.assert_allclose(res.theta_ff[1] - optimum, M @ (np.asarray(theta0) - optimum), rtol=0,
+                               atol=1e-6 * scale)
