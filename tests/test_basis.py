@@ -8,7 +8,7 @@ import pytest
 
 from toolbox import paper, simulate
 from toolbox.basis import BF_TERMS, basis_matrix
-from toolbox.errors import ScenarioKeyError, ScenarioTypeError
+from toolbox.errors import ModelError, ScenarioKeyError, ScenarioTypeError
 from toolbox.scenario import Scenario
 from toolbox.signals import reference_signal
 
@@ -203,6 +203,8 @@ def test_the_bf_law_belongs_to_the_bf_feedforward():
             run_trials(_stencil_plant(), bad)
     with pytest.raises(Exception, match="weight_e = 0"):
         ILCSettings(law="bf", weight_e=0.0)
+    with pytest.raises(ModelError, match="learns one theta_ff per trial.*choose one"):
+        run_trials(_stencil_plant({"bf.adapt": "rls"}), "bf+ilc:bf")
 
 
 def test_the_dob_leaves_the_feedforward_alone_on_the_model():

@@ -178,7 +178,7 @@ def bf_theta(scenario, ctx: Context | None = None) -> np.ndarray:
 
 def feedforward_model_loop(scenario):
     """J = P / (1 + P (C_e + C_y)) on the model: from u_ff to y, with the controller's feedback of y (C_y = 0 for
-    one degree of freedom).  A DOB on the same exact model leaves u_ff alone (toolbox.ilc.feedforward_loop
+    one degree of freedom).  A DOB on the same exact model leaves u_ff alone (toolbox.basis_ilc.feedforward_loop
     interconnects the blocks and tests/test_basis.py compares the two)."""
     import control
 

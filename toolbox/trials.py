@@ -125,6 +125,10 @@ def _run_basis_trials(sc, m: Method, s: ILCSettings, n_trials: int, values: list
     theta_ff.  Trial 1 starts from :func:`toolbox.assemble.bf_theta` of its scenario (``[bf] theta`` or the fit to
     the model's inverse); the operator is rebuilt on a trial whose reference (hence Psi) changed."""
     base = m.without_ilc()
+    if sc.bf.adapt != "none":
+        raise ModelError(f"method {m.name!r}: the law 'bf' learns one theta_ff per trial, and [bf] adapt = "
+                         f"{sc.bf.adapt!r} changes it within the trial; choose one (adapt = 'none', or the method "
+                         f"{base.name!r})")
     sc_1 = _trial_scenario(sc, values, 0)
     psi = _basis(sc_1)
     learning = basis_learning(sc_1, s, psi, m.dob)
