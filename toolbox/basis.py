@@ -1,4 +1,4 @@
-"""Feedforward with basis functions (issue 20, part 1): u_ff(k) = Psi(r)(k) theta_ff.
+"""Feedforward with basis functions (issue 20): u_ff(k) = Psi(r)(k) theta_ff.
 
 The motion-control answer to a reference that changes (van der Meulen, Tousain, Bosgra 2008; Bolder, Oomen
 2014-2015): the feedforward is a few physical terms of the reference, so parameters fitted on one reference
@@ -44,9 +44,11 @@ the loop, from rest, and the RLS step is
     K = P phi / (lambda + phi^T P phi),  theta(k+1) = theta(k) + K (z(k) - phi^T theta(k)),
     P(k+1) = (P - K phi^T P) / lambda.
 
-So theta(k) minimises sum_i lambda^(k-i) (e_0(i) - phi(i)^T theta)^2 plus the prior, which is ||e||^2 with a
-constant theta: with lambda = 1 it reaches what one trial of ILC with basis functions (W_d = 0) reaches, without
-the trial (tests/test_basis.py).  The prior is theta(0) (``[bf] theta`` or the model's fit) with P(0) = p0
+So theta(k) minimises sum_{i<k} lambda^(k-1-i) (e_0(i) - phi(i)^T theta)^2 plus the prior, which is ||e||^2 over
+samples 0..k-1 with a constant theta: with lambda = 1 it reaches what one trial of ILC with basis functions
+(W_d = 0) reaches, without the trial (tests/test_basis.py: to 1e-7, short of the last sample).  The regression
+is exact on the model; on a plant theta P, J differs (less so with the DOB, which holds the loop near the
+model) and theta estimates the best constant for the model's J, not the plant's.  The prior is theta(0) (``[bf] theta`` or the model's fit) with P(0) = p0
 diag(1 / sum_k phi_i(k)^2), the sums over the run's reference on the model, so ``[bf] p0`` (default 1e3) is the
 prior's weakness relative to one run's information and means the same on any plant scale.  The commanded u_ff is
 filtered (with actuator limits the applied input differs: not modelled); u_ff(k) uses theta(k), the update at k
