@@ -297,3 +297,16 @@ def test_property_one_bf_ilc_step_contracts_by_the_stated_operator(b, theta0, w)
     scale = max(np.linalg.norm(np.asarray(theta0) - optimum), 1e-3)
     np.testing.assert_allclose(res.theta_ff[1] - optimum, M @ (np.asarray(theta0) - optimum), rtol=0,
                                atol=1e-6 * scale)
+
+
+def test_every_trial_operator_of_a_changing_task_is_checked_before_the_first_trial():
+    """Non-repetitive: an operator per changed reference, each checked over the bounds before any trial runs (the
+    rates per trial are reported; a trial that repeats the one before shares its operator and check)."""
+    sc = paper.scenario("fig5b").with_values({"duration": 2.0, "method.estimator": None})
+    values = [{}, {}, {"reference.amplitude": 0.8}, {"reference": dict(_MOVE)}]
+    res = run_trials(sc, "bf+ilc:bf", trials=4, trial_values=values)
+    assert sorted(res.bound["trials"]) == [1, 3, 4]
+    assert res.bound["sup"] == max(res.bound["trials"].values()) == res.bound["trials"][res.bound["trial_at_sup"]]
+    with pytest.raises(ILCConvergenceError, match=r"on trial \d's reference"):
+        run_trials(sc, "bf+ilc:bf", trials=4, trial_values=values,
+                   settings=ILCSettings(law="bf", gamma=2.5, on_violation="error"))

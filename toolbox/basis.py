@@ -48,9 +48,11 @@ So theta(k) minimises sum_{i<k} lambda^(k-1-i) (e_0(i) - phi(i)^T theta)^2 plus 
 samples 0..k-1 with a constant theta: with lambda = 1 it reaches what one trial of ILC with basis functions
 (W_d = 0) reaches, without the trial (tests/test_basis.py: to 1e-7, short of the last sample).  The regression
 is exact on the model; on a plant theta P, J differs (less so with the DOB, which holds the loop near the
-model) and theta estimates the best constant for the model's J, not the plant's.  The prior is theta(0) (``[bf] theta`` or the model's fit) with P(0) = p0
-diag(1 / sum_k phi_i(k)^2), the sums over the run's reference on the model, so ``[bf] p0`` (default 1e3) is the
-prior's weakness relative to one run's information and means the same on any plant scale.  The commanded u_ff is
+model) and theta estimates the best constant for the model's J, not the plant's.
+
+The prior is theta(0) (``[bf] theta`` or the model's fit) with P(0) = p0 diag(1 / sum_k phi_i(k)^2), the sums
+over the run's reference on the model, so ``[bf] p0`` (default 1e3) is the prior's weakness relative to one
+run's information and means the same on any plant scale.  The commanded u_ff is
 filtered (with actuator limits the applied input differs: not modelled); u_ff(k) uses theta(k), the update at k
 reads e_meas(k), which u_ff(k) has not reached yet (the plant is strictly proper).
 """

@@ -123,36 +123,44 @@ def _basis(sc) -> np.ndarray:
 def _run_basis_trials(sc, m: Method, s: ILCSettings, n_trials: int, values: list) -> ILCResult:
     """Law ``bf`` (:mod:`toolbox.ilc`): theta_ff learned from trial to trial, each trial the ``bf`` loop with that
     theta_ff.  Trial 1 starts from :func:`toolbox.assemble.bf_theta` of its scenario (``[bf] theta`` or the fit to
-    the model's inverse); the operator is rebuilt on a trial whose reference (hence Psi) changed."""
+    the model's inverse).  The operator is built for each trial whose reference (hence Psi) differs from the trial
+    before, and each is checked over the bounds before the first trial runs: ``bound`` is the worst check, with
+    ``trial_at_sup`` and the rate per checked trial (``trials``)."""
     base = m.without_ilc()
     if sc.bf.adapt != "none":
         raise ModelError(f"method {m.name!r}: the law 'bf' learns one theta_ff per trial, and [bf] adapt = "
                          f"{sc.bf.adapt!r} changes it within the trial; choose one (adapt = 'none', or the method "
                          f"{base.name!r})")
-    sc_1 = _trial_scenario(sc, values, 0)
-    psi = _basis(sc_1)
-    learning = basis_learning(sc_1, s, psi, m.dob)
-    bound = basis_convergence(sc_1, s, psi, learning, m.dob)
+    # every trial's operator, and its rate over the bounds, before the first trial runs (trials with the same
+    # reference as the one before share one)
+    scenarios = [_trial_scenario(sc, values, j) for j in range(n_trials)]
+    operators, checks, psi = [], {}, None
+    for j, sc_j in enumerate(scenarios):
+        psi_j = _basis(sc_j)
+        if psi is not None and psi_j.shape == psi.shape and np.array_equal(psi_j, psi):
+            operators.append(operators[-1])
+            continue
+        psi = psi_j
+        operators.append(basis_learning(sc_j, s, psi, m.dob))
+        checks[j + 1] = basis_convergence(sc_j, s, psi, operators[-1], m.dob)
+    worst = max(checks, key=lambda t: checks[t]["sup"])
+    bound = {**checks[worst], "trial_at_sup": worst, "trials": {t: c["sup"] for t, c in checks.items()}}
     if not bound["holds"]:
         _violation(s, f"ILC {m.name}: the basis-function update's rate rho(I - gamma (A + W_d)^-1 B_theta) = "
-                   f"{bound['sup']:.4g} >= 1 at theta = {bound['theta_at_sup']:.4g}: theta_ff diverges there")
-    theta = bf_theta(sc_1)
+                   f"{bound['sup']:.4g} >= 1 at theta = {bound['theta_at_sup']:.4g}"
+                   + (f" on trial {worst}'s reference" if len(checks) > 1 else "") + ": theta_ff diverges there")
+    theta = bf_theta(scenarios[0])
     thetas = [theta]
     results, metrics = [], []
     diverged = False
-    for j in range(n_trials):
-        sc_j = _trial_scenario(sc, values, j)
-        if j:
-            psi_j = _basis(sc_j)
-            if psi_j.shape != psi.shape or not np.array_equal(psi_j, psi):
-                psi, learning = psi_j, basis_learning(sc_j, s, psi_j, m.dob)
+    for j, sc_j in enumerate(scenarios):
         res = simulate(sc_j.with_values({"bf.theta": [float(v) for v in theta]}), base)
         results.append(res)
         metrics.append(_trial_metrics(res, j))
         if _diverging(m, s, metrics):
             diverged = True
             break
-        theta = theta + learning.step(res.e_meas)
+        theta = theta + operators[j].step(res.e_meas)
         thetas.append(theta)
     return ILCResult(method=m.name, trials=results, metrics=metrics, bound=bound, diverged=diverged,
                      u_ilc=np.zeros(sc.N), theta_ff=np.array(thetas))
