@@ -41,7 +41,7 @@ Q filter diverged at the last sample, by 10x per trial, measured).
     formed (:mod:`toolbox.basis_ilc` holds the operators).  W_e = ``weight_e`` I; W_d =
     ``weight_dtheta`` diag(A_j), so the weight is relative to each parameter's own information and
     means the same on any plant scale.  Psi_j is the basis of trial j's reference: on a non-repetitive
-    task the parameters carry over and only L_j is rebuilt.  Before the run the update's rate
+    task the parameters carry over and only L_j is rebuilt.  Before the first trial each L_j's rate
     rho(I - gamma (A + W_d)^-1 B_theta), B_theta = Psi^T J^T W_e J_theta Psi with J_theta the loop on
     the plant theta P, is checked for every frozen theta of ``[method] bounds`` (the model alone
     without bounds); at theta = 1 and gamma = 1 it is rho((A + W_d)^-1 W_d).  A basis whose
