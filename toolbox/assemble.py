@@ -48,8 +48,8 @@ from .signals import reference_signal, theta_signal
 from .systems import coefficients
 from .vpm import EstimatorBlock, IdentificationSystem
 
-__all__ = ["RECORDED", "ESTIMATOR_RECORDED", "Parts", "Context", "bf_theta", "resolve_method", "resolve_estimator",
-           "estimator_record", "plant_block", "build_loop"]
+__all__ = ["RECORDED", "ESTIMATOR_RECORDED", "Parts", "Context", "bf_theta", "reference_basis", "resolve_method",
+           "resolve_estimator", "estimator_record", "plant_block", "build_loop"]
 
 #: Signals every run records (each of shape (N,)).
 RECORDED = ("r", "theta_true", "y", "y_meas", "e", "e_meas", "u", "u_fb", "u_ff", "d")
@@ -160,6 +160,13 @@ def _build_invdyn(ctx: Context) -> Parts:
     return Parts(ff, front, ctx.dob(compensated="u_ff_nl"), ("u_ff_nl",) + (("theta_m",) if front else ()))
 
 
+def reference_basis(scenario) -> np.ndarray:
+    """Psi of the scenario's reference and ``[bf] terms`` over the run, (N, n) (toolbox.basis.basis_matrix)."""
+    cfg = scenario.bf
+    r = reference_signal(scenario.reference, scenario.N, cfg.preview, scenario.Ts)
+    return basis_matrix(r, scenario.N, scenario.Ts, cfg.terms)
+
+
 def bf_theta(scenario, ctx: Context | None = None) -> np.ndarray:
     """theta_ff of the ``bf`` feedforward: ``[bf] theta``, or the least-squares fit of Psi theta_ff to the model's
     inverse (the scenario's ``fixed`` feedforward signal, ``[method] inverse``) over the scenario's reference."""
@@ -193,7 +200,7 @@ def _adaptive_bf(ctx: Context, theta0: np.ndarray):
 
     sc, cfg = ctx.scenario, ctx.scenario.bf
     J = feedforward_model_loop(sc)
-    psi = basis_matrix(reference_signal(sc.reference, sc.N, cfg.preview, sc.Ts), sc.N, sc.Ts, cfg.terms)
+    psi = reference_basis(sc)
     num, den = coefficients(J)
     energy = np.sum(scipy.signal.lfilter(num, den, psi, axis=0) ** 2, axis=0)
     if not np.all(energy > 0):

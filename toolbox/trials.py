@@ -14,8 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .assemble import bf_theta
-from .basis import basis_matrix
+from .assemble import bf_theta, reference_basis
 from .basis_ilc import basis_convergence, basis_learning
 from .errors import ModelError
 from .ilc import (
@@ -32,7 +31,6 @@ from .ilc import (
 from .methods import Method, parse_method
 from .registry import register_trial_runner
 from .scenario import load_scenario
-from .signals import reference_signal
 from .simulate import simulate
 
 __all__ = ["run_trials"]
@@ -116,10 +114,6 @@ def _diverging(m: Method, s: ILCSettings, metrics: list) -> bool:
     return False
 
 
-def _basis(sc) -> np.ndarray:
-    return basis_matrix(reference_signal(sc.reference, sc.N, sc.bf.preview, sc.Ts), sc.N, sc.Ts, sc.bf.terms)
-
-
 def _run_basis_trials(sc, m: Method, s: ILCSettings, n_trials: int, values: list) -> ILCResult:
     """Law ``bf`` (:mod:`toolbox.ilc`): theta_ff learned from trial to trial, each trial the ``bf`` loop with that
     theta_ff.  Trial 1 starts from :func:`toolbox.assemble.bf_theta` of its scenario (``[bf] theta`` or the fit to
@@ -136,7 +130,7 @@ def _run_basis_trials(sc, m: Method, s: ILCSettings, n_trials: int, values: list
     scenarios = [_trial_scenario(sc, values, j) for j in range(n_trials)]
     operators, checks, psi = [], {}, None
     for j, sc_j in enumerate(scenarios):
-        psi_j = _basis(sc_j)
+        psi_j = reference_basis(sc_j)
         if psi is not None and psi_j.shape == psi.shape and np.array_equal(psi_j, psi):
             operators.append(operators[-1])
             continue

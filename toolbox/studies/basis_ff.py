@@ -157,15 +157,15 @@ def _static(sc, method, values):
     return out
 
 
-def _adaptive(sc, method, values, config: Config, extra=None):
-    """The online RLS, carrying theta_ff from the end of one trial to the start of the next."""
+def _adaptive(sc, method, values):
+    """The online RLS (``sc`` has ``[bf] adapt = "rls"``), carrying theta_ff from the end of one trial to the start
+    of the next."""
     base = method.split("[")[0]
     terms = sc.bf.terms
     theta = None
     out = []
     for v in values:
         vals = dict(v)
-        vals.update({"bf.adapt": "rls", "bf.forgetting": config.forgetting, **(extra or {})})
         if theta is not None:
             vals["bf.theta"] = theta
         res = simulate(sc.with_values(vals), base)
@@ -191,12 +191,15 @@ def _method_rows(plant: str, task: str, method: str, config: Config, extra=None)
     sc = plant_scenario(plant, config)
     values = task_values(plant, task, config)
     kinds = [v.get("reference", {}).get("kind", sc.reference.kind) for v in values]
+    adaptive = method.endswith("[adapt=rls]")
     try:
-        if extra and not method.endswith("[adapt=rls]"):
+        if adaptive:
+            sc = sc.with_values({"bf.adapt": "rls", "bf.forgetting": config.forgetting})
+        if extra:   # after the defaults: a choice may override them
             sc = sc.with_values(extra)
         plain = sc.with_values({"method.estimator": None})
-        if method.endswith("[adapt=rls]"):
-            got = _adaptive(plain, method, values, config, extra)
+        if adaptive:
+            got = _adaptive(plain, method, values)
         elif "+ilc" in method:
             got = _learning(plain, method, values, config)
         else:
