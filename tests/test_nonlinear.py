@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+import toolbox
 from toolbox import build_loop, machines, simulate
-from toolbox.errors import ModelError, ScenarioKeyError, ScenarioTypeError
+from toolbox.errors import ModelError, ScenarioKeyError, ScenarioTypeError, UntrustedImportError
 from toolbox.signals import reference_signal
 
 #: Two RK4s of the same ODE at the same sub-steps differ by rounding only (the loop feeds it back: 1e-9 of max|y|).
@@ -101,7 +102,10 @@ def test_a_user_ode_by_import_path_equals_the_axis_library():
 
     user = Scenario.from_dict(d)
     assert "tests.ode_example:axis" in user.to_toml()
-    a, b = simulate(base, "fixed+dob"), simulate(user, "fixed+dob")
+    with pytest.raises(UntrustedImportError, match=r"--allow-import tests"):   # data names code: not trusted yet
+        simulate(user, "fixed+dob")
+    with toolbox.config.use(allow_imports=["tests.ode_example"]):
+        a, b = simulate(base, "fixed+dob"), simulate(user, "fixed+dob")
     np.testing.assert_allclose(b.y, a.y, rtol=0, atol=1e-15 * np.max(np.abs(a.y)))
 
 
@@ -149,12 +153,22 @@ def test_bad_user_ode_is_refused_by_name():
     from toolbox.scenario import Scenario
 
     d["plant"]["params"] = {"ode": "tests.ode_example:nope", "states": 2}
-    with pytest.raises(ScenarioKeyError, match=r"plant.params.ode = 'tests.ode_example:nope': cannot import"):
-        Scenario.from_dict(d)
-    d["plant"]["params"] = {"ode": "tests.ode_example:axis", "states": 3, "parameters": {"mass": 1.0}}
-    sc = Scenario.from_dict(d)
-    with pytest.raises((ModelError, KeyError)):
-        build_loop(sc, "none").step()
+    sc = Scenario.from_dict(d)   # validation checks the shape only: it imports nothing (toolbox.trust)
+    with toolbox.config.use(allow_imports=["tests"]):
+        with pytest.raises(ScenarioKeyError, match=r"plant.params.ode = 'tests.ode_example:nope': cannot import"):
+            build_loop(sc, "none").step()
+        d["plant"]["params"] = {"ode": "tests.ode_example:axis", "states": 3, "parameters": {"mass": 1.0}}
+        sc = Scenario.from_dict(d)
+        with pytest.raises((ModelError, KeyError)):
+            build_loop(sc, "none").step()
+    for bad in ("this", "this:", "a b:c", "os:system:x", 3):
+        d["plant"]["params"] = {"ode": bad, "states": 2}
+        with pytest.raises(ScenarioTypeError, match=r"expected 'package.module:function'"):
+            Scenario.from_dict(d)
+    d["plant"]["params"] = {"ode": "os:system", "states": 2}   # trusted, but a builtin: never called
+    with toolbox.config.use(allow_imports=["os"]):
+        with pytest.raises(ScenarioTypeError, match=r"'os:system': expected a plain Python function"):
+            build_loop(Scenario.from_dict(d), "none").step()
 
 
 def test_parallel_loop_qs_is_refused_with_a_two_dof_controller():

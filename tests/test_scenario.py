@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import toolbox
 from toolbox import Scenario, load_scenario, paper, simulate
 from toolbox.errors import (
     AlgebraicLoopError,
@@ -25,6 +26,7 @@ from toolbox.errors import (
     ScenarioTypeError,
     TableFileError,
     UnstableModelError,
+    UntrustedPathError,
 )
 
 ISSUE_EXAMPLE = """
@@ -87,32 +89,41 @@ def test_builtin_round_trip(name, tmp_path):
 
 
 def test_table_files_relative_to_toml(tmp_path):
+    """Tables resolve against the TOML file's folder; one outside it (``..``) is refused unless its folder is
+    allowed (toolbox.trust); outputs record each file by its relative path and SHA-256, which a reload checks."""
     N = 250
+    sub = tmp_path / "sub"
+    sub.mkdir()
     (tmp_path / "theta.csv").write_text("theta\n" + "\n".join(str(1.0 + 0.001 * k) for k in range(N)) + "\n")
-    (tmp_path / "d.csv").write_text("\n".join("0.01" for _ in range(N)))
-    (tmp_path / "r.csv").write_text("r\n" + "\n".join(str(np.sin(0.004 * k)) for k in range(N + 1)))
+    (sub / "d.csv").write_text("\n".join("0.01" for _ in range(N)))
+    (sub / "r.csv").write_text("r\n" + "\n".join(str(np.sin(0.004 * k)) for k in range(N + 1)))
     d = _base()
     d.update(duration=1.0, disturbance={"kind": "table", "file": "d.csv"},
              reference={"kind": "table", "file": "r.csv"})
-    d["plant"]["theta"] = {"kind": "table", "file": "theta.csv"}
+    d["plant"]["theta"] = {"kind": "table", "file": "../theta.csv"}
     import tomli_w
 
-    (tmp_path / "sub").mkdir()
-    f = tmp_path / "sub" / "s.toml"
-    d2 = copy.deepcopy(d)
-    for tab in (d2["disturbance"], d2["reference"], d2["plant"]["theta"]):
-        tab["file"] = "../" + tab["file"]
-    f.write_text(tomli_w.dumps(d2))
-    sc = Scenario.from_toml(f)
-    np.testing.assert_allclose(sc.theta(), 1.0 + 0.001 * np.arange(N))
-    res = simulate(sc, "fixed")  # reference table: N + 1 rows (preview d = 1)
-    assert res.r[5] == pytest.approx(np.sin(0.02))
-    with pytest.raises(TableFileError, match=r"r.csv has 251 rows; expected 250 .*p = 0"):
-        simulate(sc, "none")
-    # the resolved TOML written beside results points at absolute paths and reloads anywhere
-    g = tmp_path / "elsewhere.toml"
-    g.write_text(sc.to_toml(resolve_files=True))
-    assert Scenario.from_toml(g).to_dict(resolve_files=True) == sc.to_dict(resolve_files=True)
+    f = sub / "s.toml"
+    f.write_text(tomli_w.dumps(d))
+    with pytest.raises(UntrustedPathError, match=r"plant.theta.file = '../theta.csv': the file lies outside"):
+        Scenario.from_toml(f)
+    with toolbox.config.use(allowed_dirs=[tmp_path]):
+        sc = Scenario.from_toml(f)
+        np.testing.assert_allclose(sc.theta(), 1.0 + 0.001 * np.arange(N))
+        res = simulate(sc, "fixed")  # reference table: N + 1 rows (preview d = 1)
+        assert res.r[5] == pytest.approx(np.sin(0.02))
+        with pytest.raises(TableFileError, match=r"r.csv has 251 rows; expected 250 .*p = 0"):
+            simulate(sc, "none")
+        # the TOML written beside results names each file as written, with its SHA-256, and reloads in its folder
+        recorded = sc.to_dict(file_hashes=True)
+        assert recorded["reference"]["file"] == "r.csv" and len(recorded["reference"]["sha256"]) == 64
+        g = sub / "recorded.toml"
+        g.write_text(sc.to_toml(file_hashes=True))
+        assert Scenario.from_toml(g).to_dict(file_hashes=True) == recorded
+        # a file that changed since is refused by its recorded hash, naming both
+        (sub / "d.csv").write_text("\n".join("0.02" for _ in range(N)))
+        with pytest.raises(TableFileError, match=r"d.csv has SHA-256 [0-9a-f]{64}; the scenario records"):
+            Scenario.from_toml(g)
 
 
 def test_continuous_plant_is_discretised_with_python_control():
@@ -264,13 +275,15 @@ def test_malformed_toml(tmp_path):
 @pytest.mark.parametrize("content, pattern", [
     ("", r"is empty"),
     ("theta\n", r"is empty"),
-    ("1.0\n2.0, 3.0\n", r"line 2: expected one column, found 2"),
-    ("1.0\nabc\n", r"line 2: 'abc' is not a number"),
+    ("1.0\n2.0, 3.0\n", r"line 2, column 1: expected one column, found 2"),
+    ("1.0\nabc\n", r"line 2, column 1: 'abc' is not a number"),
+    ("1.0\n  " + "x" * 500 + "\n", r"line 2, column 3: 'x{20}\.\.\. is not a number$"),   # quoted short
+    (b"1.0\n\xff\xfe2.0\n", r"line 2, column 1: bytes that are not UTF-8"),
     ("1.0\nnan\n", r"non-finite"),
     ("1.0\n2.0\n", r"has 2 rows; expected 250"),
 ])
 def test_bad_table_files(tmp_path, content, pattern):
-    (tmp_path / "t.csv").write_text(content)
+    (tmp_path / "t.csv").write_bytes(content if isinstance(content, bytes) else content.encode())
     d = _base()
     d["duration"] = 1.0
     d["plant"]["theta"] = {"kind": "table", "file": "t.csv"}

@@ -46,6 +46,7 @@ from .registry import (
 )
 from .signals import reference_signal, theta_signal
 from .systems import coefficients
+from .trust import import_function
 from .vpm import EstimatorBlock, IdentificationSystem
 
 __all__ = ["RECORDED", "ESTIMATOR_RECORDED", "Parts", "Context", "bf_theta", "reference_basis", "resolve_method",
@@ -343,6 +344,10 @@ def _ode_plant(scenario) -> ODEPlant:
     if scenario.plant.theta_acts_on != "output":
         raise ModelError(f"plant.theta_acts_on = {scenario.plant.theta_acts_on!r}: an ode plant scales the "
                          "parameter named by [plant.params] theta_parameter instead")
+    # imported here, before the loop's build (whose KeyError handler would misname a missing function), and
+    # checked at every build: a structure cached in this process is not run again for code no longer trusted
+    for where, path in scenario.imports():
+        import_function(path, where)
     return ODEPlant(model=scenario.plant_tf, params_table=scenario.plant.params, theta=scenario.theta(),
                     Ts=float(scenario.Ts), **_plant_signals(scenario))
 

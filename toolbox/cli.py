@@ -10,6 +10,7 @@
     python -m toolbox design SPEC.toml --out DIR
     python -m toolbox --compiled ...   (the rolled loop as generated C)
     python -m toolbox --plugin MODULE ...   (load a plugin's kinds first; repeatable; also VPMFF_PLUGINS)
+    python -m toolbox --allow-import MODULE --allow-files DIR --max-memory MB ...   (trust; docs/trust.md)
 
 SCENARIO is a built-in name (``list``) or a ``.toml`` file.  Bad input gives one
 line ``error: ...`` on stderr and exit status 2, never a traceback.
@@ -24,7 +25,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import config, paper
+from . import config, memory, paper
 from .codegen import generate
 from .design import run_spec
 from .errors import ToolboxError
@@ -43,6 +44,7 @@ from .scenario import load_scenario, read_toml
 from .simulate import simulate
 from .studies import STUDIES, get_study
 from .sweep import BUILTIN_SWEEPS, load_sweep, plot_sweep, run_sweep
+from .trust import untrusted
 
 __all__ = ["main"]
 
@@ -88,7 +90,12 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    sys.stdout.write(load_scenario(args.scenario).to_toml(resolve_files=True))
+    sc = load_scenario(args.scenario)   # validation imports nothing (toolbox.trust)
+    sys.stdout.write(sc.to_toml(file_hashes=True))
+    for where, path in untrusted(sc):
+        top = path.split(":")[0].split(".")[0]
+        print(f"note: {where} = {path!r} names code that is not trusted and was not imported; running this "
+              f"scenario needs --allow-import {top}", file=sys.stderr)
     return 0
 
 
@@ -156,6 +163,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
                    help="import MODULE first: it registers estimators, feedforward or plant kinds (repeatable; also "
                         "the VPMFF_PLUGINS environment variable and the vpmff.plugins entry points)")
+    p.add_argument("--allow-import", action="append", default=[], metavar="MODULE",
+                   help="trust MODULE (and its submodules): a data file may name code in it, e.g. [plant.params] "
+                        "ode = 'MODULE:function' (repeatable; also VPMFF_ALLOW_IMPORTS). Without it a data file "
+                        "imports nothing (docs/trust.md)")
+    p.add_argument("--allow-files", action="append", default=[], metavar="DIR",
+                   help="a data file may name files under DIR, outside its own folder (repeatable; also "
+                        "VPMFF_ALLOW_FILES)")
+    p.add_argument("--max-memory", default=None, metavar="MB",
+                   help="refuse a run estimated to need more than MB MiB (default: the memory available; also "
+                        "VPMFF_MAX_MEMORY_MB)")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="simulate a scenario with one or more methods")
     r.add_argument("scenario", help="built-in scenario name or .toml file")
@@ -211,7 +228,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.environ["VPMFF_PLUGINS"] = ",".join(plugins)
     if args.compiled:
         os.environ["VPMFF_COMPILED"] = "1"  # sweep worker processes inherit it
+    # trust and the memory bound through the environment, so that sweep worker processes inherit them
+    for name, values, sep in (("VPMFF_ALLOW_IMPORTS", args.allow_import, ","),
+                              ("VPMFF_ALLOW_FILES", [str(Path(d).resolve()) for d in args.allow_files], os.pathsep)):
+        if values:
+            os.environ[name] = sep.join([*values, *filter(None, [os.environ.get(name, "")])])
+    if args.max_memory is not None:
+        os.environ["VPMFF_MAX_MEMORY_MB"] = args.max_memory
     try:
+        memory.limit()   # a bad --max-memory / VPMFF_MAX_MEMORY_MB is refused before any work
         with config.use(compiled=True if args.compiled else None):
             return args.func(args)
     except ToolboxError as exc:

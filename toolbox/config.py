@@ -9,6 +9,15 @@
     two give the same numbers (bit for bit on x86_64; tests/test_codegen.py bounds them at 1e-12).
 ``defaults["loop_cache_size"]``
     How many loop structures :mod:`toolbox.loop` keeps built (least recently used first out).
+``defaults["allow_imports"]``
+    Modules a data file may name code in (``"module:function"``), besides the plugins and
+    ``VPMFF_ALLOW_IMPORTS`` (:mod:`toolbox.trust`; the CLI's ``--allow-import``).
+``defaults["allowed_dirs"]``
+    Folders outside a data file's own from which it may name files, besides ``VPMFF_ALLOW_FILES``
+    (:mod:`toolbox.trust`; the CLI's ``--allow-files``).
+``defaults["max_memory_mb"]``
+    The most memory [MiB] one run may be estimated to need (:mod:`toolbox.memory`); ``None``: what the
+    machine has available now, or ``VPMFF_MAX_MEMORY_MB`` (the CLI's ``--max-memory``).
 
 Change them for a block of code with :func:`use` (``with toolbox.config.use(compiled=True): ...``),
 which is what the CLI's ``--compiled`` does, or set an entry for the session.
@@ -23,7 +32,8 @@ from typing import Any
 
 __all__ = ["defaults", "use", "compiled_default"]
 
-defaults: dict[str, Any] = {"compiled": None, "loop_cache_size": 512}
+defaults: dict[str, Any] = {"compiled": None, "loop_cache_size": 512, "allow_imports": (), "allowed_dirs": (),
+                            "max_memory_mb": None}
 _KNOWN = tuple(defaults)
 
 
@@ -33,6 +43,12 @@ def use(**values: Any) -> Iterator[None]:
     unknown = [k for k in values if k not in _KNOWN]
     if unknown:
         raise KeyError(f"config: unknown default {unknown[0]!r}; expected one of {', '.join(_KNOWN)}")
+    for k in ("allow_imports", "allowed_dirs"):
+        if k in values:
+            v = values[k]
+            if isinstance(v, (str, bytes)) or not all(isinstance(x, (str, os.PathLike)) for x in v):
+                raise TypeError(f"config: {k} = {v!r}; expected a list of names")
+            values[k] = tuple(str(x) for x in v)
     saved = {k: defaults[k] for k in values}
     defaults.update(values)
     try:

@@ -24,6 +24,10 @@ __all__ = [
     "ScenarioFileNotFoundError",
     "MethodError",
     "SimulationError",
+    "RunTooLargeError",
+    "TrustError",
+    "UntrustedImportError",
+    "UntrustedPathError",
     "StabilityWarning",
 ]
 
@@ -84,6 +88,26 @@ class MethodError(ToolboxError, ValueError):
 
 class SimulationError(ToolboxError, RuntimeError):
     """A simulation produced a non-finite signal or could not be run."""
+
+
+class RunTooLargeError(ToolboxError, MemoryError):
+    """A run (or a table, or a sweep) would need more memory than is available or allowed; refused before any of
+    it is allocated, with the estimate (:mod:`toolbox.memory`)."""
+
+
+class TrustError(ScenarioError, PermissionError):
+    """A data file asked for something the user has not trusted it with (:mod:`toolbox.trust`)."""
+
+    def __str__(self) -> str:  # PermissionError would format (errno, strerror)
+        return str(self.args[0]) if self.args else ""
+
+
+class UntrustedImportError(TrustError):
+    """A data file names code (``"module:function"``) in a module that is not trusted; nothing was imported."""
+
+
+class UntrustedPathError(TrustError):
+    """A data file names a file outside its own folder and outside every allowed folder; nothing was read."""
 
 
 class StabilityWarning(UserWarning):

@@ -74,6 +74,7 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
+from . import memory
 from .errors import ModelError, ScenarioTypeError, SimulationError, ToolboxError
 from .filters import FilterSpec
 from .schema import check_int, check_number, check_string, check_table
@@ -276,6 +277,8 @@ class _NormOptimal:
         if N > settings.max_samples:
             raise ModelError(f"ilc: norm_optimal lifts the trial into an N x N problem; N = {N} exceeds "
                              f"ilc.max_samples = {settings.max_samples} (shorten the trial or raise it)")
+        need, detail = memory.lifted_bytes(N)
+        memory.check(need, f"ilc: the lifted norm-optimal problem of N = {N} samples", detail)
         # the unit-pulse response (python-control's discrete impulse_response scales the pulse by 1/dt)
         pulse = np.zeros(N)
         pulse[0] = 1.0

@@ -24,7 +24,9 @@ Two ways to give f:
   dict of the SX scalars of ``[plant.params.parameters]``.  Use CasADi operations only (arithmetic,
   ``ca.sin``, ``ca.exp``, ``ca.tanh``, ``ca.sign``, ``ca.fabs``, ``ca.fmin``/``fmax``, ``ca.if_else``), never
   Python ``if`` on a symbol.  ``output = "package.module:function"`` gives h(x) (default: x[0]).  The names
-  are written to the manifest and imported by sweep workers.
+  are written to the manifest and imported by sweep workers.  A name in a data file is imported only if its
+  module is trusted (``--allow-import MODULE``, a plugin, or a function passed in Python: :mod:`toolbox.trust`);
+  validating the scenario checks the name's shape only.
 
 The theta rule (``[plant.theta]``) acts on one physical parameter, and theta_true is the ratio of the varying
 gain to the nominal one: ``theta_parameter = "mass"`` sets M(k) = M0 / theta(k) (theta = M0 / M), ``"gain"``
@@ -41,7 +43,6 @@ model, which for an ODE plant is stated by the scenario (num/den, or ``continuou
 
 from __future__ import annotations
 
-import importlib
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -55,8 +56,9 @@ from .blocks import Block
 from .errors import ModelError, ScenarioKeyError, ScenarioTypeError
 from .plant import gain_plant_lti
 from .schema import check_number
+from .trust import check_function_path, import_function, trust_callable
 
-__all__ = ["AXIS_KEYS", "FRICTION_KINDS", "InverseDynamicsFeedforward", "ODEPlant", "axis_linear_part",
+__all__ = ["AXIS_KEYS", "FRICTION_KINDS", "FUNCTION_KEYS", "InverseDynamicsFeedforward", "ODEPlant", "axis_linear_part",
            "axis_dynamics", "check_ode_params", "function_path", "import_function", "rk4_step"]
 
 FRICTION_KINDS = ("sign", "tanh")
@@ -64,6 +66,8 @@ FRICTION_KINDS = ("sign", "tanh")
 AXIS_KEYS: dict[str, Any] = {"mass": None, "gain": None, "viscous": 0.0, "coulomb": 0.0, "friction": "sign",
                              "velocity_scale": 1e-3, "stribeck": 0.0, "stribeck_velocity": 1e-2, "offset": 0.0,
                              "saturation": None, "quantization": 0.0, "substeps": 10, "theta_parameter": "mass"}
+#: ``[plant.params]`` keys of a user ODE that name code (``"package.module:function"``: :mod:`toolbox.trust`).
+FUNCTION_KEYS = ("ode", "output")
 #: ``[plant.params]`` keys of a user ODE.
 ODE_KEYS = ("ode", "states", "output", "parameters", "theta_parameter", "theta_scaling", "saturation",
             "quantization", "substeps")
@@ -71,25 +75,12 @@ ODE_KEYS = ("ode", "states", "output", "parameters", "theta_parameter", "theta_s
 MIN_SUBSTEPS = 1
 
 
-def import_function(path: str, where: str) -> Callable:
-    """``"package.module:function"`` imported (a clear error naming ``where`` otherwise)."""
-    if not isinstance(path, str) or path.count(":") != 1:
-        raise ScenarioTypeError(f"{where} = {path!r}: expected 'package.module:function'")
-    module, name = path.split(":")
-    try:
-        fn = getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError) as exc:
-        raise ScenarioKeyError(f"{where} = {path!r}: cannot import it ({exc})") from None
-    if not callable(fn):
-        raise ScenarioTypeError(f"{where} = {path!r}: not a function")
-    return fn
-
-
 def function_path(fn: Callable, where: str) -> str:
     """The ``"package.module:function"`` that names ``fn`` (a Python ODE given as a function object): it must be
     importable under that name, so that the manifest can write it and sweep workers can import it."""
     module, name = getattr(fn, "__module__", None), getattr(fn, "__qualname__", "")
     path = f"{module}:{name}"
+    trust_callable(fn)   # the caller holds the function: its module is trusted (here and in sweep workers)
     try:
         ok = module not in (None, "__main__") and "<" not in name and import_function(path, where) is fn
     except (ScenarioKeyError, ScenarioTypeError):
@@ -107,9 +98,10 @@ def check_ode_params(params: Mapping[str, Any], where: str) -> None:
         unknown = [k for k in params if k not in ODE_KEYS]
         if unknown:
             raise ScenarioKeyError(f"{where}: unknown key {unknown[0]!r}; expected one of {', '.join(ODE_KEYS)}")
-        import_function(params["ode"], f"{where}.ode")
+        # the shape only: validation never imports user code (toolbox.trust); the loop's build imports it
+        check_function_path(params["ode"], f"{where}.ode")
         if "output" in params:
-            import_function(params["output"], f"{where}.output")
+            check_function_path(params["output"], f"{where}.output")
         n = params.get("states")
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ScenarioTypeError(f"{where}.states = {n!r}: expected the number of states, an integer >= 1")

@@ -68,6 +68,7 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -77,6 +78,7 @@ from typing import Any
 import control
 import numpy as np
 
+from . import memory
 from .analysis import check_loop_stability
 from .basis import BFSettings
 from .errors import (
@@ -98,11 +100,13 @@ from .filters import PAPER_Q, FilterSpec
 from .ilc import ILCSettings
 from .methods import ILC, parse_method, scenario_method_name
 from .mvpm import MultiParameterModel, MVPMSettings
+from .nonlinear import FUNCTION_KEYS
 from .plant import SWITCH_FORMS, THETA_ACTS_ON, check_plant_models
 from .registry import estimator_names, feedforward_kind, feedforward_names, plant_kind
 from .schema import check_bool, check_number, check_numbers, check_string, check_table
 from .signals import DISTURBANCE_KINDS, REFERENCE_KINDS, THETA_KINDS, Rule, disturbance_signal, theta_signal
 from .systems import DISCRETIZE_METHODS, as_tf, check_dt, check_stable, coefficients, discretize
+from .trust import check_path, fragment
 from .vpm import BIAS_TERMS, DEFAULT_QS_INPUT, IDENTIFICATIONS, QS_INPUTS
 
 __all__ = [
@@ -434,9 +438,10 @@ class Scenario:
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise ScenarioTypeError(f"duration = {self.duration!r}: expected a number of seconds > 0")
         ratio = self.duration / self.Ts
-        if not ratio <= MAX_SAMPLES:
-            raise ScenarioError(f"duration = {self.duration!r} at Ts = {self.Ts!r} is {ratio:.4g} samples; expected at "
-                                f"most MAX_SAMPLES = {MAX_SAMPLES:.0e} a run")
+        if not ratio <= MAX_SAMPLES + GRID_TOL:
+            count = f"{round(ratio)}" if ratio < 2 ** 63 else f"{ratio:.6g}"   # exact where it is an integer
+            raise ScenarioError(f"duration = {self.duration!r} at Ts = {self.Ts!r} is {count} samples; expected at "
+                                f"most MAX_SAMPLES = {MAX_SAMPLES} a run")
         if abs(ratio - round(ratio)) > GRID_TOL:
             raise ScenarioError(
                 f"duration = {self.duration!r} is not a whole number of samples of Ts = {self.Ts!r} "
@@ -459,6 +464,9 @@ class Scenario:
                 raise ScenarioError(f"plant.switch.at = {at!r}: expected a time in [0, duration = {self.duration!r})")
             check_stable(self.switch_tf, "plant.switch", self.plant.allow_unstable,
                          hint=" (set [plant] allow_unstable = true to simulate it anyway)")
+        # the signals this scenario holds must fit before any is made (a table is then read streamed)
+        memory.check(memory.SCENARIO_ARRAYS * 8 * self.N, f"scenario {self.name!r}",
+                     f"{memory.SCENARIO_ARRAYS} signals of N = {self.N} samples")
         # tables are read (and their lengths checked) now, not half-way through a batch
         theta = self.theta()
         if np.any(theta <= 0):
@@ -536,13 +544,18 @@ class Scenario:
         return self._disturbance
 
     # -- dict / TOML -------------------------------------------------------------------
-    def to_dict(self, resolve_files: bool = False) -> dict[str, Any]:
-        """The TOML-shaped dict; ``resolve_files`` makes table paths absolute."""
+    def to_dict(self, file_hashes: bool = False, *, resolve_files: bool | None = None) -> dict[str, Any]:
+        """The TOML-shaped dict.  ``file_hashes``: each table file as its path relative to the scenario's folder
+        (as written) with its ``sha256`` (what outputs and the scenario hash record: the files' content, not where
+        the checkout lives; reading such a scenario checks the hash).  ``resolve_files`` is the earlier name of
+        ``file_hashes`` (it made the paths absolute, which recorded where the checkout lived)."""
+        if resolve_files is not None:
+            file_hashes = resolve_files
 
-        def rule(r: Rule) -> dict[str, Any]:
+        def rule(r: Rule, where: str) -> dict[str, Any]:
             tab = r.to_table()
-            if resolve_files and "file" in tab:
-                tab["file"] = str(r.table_path())
+            if file_hashes and r.kind == "table":
+                tab.update(r.file_record(where))
             return tab
 
         plant: dict[str, Any] = {**self.plant.model.to_table(), "theta_acts_on": self.plant.theta_acts_on}
@@ -552,7 +565,7 @@ class Scenario:
             plant["params"] = dict(self.plant.params)
         if self.plant.allow_unstable:
             plant["allow_unstable"] = True
-        plant["theta"] = rule(self.plant.theta)
+        plant["theta"] = rule(self.plant.theta, "plant.theta")
         if self.plant.switch is not None:
             plant["switch"] = {"at": self.plant.switch.at, **self.plant.switch.model.to_table()}
             if self.plant.switch.form != "difference_equation":
@@ -563,8 +576,8 @@ class Scenario:
         d.update({"Ts": self.Ts, "duration": self.duration, "plant": plant})
         if self.model is not None:
             d["model"] = self.model.to_table()
-        d["disturbance"] = rule(self.disturbance)
-        d["reference"] = rule(self.reference)
+        d["disturbance"] = rule(self.disturbance, "disturbance")
+        d["reference"] = rule(self.reference, "reference")
         d["controller"] = self.controller.to_table()
         d["method"] = self.method.to_table()
         if self.estimator != EstimatorSettings():
@@ -582,10 +595,19 @@ class Scenario:
             d["noise"] = {"sigma": self.noise.sigma, "seed": self.noise.seed}
         return d
 
-    def to_toml(self, resolve_files: bool = False) -> str:
+    def to_toml(self, file_hashes: bool = False, *, resolve_files: bool | None = None) -> str:
+        """:meth:`to_dict` as TOML."""
         import tomli_w
 
-        return tomli_w.dumps(self.to_dict(resolve_files))
+        return tomli_w.dumps(self.to_dict(file_hashes, resolve_files=resolve_files))
+
+    def imports(self) -> list[tuple[str, str]]:
+        """The code this scenario names, as (key, ``"module:function"``) pairs (:mod:`toolbox.trust` decides
+        whether it may be imported; nothing is imported here)."""
+        if self.plant.kind != "ode":
+            return []
+        params = dict(self.plant.params)
+        return [(f"plant.params.{k}", params[k]) for k in FUNCTION_KEYS if isinstance(params.get(k), str)]
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Scenario:
@@ -793,16 +815,41 @@ class Scenario:
         return Scenario.from_dict(d, base_dir=self.base_dir)
 
 
+#: Bytes of a scenario, sweep or design file read at most (the largest shipped is about 2 KB): a data file is
+#: settings, not data, and a huge one is refused before it is read.
+MAX_TOML_BYTES = 2 ** 20
+
+
 def read_toml(path: str | Path, what: str) -> dict[str, Any]:
-    """A TOML file as a dict: ScenarioFileNotFoundError if missing, ScenarioError if malformed
-    (one reader for scenario, sweep and design files)."""
+    """A TOML file as a dict: ScenarioFileNotFoundError if missing, ScenarioError if malformed, not UTF-8 or over
+    :data:`MAX_TOML_BYTES` (one reader for scenario, sweep and design files).  A parse error names the file, line
+    and column and quotes at most a short, escaped fragment of the line."""
     path = Path(path)
     if not path.is_file():
         raise ScenarioFileNotFoundError(f"{what} {str(path)!r} not found")
+    size = path.stat().st_size
+    if size > MAX_TOML_BYTES:
+        raise ScenarioError(f"{path}: {what} of {size} bytes; expected at most {MAX_TOML_BYTES} (MAX_TOML_BYTES)")
+    raw = path.read_bytes()
     try:
-        return tomllib.loads(path.read_text())
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        column = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise ScenarioError(f"{path}: malformed TOML: bytes that are not UTF-8 at line {line}, column {column} "
+                            f"({fragment(raw[exc.start:exc.start + 8])})") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
+        msg = str(exc)
+        found = re.search(r"\(at line (\d+), column (\d+)\)", msg)
+        near = ""
+        if found:
+            lines = text.splitlines()
+            k, col = int(found.group(1)), int(found.group(2))
+            if 1 <= k <= len(lines):
+                near = f" near {fragment(lines[k - 1][max(0, col - 11):col + 10])}"
+        raise ScenarioError(f"{path}: malformed TOML: {msg}{near}") from None
 
 
 #: Built-in scenarios by name: name -> factory (toolbox.paper registers the paper's cases).
@@ -832,7 +879,8 @@ def load_scenario(spec: str | Path | Scenario, base_dir: str | Path | None = Non
     text = str(spec)
     if text in _BUILTIN:
         return _BUILTIN[text](text)
-    path = Path(base_dir) / text if base_dir is not None else Path(text)
+    # named by a data file (a sweep's base, a design spec's scenarios): inside that file's folder (toolbox.trust)
+    path = check_path(text, Path(base_dir), where) if base_dir is not None else Path(text)
     if path.is_file():
         return Scenario.from_toml(path)
     if path.suffix == ".toml":

@@ -12,7 +12,9 @@ the plant block (:mod:`toolbox.plant`), and its exogenous part here is zero.
 
 from __future__ import annotations
 
+import hashlib
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +24,7 @@ import numpy as np
 
 from .errors import ScenarioFileNotFoundError, ScenarioKeyError, ScenarioTypeError, TableFileError, check_table_keys
 from .schema import check_number, check_numbers
+from .trust import check_path, fragment
 
 __all__ = [
     "REQUIRED",
@@ -29,6 +32,7 @@ __all__ = [
     "THETA_KINDS",
     "DISTURBANCE_KINDS",
     "REFERENCE_KINDS",
+    "file_sha256",
     "read_table",
     "theta_signal",
     "disturbance_signal",
@@ -52,24 +56,24 @@ THETA_KINDS: dict[str, dict[str, Any]] = {
     "line": {"offset": REQUIRED, "slope": REQUIRED},                      # eq. (40)
     "sine": {"offset": REQUIRED, "amplitude": REQUIRED, "omega": REQUIRED, "phase": 0.0},  # (41), (42)
     "step": {"before": REQUIRED, "after": REQUIRED, "at": REQUIRED},
-    "table": {"file": REQUIRED},
+    "table": {"file": REQUIRED, "sha256": None},
 }
 DISTURBANCE_KINDS: dict[str, dict[str, Any]] = {
     "none": {},
     "constant": {"value": REQUIRED},
     "sine": {"amplitude": REQUIRED, "omega": REQUIRED, "phase": 0.0},
     "output_cosine": {"amplitude": REQUIRED, "gain": REQUIRED},           # eq. (43)
-    "table": {"file": REQUIRED},
+    "table": {"file": REQUIRED, "sha256": None},
 }
 REFERENCE_KINDS: dict[str, dict[str, Any]] = {
     "sine": {"amplitude": REQUIRED, "omega": REQUIRED, "phase": 0.0},     # eq. (38)
     "multisine": {"amplitudes": REQUIRED, "omegas": REQUIRED, "phases": None},
     "scurve": {"distance": REQUIRED, "v_max": REQUIRED, "a_max": REQUIRED, "j_max": REQUIRED,
                "dwell": 0.0},
-    "table": {"file": REQUIRED},
+    "table": {"file": REQUIRED, "sha256": None},
 }
 _LIST_KEYS = {"amplitudes", "omegas", "phases"}
-_STR_KEYS = {"file"}
+_STR_KEYS = {"file", "sha256"}
 _POSITIVE_KEYS = {"distance", "v_max", "a_max", "j_max"}
 _NONNEGATIVE_KEYS = {"dwell"}
 
@@ -80,50 +84,110 @@ TABLE_BYTES_PER_ROW = 64
 TABLE_SLACK_BYTES = 4096
 #: Rows of a table file read without an expected count (the scenario's MAX_SAMPLES otherwise bounds them).
 MAX_TABLE_ROWS = 10 ** 8
+#: Characters of a bad cell a message quotes (escaped): enough to recognise it, never a whole line of the file.
+QUOTE_CHARS = 24
+_SHA256 = re.compile(r"[0-9a-f]{64}")
+# (resolved path, size, mtime_ns) -> SHA-256 of the bytes read_table parsed, so that recording a table's hash in
+# an output costs no second read of the file
+_DIGESTS: dict[tuple[str, int, int], str] = {}
 
 
-def read_table(path: Path, where: str, expected_rows: int | None = None, hint: str = "") -> np.ndarray:
-    """Read a table file: one numeric column, an optional header line, blank lines ignored.
+def _bad(where: str, path: Path, lineno: int, column: int, what: str) -> TableFileError:
+    return TableFileError(f"{where}: {path.name} line {lineno}, column {column}: {what}")
+
+
+def read_table(path: Path, where: str, expected_rows: int | None = None, hint: str = "",
+               sha256: str | None = None) -> np.ndarray:
+    """Read a table file: one numeric column, an optional header line, blank lines and ``#`` comments ignored.
+
+    The file is parsed streamed, line by line, into one preallocated float64 array, after its size (at most
+    :data:`TABLE_BYTES_PER_ROW` a row) and that array's memory (:mod:`toolbox.memory`) are checked, so a file
+    too big for either is refused before it is read.  Its SHA-256 is computed on the way (and compared with
+    ``sha256`` where the scenario records one).  Messages name the file, line and column and quote at most
+    :data:`QUOTE_CHARS` characters of a cell, escaped.
 
     Raises
     ------
     ScenarioFileNotFoundError
         The file does not exist.
     TableFileError
-        Empty, more than one column, a non-numeric or non-finite entry, or not
-        ``expected_rows`` rows.
+        Too big, empty, more than one column, not UTF-8, a non-numeric or non-finite entry, not ``expected_rows``
+        rows, or a SHA-256 other than ``sha256``.
+    RunTooLargeError
+        Its values would not fit in the memory bound.
     """
+    from . import memory
+
     if not path.is_file():
         raise ScenarioFileNotFoundError(f"{where}: table file {str(path)!r} not found")
-    size = path.stat().st_size
-    limit = TABLE_BYTES_PER_ROW * (expected_rows if expected_rows is not None else MAX_TABLE_ROWS) + TABLE_SLACK_BYTES
+    stat = path.stat()
+    size = stat.st_size
+    rows_max = expected_rows if expected_rows is not None else MAX_TABLE_ROWS
+    limit = TABLE_BYTES_PER_ROW * rows_max + TABLE_SLACK_BYTES
     if size > limit:   # refused before reading: a table is one number a row
         raise TableFileError(f"{where}: table file {path.name} is {size} bytes; expected at most {limit} "
-                             f"({TABLE_BYTES_PER_ROW} bytes a row for "
-                             f"{expected_rows if expected_rows is not None else MAX_TABLE_ROWS} rows, plus a header)")
-    lines = [ln.strip() for ln in path.read_text().splitlines()]
-    rows = [(i + 1, ln) for i, ln in enumerate(lines) if ln and not ln.startswith("#")]
-    values: list[float] = []
-    for idx, (lineno, ln) in enumerate(rows):
-        cells = [c for c in ln.replace(",", " ").split() if c]
-        if len(cells) != 1:
-            raise TableFileError(f"{where}: {path.name} line {lineno}: expected one column, found {len(cells)}")
-        try:
-            val = float(cells[0])
-        except ValueError:
-            if idx == 0:  # the optional header line
+                             f"({TABLE_BYTES_PER_ROW} bytes a row for {rows_max} rows, plus a header)")
+    capacity = expected_rows if expected_rows is not None else min(rows_max, size // 2 + 1)
+    need, detail = memory.table_bytes(capacity)
+    memory.check(need, f"{where}: table file {path.name}", detail)
+    values = np.empty(capacity)
+    n = 0
+    digest = hashlib.sha256()
+    header_seen = False
+    with open(path, "rb") as fh:
+        for lineno, raw in enumerate(fh, start=1):
+            digest.update(raw)
+            try:
+                line = raw.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                raise _bad(where, path, lineno, exc.start + 1, f"bytes that are not UTF-8 "
+                           f"({fragment(raw[exc.start:exc.start + 8], QUOTE_CHARS)})") from None
+            text = line.strip()
+            if not text or text.startswith("#"):
                 continue
-            raise TableFileError(f"{where}: {path.name} line {lineno}: {cells[0]!r} is not a number") from None
-        if not math.isfinite(val):
-            raise TableFileError(f"{where}: {path.name} line {lineno}: non-finite value {cells[0]!r}")
-        values.append(val)
-    if not values:
+            cells = [c for c in text.replace(",", " ").split() if c]
+            column = len(line) - len(line.lstrip()) + 1
+            if len(cells) != 1:
+                raise _bad(where, path, lineno, column, f"expected one column, found {len(cells)}")
+            try:
+                val = float(cells[0])
+            except ValueError:
+                if n == 0 and not header_seen:  # the optional header line
+                    header_seen = True
+                    continue
+                raise _bad(where, path, lineno, column, f"{fragment(cells[0], QUOTE_CHARS)} is not a number"
+                           ) from None
+            if not math.isfinite(val):
+                raise _bad(where, path, lineno, column, f"non-finite value {fragment(cells[0], QUOTE_CHARS)}")
+            if n < capacity:
+                values[n] = val
+            n += 1   # rows past the capacity are counted, not kept (the size rule bounds how many there can be)
+            header_seen = True
+    if n == 0:
         raise TableFileError(f"{where}: table file {path.name} is empty (expected one number per sample)")
-    if expected_rows is not None and len(values) != expected_rows:
-        raise TableFileError(
-            f"{where}: table file {path.name} has {len(values)} rows; expected {expected_rows}{hint}"
-        )
-    return np.asarray(values)
+    if expected_rows is not None and n != expected_rows:
+        raise TableFileError(f"{where}: table file {path.name} has {n} rows; expected {expected_rows}{hint}")
+    if n > capacity:
+        raise TableFileError(f"{where}: table file {path.name} has {n} rows; expected at most {capacity}")
+    hexdigest = digest.hexdigest()
+    if sha256 is not None and hexdigest != sha256:
+        raise TableFileError(f"{where}: table file {path.name} has SHA-256 {hexdigest}; the scenario records "
+                             f"{sha256} (the file changed since that scenario was written)")
+    _DIGESTS[(str(path.resolve()), size, stat.st_mtime_ns)] = hexdigest
+    return values[:n] if n < capacity else values
+
+
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file (the one :func:`read_table` computed, when it read this version of the file)."""
+    stat = path.stat()
+    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+    if key not in _DIGESTS:
+        digest = hashlib.sha256()
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(2 ** 20), b""):
+                digest.update(block)
+        _DIGESTS[key] = digest.hexdigest()
+    return _DIGESTS[key]
 
 
 @dataclass(frozen=True)
@@ -162,9 +226,14 @@ class Rule:
                 val = default
             else:
                 raw = table[key]
-                if key in _STR_KEYS:
+                if key == "sha256":
+                    if not isinstance(raw, str) or not _SHA256.fullmatch(raw):
+                        raise ScenarioTypeError(f"{w} = {fragment(raw)}: expected 64 lowercase hex digits (the "
+                                                "file's SHA-256)")
+                    val = raw
+                elif key in _STR_KEYS:
                     if not isinstance(raw, str) or not raw:
-                        raise ScenarioTypeError(f"{w}: expected a file name (string), got {raw!r}")
+                        raise ScenarioTypeError(f"{w}: expected a file name (string), got {fragment(raw)}")
                     val = raw
                 elif key in _LIST_KEYS:
                     val = check_numbers(raw, w)
@@ -201,9 +270,25 @@ class Rule:
             out[k] = list(v) if isinstance(v, tuple) else v
         return out
 
-    def table_path(self) -> Path:
-        base = self.base_dir if self.base_dir is not None else Path.cwd()
-        return (base / self.as_dict()["file"]).resolve()
+    def table_path(self, where: str | None = None) -> Path:
+        """The table file, resolved against the folder of the data file that named it (``base_dir``) and refused
+        if it leaves that folder (:func:`toolbox.trust.check_path`); a rule built in Python without a folder
+        resolves against the current folder, unchecked (the caller wrote it)."""
+        name = self.as_dict()["file"]
+        if self.base_dir is None:
+            return (Path.cwd() / name).resolve()
+        return check_path(name, self.base_dir, f"{where or self.family}.file")
+
+    def read(self, where: str, expected_rows: int, hint: str = "") -> np.ndarray:
+        """The table's values (:func:`read_table`, checking the recorded ``sha256`` where there is one)."""
+        return read_table(self.table_path(where), where, expected_rows, hint, self.as_dict().get("sha256"))
+
+    def file_record(self, where: str | None = None) -> dict[str, str] | None:
+        """What an output records of this rule's file: its path relative to the data file's folder (as written)
+        and its SHA-256; None for a rule without a file."""
+        if self.kind != "table":
+            return None
+        return {"file": str(self.as_dict()["file"]), "sha256": file_sha256(self.table_path(where))}
 
 
 def _grid(N: int, Ts: float) -> np.ndarray:
@@ -222,7 +307,7 @@ def theta_signal(rule: Rule, N: int, Ts: float, where: str = "plant.theta") -> n
     if rule.kind == "step":
         return np.where(np.arange(N) >= round(s["at"] / Ts), s["after"], s["before"])
     if rule.kind == "table":
-        return read_table(rule.table_path(), where, N, f" (one per sample, N = duration/Ts = {N})")
+        return rule.read(where, N, f" (one per sample, N = duration/Ts = {N})")
     raise AssertionError(rule.kind)  # unreachable: validated at construction
 
 
@@ -236,7 +321,7 @@ def disturbance_signal(rule: Rule, N: int, Ts: float, where: str = "disturbance"
     if rule.kind == "sine":
         return s["amplitude"] * np.sin(s["omega"] * t + s["phase"])
     if rule.kind == "table":
-        return read_table(rule.table_path(), where, N, f" (one per sample, N = duration/Ts = {N})")
+        return rule.read(where, N, f" (one per sample, N = duration/Ts = {N})")
     raise AssertionError(rule.kind)
 
 
@@ -252,10 +337,8 @@ def reference_signal(rule: Rule, N: int, preview: int, Ts: float, where: str = "
     if rule.kind == "scurve":
         return scurve_move(t, s["distance"], s["v_max"], s["a_max"], s["j_max"], s["dwell"])
     if rule.kind == "table":
-        return read_table(
-            rule.table_path(), where, N + preview,
-            f" (N + p with N = duration/Ts = {N} and p = {preview}, the preview the chosen inverse needs)",
-        )
+        return rule.read(where, N + preview,
+                         f" (N + p with N = duration/Ts = {N} and p = {preview}, the preview the chosen inverse needs)")
     raise AssertionError(rule.kind)
 
 

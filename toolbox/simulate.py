@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from . import config
+from . import config, memory
 from .analysis import check_dob_stability
 from .assemble import ESTIMATOR_RECORDED, RECORDED, build_loop, resolve_estimator, resolve_method
 from .errors import SimulationError
@@ -186,7 +186,7 @@ def simulate_stream(scenario: Scenario | str, method: str | Method | None = None
 
     if directory is None:
         raise ValueError("simulate_stream: directory (where the signals go) is required")
-    prepared = _prepare(scenario, method, estimator)
+    prepared = _prepare(scenario, method, estimator, how="stream", chunk=chunk)
     if isinstance(prepared, Result):
         raise SimulationError("simulate_stream: an ILC method learns over trials; stream its last trial with "
                               "simulate() instead")
@@ -203,8 +203,11 @@ def simulate_stream(scenario: Scenario | str, method: str | Method | None = None
     return {"signals": signals, "metrics": metrics, "final_state": x_end, "directory": Path(directory)}
 
 
-def _prepare(scenario, method, estimator, u_ilc=None):
-    """What simulate() does before the run: the loop to roll, or the Result of an ILC method (its trials)."""
+def _prepare(scenario, method, estimator, u_ilc=None, how="simulate", chunk=100_000):
+    """What simulate() does before the run: the loop to roll, or the Result of an ILC method (its trials).
+
+    The run's memory is estimated here, for the way it will run (``how``: simulate or stream), and a run over the
+    bound is refused before its buffers exist (:mod:`toolbox.memory`)."""
     sc = load_scenario(scenario)
     m = resolve_method(sc, method)
     if m.ilc is not None:
@@ -214,6 +217,9 @@ def _prepare(scenario, method, estimator, u_ilc=None):
     if u_ilc is not None and np.shape(u_ilc) != (sc.N,):
         raise SimulationError(f"u_ilc has shape {np.shape(u_ilc)}; expected ({sc.N},)")
     loop = build_loop(sc, m, est, u_ilc)
+    need, detail = memory.run_bytes(loop, sc.N, how, chunk)
+    memory.check(need, f"scenario {sc.name!r}, method {m.name!r}" + (" (streamed)" if how == "stream" else ""),
+                 detail)
     if m.dob:
         check_dob_stability(sc, m, loop)
     return sc, m, est, loop
