@@ -233,9 +233,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                               ("VPMFF_ALLOW_FILES", [str(Path(d).resolve()) for d in args.allow_files], os.pathsep)):
         if values:
             os.environ[name] = sep.join([*values, *filter(None, [os.environ.get(name, "")])])
-    if args.max_memory is not None:
-        os.environ["VPMFF_MAX_MEMORY_MB"] = args.max_memory
     try:
+        if args.max_memory is not None:
+            memory.parse_mb(args.max_memory, "--max-memory")
+            os.environ["VPMFF_MAX_MEMORY_MB"] = args.max_memory
         memory.limit()   # a bad --max-memory / VPMFF_MAX_MEMORY_MB is refused before any work
         with config.use(compiled=True if args.compiled else None):
             return args.func(args)

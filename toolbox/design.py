@@ -48,6 +48,7 @@ from .scenario import load_scenario
 from .schema import check_table
 from .simulate import simulate
 from .sweep import _scenario_values
+from .trust import require_scenario
 
 __all__ = ["SMOOTH_PARAMETERS", "butter2", "cost_function", "gradient", "apply_design", "tune", "grid_search",
            "TuneResult", "fir_inverse"]
@@ -307,7 +308,8 @@ def run_spec(spec: Mapping[str, Any], base_dir=None) -> dict[str, Any]:
     values = dict(spec.get("values", {}))
 
     def load(name):
-        sc = load_scenario(name, base_dir or ".", "design")
+        sc = load_scenario(name, base_dir, "design")   # a file the spec names lies in its folder (toolbox.trust)
+        require_scenario(sc)   # code it names is trusted, before any of the design runs
         return sc.with_values(values) if values else sc
 
     train = [load(n) for n in spec["train"]]

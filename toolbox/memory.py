@@ -31,13 +31,13 @@ from . import config
 from .errors import RunTooLargeError, ScenarioTypeError
 
 __all__ = ["LIFTED_COPIES", "SCENARIO_ARRAYS", "WORK_ARRAYS", "available_bytes", "check", "format_bytes",
-           "lifted_bytes", "limit", "run_bytes", "table_bytes"]
+           "lifted_bytes", "limit", "parse_mb", "run_bytes", "table_bytes"]
 
 #: Arrays of N float64 a scenario holds for a run: t, theta, the disturbance, the reference (with its preview).
 SCENARIO_ARRAYS = 4
 #: Further arrays of N the run makes beside its buffers (the metrics' temporaries, a noise draw, copies of a
 #: signal): an allowance, checked by the tracemalloc test.
-WORK_ARRAYS = 8
+WORK_ARRAYS = 12
 #: Dense N x N float64 matrices the lifted norm-optimal ILC holds at its peak (the Toeplitz T and cvxpy's
 #: canonicalised copies of it): an allowance, checked by the tracemalloc test.
 LIFTED_COPIES = 8
@@ -73,6 +73,17 @@ def available_bytes() -> int | None:
     return max(0, min(found)) if found else None
 
 
+def parse_mb(value, source: str) -> float:
+    """A memory bound in MiB (a number or its text), > 0; ScenarioTypeError naming ``source`` otherwise."""
+    try:
+        mb = float(value)
+    except (TypeError, ValueError):
+        mb = float("nan")
+    if isinstance(value, bool) or not (math.isfinite(mb) and mb > 0):
+        raise ScenarioTypeError(f"{source} = {value!r}: expected a number of MiB > 0")
+    return mb
+
+
 def limit() -> tuple[int | None, str]:
     """The bound in bytes and where it comes from (for the message)."""
     value = config.defaults["max_memory_mb"]
@@ -80,13 +91,7 @@ def limit() -> tuple[int | None, str]:
     if value is None and os.environ.get("VPMFF_MAX_MEMORY_MB", "").strip():
         value, source = os.environ["VPMFF_MAX_MEMORY_MB"].strip(), "VPMFF_MAX_MEMORY_MB"
     if value is not None:
-        try:
-            mb = float(value)
-        except (TypeError, ValueError):
-            mb = float("nan")
-        if isinstance(value, bool) or not (math.isfinite(mb) and mb > 0):
-            raise ScenarioTypeError(f"{source} = {value!r}: expected a number of MiB > 0")
-        return int(mb * 2 ** 20), f"{source} = {value} MiB"
+        return int(parse_mb(value, source) * 2 ** 20), f"{source} = {value} MiB"
     avail = available_bytes()
     return avail, "the memory available now"
 

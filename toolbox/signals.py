@@ -84,6 +84,8 @@ TABLE_BYTES_PER_ROW = 64
 TABLE_SLACK_BYTES = 4096
 #: Rows of a table file read without an expected count (the scenario's MAX_SAMPLES otherwise bounds them).
 MAX_TABLE_ROWS = 10 ** 8
+#: Bytes of one line of a table file at most (a number, a comment or a header line fits many times over).
+MAX_LINE_BYTES = 4096
 #: Characters of a bad cell a message quotes (escaped): enough to recognise it, never a whole line of the file.
 QUOTE_CHARS = 24
 _SHA256 = re.compile(r"[0-9a-f]{64}")
@@ -135,7 +137,11 @@ def read_table(path: Path, where: str, expected_rows: int | None = None, hint: s
     digest = hashlib.sha256()
     header_seen = False
     with open(path, "rb") as fh:
-        for lineno, raw in enumerate(fh, start=1):
+        # lines read at most MAX_LINE_BYTES at a time: one huge line (a file of zeros, no newline) is never held
+        for lineno, raw in enumerate(iter(lambda: fh.readline(MAX_LINE_BYTES + 1), b""), start=1):
+            if len(raw) > MAX_LINE_BYTES:
+                raise _bad(where, path, lineno, 1, f"a line longer than {MAX_LINE_BYTES} bytes (MAX_LINE_BYTES); "
+                           "expected one number a line")
             digest.update(raw)
             try:
                 line = raw.decode("utf-8")
