@@ -72,3 +72,73 @@ def test_a_ten_million_sample_run_streams_without_holding_its_trajectory(tmp_pat
     peak_mb = float(proc.stdout.strip().splitlines()[-1])
     assert peak_mb < MAX_STREAM_RSS_MB, f"peak RSS {peak_mb:.0f} MB (bound {MAX_STREAM_RSS_MB} MB)"
     assert (tmp_path / "run" / "e.npy").stat().st_size >= 8 * 10 ** 7
+
+
+# ---------------------------------------------------------------------------- the estimates (issue 26, part 5)
+#: How far above the measured peak an estimate may lie and still be useful (it is an upper bound by design).
+MAX_OVERESTIMATE = 3.0
+
+
+@pytest.mark.parametrize("case, method, compiled", [("fig5b", "vpm+dob", True), ("fig5b", "vpm+dob", False),
+                                                    ("fig5b", "fixed", True), ("fig5d", "vpm+dob", True),
+                                                    ("fig5c", "fixed+dob", False)])
+def test_the_run_estimate_bounds_the_measured_peak(case, method, compiled):
+    """toolbox.memory.run_bytes is an upper bound of the Python-side peak (tracemalloc: numpy's buffers) of a
+    10^5-sample run, built and run, and within MAX_OVERESTIMATE of it."""
+    import gc
+    import tracemalloc
+
+    from toolbox import memory, paper, simulate
+
+    simulate(paper.scenario(case).with_values({"duration": 4.0}), method, compiled=compiled)   # the structure
+    gc.collect()
+    tracemalloc.start()
+    try:
+        res = simulate(paper.scenario(case).with_values({"duration": 400.0}), method, compiled=compiled)
+        res.metrics
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    need, _ = memory.run_bytes(res.loop, res.scenario.N)
+    assert peak <= need <= MAX_OVERESTIMATE * peak, (peak, need)
+
+
+def test_the_lifted_ilc_estimate_bounds_the_measured_peak():
+    """toolbox.memory.lifted_bytes bounds the peak of building and solving the lifted norm-optimal QP once."""
+    import tracemalloc
+
+    import numpy as np
+
+    from toolbox import memory, paper
+    from toolbox.ilc import ILCSettings, _NormOptimal
+
+    sc = paper.scenario("fig5b").with_values({"duration": 2.4})
+    tracemalloc.start()
+    try:
+        solver = _NormOptimal(sc, ILCSettings(law="norm_optimal"), sc.N)
+        solver(np.full(sc.N, 1e-3), np.zeros(sc.N))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    need, _ = memory.lifted_bytes(sc.N)
+    assert peak <= need <= MAX_OVERESTIMATE * peak, (peak, need)
+
+
+def test_the_stream_estimate_bounds_the_measured_peak(tmp_path):
+    """The streamed run holds the inputs and one chunk: run_bytes(..., "stream") bounds its Python-side peak."""
+    import tracemalloc
+
+    from toolbox import memory, paper, simulate, simulate_stream
+
+    sc = paper.scenario("fig5d").with_values({"duration": 400.0})
+    simulate(sc.with_values({"duration": 4.0}), "vpm+dob")
+    tracemalloc.start()
+    try:
+        simulate_stream(sc, "vpm+dob", tmp_path, chunk=10_000)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    from toolbox.assemble import build_loop
+
+    need, _ = memory.run_bytes(build_loop(sc, "vpm+dob", sc.method.estimator), sc.N, "stream", 10_000)
+    assert peak <= need <= MAX_OVERESTIMATE * peak, (peak, need)

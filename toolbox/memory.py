@@ -39,8 +39,9 @@ SCENARIO_ARRAYS = 4
 #: signal): an allowance, checked by the tracemalloc test.
 WORK_ARRAYS = 12
 #: Dense N x N float64 matrices the lifted norm-optimal ILC holds at its peak (the Toeplitz T and cvxpy's
-#: canonicalised copies of it): an allowance, checked by the tracemalloc test.
-LIFTED_COPIES = 8
+#: canonicalised copies of it, dense and sparse): tracemalloc's peak of building and solving it once was 18.0 of
+#: them at N = 600 and 15.5 at N = 1200 (fig5b); the allowance leaves a third above that.
+LIFTED_COPIES = 24
 _FLOAT = 8
 
 
