@@ -129,3 +129,83 @@ def test_a_huge_table_file_is_refused_before_it_is_read(tmp_path):
     d["plant"]["theta"] = {"kind": "table", "file": str(path)}
     with pytest.raises(ToolboxError, match=r"theta.csv is \d+ bytes; expected at most"):
         Scenario.from_dict(d).theta()
+
+
+# ---------------------------------------------------------------------------- sweep and design specs (issue 26)
+_SWEEP_KEYS = ("base", "methods", "estimator", "axes", "name", "description", "zzz")
+_DOTTED = sorted({".".join(p) for p in PATHS}) + ["bounds_width", "q_cutoff_hz", "q_d_cutoff_hz", "plant.nope",
+                                                  "zzz"]
+_METHODS = ["none", "fixed", "fixed+dob", "vpm+dob", "mvpm+dob", "vpm", "oracle", "ilc", "fixed+ilc", "magic", "",
+            "fixed:zpetc+dob"]
+_huge_ints = st.one_of(st.integers(-3, 40), st.sampled_from([10 ** 9, 10 ** 18, 2 ** 63, -10 ** 18]))
+_random_axes = st.fixed_dictionaries(
+    {}, optional={"random": st.sampled_from(["uniform", "loguniform", "gauss", 3]), "low": numbers, "high": numbers,
+                  "n": st.one_of(_huge_ints, numbers), "seed": st.one_of(_huge_ints, numbers), "zzz": scalars})
+_axis_values = st.one_of(st.lists(values, max_size=4), _random_axes, scalars)
+sweep_specs = st.fixed_dictionaries(
+    {}, optional={"base": st.one_of(st.sampled_from(["fig5b", "fig5d", "emps", "nope", "../x.toml", "x.toml"]),
+                                    scalars),
+                  "methods": st.one_of(st.lists(st.sampled_from(_METHODS), max_size=3), scalars),
+                  "estimator": st.one_of(st.sampled_from(["seek", "closed_form", "qp", "rls", "nope"]), scalars),
+                  "axes": st.one_of(st.dictionaries(st.sampled_from(_DOTTED), _axis_values, max_size=3), scalars),
+                  "name": scalars, "zzz": values})
+_DESIGN_KEYS = ("method", "parameters", "box", "train", "test", "radius", "u_weight", "max_iter", "values",
+                "outer", "estimator")
+_PARAMS = ["kp", "kd", "q_cutoff_hz", "q_d_cutoff_hz", "rho", "kappa"]
+design_specs = st.fixed_dictionaries(
+    {}, optional={"method": st.one_of(st.sampled_from(_METHODS), scalars),
+                  "parameters": st.one_of(st.lists(st.sampled_from(_PARAMS), max_size=3), scalars),
+                  "box": st.one_of(st.dictionaries(st.sampled_from(_PARAMS), st.one_of(
+                      st.lists(numbers, max_size=3), scalars), max_size=3), scalars),
+                  "train": st.one_of(st.lists(st.sampled_from(["fig5b", "fig5c", "nope", "../x.toml", "emps"]),
+                                              max_size=2), scalars),
+                  "test": st.one_of(st.lists(st.sampled_from(["fig5a", "nope"]), max_size=2), scalars),
+                  "radius": numbers, "u_weight": numbers, "max_iter": st.one_of(_huge_ints, numbers),
+                  "values": st.one_of(st.dictionaries(st.sampled_from(_DOTTED), values, max_size=2), scalars),
+                  "outer": st.one_of(st.dictionaries(st.sampled_from(_DOTTED), st.one_of(
+                      st.lists(values, max_size=3), scalars), max_size=2), scalars),
+                  "estimator": st.one_of(st.sampled_from(["seek", "nope"]), scalars), "zzz": values})
+#: Outcomes of the spec fuzzers in this process (valid, named error), for the closing note's counts.
+SPEC_OUTCOMES: dict[str, list[int]] = {"sweep": [0, 0], "design": [0, 0]}
+
+
+_VALID_SWEEP = {"base": "fig5b.toml", "methods": ["fixed", "vpm+dob"], "estimator": "closed_form",
+                "axes": {"plant.theta.amplitude": [0.0, 0.1], "bounds_width": [0.4]}}
+_VALID_DESIGN = {"method": "fixed+dob", "parameters": ["kd", "q_d_cutoff_hz"], "train": ["fig5b"], "test": ["fig5a"],
+                 "radius": 0.9995, "max_iter": 2, "box": {"kd": [5.0, 20.0], "q_d_cutoff_hz": [2.0, 110.0]},
+                 "values": {"method.q_d_filter": {"kind": "butterworth", "order": 2, "cutoff_hz": 62.5}}}
+
+
+def _over(valid: dict, doc: dict) -> dict:
+    """A valid spec with 1-3 of its entries replaced by random ones (so that many specs get deep)."""
+    out = dict(valid)
+    out.update(doc)
+    return out
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.one_of(sweep_specs, sweep_specs.map(lambda d: _over(_VALID_SWEEP, dict(list(d.items())[:3])))))
+def test_random_sweep_specs_validate_or_raise_a_named_error(spec):
+    """Sweep specs of random keys, values and axes (huge n, NaN bounds, unknown methods, files outside the folder)
+    are validated by Sweep.from_dict into a sweep or one named error: never a traceback, never a long stall."""
+    from toolbox.sweep import Sweep
+
+    try:
+        Sweep.from_dict(spec, base_dir=ROOT / "studies" / "scenarios")
+        SPEC_OUTCOMES["sweep"][0] += 1
+    except ToolboxError:
+        SPEC_OUTCOMES["sweep"][1] += 1
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.one_of(design_specs, design_specs.map(lambda d: _over(_VALID_DESIGN, dict(list(d.items())[:3])))))
+def test_random_design_specs_validate_or_raise_a_named_error(spec):
+    """Design specs of random keys and values are read by toolbox.design.read_spec (which runs nothing) into a
+    spec or one named error."""
+    from toolbox.design import read_spec
+
+    try:
+        read_spec(spec, ROOT / "studies" / "designs")
+        SPEC_OUTCOMES["design"][0] += 1
+    except ToolboxError:
+        SPEC_OUTCOMES["design"][1] += 1

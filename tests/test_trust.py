@@ -165,7 +165,7 @@ def test_sweep_and_design_files_name_scenarios_inside_their_folder(tmp_path, cap
                                                      "axes": {"plant.theta.amplitude": [0.1]}}))
     with pytest.raises(UntrustedPathError, match=r"sweep.base = '../base.toml'"):
         load_sweep(inner / "sweep.toml")
-    with pytest.raises(UntrustedPathError, match=r"design = '../base.toml'"):
+    with pytest.raises(UntrustedPathError, match=r"design.train\[0\] = '../base.toml'"):
         run_spec({"method": "fixed", "train": ["../base.toml"], "parameters": ["kd"], "box": {"kd": [5.0, 20.0]}},
                  inner)
     with toolbox.config.use(allowed_dirs=[tmp_path]):

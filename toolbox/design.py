@@ -40,18 +40,19 @@ import numpy as np
 
 from .analysis import closed_loop_poles, theta_grid
 from .assemble import build_loop
-from .errors import ScenarioError, ScenarioKeyError
+from .errors import ScenarioError, ScenarioKeyError, ScenarioTypeError
 from .feedforward import fir_inverse  # the optimal FIR inverse by QP lives with the other inverses
 from .filters import PAPER_Q
 from .methods import parse_method
 from .scenario import load_scenario
-from .schema import check_table
+from .registry import estimator_names
+from .schema import check_int, check_number, check_string, check_table
 from .simulate import simulate
 from .sweep import _scenario_values
-from .trust import require_scenario
+from .trust import fragment, require_scenario
 
 __all__ = ["SMOOTH_PARAMETERS", "butter2", "cost_function", "gradient", "apply_design", "tune", "grid_search",
-           "TuneResult", "fir_inverse"]
+           "TuneResult", "fir_inverse", "DesignSpec", "read_spec", "run_spec"]
 
 SMOOTH_PARAMETERS = ("kp", "kd", "q_cutoff_hz", "q_d_cutoff_hz", "rho")
 
@@ -288,12 +289,111 @@ _SPEC_KEYS = ("method", "parameters", "box", "train", "test", "radius", "u_weigh
               "estimator")
 
 
+#: Grid points of a spec's [outer] table at most (each point runs every training scenario): a bound on a typo.
+MAX_OUTER_POINTS = 10_000
+#: IPOPT iterations a spec may ask for at most.
+MAX_ITER = 10_000
+
+
+@dataclass(frozen=True)
+class DesignSpec:
+    """A design spec read and validated (:func:`read_spec`): every value checked, every scenario loaded, before
+    anything runs."""
+
+    method: str
+    names: tuple[str, ...]
+    box: dict
+    train: tuple
+    test: tuple
+    radius: float
+    u_weight: float
+    max_iter: int
+    outer: dict
+    estimator: str | None
+
+
+def _string_list(value: Any, where: str, allow_empty: bool = False) -> list[str]:
+    if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)) or (not value and not allow_empty):
+        raise ScenarioTypeError(f"{where} = {fragment(value)}: expected a {'' if allow_empty else 'non-empty '}list "
+                                "of names")
+    return [check_string(v, f"{where}[{i}]") for i, v in enumerate(value)]
+
+
+def read_spec(spec: Mapping[str, Any], base_dir=None) -> DesignSpec:
+    """Validate a design spec (:func:`run_spec`'s docstring) and load its scenarios; nothing runs.
+
+    Raises
+    ------
+    ToolboxError
+        The first bad key or value, named (ScenarioKeyError, ScenarioTypeError, MethodError, UntrustedPathError,
+        UntrustedImportError, ...).
+    """
+    check_table(spec, "design", _SPEC_KEYS, required=("method", "parameters", "box", "train"))
+    method = check_string(spec["method"], "design.method")
+    if parse_method(method).ilc is not None:
+        raise ScenarioError(f"design.method = {method!r}: learns over trials; a design tunes single-run methods")
+    names = _string_list(spec["parameters"], "design.parameters")
+    for n in names:
+        if n not in SMOOTH_PARAMETERS:
+            raise ScenarioKeyError(f"design.parameters: {fragment(n)} is not a smooth parameter "
+                                   f"({', '.join(SMOOTH_PARAMETERS)}); tune non-smooth settings by grid_search (the "
+                                   "spec's [outer] table)")
+    if len(set(names)) != len(names):
+        raise ScenarioKeyError(f"design.parameters = {names!r}: a parameter is named twice")
+    box_t = check_table(spec["box"], "design.box", tuple(names), required=tuple(names))
+    box = {}
+    for n in names:
+        b = box_t[n]
+        if isinstance(b, (str, bytes, Mapping)) or not isinstance(b, (list, tuple)) or len(b) != 2:
+            raise ScenarioTypeError(f"design.box.{n} = {fragment(b)}: expected [lo, hi]")
+        lo, hi = check_number(b[0], f"design.box.{n}[0]"), check_number(b[1], f"design.box.{n}[1]")
+        if not lo < hi:
+            raise ScenarioError(f"design.box.{n} = [{lo}, {hi}]: expected lo < hi")
+        box[n] = (lo, hi)
+    radius = check_number(spec.get("radius", 0.9995), "design.radius", positive=True)
+    if radius > 1.0:
+        raise ScenarioTypeError(f"design.radius = {radius!r}: expected a pole radius in (0, 1]")
+    u_weight = check_number(spec.get("u_weight", 0.0), "design.u_weight", nonnegative=True)
+    max_iter = check_int(spec.get("max_iter", 30), "design.max_iter", minimum=1)
+    if max_iter > MAX_ITER:
+        raise ScenarioTypeError(f"design.max_iter = {max_iter}: expected at most {MAX_ITER} (MAX_ITER)")
+    est = spec.get("estimator")
+    if est is not None:
+        est = check_string(est, "design.estimator", estimator_names())
+    values = dict(check_table(spec.get("values", {}), "design.values"))
+    outer = dict(check_table(spec.get("outer", {}), "design.outer"))
+    points = 1
+    for k, v in outer.items():
+        if isinstance(v, (str, bytes, Mapping)) or not isinstance(v, (list, tuple)) or not v:
+            raise ScenarioTypeError(f"design.outer.{k} = {fragment(v)}: expected a non-empty list of values")
+        points *= len(v)
+    if points > MAX_OUTER_POINTS:
+        raise ScenarioError(f"design.outer: {points} grid points; expected at most {MAX_OUTER_POINTS} "
+                            "(MAX_OUTER_POINTS)")
+
+    def load(name, where):
+        sc = load_scenario(name, base_dir, where)   # a file the spec names lies in its folder (toolbox.trust)
+        require_scenario(sc)   # code it names is trusted, before any of the design runs
+        sc = sc.with_values(values) if values else sc
+        for n in names:
+            _current(sc, n)   # each parameter applies to each scenario (a pd controller, a Butterworth filter)
+        for k, v in outer.items():
+            for x in v:
+                sc.with_values(_scenario_values({k: x}))   # each outer value, one at a time
+        return sc
+
+    train = tuple(load(n, f"design.train[{i}]") for i, n in enumerate(_string_list(spec["train"], "design.train")))
+    test = tuple(load(n, f"design.test[{i}]") for i, n in enumerate(_string_list(spec.get("test", []), "design.test",
+                                                                                  allow_empty=True)))
+    return DesignSpec(method, tuple(names), box, train, test, radius, u_weight, max_iter, outer, est)
+
+
 def run_spec(spec: Mapping[str, Any], base_dir=None) -> dict[str, Any]:
     """A design spec (TOML; ``python -m toolbox design SPEC.toml --out DIR``)::
 
         method = "fixed+dob"
         parameters = ["kd", "q_d_cutoff_hz"]
-        train = ["fig5b", "fig5d"]          # built-in names or scenario files
+        train = ["fig5b", "fig5d"]          # built-in names or scenario files (inside the spec's folder)
         test = ["fig5a", "fig5e"]           # held out: the optimiser never sees them
         radius = 0.9995                     # max closed-loop pole radius over theta in the bounds
         [box]
@@ -303,30 +403,18 @@ def run_spec(spec: Mapping[str, Any], base_dir=None) -> dict[str, Any]:
         "method.q_d_filter" = {kind = "butterworth", order = 2, cutoff_hz = 62.5}
         [outer]                             # optional derivative-free grid over non-smooth settings, first
         bounds_width = [0.4, 0.6]
+
+    The spec is validated whole first (:func:`read_spec`).
     """
-    check_table(spec, "design", _SPEC_KEYS, required=("method", "parameters", "box", "train"))
-    values = dict(spec.get("values", {}))
-
-    def load(name):
-        sc = load_scenario(name, base_dir, "design")   # a file the spec names lies in its folder (toolbox.trust)
-        require_scenario(sc)   # code it names is trusted, before any of the design runs
-        return sc.with_values(values) if values else sc
-
-    train = [load(n) for n in spec["train"]]
-    test = [load(n) for n in spec.get("test", [])]
-    names = list(spec["parameters"])
-    for n in names:
-        if n not in spec["box"]:
-            raise ScenarioKeyError(f"design.box: missing the box of {n!r}")
-    method, est = spec["method"], spec.get("estimator")
+    d = read_spec(spec, base_dir)
+    train, test = list(d.train), list(d.test)
     out: dict[str, Any] = {}
-    if spec.get("outer"):
-        gs = grid_search(train, method, spec["outer"], est)
+    if d.outer:
+        gs = grid_search(train, d.method, d.outer, d.estimator)
         best = {k: v for k, v in gs["best"].items() if k != "mean_rms_e"}
         train = [s.with_values(_scenario_values(best)) for s in train]
         test = [s.with_values(_scenario_values(best)) for s in test]
         out["outer"] = gs
-    res = tune(train, test, method, names, {n: tuple(spec["box"][n]) for n in names},
-               float(spec.get("radius", 0.9995)), float(spec.get("u_weight", 0.0)), est, int(spec.get("max_iter", 30)))
+    res = tune(train, test, d.method, list(d.names), d.box, d.radius, d.u_weight, d.estimator, d.max_iter)
     out["result"] = res
     return out
