@@ -196,8 +196,59 @@ SWEEP_ROWS = [  # (id, sweep spec, exception, regex)
 ]
 
 
+def _ode(ode):
+    return _sc(duration=0.4, method={"feedforward": "none"},
+               plant={"kind": "ode", "num": [1e-5, 0.9e-5], "den": [1.0, -1.992, 0.992],
+                      "params": {"ode": ode, "states": 2}})
+
+
+TRUST_ROWS = [  # (id, files {name: content}, CLI arguments (the scenario is s.toml), exception pattern) (issue 26)
+    ("code in an untrusted module", {"s.toml": _ode("evilmod:axis"), "evilmod.py": "raise SystemExit(9)\n"},
+     [], r"module 'evilmod', which is not trusted, so it was not imported; if you trust it, pass --allow-import"),
+    ("a builtin named as the ODE", {"s.toml": _ode("os:system")}, ["--allow-import", "os"],
+     r"plant.params.ode = 'os:system': expected a plain Python function"),
+    ("an ODE name of the wrong shape", {"s.toml": _ode("os.system")}, [],
+     r"plant.params.ode = 'os.system': expected 'package.module:function'"),
+    ("a table outside the folder", {"s.toml": _sc(duration=1.0, **{"plant.theta": {"kind": "table",
+                                                                                  "file": "../t.csv"}})}, [],
+     r"plant.theta.file = '../t.csv': the file lies outside the data file's folder"),
+    ("an absolute table path", {"s.toml": _sc(duration=1.0, **{"plant.theta": {"kind": "table",
+                                                                              "file": "/etc/hostname"}})}, [],
+     r"plant.theta.file = '/etc/hostname': the file lies outside"),
+    ("a table whose hash changed", {"s.toml": _sc(duration=1.0, **{"plant.theta": {
+        "kind": "table", "file": "t.csv", "sha256": "0" * 64}}), "t.csv": "1.0\n" * 250}, [],
+     r"t.csv has SHA-256 [0-9a-f]{64}; the scenario records 0{64}"),
+    ("a table line that is not UTF-8", {"s.toml": _sc(duration=1.0, **{"plant.theta": {"kind": "table",
+                                                                                      "file": "t.csv"}}),
+                                        "t.csv": b"1.0\n\xff\n"}, [], r"t.csv line 2, column 1: bytes that are not UTF-8"),
+    ("a scenario file that is not UTF-8", {"s.toml": b"Ts = 0.004\nname = '\xff'\n"}, [],
+     r"malformed TOML: bytes that are not UTF-8 at line 2, column 9"),
+    ("a run over the memory bound", {"s.toml": _sc(duration=400.0)}, ["--max-memory", "10"],
+     r"needs about [\d.]+ MiB \(N = 100000 samples .*the bound VPMFF_MAX_MEMORY_MB \(or --max-memory\) is 10 MiB"),
+    ("a memory bound that is no number", {"s.toml": _sc()}, ["--max-memory", "-1"],
+     r"--max-memory = '-1': expected a number of MiB > 0"),
+    ("one sample over MAX_SAMPLES", {"s.toml": _sc(duration=400_000.004)}, [],
+     r"is 100000001 samples; expected at most MAX_SAMPLES = 100000000 a run"),
+]
+
+
+@pytest.mark.parametrize("label, files, args, pattern", TRUST_ROWS, ids=[r[0] for r in TRUST_ROWS])
+def test_bad_trust_input(label, files, args, pattern, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("VPMFF_MAX_MEMORY_MB", "")   # the CLI sets it for its workers: restored after the test
+    inner = tmp_path / "inner"
+    inner.mkdir()
+    (tmp_path / "t.csv").write_text("1.0\n" * 250)
+    for name, content in files.items():
+        data = tomli_w.dumps(content).encode() if isinstance(content, dict) else content
+        (inner / name).write_bytes(data.encode() if isinstance(data, str) else data)
+    monkeypatch.chdir(inner)   # where `import evilmod` would succeed: nothing may import it
+    line = _cli_one_line(capsys, [*args, "run", "s.toml", "--out", str(tmp_path / "o"), "--no-plot"])
+    assert re.search(pattern, line), line
+    assert len(line) < 600 and not (tmp_path / "o").exists()
+
+
 def test_the_table_has_at_least_40_rows():
-    assert len(SCENARIO_ROWS) + len(TABLE_ROWS) + len(_api_rows()) + len(SWEEP_ROWS) >= 40
+    assert len(SCENARIO_ROWS) + len(TABLE_ROWS) + len(_api_rows()) + len(SWEEP_ROWS) + len(TRUST_ROWS) >= 50
 
 
 def test_error_classes_subclass_the_builtins():

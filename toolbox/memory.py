@@ -86,15 +86,15 @@ def parse_mb(value, source: str) -> float:
 
 
 def limit() -> tuple[int | None, str]:
-    """The bound in bytes and where it comes from (for the message)."""
+    """The bound in bytes, and a phrase that says what it is and where it comes from (for the message)."""
     value = config.defaults["max_memory_mb"]
     source = "toolbox.config.defaults['max_memory_mb']"
     if value is None and os.environ.get("VPMFF_MAX_MEMORY_MB", "").strip():
-        value, source = os.environ["VPMFF_MAX_MEMORY_MB"].strip(), "VPMFF_MAX_MEMORY_MB"
+        value, source = os.environ["VPMFF_MAX_MEMORY_MB"].strip(), "VPMFF_MAX_MEMORY_MB (or --max-memory)"
     if value is not None:
-        return int(parse_mb(value, source) * 2 ** 20), f"{source} = {value} MiB"
+        return int(parse_mb(value, source) * 2 ** 20), f"the bound {source} is {value} MiB"
     avail = available_bytes()
-    return avail, "the memory available now"
+    return avail, f"the memory available now is {format_bytes(avail or 0)}"
 
 
 def check(need: int, what: str, detail: str) -> None:
@@ -105,11 +105,11 @@ def check(need: int, what: str, detail: str) -> None:
     RunTooLargeError
         Naming what, the estimate and its terms (``detail``), and the bound with its source.
     """
-    bound, source = limit()
+    bound, phrase = limit()
     if bound is not None and need > bound:
-        raise RunTooLargeError(f"{what} needs about {format_bytes(need)} ({detail}); {source} is "
-                               f"{format_bytes(bound)}: shorten the run, stream it (simulate_stream), or raise the "
-                               "bound with --max-memory MB / VPMFF_MAX_MEMORY_MB")
+        raise RunTooLargeError(f"{what} needs about {format_bytes(need)} ({detail}); {phrase}: shorten the run, "
+                               "stream it (simulate_stream), or raise the bound with --max-memory MB / "
+                               "VPMFF_MAX_MEMORY_MB")
 
 
 def _sizes(loop) -> tuple[int, int, int]:
