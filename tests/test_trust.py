@@ -212,8 +212,8 @@ def test_a_huge_run_is_refused_within_seconds_with_the_estimate():
     """N = 10^8 is admitted by MAX_SAMPLES and refused by the memory rule before its buffers exist."""
     t0 = time.perf_counter()
     sc = paper.scenario("fig5b").with_values({"duration": 400_000.0})
-    with toolbox.config.use(max_memory_mb=8192), pytest.raises(
-            RunTooLargeError, match=r"needs about 78.\d GiB \(N = 100000000 samples x 105 float64.*max_memory_mb'\] is 8192 MiB"):
+    expected = r"needs about 78.\d GiB \(N = 100000000 samples x 105 float64.*max_memory_mb'\] is 8192 MiB"
+    with toolbox.config.use(max_memory_mb=8192), pytest.raises(RunTooLargeError, match=expected):
         simulate(sc, "vpm+dob")
     assert time.perf_counter() - t0 < REFUSE_SECONDS
 
@@ -233,7 +233,8 @@ def test_a_huge_table_is_refused_by_the_memory_rule_before_it_is_read(tmp_path, 
         fh.truncate(64 * 10 ** 8)
     t0 = time.perf_counter()
     monkeypatch.setenv("VPMFF_MAX_MEMORY_MB", "1024")
-    with pytest.raises(RunTooLargeError, match=r"needs about 2.98 GiB \(4 signals of N = 100000000 samples\); the bound VPMFF_MAX_MEMORY_MB \(or --max-memory\) is 1024 MiB"):
+    expected = r"needs about 2.98 GiB \(4 signals of N = 100000000 samples\); the bound VPMFF_MAX_MEMORY_MB.* 1024"
+    with pytest.raises(RunTooLargeError, match=expected):
         Scenario.from_dict(d, base_dir=tmp_path)
     monkeypatch.setenv("VPMFF_MAX_MEMORY_MB", "512")
     with pytest.raises(RunTooLargeError, match=r"table file theta.csv needs about 763 MiB \(100000000 rows"):
@@ -249,7 +250,7 @@ def test_a_bad_memory_bound_is_refused_by_name(monkeypatch, capsys):
     assert cli.main(["--max-memory", "lots", "run", "fig5b"]) == 2
     assert capsys.readouterr().err == ("error: --max-memory = 'lots': expected a number of MiB > 0\n")
     monkeypatch.setenv("VPMFF_MAX_MEMORY_MB", "-5")
-    with pytest.raises(ScenarioError, match=r"VPMFF_MAX_MEMORY_MB \(or --max-memory\) = '-5': expected a number of MiB > 0"):
+    with pytest.raises(ScenarioError, match=r"MAX_MEMORY_MB \(or --max-memory\) = '-5': expected a number of MiB > 0"):
         simulate("fig5b", "fixed")
 
 

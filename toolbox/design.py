@@ -44,8 +44,8 @@ from .errors import ScenarioError, ScenarioKeyError, ScenarioTypeError
 from .feedforward import fir_inverse  # the optimal FIR inverse by QP lives with the other inverses
 from .filters import PAPER_Q
 from .methods import parse_method
-from .scenario import load_scenario
 from .registry import estimator_names
+from .scenario import load_scenario
 from .schema import check_int, check_number, check_string, check_table
 from .simulate import simulate
 from .sweep import _scenario_values

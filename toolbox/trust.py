@@ -47,8 +47,8 @@ from .errors import ScenarioTypeError, UntrustedImportError, UntrustedPathError
 from .registry import loaded_plugins
 
 __all__ = ["FUNCTION_PATH", "allowed_dirs", "allowed_imports", "apply", "check_function_path", "check_path",
-           "fragment", "import_function", "is_trusted", "require_scenario", "require_trusted", "settings", "trust_callable",
-           "untrusted"]
+           "fragment", "import_function", "is_trusted", "require_scenario", "require_trusted", "settings",
+           "trust_callable", "untrusted"]
 
 #: The shape of a ``"package.module:function"`` value: dotted identifiers, one colon, one identifier.
 FUNCTION_PATH = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][A-Za-z0-9_]*")
