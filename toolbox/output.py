@@ -1,9 +1,9 @@
 """Writing results to disk: metrics, time series, the resolved scenario and a manifest.
 
-Every table the toolbox writes has its configuration beside it: ``scenario.toml``
-(the resolved scenario, table paths made absolute) and ``manifest.json`` (package
-versions, git commit or installed version, the command, the scenario's hash and
-its seeds), so anyone can rerun it and get the same numbers.
+Every table the toolbox writes has its configuration beside it: ``scenario.toml`` (the resolved scenario, each
+table file by its path relative to the scenario's folder and its SHA-256) and ``manifest.json`` (package versions,
+git commit or installed version, the command, the scenario's hash and its seeds), so anyone can rerun it and get
+the same numbers.
 """
 
 from __future__ import annotations
@@ -52,10 +52,11 @@ def write_csv(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> None:
 
 
 def scenario_hash(scenario: Scenario) -> str:
-    """SHA-256 of the scenario's resolved TOML (first 16 hex digits); computed once per (immutable) scenario."""
+    """SHA-256 of the scenario's resolved TOML (first 16 hex digits), table files by their content (their SHA-256),
+    not by where they lie; computed once per (immutable) scenario."""
     memo = scenario.memo
     if "hash" not in memo:
-        memo["hash"] = hashlib.sha256(scenario.to_toml(resolve_files=True).encode()).hexdigest()[:16]
+        memo["hash"] = hashlib.sha256(scenario.to_toml(file_hashes=True).encode()).hexdigest()[:16]
     return memo["hash"]
 
 
@@ -143,7 +144,7 @@ def write_run(out_dir: str | Path, results: Mapping[str, Result], plot: bool = T
     np.savetxt(paths["timeseries"], np.column_stack(data), delimiter=",", header=",".join(cols),
                comments="", fmt="%.17g")
     paths["scenario"] = out / "scenario.toml"
-    paths["scenario"].write_text(sc.to_toml(resolve_files=True))
+    paths["scenario"].write_text(sc.to_toml(file_hashes=True))
     paths["manifest"] = out / "manifest.json"
     paths["manifest"].write_text(json.dumps(manifest([sc], {"methods": list(results)}), indent=2) + "\n")
     if plot:
