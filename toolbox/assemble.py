@@ -32,7 +32,14 @@ from .errors import ModelError, ScenarioKeyError, SimulationError
 from .feedforward import FixedFeedforward, ThetaModel, VPMFeedforward, ZeroFeedforward, approximate_inverse
 from .loop import Loop
 from .methods import Method, parse_method
-from .mvpm import MVPMDisturbanceObserver, MVPMEstimator, MVPMFeedforward, MVPMIdentification, MVPMThetaModel
+from .mvpm import (
+    MVPM_METRIC_KEYS,
+    MVPMDisturbanceObserver,
+    MVPMEstimator,
+    MVPMFeedforward,
+    MVPMIdentification,
+    MVPMThetaModel,
+)
 from .nonlinear import InverseDynamicsFeedforward, ODEPlant, check_ode_params
 from .plant import Actuator, VariableGainPlant
 from .registry import (
@@ -288,7 +295,7 @@ for _kind in (
                     needs_estimator=True, model_gain="theta", estimated_gain=True),
     FeedforwardKind("mvpm", _build_mvpm, "the multi-parameter VPM: a gain per numerator coefficient",
                     inverses=("exact",), observes=False, model_gain="theta", estimated_gain=True,
-                    check_scenario=lambda sc: sc.mvpm_model(),
+                    check_scenario=lambda sc: sc.mvpm_model(), metrics=MVPM_METRIC_KEYS,
                     inverse_hint="mvpm inverts Pv(z, theta) exactly, its zeros kept inside [mvpm] zero_radius; "
                                  "it takes no approximate inverse"),
     FeedforwardKind("oracle", _oracle_builder(clipped=True),

@@ -25,6 +25,10 @@ and :func:`register_plant`, and load it with ``--plugin MODULE`` on the command 
 :data:`ENTRY_POINT_GROUP` in their package's metadata; :func:`load_plugins` imports them, and sweep
 workers (process pools and Dask) load the same list before they run.  A plugin's blocks follow the
 protocol of :mod:`toolbox.blocks` (CasADi-symbolic), so the compiled loop and codegen work for them.
+
+Every kind declares the names of the metrics its blocks report (``metrics``): a sweep's table has a column
+per declared name (the union over its methods), so its header follows the methods, plugins included; a kind
+that declares none reports none beyond the tracking metrics (and an estimator's, the identification metrics).
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .errors import MethodError, ScenarioKeyError
+from .metrics import THETA_METRIC_KEYS
 
 __all__ = ["ENTRY_POINT_GROUP", "FeedforwardKind", "EstimatorKind", "PlantKind", "register_feedforward",
            "register_estimator", "register_plant", "feedforward_kind", "estimator_kind", "plant_kind",
@@ -81,6 +86,11 @@ class FeedforwardKind:
     check_scenario : callable or None
         ``check_scenario(scenario)``: validation at construction of a scenario whose own method is this
         kind (mvpm builds its model, so bad ``[mvpm]`` settings fail when the file is read).
+    metrics : tuple of str
+        The names of the metrics its blocks report into ``Result.metrics`` (``Block.metrics``) besides the
+        tracking metrics every run has (:data:`toolbox.metrics.METRIC_KEYS`) and the estimator's
+        (:attr:`EstimatorKind.metrics`).  A sweep's table has a column for each declared name, so a name a
+        run reports undeclared makes that run a failed row.  Default: none.
     """
 
     name: str
@@ -95,9 +105,11 @@ class FeedforwardKind:
     estimated_gain: bool = False
     reads_true_theta: bool = False
     check_scenario: Callable[[Any], None] | None = field(default=None, repr=False)
+    metrics: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         _check_name(self.name, "feedforward")
+        _check_metrics(self, "feedforward")
         if self.model_gain not in MODEL_GAINS:
             raise ValueError(f"feedforward {self.name!r}: model_gain = {self.model_gain!r}; expected one of "
                              f"{', '.join(MODEL_GAINS)}")
@@ -140,6 +152,10 @@ class EstimatorKind:
         not in ``continuous``.  Settings that only change exogenous values (a seed) need not be here.
     summary : str
         One line for the docs and ``python -m toolbox list``.
+    metrics : tuple of str
+        The metrics of a run that estimates theta with it: the estimator block's identification metrics
+        (:func:`toolbox.metrics.theta_metrics`, the same for every kind: the default).  A sweep's table has a
+        column for each (see :attr:`FeedforwardKind.metrics`).
     """
 
     name: str
@@ -151,9 +167,11 @@ class EstimatorKind:
     diagnostics: tuple[str, ...] = ()
     structural: tuple[str, ...] | None = None
     summary: str = ""
+    metrics: tuple[str, ...] = THETA_METRIC_KEYS
 
     def __post_init__(self) -> None:
         _check_name(self.name, "estimator")
+        _check_metrics(self, "estimator")
         if self.settings_class is not None:
             names = set(getattr(self.settings_class, "__dataclass_fields__", {}))
             unknown = [c for c in self.continuous if c not in names]
@@ -176,15 +194,19 @@ class EstimatorKind:
 @dataclass(frozen=True)
 class PlantKind:
     """One plant kind (``[plant] kind``): ``build(scenario) -> Block`` providing ``y``, ``y_meas``, ``d`` and
-    ``theta_true`` from ``u``; ``check(params, where)`` validates ``[plant.params]`` at construction."""
+    ``theta_true`` from ``u``; ``check(params, where)`` validates ``[plant.params]`` at construction;
+    ``metrics`` names the metrics its block reports (``Block.metrics``; default none, as
+    :attr:`FeedforwardKind.metrics`)."""
 
     name: str
     build: Callable[[Any], Any] = field(repr=False)
     check: Callable[[Mapping[str, Any], str], None] = field(default=lambda params, where: None, repr=False)
     summary: str = ""
+    metrics: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         _check_name(self.name, "plant kind")
+        _check_metrics(self, "plant kind")
 
 
 def _check_name(name: Any, what: str) -> None:
@@ -192,6 +214,28 @@ def _check_name(name: Any, what: str) -> None:
             or not name[0].isalpha():
         raise ValueError(f"{what} name {name!r}: expected lower-case letters, digits and underscores, starting "
                          "with a letter")
+
+
+#: Column names of a sweep's table that no metric may take (toolbox.sweep).
+RESERVED_METRIC_NAMES = ("point", "method", "status", "error")
+
+
+def _check_metrics(kind: Any, what: str) -> None:
+    """``kind.metrics``: a tuple (a list is taken as one) of distinct metric names, each a column of a sweep's
+    table: lower-case letters, digits and underscores, none of :data:`RESERVED_METRIC_NAMES`."""
+    names = kind.metrics
+    if isinstance(names, str) or not isinstance(names, (tuple, list)):
+        raise ValueError(f"{what} {kind.name!r}: metrics = {names!r}; expected a tuple of metric names")
+    for m in names:
+        if not isinstance(m, str) or not m or not all(c.islower() or c.isdigit() or c == "_" for c in m):
+            raise ValueError(f"{what} {kind.name!r}: metric name {m!r}; expected lower-case letters, digits and "
+                             "underscores")
+        if m in RESERVED_METRIC_NAMES:
+            raise ValueError(f"{what} {kind.name!r}: metric name {m!r} is a column every sweep row has; expected "
+                             f"another name (reserved: {', '.join(RESERVED_METRIC_NAMES)})")
+    if len(set(names)) != len(names):
+        raise ValueError(f"{what} {kind.name!r}: metrics = {tuple(names)!r} names one metric twice")
+    object.__setattr__(kind, "metrics", tuple(names))   # frozen: the one normalisation, at construction
 
 
 _FEEDFORWARDS: dict[str, FeedforwardKind] = {}

@@ -6,6 +6,11 @@ import numpy as np
 
 from .model import true_parameters
 
+#: The names of :func:`run_metrics` (the mvpm kind declares them: ``FeedforwardKind.metrics``, the columns of a
+#: sweep's table); ``rms_parameter_error`` only where the true parameters exist (an empty cell elsewhere).
+MVPM_METRIC_KEYS = ("at_bound_fraction", "zero_constraint_fraction", "held_fraction", "projected_fraction",
+                    "max_zero_radius_theta_hat", "max_zero_radius_theta_m", "rms_parameter_error")
+
 
 def mvpm_metrics(result) -> dict[str, float]:
     """:func:`run_metrics` of a :class:`~toolbox.simulate.Result`."""
