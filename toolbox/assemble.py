@@ -32,6 +32,7 @@ from .errors import ModelError, ScenarioKeyError, SimulationError
 from .feedforward import FixedFeedforward, ThetaModel, VPMFeedforward, ZeroFeedforward, approximate_inverse
 from .loop import Loop
 from .methods import Method, parse_method
+from .metrics import METRIC_KEYS
 from .mvpm import (
     MVPM_METRIC_KEYS,
     MVPMDisturbanceObserver,
@@ -56,7 +57,7 @@ from .systems import coefficients
 from .vpm import EstimatorBlock, IdentificationSystem
 
 __all__ = ["RECORDED", "ESTIMATOR_RECORDED", "Parts", "Context", "bf_theta", "reference_basis", "resolve_method",
-           "resolve_estimator", "estimator_record", "plant_block", "build_loop"]
+           "resolve_estimator", "estimator_record", "plant_block", "build_loop", "declared_metrics"]
 
 #: Signals every run records (each of shape (N,)).
 RECORDED = ("r", "theta_true", "y", "y_meas", "e", "e_meas", "u", "u_fb", "u_ff", "d")
@@ -383,6 +384,31 @@ def resolve_estimator(scenario, estimator: str | None) -> str | None:
 def estimator_record(estimator: str) -> tuple[str, ...]:
     """The signals a run records for ``estimator``: phi, theta_hat, the evaluations and its diagnostics."""
     return ESTIMATOR_RECORDED + tuple(f"estimator_{d}" for d in estimator_kind(estimator).diagnostics)
+
+
+def declared_metrics(method: str | Method, estimator: str | None = None, plant: str = "variable_gain"
+                     ) -> tuple[str, ...]:
+    """The names of the metrics a run reports (``Result.metrics``), as its kinds declare them: the tracking
+    metrics every run has (:data:`toolbox.metrics.METRIC_KEYS`), the estimator's when one runs beside the loop
+    (``estimator`` given and a feedforward kind that ``observes``, as :func:`build_loop` places it), the
+    feedforward kind's own and the plant kind's (``metrics`` of :mod:`toolbox.registry`'s kinds).
+
+    Parameters
+    ----------
+    method : str or Method
+        The method name (``FF[:INVERSE][+dob]``).
+    estimator : str or None
+        The estimator the run uses (None: none; resolve the scenario's own first, :func:`resolve_estimator`).
+    plant : str
+        The plant kind (``[plant] kind``).
+    """
+    kind = (method if isinstance(method, Method) else parse_method(method)).kind
+    names = list(METRIC_KEYS)
+    if estimator is not None and kind.observes:
+        names += estimator_kind(estimator).metrics
+    names += kind.metrics
+    names += plant_kind(plant).metrics
+    return tuple(dict.fromkeys(names))
 
 
 def plant_block(scenario) -> Block:
