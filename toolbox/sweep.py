@@ -811,7 +811,9 @@ def run_points(base: dict, base_dir: str | None, points: Sequence[tuple[int, dic
                 m = parse_method(name)
                 estimates = m.kind.needs_estimator
                 s = sc if estimates else sc.with_values({"method.estimator": None})
-                planned.append((Run(s, m, estimator if estimates else None), (index, name, point)))
+                est = (estimator if estimator is not None else s.method.estimator) if estimates else None
+                planned.append((Run(s, m, estimator if estimates else None),
+                                (index, name, point, declared_metrics(m, est, s.plant.kind))))
         except Exception as exc:  # noqa: BLE001  (recorded with its type and message)
             rows += _failed_rows([(index, point)], methods, f"{type(exc).__name__}: {exc}")
             continue
@@ -826,9 +828,11 @@ def run_points(base: dict, base_dir: str | None, points: Sequence[tuple[int, dic
                 results.append(simulate_many([r], reduce=_metrics)[0])
             except Exception as exc:  # noqa: BLE001
                 results.append(exc)
-    for (index, name, point), metrics in zip(keys, results):
+    for (index, name, point, declared), metrics in zip(keys, results):
         if isinstance(metrics, Exception):
             rows += _failed_rows([(index, point)], [name], f"{type(metrics).__name__}: {metrics}")
+        elif not set(metrics) <= set(declared):
+            rows += _failed_rows([(index, point)], [name], _undeclared_error(sorted(set(metrics) - set(declared))))
         else:
             rows.append({"point": index, "method": name, **point, **metrics, "status": "ok", "error": ""})
     order = {m: j for j, m in enumerate(methods)}
@@ -839,15 +843,18 @@ def _metrics(res) -> dict[str, float]:
     return res.metrics
 
 
+def _undeclared_error(names: Sequence[str]) -> str:
+    return (f"the run reported metric(s) {', '.join(names)} that its kinds do not declare (FeedforwardKind.metrics, "
+            "EstimatorKind.metrics, PlantKind.metrics: the columns of results.csv); expected every metric declared")
+
+
 def _undeclared(row: dict[str, Any], known: set[str], axes: Sequence[str]) -> dict[str, Any]:
-    """A row whose run reported metrics no kind of the sweep declares becomes a failed row saying so (results.csv
-    has no column for them: a DictWriter would stop the sweep, and dropping them would lose them silently)."""
+    """A row with cells the header has no column for (metrics no kind of the sweep declares) becomes a failed row
+    saying so: a DictWriter would stop the sweep, and dropping them would lose them silently.  (run_points already
+    fails a run whose metrics its own kinds do not declare; this is the writer's guard.)"""
     extra = sorted(k for k in row if k not in known)
     return {"point": row["point"], "method": row["method"], **{a: row[a] for a in axes if a in row},
-            "status": "failed",
-            "error": f"the run reported metric(s) {', '.join(extra)} that its kinds do not declare "
-                     "(FeedforwardKind.metrics, EstimatorKind.metrics, PlantKind.metrics), so results.csv has no "
-                     "column for them; expected every metric declared"}
+            "status": "failed", "error": _undeclared_error(extra)}
 
 
 def _tasks(points: Sequence[dict], methods: Sequence[str], todo: np.ndarray, done: np.ndarray,
