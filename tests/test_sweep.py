@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -170,3 +171,188 @@ def test_cli_sweep_and_plot(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 2 and p.stderr.strip().splitlines()[-1].startswith("error: ")
     assert "Traceback" not in p.stderr
+
+
+# ---------------------------------------------------------------------------- issue 26: checks before the runs,
+# the header from the kinds' metrics, the size bound, points by index
+def test_points_are_made_by_index_from_the_axes():
+    """Sweep.points is a sequence made from the axes (the last axis fastest, as itertools.product): indexing,
+    negative indices, slices, len, iteration and == behave as the tuple of dicts did."""
+    import itertools
+
+    from toolbox.sweep import SweepPoints
+
+    sw = Sweep.from_dict(_spec())
+    axes = sw.axes
+    expected = [dict(zip(axes, combo)) for combo in itertools.product(*axes.values())]
+    assert isinstance(sw.points, SweepPoints) and len(sw.points) == 6
+    assert list(sw.points) == expected and [sw.points[i] for i in range(6)] == expected
+    assert sw.points[-1] == expected[-1] and sw.points[1:5:2] == expected[1:5:2]
+    assert sw.points == tuple(expected) and sw.points != expected[:-1]
+    with pytest.raises(IndexError, match="expected 0 <= point < 6"):
+        sw.points[6]
+
+
+def test_validation_checks_each_axis_value_once_not_each_point(monkeypatch):
+    """A 1000 x 1000 grid (10^6 points) is checked by building 2,000 scenarios (each value once against the
+    base), not 10^6; nothing per point is made."""
+    from toolbox.scenario import Scenario
+
+    calls = []
+    real = Scenario.with_values
+    monkeypatch.setattr(Scenario, "with_values", lambda self, values: calls.append(values) or real(self, values))
+    t0 = time.perf_counter()
+    sw = Sweep.from_dict({"base": "fig5b", "methods": ["fixed"],
+                          "axes": {"plant.theta.amplitude": [0.0003 * i for i in range(1000)],
+                                   "plant.theta.omega": [0.1 + 0.001 * i for i in range(1000)]}})
+    seconds = time.perf_counter() - t0
+    assert len(sw.points) == 10**6 and len(calls) == 2000
+    assert seconds < 30, f"validation of 10^6 points took {seconds:.1f} s"
+
+
+@pytest.mark.parametrize("axes, size", [
+    ({"plant.theta.omega": {"random": "uniform", "low": 0.1, "high": 1.0, "n": 10**9, "seed": 0}},
+     "n = 1,000,000,000 random points"),
+    ({"plant.theta.omega": {"random": "loguniform", "low": 0.1, "high": 1.0, "n": 10**18, "seed": 0}},
+     "n = 1,000,000,000,000,000,000 random points"),
+    ({"plant.theta.amplitude": [0.0001 * i for i in range(3000)], "plant.theta.omega": [1.0 + i for i in range(1001)]},
+     r"3,000 x 1,001 = 3,003,000 points x 1 method\(s\) = 3,003,000 runs"),
+])
+def test_a_huge_sweep_is_refused_at_once_with_its_size(axes, size, monkeypatch):
+    """The product of the axes' lengths and each random axis's n are bounded (MAX_RUNS) before any value is
+    made: no np.random call of n = 10^18, no list of 10^9 points; refused in well under a second."""
+    from toolbox.sweep import MAX_RUNS
+
+    def no_rng(*a, **k):
+        raise AssertionError("a random axis was sampled before the sweep's size was checked")
+
+    monkeypatch.setattr("toolbox.sweep.np.random.default_rng", no_rng)
+    t0 = time.perf_counter()
+    with pytest.raises(ScenarioError, match=size) as info:
+        Sweep.from_dict({"base": "fig5b", "methods": ["fixed"], "axes": axes})
+    assert time.perf_counter() - t0 < 2.0
+    assert f"MAX_RUNS = {MAX_RUNS:,}" in str(info.value)
+
+
+@pytest.mark.parametrize("spec, exc, pattern", [
+    (_spec(estimator="nope"), ScenarioKeyError, r"sweep.estimator 'nope': expected one of seek, closed_form"),
+    (_spec(estimator=3), ScenarioError, r"sweep.estimator: expected a string, got 3"),
+    (_spec(methods=["fixed", "fixed"]), ScenarioError, r"'fixed' is given twice"),
+    (_spec(methods="fixed"), ScenarioError, r"expected a non-empty list of method names"),
+    (_spec(axes={"bounds_width": [0.2], "method.bounds": [[0.5, 1.5]]}), ScenarioKeyError,
+     r"'bounds_width' and 'method.bounds' both set method.bounds"),
+    (_spec(axes={"plant.theta": [{"kind": "constant", "value": 1.0}], "plant.theta.amplitude": [0.1]}),
+     ScenarioKeyError, r"both set plant.theta;"),
+    (_spec(axes={"bounds_width": ["wide"]}), ScenarioError, r"bounds_width: expected a number, got 'wide'"),
+    (_spec(axes={"plant.theta.amplitude": [0.1, "big"]}), ScenarioError,
+     r"sweep.axes\['plant.theta.amplitude'\] = 'big': .*expected a number, got 'big'"),
+    (_spec(axes={"": [1.0]}), ScenarioKeyError, r"axis '': expected a dotted scenario key"),
+    (_spec(axes={"name": ["a\nb"]}), ScenarioError, r"holds a line break"),
+    (_spec(axes={"plant.theta.omega": {"random": "uniform", "low": 0.1, "high": 1.0, "n": 0, "seed": 0}}),
+     ScenarioError, r"n = 0: expected an integer >= 1"),
+])
+def test_bad_specs_are_refused_before_any_run(spec, exc, pattern, tmp_path):
+    with pytest.raises(exc, match=pattern):
+        run_sweep(Sweep.from_dict(spec, tmp_path), tmp_path / "out", workers=1, progress=False)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("axes, estimator, pattern", [
+    ({"duration": [2.0]}, "nope", r"error: sweep.estimator 'nope': expected one of seek"),
+    ({"plant.theta.amplitdue": [0.1]}, None, r"error: sweep.axes\['plant.theta.amplitdue'\] = 0.1: plant.theta: "
+                                              r"unknown key 'amplitdue'"),
+    ({"duration": [2.0, 3.0, -1.0]}, None, r"error: sweep.axes\['duration'\] = -1.0: duration = -1.0: expected a "
+                                           r"number > 0"),
+])
+def test_cli_bad_spec_is_one_error_line_and_exit_2_before_any_run(axes, estimator, pattern, tmp_path):
+    """A bad estimator, axis key or axis value: one ``error:`` line on stderr, exit 2, nothing run or written."""
+    import tomli_w
+
+    spec = {"base": "fig5b", "methods": ["fixed", "vpm+dob"], "axes": axes}
+    if estimator:
+        spec["estimator"] = estimator
+    f = tmp_path / "bad.toml"
+    f.write_text(tomli_w.dumps(spec))
+    p = subprocess.run([sys.executable, "-m", "toolbox", "sweep", str(f), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and re.match(pattern, lines[0]), p.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_an_unstable_combination_is_a_failed_row_and_the_sweep_goes_on(tmp_path):
+    """kp = 3000 (with the base's kd = 10) and kd = 0 (with the base's kp = 4) are each stable, so the spec is
+    accepted; their combination is an unstable loop: its row says failed with UnstableModelError, the others run."""
+    sw = Sweep.from_dict({"base": "fig5b", "methods": ["fixed"],
+                          "axes": {"duration": [2.0], "controller.kp": [4.0, 3000.0], "controller.kd": [10.0, 0.0]}})
+    info = run_sweep(sw, tmp_path / "o", workers=1, progress=False)
+    rows = {(r["controller.kp"], r["controller.kd"]): r for r in read_results(tmp_path / "o")}
+    assert len(rows) == 4 and info["failed"] == 1
+    bad = rows[(3000.0, 0.0)]
+    assert bad["status"] == "failed" and bad["error"].startswith("UnstableModelError: ")
+    assert all(r["status"] == "ok" for k, r in rows.items() if k != (3000.0, 0.0))
+
+
+def test_an_mvpm_sweep_runs_and_reads_back(tmp_path):
+    """Issue 26: every sweep with mvpm stopped at its first row ("dict contains fields not in fieldnames:
+    'held_fraction', ..."). The header is now the union of what the methods' kinds declare: mvpm's diagnostics
+    (MVPM_METRIC_KEYS) are columns, filled, and read_sweep types them (from the CSV and the Parquet)."""
+    import numpy as np
+
+    import toolbox
+    from toolbox.metrics import METRIC_KEYS, THETA_METRIC_KEYS
+    from toolbox.mvpm import MVPM_METRIC_KEYS
+
+    sw = Sweep.from_dict({"base": "fig5b", "methods": ["mvpm+dob"], "axes": {"duration": [2.0, 3.0]}})
+    assert sw.metrics == (*METRIC_KEYS, *MVPM_METRIC_KEYS)
+    info = run_sweep(sw, tmp_path / "o", workers=1, progress=False)
+    assert info["failed"] == 0
+    rows = read_results(tmp_path / "o")
+    assert len(rows) == 2 and all(r["status"] == "ok" for r in rows)
+    assert all(isinstance(r[k], float) for r in rows for k in ("held_fraction", "max_zero_radius_theta_m"))
+    frame = toolbox.read_sweep(tmp_path / "o")
+    assert len(frame) == 2 and frame["held_fraction"].dtype == np.float64
+    (tmp_path / "o" / "results.parquet").unlink()
+    assert toolbox.read_sweep(tmp_path / "o")["zero_constraint_fraction"].notna().all()
+    # a fixed-only sweep carries no identification columns; with vpm the estimator's are there
+    assert not set(THETA_METRIC_KEYS) & set(Sweep.from_dict(_spec(methods=["fixed"])).columns)
+    both = Sweep.from_dict(_spec(methods=["fixed", "vpm+dob", "mvpm"]))
+    assert both.metrics == tuple(dict.fromkeys((*METRIC_KEYS, *THETA_METRIC_KEYS, *MVPM_METRIC_KEYS)))
+
+
+def test_a_kind_declares_its_metrics_and_an_undeclared_one_is_a_failed_row(tmp_path):
+    """A plugin kind's declared metrics are columns of the table; one that reports a metric it does not declare
+    makes its rows failed, saying which (the table has no column for it), and the sweep goes on."""
+    from dataclasses import dataclass
+
+    from toolbox import registry
+    from toolbox.assemble import Parts
+    from toolbox.feedforward import FixedFeedforward
+
+    @dataclass(frozen=True)
+    class Counted(FixedFeedforward):
+        def metrics(self, signals, scenario):
+            return {"peak_u_ff": float(abs(signals["u_ff"]).max())}
+
+    def build(ctx):
+        G, p = ctx.inverse()
+        return Parts(Counted(tf=G, index=p))
+
+    kinds = [registry.FeedforwardKind("counted", build, metrics=("peak_u_ff",)),
+             registry.FeedforwardKind("undeclared", build)]
+    for k in kinds:
+        registry.register_feedforward(k)
+    try:
+        sw = Sweep.from_dict({"base": "fig5b", "methods": ["fixed", "counted", "undeclared"],
+                              "axes": {"duration": [2.0]}})
+        assert sw.metrics[-1] == "peak_u_ff"
+        run_sweep(sw, tmp_path / "o", workers=1, progress=False)
+    finally:
+        for k in kinds:
+            registry.unregister(k)
+    rows = {r["method"]: r for r in read_results(tmp_path / "o")}
+    assert rows["fixed"]["peak_u_ff"] == "" and rows["counted"]["peak_u_ff"] > 0
+    assert rows["undeclared"]["status"] == "failed" and "peak_u_ff" in rows["undeclared"]["error"]
+    with pytest.raises(ValueError, match="metric name 'point' is a column every sweep row has"):
+        registry.FeedforwardKind("clash", build, metrics=("point",))
