@@ -780,8 +780,9 @@ def _init_worker(**settings: Any) -> None:
 
 
 def _worker_setup(plugins: Sequence[str] = ()) -> None:
-    """What a worker does before it runs (also at each :func:`run_points`, for Dask workers and the serial path,
-    once per process): import the plugins, which register their kinds."""
+    """What a worker does before it runs (also at each :func:`run_points`, for Dask workers and the serial path;
+    idempotent): import the plugins, which register their kinds.  A new setting is a keyword here and an entry of
+    ``settings`` in :func:`_run_sweep`: it then reaches run_points and the pool's initializer alike."""
     load_plugins(plugins)
 
 
@@ -799,7 +800,9 @@ def run_points(base: dict, base_dir: str | None, points: Sequence[tuple[int, dic
     worker's keyword settings (:func:`_worker_setup`: ``plugins``, the plugin modules imported first, since a
     worker process starts with the built-in kinds only: :func:`toolbox.registry.load_plugins`).  The base
     scenario is validated once per call and the runs go through :func:`toolbox.simulate_many`, so the runs of
-    one loop structure (every point of a method: the axes change data) share driver calls."""
+    one loop structure (every point of a method: the axes change data) share driver calls.  A point the scenario
+    refuses (a combination of values: an unstable loop), a run that raises, and a run reporting a metric its kinds
+    do not declare (:func:`toolbox.assemble.declared_metrics`) are failed rows saying why."""
     _worker_setup(**settings)
     sc0 = Scenario.from_dict(base, base_dir=base_dir)
     runs, keys, rows = [], [], []
