@@ -433,6 +433,11 @@ def _replace_file(path: Path, chunks: Iterable[bytes]) -> None:
 
     A rename within a folder is atomic: at every instant ``path`` is the old file or the whole new one, never a
     truncated one (a kill leaves at most a stale ``.NAME.partial``, overwritten by the next write)."""
+    _commit(_write_partial(path, chunks), path)
+
+
+def _write_partial(path: Path, chunks: Iterable[bytes]) -> Path:
+    """The first half of :func:`_replace_file`: ``chunks`` in ``.NAME.partial`` beside ``path``, fsynced."""
     tmp = path.with_name(f".{path.name}.partial")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_BINARY", 0), 0o644)
     try:
@@ -446,6 +451,12 @@ def _replace_file(path: Path, chunks: Iterable[bytes]) -> None:
         tmp.unlink(missing_ok=True)
         raise
     os.close(fd)
+    return tmp
+
+
+def _commit(tmp: Path, path: Path) -> None:
+    """The second half of :func:`_replace_file`: the rename, then the folder's fsync (so that it survives a power
+    loss).  Called with ``path`` closed: Windows renames over no open file."""
     os.replace(tmp, path)
     _fsync_dir(path.parent)
 
@@ -656,7 +667,8 @@ def _repair(path: Path, sweep: Sweep, columns: Sequence[str]) -> np.ndarray:
             if buf:
                 yield b"".join(buf)
 
-        _replace_file(path, kept())
+        tmp = _write_partial(path, kept())
+    _commit(tmp, path)
     _warn_rows(path, problems, "dropped, and its run computed again")
     return done
 
