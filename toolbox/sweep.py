@@ -74,6 +74,9 @@ from .output import manifest
 from .procs import die_with_parent
 from .registry import estimator_kind, estimator_names, load_plugins, loaded_plugins
 from .scenario import Scenario, builtin_scenario_names, load_scenario, read_toml
+from .trust import apply as apply_trust
+from .trust import require_scenario
+from .trust import settings as trust_settings
 from .schema import check_int, check_number, check_string, check_table
 from .simulate import Run, simulate_many
 
@@ -345,10 +348,14 @@ class Sweep:
         _check_size(sizes, random, len(methods))   # before any value is made
         _check_overlaps(list(axes_spec))
         base_ref = spec["base"]
-        sc = load_scenario(base_ref, base_dir or ".", "sweep.base")
-        builtin = base_ref in builtin_scenario_names()
-        base = sc.to_dict() if builtin else sc.to_dict(resolve_files=True)
-        bdir = None if builtin else str((Path(base_dir or ".") / base_ref).parent.resolve())
+        # a base file lies inside the spec's folder, and code it names is trusted, before any run (toolbox.trust)
+        sc = load_scenario(base_ref, base_dir, "sweep.base")
+        require_scenario(sc)
+        builtin = isinstance(base_ref, str) and base_ref in builtin_scenario_names()
+        # table files as written (relative to the base's folder) with their SHA-256: a table that changes while the
+        # sweep runs, or before --resume, is refused by its hash
+        base = sc.to_dict() if builtin else sc.to_dict(file_hashes=True)
+        bdir = None if builtin else str(sc.base_dir) if sc.base_dir is not None else None
         axes = {k: _axis_values(k, v) for k, v in axes_spec.items()}
         base_sc = Scenario.from_dict(base, base_dir=bdir)
         _check_axis_values(base_sc, axes, random)
@@ -791,11 +798,13 @@ def _init_worker(**settings: Any) -> None:
     _worker_setup(**settings)
 
 
-def _worker_setup(plugins: Sequence[str] = ()) -> None:
+def _worker_setup(plugins: Sequence[str] = (), trust: Mapping[str, Sequence[str]] | None = None) -> None:
     """What a worker does before it runs (also at each :func:`run_points`, for Dask workers and the serial path;
-    idempotent): import the plugins, which register their kinds.  A new setting is a keyword here and an entry of
+    idempotent): import the plugins, which register their kinds, and trust what the sweep's process trusts
+    (:func:`toolbox.trust.settings`: allowed imports and folders).  A new setting is a keyword here and an entry of
     ``settings`` in :func:`_run_sweep`: it then reaches run_points and the pool's initializer alike."""
     load_plugins(plugins)
+    apply_trust(trust)
 
 
 def run_point(base: dict, base_dir: str | None, point: dict, methods: Sequence[str], estimator: str | None,
@@ -947,7 +956,8 @@ def _run_sweep(sweep: Sweep, out: Path, workers, dask, resume: bool, progress: b
     t0 = time.perf_counter()
     # the workers' settings: keyword arguments of run_points and of the pool's initializer, so that a new one is
     # one entry here
-    settings = {"plugins": loaded_plugins()}   # the workers register the same kinds before they run
+    # the workers register the same kinds and trust the same modules and folders before they run
+    settings = {"plugins": loaded_plugins(), "trust": trust_settings()}
     n_workers = 1 if dask is None and (workers or os.cpu_count() or 1) <= 1 else (workers or os.cpu_count() or 2)
     per_task = max(1, min(POINTS_PER_TASK, -(-len(todo) // (4 * n_workers))))
     tasks = _tasks(sweep.points, sweep.methods, todo, done, per_task)
