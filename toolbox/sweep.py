@@ -74,11 +74,11 @@ from .output import manifest
 from .procs import die_with_parent
 from .registry import estimator_kind, estimator_names, load_plugins, loaded_plugins
 from .scenario import Scenario, builtin_scenario_names, load_scenario, read_toml
+from .schema import check_int, check_number, check_string, check_table
+from .simulate import Run, simulate_many
 from .trust import apply as apply_trust
 from .trust import require_scenario
 from .trust import settings as trust_settings
-from .schema import check_int, check_number, check_string, check_table
-from .simulate import Run, simulate_many
 
 __all__ = ["DERIVED", "MAX_RUNS", "Sweep", "SweepPoints", "load_sweep", "run_sweep", "read_results", "read_sweep",
            "plot_sweep", "BUILTIN_SWEEPS"]
