@@ -264,3 +264,24 @@ def test_a_recorded_table_hash_that_does_not_match_is_refused(tmp_path):
     d["plant"]["theta"]["sha256"] = "not-a-hash"
     with pytest.raises(ScenarioError, match=r"plant.theta.sha256 = 'not-a-hash': expected 64 lowercase hex"):
         Scenario.from_dict(d, base_dir=tmp_path)
+
+
+def test_dask_workers_get_the_trusted_modules_with_each_task(tmp_path, monkeypatch):
+    """A module trusted in Python (config.use) is trusted on Dask workers, which start without it: the sweep hands
+    the trust settings to every task, as it hands the plugins."""
+    from dask.distributed import LocalCluster
+
+    from toolbox.sweep import Sweep, read_results, run_sweep
+
+    (tmp_path / "trusted_ode.py").write_text(EVIL.replace('Path(__file__).with_name("MARKER").write_text("imported")',
+                                                          "pass"))
+    monkeypatch.syspath_prepend(str(tmp_path))   # the workers get the path; the trust must come with the task
+    (tmp_path / "scenario.toml").write_text(tomli_w.dumps(_ode_scenario("trusted_ode:axis")))
+    spec = {"base": "scenario.toml", "methods": ["none"], "axes": {"plant.params.parameters.damping": [0.5, 1.0]}}
+    with toolbox.config.use(allow_imports=["trusted_ode"]):
+        sw = Sweep.from_dict(spec, tmp_path)
+        with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                          dashboard_address=None) as cluster:
+            run_sweep(sw, tmp_path / "dask", dask=cluster.scheduler_address, progress=False)
+    rows = read_results(tmp_path / "dask")
+    assert [r["status"] for r in rows] == ["ok", "ok"], rows
