@@ -9,6 +9,9 @@
     two give the same numbers (bit for bit on x86_64; tests/test_codegen.py bounds them at 1e-12).
 ``defaults["loop_cache_size"]``
     How many loop structures :mod:`toolbox.loop` keeps built (least recently used first out).
+``defaults["cache_max_mb"]``
+    The bound on the compiled-loop folder on disk in MB (least recently loaded first out).  ``None``:
+    ``VPMFF_CACHE_MAX_MB`` if set, else :data:`toolbox.cache.DEFAULT_MAX_MB`.
 
 Change them for a block of code with :func:`use` (``with toolbox.config.use(compiled=True): ...``),
 which is what the CLI's ``--compiled`` does, or set an entry for the session.
@@ -23,7 +26,7 @@ from typing import Any
 
 __all__ = ["defaults", "use", "compiled_default"]
 
-defaults: dict[str, Any] = {"compiled": None, "loop_cache_size": 512}
+defaults: dict[str, Any] = {"compiled": None, "loop_cache_size": 512, "cache_max_mb": None}
 _KNOWN = tuple(defaults)
 
 

@@ -24,6 +24,8 @@ __all__ = [
     "ScenarioFileNotFoundError",
     "MethodError",
     "SimulationError",
+    "CacheError",
+    "CacheSettingError",
     "StabilityWarning",
 ]
 
@@ -84,6 +86,17 @@ class MethodError(ToolboxError, ValueError):
 
 class SimulationError(ToolboxError, RuntimeError):
     """A simulation produced a non-finite signal or could not be run."""
+
+
+class CacheError(ToolboxError, PermissionError):
+    """The compiled-loop cache folder may not be used: not this user's, or writable by group or others."""
+
+    def __str__(self) -> str:  # PermissionError would format (errno, strerror)
+        return str(self.args[0]) if self.args else ""
+
+
+class CacheSettingError(ToolboxError, ValueError):
+    """A setting of the compiled-loop cache (``VPMFF_CACHE_MAX_MB``, ``--max-mb``) is not a valid value."""
 
 
 class StabilityWarning(UserWarning):
