@@ -23,7 +23,9 @@ import functools
 import hashlib
 import os
 import shutil
+import signal
 import subprocess
+import sys
 import tempfile
 import threading
 import warnings
@@ -37,12 +39,13 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from . import config
+from . import cache, config
 from .blocks import Block
+from .cache import cache_dir
 from .errors import ModelError
 
 __all__ = ["Loop", "RawRun", "clear_cache", "cache_info", "compile_function", "compile_loops", "run_loops",
-           "CompiledLoop", "CompilerWarning", "cache_dir"]
+           "CompiledLoop", "CompilerWarning", "CacheWarning", "cache_dir"]
 
 # structure key -> {"step": Function, N: rolled Function, ("compiled", N): compiled rolled Function}, least
 # recently used first; at most config.defaults["loop_cache_size"] structures
@@ -63,9 +66,63 @@ class CompilerWarning(UserWarning):
     """No C compiler (or the compile failed): the CasADi virtual machine runs instead."""
 
 
-def cache_dir() -> Path:
-    """Where compiled loops are kept: ``$VPMFF_CACHE_DIR`` or ``~/.cache/vpmff``."""
-    return Path(os.environ.get("VPMFF_CACHE_DIR") or Path.home() / ".cache" / "vpmff")
+class CacheWarning(CompilerWarning):
+    """A library in the cache did not match the record of its build (cut, foreign, swapped, unrecorded): it was
+    compiled again instead of loaded (:mod:`toolbox.cache`)."""
+
+
+def _warn_rejected(reasons: Sequence[str]) -> None:
+    for reason in reasons:
+        warnings.warn(f"compiled-loop cache: {reason}; compiled it again instead of loading it", CacheWarning,
+                      stacklevel=4)
+
+
+def _checked(path: Path) -> tuple[cache.Image | None, str | None]:
+    """The checked bytes of the cached library ``path`` (:func:`toolbox.cache.read`), else None and why not (None
+    when there is simply no library yet)."""
+    try:
+        return cache.read(path), None
+    except FileNotFoundError:
+        return None, None
+    except cache.RejectedLibrary as exc:
+        return None, str(exc)
+    except OSError as exc:   # unreadable (a folder under the name, ...): rebuilt like a foreign file
+        return None, f"{path}: unreadable ({exc.strerror or exc})"
+
+
+#: The script that runs each compiler in a process group of its own, killed with its starter (see
+#: :func:`_run_compiler`).
+_GUARD = str(Path(__file__).with_name("_ccguard.py"))
+
+
+def _run_compiler(cmd: Sequence[str]) -> subprocess.CompletedProcess:
+    """Run the compiler command ``cmd``; it and its children (``cc1``, ``as``, ``ld``) end with this process.
+
+    Not ``preexec_fn=procs.die_with_parent``: :func:`compile_loops` starts compilers from a thread pool, and a
+    ``preexec_fn`` runs Python in the forked child of a threaded process, where a lock another thread held at
+    the fork (the dynamic loader's, taken by the ``ctypes.CDLL`` in it and by the loads of this module's other
+    threads; the import lock; malloc's) is held forever: the child can hang before ``exec`` (the warning of
+    :mod:`subprocess`' documentation).  And a death signal on the compiler driver alone would leave the
+    ``cc1`` it started running.  Instead a tiny standard-library script (``_ccguard.py``, ~20 ms to start;
+    a compile takes a second or more) runs in a new session and so its own process group, asks for SIGTERM
+    when its starter dies (``PR_SET_PDEATHSIG``; the starter is this thread, which waits for it, so the signal
+    comes when the process dies), and then kills the group.  If this process is interrupted itself
+    (KeyboardInterrupt) it kills the group here.  Without POSIX process groups (Windows) the compiler runs
+    directly."""
+    if os.name != "posix":
+        return subprocess.run(list(cmd), capture_output=True, text=True)
+    proc = subprocess.Popen([sys.executable, "-I", "-S", _GUARD, str(os.getpid()), *cmd], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        out, err = proc.communicate()
+    except BaseException:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
+        raise
+    return subprocess.CompletedProcess(list(cmd), proc.returncode, out, err)
 
 
 def _compiler() -> str | None:
@@ -86,10 +143,13 @@ def _find_compiler(cc: str | None, path: str | None) -> str | None:
 def compile_function(fn: ca.Function) -> ca.Function:
     """``fn`` generated as C, compiled with the system compiler and loaded with ``casadi.external``.
 
-    The shared library is cached on disk under a SHA-256 of the generated source, the CasADi
-    version and the flags, so a second run (in any process) pays no compile.  Without a compiler,
-    or if compiling fails, ``fn`` itself (the virtual machine) is returned, with one
-    :class:`CompilerWarning` per reason.
+    The shared library is cached on disk (:mod:`toolbox.cache`) under a SHA-256 of the generated source, the
+    CasADi version and the flags, so a second run (in any process) pays no compile.  What is loaded is the
+    bytes checked against the record of the library's build, from memory (:func:`toolbox.cache.load`); a
+    library that does not match is compiled again, with a :class:`CacheWarning`.  Without a compiler, or if
+    compiling fails, ``fn`` itself (the virtual machine) is returned, with one :class:`CompilerWarning` per
+    reason.  A cache folder that is not this user's, or that others may write, is refused
+    (:class:`toolbox.errors.CacheError`).
     """
     cc = _compiler()
     if cc is None:
@@ -98,26 +158,39 @@ def compile_function(fn: ca.Function) -> ca.Function:
             warnings.warn("no C compiler found (set CC, or install cc/gcc/clang): running the CasADi VM instead",
                           CompilerWarning, stacklevel=3)
         return fn
+    directory = cache.ensure_dir()
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(fn.name() + ".c", {"with_header": False})
         cg.add(fn)
         src_path = Path(cg.generate(tmp + os.sep))
         src = src_path.read_bytes()
         key = hashlib.sha256(src + ca.__version__.encode() + " ".join((cc, *CFLAGS)).encode()).hexdigest()[:24]
-        target = cache_dir() / f"{fn.name()}_{key}.so"
-        if not target.is_file():
-            target.parent.mkdir(parents=True, exist_ok=True)
-            partial = target.with_suffix(f".{os.getpid()}.tmp")
-            proc = subprocess.run([cc, *CFLAGS, str(src_path), "-o", str(partial), "-lm"], capture_output=True,
-                                  text=True)
-            if proc.returncode != 0:
-                if "fail" not in _WARNED:
-                    _WARNED.add("fail")
-                    warnings.warn(f"compiling the loop with {cc} failed ({proc.stderr.strip()[:200]}): running the "
-                                  "CasADi VM instead", CompilerWarning, stacklevel=3)
-                return fn
-            os.replace(partial, target)  # atomic: parallel workers never load a half-written library
-    return ca.external(fn.name(), str(target))
+        target = directory / f"{fn.name()}_{key}.so"
+        image, _ = _checked(target)
+        built = False
+        if image is None:
+            with cache.locked([target]):
+                image, reason = _checked(target)   # another process may have built it meanwhile
+                if image is None:
+                    built = True
+                    _warn_rejected([reason] if reason else [])
+                    partial = target.with_name(f"{target.stem}.{os.getpid()}.{threading.get_ident()}.cc.tmp")
+                    try:
+                        proc = _run_compiler([cc, *CFLAGS, str(src_path), "-o", str(partial), "-lm"])
+                        if proc.returncode != 0:
+                            if "fail" not in _WARNED:
+                                _WARNED.add("fail")
+                                warnings.warn(f"compiling the loop with {cc} failed ({proc.stderr.strip()[:200]}): "
+                                              "running the CasADi VM instead", CompilerWarning, stacklevel=3)
+                            return fn
+                        image = cache.store(partial, [target], " ".join((cc, *CFLAGS)))[target]
+                    finally:
+                        partial.unlink(missing_ok=True)
+        if built:
+            cache.prune()
+    out = cache.load(image, lambda path: ca.external(fn.name(), path))
+    cache.touch(target)
+    return out
 
 
 #: Flags of the system C compiler for the loop's driver library (part of its cache key).  ``-O1``: chosen
@@ -163,6 +236,12 @@ CASADI_SYMBOL_EXPORT int vpmff_run(long long R, long long N, const casadi_real* 
 BATCH_BYTES = 64 * 2**20
 
 
+# SHA-256 -> the library loaded from those bytes: the structures of one batch compile share one library (hard
+# links), which is then mapped once, not once per structure
+_LIBS: dict[str, ctypes.CDLL] = {}
+_LIBS_LOCK = threading.Lock()
+
+
 class CompiledLoop:
     """One loop structure as a C library: the generated sample Function and a driver over samples and runs.
 
@@ -170,12 +249,34 @@ class CompiledLoop:
     ``X`` (R, N + 1, nx) with x(0) in row 0 of each run, ``OUT`` (R, N, nrec) out, all C-contiguous
     float64; the driver writes x(k + 1) into row k + 1 (so the trajectory needs no copy).  The call
     releases the GIL (ctypes), so threads can run structures side by side.
+
+    Parameters
+    ----------
+    path : Path
+        The library in the cache (:mod:`toolbox.cache`).
+    sizes : tuple of int
+        nx, nw, np and nrec of the sample Function.
+    symbol : str
+        The driver's name in the library.
+    image : toolbox.cache.Image, optional
+        The library's bytes, already checked against its record (as :func:`compile_loops` has them); else
+        they are read from ``path`` and checked here (:func:`toolbox.cache.read`, which raises
+        :class:`toolbox.cache.RejectedLibrary` if they do not match).  Either way the checked bytes are what
+        is loaded (:func:`toolbox.cache.load`: from a sealed memfd on Linux), never the path, so the file
+        cannot change between the check and the load.
     """
 
-    def __init__(self, path: Path, sizes: tuple[int, int, int, int], symbol: str = "vpmff_run") -> None:
+    def __init__(self, path: Path, sizes: tuple[int, int, int, int], symbol: str = "vpmff_run",
+                 image: cache.Image | None = None) -> None:
         self.path = path
         self.nx, self.nw, self.np, self.nrec = sizes
-        fn = getattr(ctypes.CDLL(str(path)), symbol)
+        image = cache.read(path) if image is None else image
+        with _LIBS_LOCK:
+            lib = _LIBS.get(image.sha256)
+            if lib is None:
+                lib = _LIBS[image.sha256] = cache.load(image, ctypes.CDLL)
+        cache.touch(path)
+        fn = getattr(lib, symbol)
         fn.argtypes = [ctypes.c_longlong, ctypes.c_longlong] + [ctypes.c_void_p] * 4
         fn.restype = ctypes.c_int
         self._fn = fn
@@ -224,54 +325,46 @@ def _renamed(source: str, digest: str) -> str:
             .replace("vpmff_run", f"vpmff_run_{digest}"))
 
 
-def _compile_batch(items: Sequence[tuple[str, str, Path]], cc: str) -> str | None:
+def _compile_batch(items: Sequence[tuple[str, str, Path]], cc: str
+                   ) -> tuple[dict[str, cache.Image], list[str], str | None]:
     """Compile the structures ``items`` (digest, source, target) as one translation unit, so a batch pays one
     compiler start, header parse and link (about 50 ms each) instead of one per structure; each target
-    becomes (a hard link to) the batch library.  Returns the compiler's message on failure, else None.
+    becomes (a hard link to) the batch library, with its record (:func:`toolbox.cache.store`).
 
-    Lock files beside the targets (taken in sorted order) make a second process that wants the same
-    libraries wait for the first and then load them, instead of compiling them again."""
+    The targets' locks (:func:`toolbox.cache.locked`) make a second process that wants the same libraries
+    wait for the first and then load them, instead of compiling them again; under them each target is
+    checked again, and only what is still missing or rejected is compiled.  Returns the checked bytes of
+    each target got, the reasons targets were rejected (for one :class:`CacheWarning` each, issued by the
+    caller's thread), and the compiler's message on failure (else None)."""
     directory = cache_dir()
-    directory.mkdir(parents=True, exist_ok=True)
     tag = f"{os.getpid()}.{threading.get_ident()}"
-    locks = [open(directory / f"loop_{d}.lock", "a") for d, _, _ in sorted(items)]
-    try:
-        for f in locks:
-            _lock(f)
-        todo = [(d, s, t) for d, s, t in items if not t.is_file()]   # others may have compiled some meanwhile
+    images: dict[str, cache.Image] = {}
+    rejected: list[str] = []
+    with cache.locked([t for _, _, t in items]):
+        todo = []
+        for d, s, t in items:
+            image, reason = _checked(t)   # others may have compiled some meanwhile
+            if image is not None:
+                images[d] = image
+            else:
+                todo.append((d, s, t))
+                if reason:
+                    rejected.append(reason)
         if not todo:
-            return None
+            return images, rejected, None
         name = hashlib.sha256("".join(d for d, _, _ in todo).encode()).hexdigest()[:24]
         src_path, partial = directory / f"batch_{name}.{tag}.c", directory / f"batch_{name}.{tag}.so"
         src_path.write_text("".join(_renamed(s, d) for d, s, _ in todo))
         try:
-            proc = subprocess.run([cc, *DRIVER_CFLAGS, str(src_path), "-o", str(partial), "-lm"],
-                                  capture_output=True, text=True)
+            proc = _run_compiler([cc, *DRIVER_CFLAGS, str(src_path), "-o", str(partial), "-lm"])
             if proc.returncode != 0:
-                return proc.stderr.strip()[:200] or f"exit code {proc.returncode}"
-            for d, _, target in todo:
-                tmp = target.with_suffix(f".{tag}.tmp")
-                try:
-                    os.link(partial, tmp)
-                except OSError:   # no hard links here: a copy
-                    shutil.copyfile(partial, tmp)
-                os.replace(tmp, target)   # atomic: parallel workers never load a half-written library
-            return None
+                return images, rejected, proc.stderr.strip()[:200] or f"exit code {proc.returncode}"
+            stored = cache.store(partial, [t for _, _, t in todo], " ".join((cc, *DRIVER_CFLAGS)))
+            images.update({d: stored[t] for d, _, t in todo})
+            return images, rejected, None
         finally:
             for f in (src_path, partial):
                 f.unlink(missing_ok=True)
-    finally:
-        for f in locks:
-            f.close()
-
-
-def _lock(f) -> None:
-    """An exclusive lock on an open file, released when it is closed (no-op where fcntl is missing)."""
-    try:
-        import fcntl
-    except ImportError:  # Windows: two processes may compile the same library; the rename keeps it whole
-        return
-    fcntl.flock(f.fileno(), fcntl.LOCK_EX)
 
 
 def _warn_once(reason: str, message: str) -> None:
@@ -288,6 +381,13 @@ def compile_loops(loops: Sequence[Loop], jobs: int | None = None) -> list[Compil
     pays no compile).  Missing libraries compile side by side on ``jobs`` threads (default: the CPU count),
     each a compiler process.  Without a C compiler, or where compiling fails, the entry is None (the
     caller runs the VM) and one :class:`CompilerWarning` per reason is issued.
+
+    A library on disk is loaded only if its bytes match the record of its build (:mod:`toolbox.cache`); one
+    that does not (cut, foreign, swapped, no record) is compiled again with a :class:`CacheWarning`, never
+    loaded.  The bytes are read and hashed once per process and structure (the driver is then kept in
+    memory).  After new libraries are added the cache is pruned to its bound (:func:`toolbox.cache.prune`).
+    A cache folder that is not this user's, or that others may write, is refused
+    (:class:`toolbox.errors.CacheError`).
     """
     known = [_CACHE.get(lp.key, {}) for lp in loops]
     if all("driver" in entry for entry in known):   # every structure built before: nothing to look up
@@ -297,14 +397,22 @@ def compile_loops(loops: Sequence[Loop], jobs: int | None = None) -> list[Compil
         if loops:
             _warn_once("none", "no C compiler found (set CC, or install cc/gcc/clang): running the CasADi VM instead")
         return [None] * len(loops)
+    directory = cache.ensure_dir()   # refused (CacheError) before anything in it is read
     todo: dict[tuple, tuple[Loop, str, str, Path]] = {}
     for lp in loops:
         entry = _cached(lp.key)
         if "driver" not in entry and lp.key not in todo:
             source = _driver_source(lp.step())
             digest = _digest(source, cc)
-            todo[lp.key] = (lp, source, digest, cache_dir() / f"loop_{digest}.so")
-    missing = [(k, d, s, p) for k, (_, s, d, p) in todo.items() if not p.is_file()]
+            todo[lp.key] = (lp, source, digest, directory / f"loop_{digest}.so")
+    images: dict[tuple, cache.Image] = {}
+    missing = []
+    for k, (_, s, d, p) in todo.items():
+        image, _ = _checked(p)   # a rejected one is checked again, and warned about, under its lock
+        if image is not None:
+            images[k] = image
+        else:
+            missing.append((k, d, s, p))
     errors: dict[tuple, str | None] = {}
     if missing:
         # a unit per compiler process, balanced by source length, largest first
@@ -316,24 +424,28 @@ def compile_loops(loops: Sequence[Loop], jobs: int | None = None) -> list[Compil
             batches[i].append(m)
             size[i] += len(m[2])
         with ThreadPoolExecutor(n) as pool:
-            for batch, err in zip(batches, pool.map(lambda b: _compile_batch([(d, s, p) for _, d, s, p in b], cc),
-                                                    batches)):
-                errors.update({k: err for k, _, _, _ in batch})
+            results = pool.map(lambda b: _compile_batch([(d, s, p) for _, d, s, p in b], cc), batches)
+            for batch, (got, rejected, err) in zip(batches, results):
+                _warn_rejected(rejected)
+                for k, d, _, _ in batch:
+                    if d in got:
+                        images[k] = got[d]
+                    else:
+                        errors[k] = err
+        cache.prune()
     for k, (lp, source, digest, path) in todo.items():
-        if errors.get(k):
-            _warn_once("fail", f"compiling the loop with {cc} failed ({errors[k]}): running the CasADi VM instead")
+        if k not in images:
+            _warn_once("fail", f"compiling the loop with {cc} failed ({errors.get(k)}): running the CasADi VM "
+                               "instead")
             _cached(k)["driver"] = None
             continue
         F = lp.step()
         sizes = (F.size1_in(0), F.size1_in(1), F.size1_in(2), F.size1_out(1))
         try:
-            drv = CompiledLoop(path, sizes, f"vpmff_run_{digest}")
-        except (OSError, AttributeError):   # a cut or foreign file under the name: compiled again, once
-            path.unlink(missing_ok=True)
-            err = _compile_batch([(digest, source, path)], cc)
-            drv = None if err else CompiledLoop(path, sizes, f"vpmff_run_{digest}")
-            if err:
-                _warn_once("fail", f"compiling the loop with {cc} failed ({err}): running the CasADi VM instead")
+            drv = CompiledLoop(path, sizes, f"vpmff_run_{digest}", image=images[k])
+        except (OSError, AttributeError) as exc:   # checked bytes that do not load: the compiler's fault, not the cache's
+            _warn_once("load", f"the compiled loop {path.name} does not load ({exc}): running the CasADi VM instead")
+            drv = None
         _cached(k)["driver"] = drv
     return [_CACHE.get(lp.key, {}).get("driver") for lp in loops]
 
