@@ -8,6 +8,7 @@
     python -m toolbox plot-sweep DIR [--metric rms_e] [--x AXIS] [--y AXIS]
     python -m toolbox codegen SCENARIO --out DIR [--method vpm+dob]
     python -m toolbox design SPEC.toml --out DIR
+    python -m toolbox cache info|prune|clear [--max-mb MB]   (the compiled-loop cache on disk)
     python -m toolbox --compiled ...   (the rolled loop as generated C)
     python -m toolbox --plugin MODULE ...   (load a plugin's kinds first; repeatable; also VPMFF_PLUGINS)
 
@@ -149,6 +150,33 @@ def _cmd_plot_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_cache(args: argparse.Namespace) -> int:
+    from . import cache
+
+    if args.action == "info":
+        i = cache.info()
+        print(f"cache folder: {i['folder']}" + ("" if i["exists"] else " (not created yet)"))
+        print(f"libraries: {i['libraries']} ({i['files']} files), {i['bytes']} bytes (hard links counted once, "
+              "records included)")
+        print(f"bound: {i['max_bytes'] / 2**20:g} MB = {i['max_bytes']} bytes (VPMFF_CACHE_MAX_MB, default "
+              f"{cache.DEFAULT_MAX_MB:g})")
+        if "owner_uid" in i:
+            print(f"folder: owner uid {i['owner_uid']}, mode {i['mode']:#o}: " + ("refused" if i["problem"] else "ok"))
+        if i["problem"]:
+            print(f"error: {i['problem']}", file=sys.stderr)
+            return 2
+        return 0
+    if args.action == "prune":
+        r = cache.prune(None if args.max_mb is None else cache.parse_max_mb(args.max_mb, "--max-mb"))
+        print(f"cache {cache.cache_dir()}: removed {r['removed']} libraries and {r['leftovers']} leftovers; "
+              f"{r['bytes']} bytes of at most {r['max_bytes']}")
+        return 0
+    r = cache.clear()
+    print(f"cache {cache.cache_dir()}: removed {r['removed']} libraries and {r['leftovers']} leftovers"
+          + (f"; {r['busy']} being built by another process were left" if r["busy"] else ""))
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m toolbox", description=__doc__.split("\n\n")[0])
     p.add_argument("--compiled", action="store_true",
@@ -197,6 +225,11 @@ def _parser() -> argparse.ArgumentParser:
     ps.add_argument("--x", default=None)
     ps.add_argument("--y", default=None)
     ps.set_defaults(func=_cmd_plot_sweep)
+    ca = sub.add_parser("cache", help="the compiled-loop cache on disk: info, prune (to its size bound) or clear")
+    ca.add_argument("action", choices=("info", "prune", "clear"))
+    ca.add_argument("--max-mb", default=None, help="prune: the bound in MB (default VPMFF_CACHE_MAX_MB, or "
+                                                   "toolbox.cache.DEFAULT_MAX_MB)")
+    ca.set_defaults(func=_cmd_cache)
     return p
 
 
