@@ -130,7 +130,7 @@ def _truncate(path: Path, size: int) -> None:
     os.truncate(path, size)   # in place, as a full disk or a killed copy leaves it: the SIGBUS case
 
 
-# -- the ctypes loader (compile_loops / CompiledLoop) --------------------------------------------------------------
+# -- the ctypes loader (compile_loops / CompiledLoop) --
 @needs_cc
 @pytest.mark.parametrize("cut", [4 * 1024, 16 * 1024])
 def test_a_cut_library_is_rebuilt_with_a_warning_and_gives_a_clean_runs_numbers(clean, fresh, tmp_path, cut):
@@ -201,7 +201,7 @@ def test_a_library_without_its_record_or_with_anothers_is_rebuilt(clean, fresh, 
     _same(got, clean[1])
 
 
-# -- the casadi.external loader (compile_function) -------------------------------------------------------------------
+# -- the casadi.external loader (compile_function) --
 def _external_libs(d: Path) -> list[Path]:
     libs = sorted(d.glob("loop_*.so"))
     assert len(libs) == 2
@@ -231,7 +231,7 @@ def test_compile_function_rebuilds_a_spoilt_library(clean, fresh, tmp_path, spoi
     cache.read(a), cache.read(b)
 
 
-# -- what is loaded is what was checked -------------------------------------------------------------------------------
+# -- what is loaded is what was checked --
 @needs_cc
 def test_the_checked_bytes_are_loaded_not_the_file_read_again(clean, fresh):
     """Both loaders get the bytes that were hashed: spoiling the file after the check changes nothing, and on
@@ -269,7 +269,7 @@ def test_a_library_is_hashed_once_per_process(monkeypatch, tmp_path):
     L.clear_cache()
 
 
-# -- the folder ---------------------------------------------------------------------------------------------------
+# -- the folder --
 @needs_cc
 def test_the_cache_folder_is_created_private_and_leaves_no_lock_files(tmp_path, monkeypatch):
     d = tmp_path / "new" / "cache"
@@ -333,7 +333,7 @@ def test_a_run_on_a_bad_cache_folder_gives_one_error_line_and_exit_2(tmp_path):
     assert not list(d.iterdir()), "nothing was written to the refused folder"
 
 
-# -- the size bound --------------------------------------------------------------------------------------------------
+# -- the size bound --
 def _fake(d: Path, name: str, size: int, targets: int = 1) -> list[Path]:
     """A "library" of ``size`` bytes stored as a build would store it (records, hard links)."""
     d.mkdir(mode=0o700, exist_ok=True)
@@ -422,7 +422,7 @@ def test_prune_leaves_a_library_whose_lock_is_held_and_sweeps_stale_leftovers(tm
     assert not list(d.glob("*.lock"))
 
 
-# -- locks -------------------------------------------------------------------------------------------------------------
+# -- locks --
 def test_the_lock_excludes_while_holders_remove_their_lock_files(tmp_path):
     """Eight threads take one library's lock 40 times each, every holder unlinking the lock file as it releases
     (so waiters keep finding a lock on a file no longer at the path): never two holders at once."""
@@ -467,7 +467,7 @@ def test_a_waiter_that_gets_an_unlinked_lock_file_takes_the_new_one(tmp_path):
     assert not path.exists()
 
 
-# -- the CLI ------------------------------------------------------------------------------------------------------------
+# -- the CLI --
 def _cli(d: Path, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "toolbox", "cache", *args], env=_env(d), capture_output=True,
                           text=True, timeout=120)
@@ -481,8 +481,8 @@ def test_cache_info_prune_clear_from_the_cli(tmp_path):
     u = cache.usage(d)
     p = _cli(d, "info")
     assert p.returncode == 0, p.stderr
-    assert f"cache folder: {d}" in p.stdout and f"libraries: {u['libraries']} ({u['files']} files), {u['bytes']} bytes"\
-        in p.stdout
+    assert f"cache folder: {d}" in p.stdout
+    assert f"libraries: {u['libraries']} ({u['files']} files), {u['bytes']} bytes" in p.stdout
     assert f"{int(cache.DEFAULT_MAX_MB * MB)} bytes" in p.stdout and "mode 0o700: ok" in p.stdout
     p = _cli(d, "prune", "--max-mb", str(250_000 / MB))
     assert p.returncode == 0 and "removed 1 libraries" in p.stdout, p.stderr
@@ -500,7 +500,7 @@ def test_cache_info_prune_clear_from_the_cli(tmp_path):
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "chmod 700" in p.stderr
 
 
-# -- the compilers end with their parent -------------------------------------------------------------------------------
+# -- the compilers end with their parent --
 _SLOW_CC = """#!/bin/sh
 # a "compiler" that starts a child of its own (as cc starts cc1) and takes its time
 echo $$ > "{d}/cc.pid"

@@ -60,7 +60,9 @@ DEFAULT_MAX_MB = 200.0
 #: Seconds after which a leftover of a compile or a load (a ``*.tmp``, a ``batch_*`` unit, a ``.load.*``
 #: link) is taken as abandoned by a killed process: no compile takes an hour.
 STALE_SECONDS = 3600.0
-#: The record's layout (a record of another format is no record).
+#: The record's layout (a record of another format is no record).  Part of every library's name
+#: (:mod:`toolbox.loop`), so the libraries of a cache written before records existed are not looked up (each
+#: would be rebuilt with a warning) but left to :func:`prune`, as the least recently used.
 RECORD_FORMAT = 1
 _MB = 2**20
 _COUNTER = itertools.count()
@@ -84,7 +86,7 @@ class Image:
     sha256: str
 
 
-# -- the folder ------------------------------------------------------------------------------------------------
+# -- the folder --
 def cache_dir() -> Path:
     """Where compiled loops are kept: ``$VPMFF_CACHE_DIR`` or ``~/.cache/vpmff``."""
     return Path(os.environ.get("VPMFF_CACHE_DIR") or Path.home() / ".cache" / "vpmff")
@@ -152,17 +154,25 @@ def parse_max_mb(value: Any, where: str) -> float:
     return mb
 
 
-def max_bytes() -> int:
-    """The size bound in bytes: ``toolbox.config.defaults["cache_max_mb"]``, or where that is None
-    ``$VPMFF_CACHE_MAX_MB``, or :data:`DEFAULT_MAX_MB` (read at each call, so workers follow the parent)."""
+def _bound() -> tuple[int, str]:
     value = config.defaults["cache_max_mb"]
     if value is not None:
-        return int(parse_max_mb(value, 'toolbox.config.defaults["cache_max_mb"]') * _MB)
+        where = 'toolbox.config.defaults["cache_max_mb"]'
+        return int(parse_max_mb(value, where) * _MB), where
     env = os.environ.get("VPMFF_CACHE_MAX_MB", "").strip()
-    return int((parse_max_mb(env, "VPMFF_CACHE_MAX_MB") if env else DEFAULT_MAX_MB) * _MB)
+    if env:
+        return int(parse_max_mb(env, "VPMFF_CACHE_MAX_MB") * _MB), "VPMFF_CACHE_MAX_MB"
+    return int(DEFAULT_MAX_MB * _MB), "the default, toolbox.cache.DEFAULT_MAX_MB"
 
 
-# -- names ---------------------------------------------------------------------------------------------------------
+def max_bytes() -> int:
+    """The size bound in bytes: ``toolbox.config.defaults["cache_max_mb"]``, or where that is None
+    ``$VPMFF_CACHE_MAX_MB``, or :data:`DEFAULT_MAX_MB` (read at each call, so workers follow the parent).
+    A value that is not a number >= 0 is a :class:`~toolbox.errors.CacheSettingError` naming its source."""
+    return _bound()[0]
+
+
+# -- names --
 def _record(library: Path) -> Path:
     return library.with_suffix(".json")
 
@@ -177,29 +187,31 @@ def _is_name(name: str, suffix: str) -> bool:
     return name.endswith(suffix) and name.count(".") == 1 and not name.startswith((".", "batch_"))
 
 
-# -- records and checked bytes ---------------------------------------------------------------------------------
+# -- records and checked bytes --
 def read(path: Path) -> Image:
     """The bytes of the library ``path``, read once and checked against its record.
 
     Raises FileNotFoundError if there is no library, :class:`RejectedLibrary` (with the reason) if there is
-    no record, a record of another library, or bytes of another size or hash than recorded."""
+    no record, a record of another library, or bytes of another size or hash than recorded.  The size is
+    compared before anything is read, so a large foreign file costs nothing."""
     path = Path(path)
     with open(path, "rb") as f:
+        try:
+            rec = json.loads(_record(path).read_text())
+        except FileNotFoundError:
+            raise RejectedLibrary(path, "no record of its build beside it") from None
+        except (OSError, ValueError) as exc:
+            raise RejectedLibrary(path, f"its record is unreadable ({exc})") from None
+        if not isinstance(rec, dict) or rec.get("format") != RECORD_FORMAT or not isinstance(rec.get("sha256"), str):
+            raise RejectedLibrary(path, "its record is not one this version writes")
+        if rec.get("library") != path.name:
+            raise RejectedLibrary(path, f"its record is that of {rec.get('library')!r} (a copied or swapped file)")
+        size = os.fstat(f.fileno()).st_size
+        if size != rec.get("bytes"):
+            raise RejectedLibrary(path, f"{size} bytes where {rec.get('bytes')} were written (cut or replaced)")
         data = f.read()
-    try:
-        rec = json.loads(_record(path).read_text())
-    except FileNotFoundError:
-        raise RejectedLibrary(path, "no record of its build beside it") from None
-    except (OSError, ValueError) as exc:
-        raise RejectedLibrary(path, f"its record is unreadable ({exc})") from None
-    if not isinstance(rec, dict) or rec.get("format") != RECORD_FORMAT or not isinstance(rec.get("sha256"), str):
-        raise RejectedLibrary(path, "its record is not one this version writes")
-    if rec.get("library") != path.name:
-        raise RejectedLibrary(path, f"its record is that of {rec.get('library')!r} (a copied or swapped file)")
-    if len(data) != rec.get("bytes"):
-        raise RejectedLibrary(path, f"{len(data)} bytes where {rec.get('bytes')} were written (cut or replaced)")
     digest = hashlib.sha256(data).hexdigest()
-    if digest != rec["sha256"]:
+    if len(data) != size or digest != rec["sha256"]:
         raise RejectedLibrary(path, "its SHA-256 is not the one recorded at its build (another library, or changed "
                                     "on disk)")
     return Image(path, data, digest)
@@ -270,7 +282,7 @@ def touch(path: Path) -> None:
         os.utime(_record(Path(path)))
 
 
-# -- loading exactly the checked bytes -------------------------------------------------------------------------------
+# -- loading exactly the checked bytes --
 _MFD_EXEC = 0x0010   # MFD_EXEC (Linux 6.3): executable even where vm.memfd_noexec makes memfds noexec by default
 
 
@@ -332,7 +344,7 @@ def load(image: Image, loader: Callable[[str], _T]) -> _T:
         link.unlink(missing_ok=True)
 
 
-# -- locks -------------------------------------------------------------------------------------------------------------
+# -- locks --
 def _acquire(path: Path, blocking: bool = True) -> int | None:
     """An exclusive ``flock`` on the lock file ``path`` that still names the file locked; None if ``blocking`` is
     False and another process holds it.  A lock got on a file its holder has meanwhile unlinked (see
@@ -410,7 +422,7 @@ def _try_locked(library: Path) -> Iterator[bool]:
             _release(path, fd)
 
 
-# -- size, pruning, clearing ----------------------------------------------------------------------------------------
+# -- size, pruning, clearing --
 @dataclass
 class _Entry:
     path: Path
@@ -425,7 +437,7 @@ def _scan(directory: Path) -> tuple[list[_Entry], dict[tuple[int, int], int], in
     libs, links, total, seen = [], {}, 0, set()
     try:
         names = os.listdir(directory)
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):
         return [], {}, 0
     for name in names:
         if not _is_name(name, ".so"):
@@ -472,7 +484,7 @@ def _sweep_leftovers(directory: Path) -> int:
     now = time.time()
     try:
         names = os.listdir(directory)
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):
         return 0
     for name in names:
         path = directory / name
@@ -548,11 +560,13 @@ def clear(directory: Path | None = None) -> dict[str, int]:
 
 
 def info(directory: Path | None = None) -> dict[str, Any]:
-    """The folder, its libraries and bytes (:func:`usage`), the bound and the owner/mode check (``problem``:
-    None, or why the folder is refused)."""
+    """The folder, its libraries and bytes (:func:`usage`), the bound and where it comes from (``max_bytes``,
+    ``max_from``), the folder's ``owner_uid`` and ``mode`` and the check (``problem``: None, or why the folder
+    is refused)."""
     directory = cache_dir() if directory is None else Path(directory)
+    bound, source = _bound()
     out: dict[str, Any] = {"folder": str(directory), "exists": directory.is_dir(), **usage(directory),
-                           "max_bytes": max_bytes(), "problem": dir_problem(directory)}
+                           "max_bytes": bound, "max_from": source, "problem": dir_problem(directory)}
     with contextlib.suppress(OSError):
         st = os.stat(directory)
         out.update(owner_uid=st.st_uid, mode=stat.S_IMODE(st.st_mode))

@@ -158,8 +158,7 @@ def _cmd_cache(args: argparse.Namespace) -> int:
         print(f"cache folder: {i['folder']}" + ("" if i["exists"] else " (not created yet)"))
         print(f"libraries: {i['libraries']} ({i['files']} files), {i['bytes']} bytes (hard links counted once, "
               "records included)")
-        print(f"bound: {i['max_bytes'] / 2**20:g} MB = {i['max_bytes']} bytes (VPMFF_CACHE_MAX_MB, default "
-              f"{cache.DEFAULT_MAX_MB:g})")
+        print(f"bound: {i['max_bytes'] / 2**20:g} MB = {i['max_bytes']} bytes (from {i['max_from']})")
         if "owner_uid" in i:
             print(f"folder: owner uid {i['owner_uid']}, mode {i['mode']:#o}: " + ("refused" if i["problem"] else "ok"))
         if i["problem"]:

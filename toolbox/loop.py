@@ -98,18 +98,19 @@ _GUARD = str(Path(__file__).with_name("_ccguard.py"))
 def _run_compiler(cmd: Sequence[str]) -> subprocess.CompletedProcess:
     """Run the compiler command ``cmd``; it and its children (``cc1``, ``as``, ``ld``) end with this process.
 
-    Not ``preexec_fn=procs.die_with_parent``: :func:`compile_loops` starts compilers from a thread pool, and a
-    ``preexec_fn`` runs Python in the forked child of a threaded process, where a lock another thread held at
-    the fork (the dynamic loader's, taken by the ``ctypes.CDLL`` in it and by the loads of this module's other
-    threads; the import lock; malloc's) is held forever: the child can hang before ``exec`` (the warning of
-    :mod:`subprocess`' documentation).  And a death signal on the compiler driver alone would leave the
-    ``cc1`` it started running.  Instead a tiny standard-library script (``_ccguard.py``, ~20 ms to start;
-    a compile takes a second or more) runs in a new session and so its own process group, asks for SIGTERM
+    Not ``preexec_fn=procs.die_with_parent``: :func:`compile_loops` starts compilers from a thread pool (and
+    callers may run threads of their own), and a ``preexec_fn`` runs Python in the forked child of a threaded
+    process, where any lock another thread held at the fork (an import lock, an I/O or logging lock, the C
+    library's allocator or dynamic loader, which the ``ctypes.CDLL`` in ``die_with_parent`` enters) stays
+    held: the child can hang before ``exec``, as :mod:`subprocess`' documentation warns.  And a death signal
+    on the compiler driver alone would leave the ``cc1`` it started running.  Instead a tiny standard-library
+    script (``_ccguard.py``, MEASURED_GUARD to start; a compile takes 0.5 s or more) runs in a new session,
+    so in a process group of its own, asks for SIGTERM
     when its starter dies (``PR_SET_PDEATHSIG``; the starter is this thread, which waits for it, so the signal
     comes when the process dies), and then kills the group.  If this process is interrupted itself
-    (KeyboardInterrupt) it kills the group here.  Without POSIX process groups (Windows) the compiler runs
-    directly."""
-    if os.name != "posix":
+    (KeyboardInterrupt) it kills the group here.  Without POSIX process groups (Windows), or without an
+    interpreter to start, the compiler runs directly."""
+    if os.name != "posix" or not sys.executable:   # (no interpreter to start: an embedded Python)
         return subprocess.run(list(cmd), capture_output=True, text=True)
     proc = subprocess.Popen([sys.executable, "-I", "-S", _GUARD, str(os.getpid()), *cmd], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -164,7 +165,8 @@ def compile_function(fn: ca.Function) -> ca.Function:
         cg.add(fn)
         src_path = Path(cg.generate(tmp + os.sep))
         src = src_path.read_bytes()
-        key = hashlib.sha256(src + ca.__version__.encode() + " ".join((cc, *CFLAGS)).encode()).hexdigest()[:24]
+        tail = f"{ca.__version__}record-{cache.RECORD_FORMAT}{' '.join((cc, *CFLAGS))}"
+        key = hashlib.sha256(src + tail.encode()).hexdigest()[:24]
         target = directory / f"{fn.name()}_{key}.so"
         image, _ = _checked(target)
         built = False
@@ -313,7 +315,7 @@ DRIVER_ABI = "batch-2"
 
 
 def _digest(source: str, cc: str) -> str:
-    text = source + ca.__version__ + DRIVER_ABI + " ".join((cc, *DRIVER_CFLAGS))
+    text = source + ca.__version__ + DRIVER_ABI + f"record-{cache.RECORD_FORMAT}" + " ".join((cc, *DRIVER_CFLAGS))
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
@@ -398,6 +400,7 @@ def compile_loops(loops: Sequence[Loop], jobs: int | None = None) -> list[Compil
             _warn_once("none", "no C compiler found (set CC, or install cc/gcc/clang): running the CasADi VM instead")
         return [None] * len(loops)
     directory = cache.ensure_dir()   # refused (CacheError) before anything in it is read
+    cache.max_bytes()                # and a bad bound (CacheSettingError) before anything is compiled
     todo: dict[tuple, tuple[Loop, str, str, Path]] = {}
     for lp in loops:
         entry = _cached(lp.key)
@@ -443,7 +446,7 @@ def compile_loops(loops: Sequence[Loop], jobs: int | None = None) -> list[Compil
         sizes = (F.size1_in(0), F.size1_in(1), F.size1_in(2), F.size1_out(1))
         try:
             drv = CompiledLoop(path, sizes, f"vpmff_run_{digest}", image=images[k])
-        except (OSError, AttributeError) as exc:   # checked bytes that do not load: the compiler's fault, not the cache's
+        except (OSError, AttributeError) as exc:   # checked bytes that do not load: the compiler's fault
             _warn_once("load", f"the compiled loop {path.name} does not load ({exc}): running the CasADi VM instead")
             drv = None
         _cached(k)["driver"] = drv
