@@ -7,14 +7,13 @@ thread polls the parent's pid every second), and it kills the whole group: the c
 ``cc1``/``as``/``ld`` it started, which a death signal on the driver alone would leave running.
 
 It is a script of the standard library only, not a module of the package (importing ``toolbox`` would load
-CasADi and cost a second per compile), so it starts in about 20 ms.
+CasADi and cost a second per compile), and it spawns with ``os.posix_spawnp`` rather than :mod:`subprocess`
+(whose import alone costs 16 ms): it starts and spawns in about 30 ms.
 """
 
 import os
 import signal
-import subprocess
 import sys
-import threading
 import time
 
 _PR_SET_PDEATHSIG = 1
@@ -42,14 +41,18 @@ def main(argv):
         except (OSError, AttributeError):
             asked = False
     if not asked:
+        import threading
+
         threading.Thread(target=_watch, args=(parent,), daemon=True).start()
     if os.getppid() != parent:   # the parent died before the request took effect: nobody would signal
         _kill_group()
     try:
-        return subprocess.call(cmd)
+        pid = os.posix_spawnp(cmd[0], cmd, os.environ)   # in this process group: what _kill_group kills
     except OSError as exc:   # no such compiler: said as a shell would, not as a traceback
         print(f"{cmd[0]}: {exc.strerror}", file=sys.stderr)
         return 127
+    code = os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
+    return code if code >= 0 else 128 - code   # killed by signal n: 128 + n, as a shell says
 
 
 if __name__ == "__main__":

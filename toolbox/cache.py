@@ -51,11 +51,13 @@ __all__ = ["cache_dir", "ensure_dir", "check_dir", "dir_problem", "max_bytes", "
            "info"]
 
 #: The size bound in MB (2**20 bytes) when neither ``toolbox.config.defaults["cache_max_mb"]`` nor
-#: ``VPMFF_CACHE_MAX_MB`` says otherwise.  Measured (branch point of this change, each study into an empty
-#: cache, hard links once): the main job ``study paper`` adds 0.69 MB (37 libraries); every study of
-#: ``python -m toolbox list`` together adds 3.2 MB; a 40-point sweep over ``estimator.seek.n_max`` 2.6 MB.
-#: 200 MB holds all of that some 35 times over (a month of edits to the blocks, each a new structure), and
-#: is small beside a compiler's own caches.
+#: ``VPMFF_CACHE_MAX_MB`` says otherwise.  Measured into empty caches (:func:`usage`: hard links once,
+#: records included; casadi 3.8.2, gcc 12, x86_64): the main job ``study paper`` adds 0.69 MB (37 libraries,
+#: 14 files); all twelve studies of ``python -m toolbox list`` run one after another into one cache 6.35 MB
+#: (119 libraries, 89 files; the largest, ``multi_vpm``, 4.2 MB alone); a 40-point sweep over
+#: ``estimator.seek.n_max`` (a new structure per point) 2.6 MB (issue 26).  200 MB holds every study some 30
+#: times over, or a 3,000-point sweep of new structures, before the least recently loaded go; a pruned
+#: library costs its compile again (about a second), so a generous bound is cheap.
 DEFAULT_MAX_MB = 200.0
 #: Seconds after which a leftover of a compile or a load (a ``*.tmp``, a ``batch_*`` unit, a ``.load.*``
 #: link) is taken as abandoned by a killed process: no compile takes an hour.

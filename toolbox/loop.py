@@ -104,11 +104,11 @@ def _run_compiler(cmd: Sequence[str]) -> subprocess.CompletedProcess:
     library's allocator or dynamic loader, which the ``ctypes.CDLL`` in ``die_with_parent`` enters) stays
     held: the child can hang before ``exec``, as :mod:`subprocess`' documentation warns.  And a death signal
     on the compiler driver alone would leave the ``cc1`` it started running.  Instead a tiny standard-library
-    script (``_ccguard.py``, MEASURED_GUARD to start; a compile takes 0.5 s or more) runs in a new session,
-    so in a process group of its own, asks for SIGTERM
-    when its starter dies (``PR_SET_PDEATHSIG``; the starter is this thread, which waits for it, so the signal
-    comes when the process dies), and then kills the group.  If this process is interrupted itself
-    (KeyboardInterrupt) it kills the group here.  Without POSIX process groups (Windows), or without an
+    script (``_ccguard.py``: 30 ms more than a bare spawn, measured; a compile takes 0.5 s or more) runs in a
+    new session, so in a process group of its own, asks for SIGTERM when its starter dies
+    (``PR_SET_PDEATHSIG``; the starter is this thread, which waits for it, so the signal comes when the
+    process dies), and then kills the group.  If this process is interrupted itself (KeyboardInterrupt) it
+    kills the group here.  Without POSIX process groups (Windows), or without an
     interpreter to start, the compiler runs directly."""
     if os.name != "posix" or not sys.executable:   # (no interpreter to start: an embedded Python)
         return subprocess.run(list(cmd), capture_output=True, text=True)
