@@ -263,6 +263,7 @@ def store(built: Path, targets: Sequence[Path], how: str) -> dict[Path, Image]:
     out = {}
     for target in targets:
         tmp = target.with_name(f"{target.stem}.{tag}.new.tmp")
+        tmp.unlink(missing_ok=True)   # left by a killed process whose pid and thread id this one has again
         try:
             os.link(built, tmp)
         except OSError:   # no hard links here: a copy, made durable itself
@@ -306,6 +307,10 @@ def _memfd(data: bytes, name: str) -> int | None:
         view = memoryview(data)
         while view:
             view = view[os.write(fd, view):]
+    except OSError:   # out of memory for it: a private copy instead, never a part of the bytes
+        os.close(fd)
+        return None
+    try:
         import fcntl
         seals = fcntl.F_SEAL_SEAL | fcntl.F_SEAL_SHRINK | fcntl.F_SEAL_GROW | fcntl.F_SEAL_WRITE
         fcntl.fcntl(fd, fcntl.F_ADD_SEALS, seals)
@@ -328,6 +333,7 @@ def load(image: Image, loader: Callable[[str], _T]) -> _T:
     fd = _memfd(image.data, image.path.name)
     if fd is not None:
         try:
+            link.unlink(missing_ok=True)   # this pid's name: left by a dead process that had the pid before
             os.symlink(f"/proc/{os.getpid()}/fd/{fd}", link)
             try:
                 return loader(str(link))
@@ -338,6 +344,7 @@ def load(image: Image, loader: Callable[[str], _T]) -> _T:
         finally:
             os.close(fd)
         link = link.with_name(f".load.{os.getpid()}.{next(_COUNTER)}.{image.path.name}")
+    link.unlink(missing_ok=True)
     with open(os.open(link, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o700), "wb") as f:
         f.write(image.data)
     try:
