@@ -58,7 +58,7 @@ sys.path.insert(0, str(ROOT))
 
 import toolbox  # noqa: E402
 import toolbox.loop as L  # noqa: E402
-from toolbox import codegen, paper  # noqa: E402
+from toolbox import cache, codegen, paper  # noqa: E402
 from toolbox.assemble import plant_block  # noqa: E402
 from toolbox.feedforward import exact_inverse  # noqa: E402
 from toolbox.signals import reference_signal  # noqa: E402
@@ -276,7 +276,7 @@ def compile_level(tmp: Path, tiny: bool, rep: int) -> dict:
         t0 = time.perf_counter()
         subprocess.run([cc, level, "-ffp-contract=off", "-fPIC", "-shared", str(src), "-o", str(so), "-lm"], check=True)
         out[f"compile_s{level}"] = time.perf_counter() - t0
-        drv = L.CompiledLoop(so, sizes)
+        drv = L.CompiledLoop(so, sizes, image=cache.image_of(so))   # built here, not in the cache: no record
         X = np.empty((1, sc.N + 1, drv.nx))
         X[0, 0] = loop.pack_x0()
         OUT = np.empty((1, sc.N, drv.nrec))

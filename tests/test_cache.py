@@ -269,6 +269,26 @@ def test_a_library_is_hashed_once_per_process(monkeypatch, tmp_path):
     L.clear_cache()
 
 
+@needs_cc
+def test_compiled_loop_checks_a_path_it_is_given(monkeypatch, tmp_path):
+    """CompiledLoop(path) reads and checks the file itself: an unrecorded library is refused; one the caller
+    built outside the cache loads only through cache.image_of, which says so."""
+    monkeypatch.setenv("VPMFF_CACHE_DIR", str(tmp_path / "cache"))
+    L.clear_cache()
+    lp = build_loop(paper.scenario("fig5b").with_values({"duration": DURATION}), "vpm+dob")
+    (drv,) = L.compile_loops([lp])
+    F = lp.step()
+    sizes = (F.size1_in(0), F.size1_in(1), F.size1_in(2), F.size1_out(1))
+    symbol = f"vpmff_run_{drv.path.stem.split('_', 1)[1]}"
+    assert L.CompiledLoop(drv.path, sizes, symbol)._fn is not None   # recorded: checked and loaded
+    outside = tmp_path / "mine.so"
+    shutil.copyfile(drv.path, outside)
+    with pytest.raises(cache.RejectedLibrary, match="no record"):
+        L.CompiledLoop(outside, sizes, symbol)
+    assert L.CompiledLoop(outside, sizes, symbol, image=cache.image_of(outside))._fn is not None
+    L.clear_cache()
+
+
 # -- the folder --
 @needs_cc
 def test_the_cache_folder_is_created_private_and_leaves_no_lock_files(tmp_path, monkeypatch):

@@ -47,7 +47,7 @@ from . import config
 from .errors import CacheError, CacheSettingError, ToolboxError
 
 __all__ = ["cache_dir", "ensure_dir", "check_dir", "dir_problem", "max_bytes", "parse_max_mb", "DEFAULT_MAX_MB",
-           "Image", "RejectedLibrary", "read", "store", "load", "touch", "locked", "usage", "prune", "clear",
+           "Image", "RejectedLibrary", "read", "image_of", "store", "load", "touch", "locked", "usage", "prune", "clear",
            "info"]
 
 #: The size bound in MB (2**20 bytes) when neither ``toolbox.config.defaults["cache_max_mb"]`` nor
@@ -217,6 +217,13 @@ def read(path: Path) -> Image:
         raise RejectedLibrary(path, "its SHA-256 is not the one recorded at its build (another library, or changed "
                                     "on disk)")
     return Image(path, data, digest)
+
+
+def image_of(path: Path) -> Image:
+    """The bytes of a library the caller has just built itself, outside the cache (a benchmark's, a test's):
+    read once and hashed, with no record to check them against.  Never for a file of the cache (:func:`read`)."""
+    data = Path(path).read_bytes()
+    return Image(Path(path), data, hashlib.sha256(data).hexdigest())
 
 
 def _fsync_dir(directory: Path) -> None:
