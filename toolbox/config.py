@@ -18,6 +18,9 @@
 ``defaults["max_memory_mb"]``
     The most memory [MiB] one run may be estimated to need (:mod:`toolbox.memory`); ``None``: what the
     machine has available now, or ``VPMFF_MAX_MEMORY_MB`` (the CLI's ``--max-memory``).
+``defaults["cache_max_mb"]``
+    The bound on the compiled-loop folder on disk in MB (least recently loaded first out).  ``None``:
+    ``VPMFF_CACHE_MAX_MB`` if set, else :data:`toolbox.cache.DEFAULT_MAX_MB`.
 
 Change them for a block of code with :func:`use` (``with toolbox.config.use(compiled=True): ...``),
 which is what the CLI's ``--compiled`` does, or set an entry for the session.
@@ -33,7 +36,7 @@ from typing import Any
 __all__ = ["defaults", "use", "compiled_default"]
 
 defaults: dict[str, Any] = {"compiled": None, "loop_cache_size": 512, "allow_imports": (), "allowed_dirs": (),
-                            "max_memory_mb": None}
+                            "max_memory_mb": None, "cache_max_mb": None}
 _KNOWN = tuple(defaults)
 
 

@@ -28,6 +28,8 @@ __all__ = [
     "TrustError",
     "UntrustedImportError",
     "UntrustedPathError",
+    "CacheError",
+    "CacheSettingError",
     "StabilityWarning",
 ]
 
@@ -108,6 +110,17 @@ class UntrustedImportError(TrustError):
 
 class UntrustedPathError(TrustError):
     """A data file names a file outside its own folder and outside every allowed folder; nothing was read."""
+
+
+class CacheError(ToolboxError, PermissionError):
+    """The compiled-loop cache folder may not be used: not this user's, or writable by group or others."""
+
+    def __str__(self) -> str:  # PermissionError would format (errno, strerror)
+        return str(self.args[0]) if self.args else ""
+
+
+class CacheSettingError(ToolboxError, ValueError):
+    """A setting of the compiled-loop cache (``VPMFF_CACHE_MAX_MB``, ``--max-mb``) is not a valid value."""
 
 
 class StabilityWarning(UserWarning):
