@@ -50,10 +50,10 @@ _RUN = textwrap.dedent("""
     warnings.simplefilter("always")
     out = {}
     for i, (case, method) in enumerate(json.loads(sys.argv[1])):
-        r = toolbox.simulate(toolbox.paper.scenario(case).with_values({"duration": %r}), method, compiled=True)
+        r = toolbox.simulate(toolbox.paper.scenario(case).with_values({"duration": DURATION}), method, compiled=True)
         out[f"e{i}"], out[f"u{i}"] = r.e, r.signals["u"]
     np.savez(sys.argv[2], **out)
-""" % DURATION)
+""").replace("DURATION", repr(DURATION))
 
 # One fresh process: two Functions both named "loop" (as every rolled loop is) through compile_function, i.e.
 # casadi.external; their values at one point saved.

@@ -47,8 +47,8 @@ from . import config
 from .errors import CacheError, CacheSettingError, ToolboxError
 
 __all__ = ["cache_dir", "ensure_dir", "check_dir", "dir_problem", "max_bytes", "parse_max_mb", "DEFAULT_MAX_MB",
-           "Image", "RejectedLibrary", "read", "image_of", "store", "load", "touch", "locked", "usage", "prune", "clear",
-           "info"]
+           "Image", "RejectedLibrary", "read", "image_of", "store", "load", "touch", "locked", "usage", "prune",
+           "clear", "info"]
 
 #: The size bound in MB (2**20 bytes) when neither ``toolbox.config.defaults["cache_max_mb"]`` nor
 #: ``VPMFF_CACHE_MAX_MB`` says otherwise.  Measured into empty caches (:func:`usage`: hard links once,
