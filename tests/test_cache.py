@@ -571,3 +571,20 @@ def test_a_killed_process_takes_its_compilers_and_theirs_with_it(tmp_path):
                 os.kill(int((tmp_path / f).read_text()), signal.SIGKILL)
             except (FileNotFoundError, ValueError, ProcessLookupError):
                 pass
+
+
+def test_a_sweep_on_a_bad_cache_folder_stops_once_before_any_row(tmp_path, monkeypatch):
+    """A cache folder others could write stops a (compiled) sweep with one error line, not a failed row each."""
+    import os
+
+    from toolbox import cli
+
+    bad = tmp_path / "cache"
+    bad.mkdir()
+    os.chmod(bad, 0o777)
+    monkeypatch.setenv("VPMFF_CACHE_DIR", str(bad))
+    monkeypatch.setenv("VPMFF_COMPILED", "1")
+    spec = tmp_path / "s.toml"
+    spec.write_text('base = "fig5b"\nmethods = ["fixed"]\n[axes]\n"plant.theta.amplitude" = [0.1, 0.2]\n')
+    assert cli.main(["sweep", str(spec), "--out", str(tmp_path / "o"), "--workers", "1"]) == 2
+    assert not (tmp_path / "o" / "results.csv").exists()

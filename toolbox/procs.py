@@ -23,7 +23,8 @@ _PR_SET_PDEATHSIG = 1
 
 
 def die_with_parent() -> bool:
-    """Make this process end when its parent does.  Safe as a ``preexec_fn`` and a pool ``initializer``.
+    """Make this process end when its parent does: a process pool's ``initializer`` (it runs Python, so it is no
+    ``preexec_fn`` for a parent with threads: the compilers use :mod:`toolbox._ccguard` instead).
 
     Returns True where the kernel signals the death (Linux), False where a polling thread watches instead.
     """

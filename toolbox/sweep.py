@@ -60,6 +60,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from . import cache, config
 from .assemble import declared_metrics
 from .errors import (
     ModelError,
@@ -908,6 +909,8 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None, dask: s
     (``tcp://host:port``) instead (its workers are the scheduler's).  ``resume``: keep the valid finished rows of
     ``out/results.csv`` and run the rest (module docstring).
     """
+    if dask is None and config.compiled_default():
+        cache.ensure_dir()   # a cache folder others could write stops the sweep once, here, not every row
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with _SweepLock(out):
