@@ -27,9 +27,9 @@ import numpy as np
 
 import toolbox
 from toolbox import paper
-from toolbox.feedforward import exact_inverse
-from toolbox.signals import reference_signal
-from toolbox.systems import DirectForm
+from toolbox.core.signals import reference_signal
+from toolbox.core.systems import DirectForm
+from toolbox.parts.feedforward import exact_inverse
 
 
 def python_control_loop(sc: toolbox.Scenario) -> tuple[control.NonlinearIOSystem, np.ndarray, np.ndarray]:
@@ -89,7 +89,7 @@ def main() -> None:
     sc = paper.scenario("fig5b").with_values({"duration": 40.0, "method.estimator": None})
     assert sc.N == 10_000
 
-    toolbox.loop.clear_cache()
+    toolbox.core.loop.clear_cache()
     t0 = time.perf_counter()
     res = toolbox.simulate(sc, "fixed")
     t_first = time.perf_counter() - t0

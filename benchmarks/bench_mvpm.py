@@ -7,7 +7,7 @@ noisy and machine-dependent).
 Measured on Fig. 5(e) (P -> P', two parameters, 10,000 samples):
 * the rolled loop with ``mvpm+dob`` against ``vpm+dob`` (seek, N_max = 20) and ``fixed+dob``, VM and compiled;
 * the generated C controller (``toolbox.codegen``) per step, as a fraction of Ts = 4 ms;
-* the same per-sample QP solved by OSQP from Python (``toolbox.mvpm.osqp_reference``) per solve.
+* the same per-sample QP solved by OSQP from Python (``toolbox.parts.mvpm.osqp_reference``) per solve.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from toolbox import codegen, paper
-from toolbox.mvpm import osqp_reference, qp_matrices
-from toolbox.simulate import build_loop, simulate
+from toolbox.parts.mvpm import osqp_reference, qp_matrices
+from toolbox.run.simulate import build_loop, simulate
 from toolbox.studies.estimators import best_time
 
 
@@ -30,8 +30,8 @@ def _osqp_warm(mpm, problems, thetas) -> tuple[float, float]:
     import osqp
     import scipy.sparse as sp
 
-    from toolbox.estimators import quiet_c_stdout
-    from toolbox.mvpm.qp import _constraints
+    from toolbox.parts.estimators import quiet_c_stdout
+    from toolbox.parts.mvpm.qp import _constraints
 
     G, h = (np.array(v, float) for v in _constraints(mpm, mpm.df.b, mpm.lo, mpm.hi, mpm.zero_radius))
 

@@ -20,7 +20,7 @@ few repeats, and ratios are taken between figures measured side by side in this 
 4. ``controller_step``: the generated C controller (``python -m toolbox codegen``), ns per step from its
    harness, with the closed-form theta and with the 20-step seek.
 5. ``compile_level``: the compile time and run time of the driver library of the seek loop at -O0, -O1
-   and -O2 (the choice of ``toolbox.loop.DRIVER_CFLAGS``).
+   and -O2 (the choice of ``toolbox.core.loop.DRIVER_CFLAGS``).
 6. ``nonlinear``: the EMPS loop (an ODE by RK4 at 10 sub-steps a sample, the cascade controller) compiled,
    against python-control's ``nlsys`` running the same RK4 in numpy (checked to give the same y first).
 7. ``ilc_bf``: trials of ILC with basis functions (``bf+ilc:bf``) against the lifted norm-optimal ILC
@@ -57,12 +57,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import toolbox  # noqa: E402
-import toolbox.loop as L  # noqa: E402
+import toolbox.core.loop as L  # noqa: E402
 from toolbox import cache, codegen, paper  # noqa: E402
-from toolbox.assemble import plant_block  # noqa: E402
-from toolbox.feedforward import exact_inverse  # noqa: E402
-from toolbox.signals import reference_signal  # noqa: E402
-from toolbox.systems import DirectForm  # noqa: E402
+from toolbox.assembly.assemble import plant_block  # noqa: E402
+from toolbox.core.signals import reference_signal  # noqa: E402
+from toolbox.core.systems import DirectForm  # noqa: E402
+from toolbox.parts.feedforward import exact_inverse  # noqa: E402
 
 #: Issue 17's figures at filing (measured then on this machine class; the "before" of the README's table).
 AT_FILING = {"main_job_s": 33.0, "single_run_compiled_ms": 3.73, "single_run_vm_ms": 8.75, "plain_python_ms": 28.5,
@@ -218,7 +218,7 @@ def single_run(tmp: Path, tiny: bool, rep: int) -> dict:
 
 # ---------------------------------------------------------------------------- 3. sweeps
 def sweep(tmp: Path, tiny: bool) -> dict:
-    from toolbox.sweep import Sweep, run_sweep
+    from toolbox.run.sweep import Sweep, run_sweep
 
     def spec(n: int) -> Sweep:
         return Sweep.from_dict({"base": "fig5b", "methods": ["vpm+dob"], "estimator": "closed_form",
@@ -331,7 +331,7 @@ def ilc_bf(tmp: Path, tiny: bool, rep: int) -> dict:
     """Trials of the three ILC laws side by side (module docstring, 7)."""
     import warnings
 
-    from toolbox.trials import run_trials
+    from toolbox.run.trials import run_trials
 
     sc = paper.scenario("fig5b").with_values({"duration": 1.0 if tiny else 4.0, "method.estimator": None})
     trials = 2 if tiny else 4

@@ -12,7 +12,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from toolbox.sweep import Sweep, run_sweep
+from toolbox.run.sweep import Sweep, run_sweep
 
 
 def main() -> None:

@@ -13,8 +13,8 @@ from __future__ import annotations
 import argparse
 import time
 
+from toolbox.run.sweep import Sweep, _scenario_values
 from toolbox.scenario import Scenario
-from toolbox.sweep import Sweep, _scenario_values
 
 
 def main() -> None:

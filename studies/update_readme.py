@@ -34,7 +34,7 @@ import json
 import shutil
 from pathlib import Path
 
-from toolbox.output import markdown_table
+from toolbox.run.output import markdown_table
 from toolbox.studies.paper import fair_comparison
 
 

@@ -18,12 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from toolbox.assemble import Parts
-from toolbox.blocks import LTIBlock
-from toolbox.errors import ScenarioKeyError, ScenarioTypeError
-from toolbox.feedforward import FixedFeedforward
-from toolbox.plant import VariableGainPlant
-from toolbox.registry import (
+from toolbox.assembly.assemble import Parts
+from toolbox.core.blocks import LTIBlock
+from toolbox.core.registry import (
     EstimatorKind,
     FeedforwardKind,
     PlantKind,
@@ -32,6 +29,9 @@ from toolbox.registry import (
     register_feedforward,
     register_plant,
 )
+from toolbox.errors import ScenarioKeyError, ScenarioTypeError
+from toolbox.parts.feedforward import FixedFeedforward
+from toolbox.parts.plant import VariableGainPlant
 
 
 @dataclass(frozen=True)

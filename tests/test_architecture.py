@@ -1,5 +1,5 @@
 """The package's shape (issue 15): no import cycles, counting imports made inside functions, and no module
-but the method grammar that compares feedforward names as strings (the rest asks toolbox.registry)."""
+but the method grammar that compares feedforward names as strings (the rest asks toolbox.core.registry)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import re
 from pathlib import Path
 
 PKG = Path(__file__).resolve().parent.parent / "toolbox"
-#: The one module allowed to read feedforward names (the grammar of method names, toolbox/methods.py).
-GRAMMAR = "toolbox.methods"
+#: The one module allowed to read feedforward names (the grammar of method names, toolbox/assembly/methods.py).
+GRAMMAR = "toolbox.assembly.methods"
 _DISPATCH = re.compile(r"""feedforward\s*(==|!=|in\s*\(|not\s+in\s*\()\s*['"(]""")
 
 
@@ -89,8 +89,9 @@ def test_the_cycle_finder_finds_a_cycle():
 def test_no_import_cycles_counting_imports_inside_functions():
     mods = _modules()
     edges = _edges(mods)
-    assert "toolbox.assemble" in edges["toolbox.simulate"] and "toolbox.assemble" in edges["toolbox.analysis"]
-    assert "toolbox.simulate" not in edges["toolbox.analysis"]  # siblings: analysis does not run simulate
+    assert "toolbox.assembly.assemble" in edges["toolbox.run.simulate"]
+    assert "toolbox.assembly.assemble" in edges["toolbox.analysis.frequency"]
+    assert "toolbox.run.simulate" not in edges["toolbox.analysis.frequency"]  # analysis does not run simulate
     assert _cycles(edges) == []
 
 

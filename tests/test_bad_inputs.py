@@ -14,7 +14,8 @@ import pytest
 import tomli_w
 
 from toolbox import Scenario, cli, paper, simulate
-from toolbox.dob import DisturbanceObserver
+from toolbox.core.filters import FilterSpec
+from toolbox.core.systems import as_tf
 from toolbox.errors import (
     ImproperModelError,
     MethodError,
@@ -28,9 +29,8 @@ from toolbox.errors import (
     ToolboxError,
     UnstableModelError,
 )
-from toolbox.estimators import Bounds
-from toolbox.filters import FilterSpec
-from toolbox.systems import as_tf
+from toolbox.parts.dob import DisturbanceObserver
+from toolbox.parts.estimators import Bounds
 
 
 def _sc(**dotted):
@@ -301,7 +301,7 @@ def test_bad_api_call(row):
 
 @pytest.mark.parametrize("label, spec, exc, pattern", SWEEP_ROWS, ids=[r[0] for r in SWEEP_ROWS])
 def test_bad_sweep(label, spec, exc, pattern, tmp_path, capsys):
-    from toolbox.sweep import Sweep
+    from toolbox.run.sweep import Sweep
 
     with pytest.raises(exc, match=pattern):
         Sweep.from_dict(spec)

@@ -7,16 +7,16 @@ import numpy as np
 import pytest
 
 from toolbox import paper, simulate
-from toolbox.basis import BF_TERMS, basis_matrix
+from toolbox.core.signals import reference_signal
 from toolbox.errors import ModelError, ScenarioKeyError, ScenarioTypeError
+from toolbox.parts.basis import BF_TERMS, basis_matrix
 from toolbox.scenario import Scenario
-from toolbox.signals import reference_signal
 
 TS, B = 0.004, 2.0
 
 
 def _stencil_plant(values: dict | None = None) -> Scenario:
-    """P(z) = Ts^2 / (z^2 + (b Ts - 2) z + 1 - b Ts): z^-2 P^-1 is acc + b vel exactly (toolbox.basis)."""
+    """P(z) = Ts^2 / (z^2 + (b Ts - 2) z + 1 - b Ts): z^-2 P^-1 is acc + b vel exactly (toolbox.parts.basis)."""
     d = paper.scenario_dict("fig5b")
     d.update({"name": "stencil_plant", "duration": 8.0})
     d["plant"] = {"num": [TS ** 2], "den": [1.0, B * TS - 2.0, 1.0 - B * TS],
@@ -95,17 +95,17 @@ def test_bad_bf_tables_are_refused_by_name(table, error, match):
 
 
 # ---------------------------------------------------------------------------- ILC with basis functions (law bf)
-from toolbox.basis_ilc import feedforward_loop  # noqa: E402
 from toolbox.errors import MethodError  # noqa: E402
-from toolbox.ilc import BasisConditionError, ILCConvergenceError, ILCSettings  # noqa: E402
-from toolbox.trials import run_trials  # noqa: E402
+from toolbox.parts.ilc import BasisConditionError, ILCConvergenceError, ILCSettings  # noqa: E402
+from toolbox.run.basis_ilc import feedforward_loop  # noqa: E402
+from toolbox.run.trials import run_trials  # noqa: E402
 
 _MOVE = {"kind": "scurve", "distance": 0.5, "v_max": 1.0, "a_max": 5.0, "j_max": 100.0, "dwell": 0.5}
 
 
 def _columns_by_simulation(sc, terms=("acc", "vel")):
-    """J Psi and e_0 measured on the simulator, independently of toolbox.ilc: e with theta_ff = 0, and e_0 - e with
-    theta_ff the i-th unit vector (the loop is linear in theta_ff)."""
+    """J Psi and e_0 measured on the simulator, independently of toolbox.parts.ilc: e with theta_ff = 0, and e_0 - e
+    with theta_ff the i-th unit vector (the loop is linear in theta_ff)."""
     def e_of(theta):
         return simulate(sc.with_values({"bf": {"terms": list(terms), "theta": list(theta)}}), "bf").e
 
@@ -116,7 +116,7 @@ def _columns_by_simulation(sc, terms=("acc", "vel")):
 
 @pytest.mark.parametrize("method", ["bf+ilc:bf", "bf+dob+ilc:bf"])
 def test_one_bf_ilc_trial_with_no_theta_penalty_reaches_the_least_squares_optimum(method):
-    """ILC with basis functions (toolbox.ilc, law bf), W_d = 0: from theta_ff = [0.5, 0] one update reaches
+    """ILC with basis functions (toolbox.parts.ilc, law bf), W_d = 0: from theta_ff = [0.5, 0] one update reaches
     argmin ||e||_2 over theta_ff, the least squares of e_0 on J Psi computed here from simulator runs (to 1e-7
     relative); a second trial then changes theta_ff by < 1e-9 relative and ||e|| by none.  On the sine (38), which
     starts moving at k = 0, the optimum is not the inverse [1, b] (measured: [1.0399, 2.2340]): it also trades the
@@ -208,12 +208,12 @@ def test_the_bf_law_belongs_to_the_bf_feedforward():
 
 
 def test_the_dob_leaves_the_feedforward_alone_on_the_model():
-    """The claim behind J (toolbox.basis_ilc.feedforward_loop and toolbox.assemble.feedforward_model_loop): at theta = 1
-    the loop from u_ff to y with the DOB, interconnected from the blocks, has the impulse response of P / (1 + P C)
-    (to 1e-9 of its peak), and off the model (theta = 0.6) it does not."""
+    """The claim behind J (toolbox.run.basis_ilc.feedforward_loop and toolbox.assembly.assemble.feedforward_model_loop):
+    at theta = 1 the loop from u_ff to y with the DOB, interconnected from the blocks, has the impulse response of
+    P / (1 + P C) (to 1e-9 of its peak), and off the model (theta = 0.6) it does not."""
     import control
 
-    from toolbox.assemble import feedforward_model_loop
+    from toolbox.assembly.assemble import feedforward_model_loop
 
     sc = paper.scenario("fig5b")
     n = 400

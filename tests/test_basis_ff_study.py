@@ -12,8 +12,8 @@ import sys
 import pytest
 
 from toolbox import simulate
+from toolbox.run.trials import run_trials
 from toolbox.studies import basis_ff as study
-from toolbox.trials import run_trials
 
 from .readme_tables import readme_table
 

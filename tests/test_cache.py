@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-import toolbox.loop as L
+import toolbox.core.loop as L
 from toolbox import build_loop, cache, config, paper
 from toolbox.errors import CacheError, CacheSettingError
 
@@ -60,7 +60,7 @@ _RUN = textwrap.dedent("""
 _EXTERNAL = textwrap.dedent("""
     import sys, warnings
     import casadi as ca, numpy as np
-    from toolbox.loop import compile_function
+    from toolbox.core.loop import compile_function
     warnings.simplefilter("always")
     def fn(k):
         x = ca.SX.sym("x", 4)

@@ -11,7 +11,7 @@ import pytest
 
 from toolbox import paper, simulate
 from toolbox.analysis import fit_alternating_decay, pole_info
-from toolbox.feedforward import exact_inverse
+from toolbox.parts.feedforward import exact_inverse
 
 #: Rolled CasADi loop vs python-control forced_response: both are exact realisations of one
 #: LTI loop; they differ by rounding only (different state coordinates), ~1e-13 relative here.

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from toolbox.metrics import METRIC_KEYS, THETA_METRIC_KEYS
+from toolbox.core.metrics import METRIC_KEYS, THETA_METRIC_KEYS
 
 
 def _cli(*args, cwd=None):

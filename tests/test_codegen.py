@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from toolbox import codegen, paper, simulate
-from toolbox.loop import compile_function
+from toolbox.core.loop import compile_function
 
 #: compiled and VM evaluate the same expression graph: identical here; the issue's bound is 1e-12
 COMPILED_TOL = 1e-12
@@ -63,7 +63,7 @@ def test_compiled_loop_matches_the_vm(case, method):
 def test_compiled_loop_is_cached_on_disk(tmp_path):
     import time
 
-    from toolbox.loop import clear_cache
+    from toolbox.core.loop import clear_cache
 
     clear_cache()  # forget the in-process Functions: the disk cache is what is tested
     sc = paper.scenario("fig5b")
@@ -79,7 +79,7 @@ def test_compiled_loop_is_cached_on_disk(tmp_path):
 
 
 def test_no_compiler_falls_back_to_the_vm_with_one_warning(monkeypatch):
-    import toolbox.loop as L
+    import toolbox.core.loop as L
 
     monkeypatch.setattr(L, "_compiler", lambda: None)
     monkeypatch.setattr(L, "_WARNED", set())
@@ -152,7 +152,7 @@ def test_compiled_is_the_default_and_a_failing_compiler_falls_back_to_the_vm_onc
     fails gives one CompilerWarning and the VM's numbers."""
     import warnings
 
-    import toolbox.loop as L
+    import toolbox.core.loop as L
     from toolbox import config
 
     assert config.compiled_default()

@@ -121,14 +121,14 @@ def test_fir_inverse_is_optimal_has_unit_dc_gain_and_beats_zpetc_in_band():
     perturbation lowers the objective (optimality of the equality-constrained least squares), and in
     the design band its error |z^p G P - 1| is below ZPETC's (which is optimal only in phase)."""
     from toolbox.analysis import freq_response
-    from toolbox.feedforward import approximate_inverse
+    from toolbox.parts.feedforward import approximate_inverse
 
     sc = _uz_plant()
     P, Ts = sc.plant_tf, sc.Ts
     out = design.fir_inverse(P, taps=30, preview=10, w_max=300.0)
     G, p = out["tf"], out["preview"]
     # DC: P = num / ((z - 1) den~) and h = (1 - z^-1) * h~, so the DC gain is num(1) / den'(1) * sum(h~)
-    from toolbox.systems import coefficients
+    from toolbox.core.systems import coefficients
 
     num, den = coefficients(P)
     h_tilde = np.cumsum(out["h"])[:-1]
@@ -155,7 +155,7 @@ def test_fir_inverse_is_optimal_has_unit_dc_gain_and_beats_zpetc_in_band():
 
 
 def test_fir_inverse_qp_respects_a_bound_on_u_ff():
-    from toolbox.signals import reference_signal
+    from toolbox.core.signals import reference_signal
 
     sc = _uz_plant()
     r = reference_signal(sc.reference, sc.N, 8, sc.Ts)

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from toolbox import Scenario, paper, simulate
-from toolbox.dob import DisturbanceObserver
+from toolbox.core.filters import FilterSpec
 from toolbox.errors import ModelError, ScenarioError, UnstableModelError
-from toolbox.filters import FilterSpec
+from toolbox.parts.dob import DisturbanceObserver
 
 #: Exact inverse with the true theta: rounding only (measured 6.9e-13 of max|r| here).
 EXACT_RTOL = 1e-10
@@ -99,7 +99,7 @@ def test_fig4ab_identified_theta_follows_actual_in_the_vpm_dob_loop():
 
 
 def test_parallel_loop_with_dob_removes_the_constant_disturbance_bias_at_constant_theta():
-    """The measurement behind the qs_input default (toolbox.vpm): theta = 1 with the disturbance (43).
+    """The measurement behind the qs_input default (toolbox.parts.vpm): theta = 1 with the disturbance (43).
     With qs_input = u the estimate drifts with P[d]; the parallel loop of Fig. 2 with the DOB does not."""
     sc = paper.scenario("fig5c_caption")
     err = {qs: simulate(sc.with_values({"method.qs_input": qs}), "vpm+dob").metrics["rms_theta_error"]
@@ -261,7 +261,7 @@ def test_stability_check_poles_equal_control_interconnect(case, method):
     of a pole of the other, at matched and mismatched frozen gains, with P and with P'."""
     import control
 
-    from toolbox import analysis
+    from toolbox.analysis import frequency as analysis
 
     sc = paper.scenario(case)
     loop = analysis._analysis_loop(sc, method)
@@ -279,7 +279,8 @@ def test_stability_check_poles_equal_control_interconnect(case, method):
 def test_the_simulation_loop_keys_the_dob_check_as_the_analysis_loop_does(method, estimator):
     """simulate() keys the frozen-point check by its own loop's LTI blocks (no second build): they must be the
     analysis loop's, or the cache would hold one design under two keys, or, worse, two designs under one."""
-    from toolbox import analysis, build_loop
+    from toolbox import build_loop
+    from toolbox.analysis import frequency as analysis
 
     sc = paper.scenario("fig5e")
     keys = [[b.lti_key() for b in lp.blocks if b.lti_key() is not None]

@@ -15,9 +15,10 @@ from hypothesis import strategies as st
 from scipy.optimize import minimize_scalar
 
 from toolbox import Scenario, paper, simulate
-from toolbox.blocks import Block
+from toolbox.core.blocks import Block
+from toolbox.core.loop import Loop
 from toolbox.errors import ScenarioError, ScenarioTypeError
-from toolbox.estimators import (
+from toolbox.parts.estimators import (
     NUMPY,
     Bounds,
     CvxpyQP,
@@ -29,8 +30,7 @@ from toolbox.estimators import (
     qp_kkt_residual,
     run_numpy,
 )
-from toolbox.loop import Loop
-from toolbox.vpm import EstimatorBlock
+from toolbox.parts.vpm import EstimatorBlock
 
 #: QP solvers at eps_abs = eps_rel = 1e-10 with polishing vs the exact clipped minimiser.
 QP_MATCH_TOL = 1e-7

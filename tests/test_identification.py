@@ -156,7 +156,7 @@ def test_bias_identification_is_validated():
 def test_the_dob_check_of_a_bias_scenario_builds_its_analysis_loop():
     """The frozen-point check builds the vpm loop with an estimator that can run the scenario's identification
     (the closed form cannot run the bias mode): a first check, with nothing cached, succeeds."""
-    from toolbox import analysis
+    from toolbox.analysis import frequency as analysis
 
     analysis._DOB_CHECKED.clear()
     sc = _bias(paper.scenario("fig5b").with_values({"duration": 2.0, "method.q_d_filter": {

@@ -1,4 +1,4 @@
-"""Iterative learning control (toolbox.ilc): convergence claims, the condition, divergence detection."""
+"""Iterative learning control (toolbox.parts.ilc): convergence claims, the condition, divergence detection."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import pytest
 
 from toolbox import paper, simulate
 from toolbox.errors import MethodError, ScenarioError
-from toolbox.ilc import ILCConvergenceError, ILCConvergenceWarning, ILCSettings, convergence_bound
-from toolbox.trials import run_trials
+from toolbox.parts.ilc import ILCConvergenceError, ILCConvergenceWarning, ILCSettings, convergence_bound
+from toolbox.run.trials import run_trials
 
 #: one-trial convergence of the exact model-inverse ILC: rounding only (2.6e-13 measured)
 ONE_TRIAL_RTOL = 1e-8
@@ -117,8 +117,8 @@ def test_model_inverse_ilc_with_zpetc_where_the_plant_has_an_unstable_zero():
     """Issue 6: L = T^-1 realised with the ZPETC inverse where P has unstable zeros.  ILC from zero with the
     scenario's ZPETC and Q = none cuts the error by orders of magnitude in one trial; ``fixed:zpetc+ilc`` on a
     scenario whose own inverse is the exact one (refused on this plant) learns with the method's ZPETC."""
+    from toolbox.run.trials import run_trials
     from toolbox.studies import unstable_zero as uz
-    from toolbox.trials import run_trials
 
     sc = uz.scenario(uz.Config(duration=4.0), "theta = 1").with_values(
         {"method.estimator": None, "ilc": {"q_filter": "none", "trials": 2}})
@@ -135,7 +135,7 @@ def test_readme_ilc_headline_numbers():
     the digits printed."""
     from dataclasses import replace
 
-    from toolbox.ilc import convergence_bound
+    from toolbox.parts.ilc import convergence_bound
     from toolbox.studies import ilc as study
 
     res = study.run(study.Config(cases=("fig5b",)))

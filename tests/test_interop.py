@@ -9,7 +9,7 @@ import pytest
 
 import toolbox
 from toolbox import paper, simulate
-from toolbox.sweep import Sweep, run_sweep
+from toolbox.run.sweep import Sweep, run_sweep
 
 
 @pytest.fixture(scope="module")

@@ -9,9 +9,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from toolbox import Scenario, build_loop, paper, simulate
-from toolbox.feedforward import exact_inverse
-from toolbox.loop import Loop
-from toolbox.systems import coefficients
+from toolbox.core.loop import Loop
+from toolbox.core.systems import coefficients
+from toolbox.parts.feedforward import exact_inverse
 
 from .reference_loop import simulate_reference
 
@@ -27,7 +27,7 @@ def _reference_of(sc: Scenario, method: str):
         ff = coefficients(F)
     r = np.concatenate([res.r, [np.nan] * 0])
     if preview:
-        from toolbox.signals import reference_signal
+        from toolbox.core.signals import reference_signal
 
         r = reference_signal(sc.reference, sc.N, preview, sc.Ts)
     dist = sc.disturbance.as_dict()
@@ -163,7 +163,7 @@ def test_named_initial_state_and_state_trajectory():
 
 
 def test_loop_refuses_unknown_signals():
-    from toolbox.blocks import Sum
+    from toolbox.core.blocks import Sum
     from toolbox.errors import ModelError
 
     with pytest.raises(ModelError, match="reads signal 'nope'"):
@@ -218,7 +218,7 @@ def test_simulate_many_equals_simulate_bit_for_bit(compiled):
 
 def test_run_loops_batches_one_structure_into_one_driver_call(monkeypatch):
     """Loops of one structure (fig5b and fig5e differ in data only) go through one call of the C driver."""
-    import toolbox.loop as L
+    import toolbox.core.loop as L
 
     from .test_codegen import require_cc
 

@@ -83,7 +83,7 @@ MAX_OVERESTIMATE = 3.0
                                                     ("fig5b", "fixed", True), ("fig5d", "vpm+dob", True),
                                                     ("fig5c", "fixed+dob", False)])
 def test_the_run_estimate_bounds_the_measured_peak(case, method, compiled):
-    """toolbox.memory.run_bytes is an upper bound of the Python-side peak (tracemalloc: numpy's buffers) of a
+    """toolbox.core.memory.run_bytes is an upper bound of the Python-side peak (tracemalloc: numpy's buffers) of a
     10^5-sample run, built and run, and within MAX_OVERESTIMATE of it."""
     import gc
     import tracemalloc
@@ -104,13 +104,13 @@ def test_the_run_estimate_bounds_the_measured_peak(case, method, compiled):
 
 
 def test_the_lifted_ilc_estimate_bounds_the_measured_peak():
-    """toolbox.memory.lifted_bytes bounds the peak of building and solving the lifted norm-optimal QP once."""
+    """toolbox.core.memory.lifted_bytes bounds the peak of building and solving the lifted norm-optimal QP once."""
     import tracemalloc
 
     import numpy as np
 
     from toolbox import memory, paper
-    from toolbox.ilc import ILCSettings, _NormOptimal
+    from toolbox.parts.ilc import ILCSettings, _NormOptimal
 
     sc = paper.scenario("fig5b").with_values({"duration": 2.4})
     tracemalloc.start()
@@ -138,7 +138,7 @@ def test_the_stream_estimate_bounds_the_measured_peak(tmp_path):
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    from toolbox.assemble import build_loop
+    from toolbox.assembly.assemble import build_loop
 
     need, _ = memory.run_bytes(build_loop(sc, "vpm+dob", sc.method.estimator), sc.N, "stream", 10_000)
     assert peak <= need <= MAX_OVERESTIMATE * peak, (peak, need)

@@ -1,4 +1,4 @@
-"""The multi-parameter VPM (issue 10 item 4, toolbox.mvpm): the in-loop QP against OSQP, the constraints,
+"""The multi-parameter VPM (issue 10 item 4, toolbox.parts.mvpm): the in-loop QP against OSQP, the constraints,
 the time-varying inverse, the output-map switch, and the claim that a single gain cannot describe a
 numerator change."""
 
@@ -13,9 +13,9 @@ import pytest
 import scipy.signal
 
 from toolbox import paper, simulate
-from toolbox.blocks import Block, Reference
-from toolbox.loop import Loop
-from toolbox.mvpm import (
+from toolbox.core.blocks import Block, Reference
+from toolbox.core.loop import Loop
+from toolbox.parts.mvpm import (
     MultiParameterModel,
     MVPMFeedforward,
     MVPMSettings,
@@ -83,7 +83,7 @@ def test_theta_hat_stays_in_the_box_and_the_model_zeros_inside_the_radius(fig5e_
 def test_zero_constraint_is_sufficient_for_three_coefficients():
     """m = 2: the linear rows sgn(c0) c0 R^2 >= |c1| R + |c2| imply every zero inside R (checked on random
     feasible points against numpy's roots)."""
-    from toolbox.mvpm.qp import _constraints
+    from toolbox.parts.mvpm.qp import _constraints
 
     sc = mv.scenario(mv.Config(duration=4.0), "two coefficients and a sampling zero")
     mpm = sc.mvpm_model()

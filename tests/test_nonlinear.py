@@ -11,8 +11,8 @@ from scipy.integrate import solve_ivp
 
 import toolbox
 from toolbox import build_loop, machines, simulate
+from toolbox.core.signals import reference_signal
 from toolbox.errors import ModelError, ScenarioKeyError, ScenarioTypeError, UntrustedImportError
-from toolbox.signals import reference_signal
 
 #: Two RK4s of the same ODE at the same sub-steps differ by rounding only (the loop feeds it back: 1e-9 of max|y|).
 RK4_RTOL = 1e-9
@@ -153,7 +153,7 @@ def test_bad_user_ode_is_refused_by_name():
     from toolbox.scenario import Scenario
 
     d["plant"]["params"] = {"ode": "tests.ode_example:nope", "states": 2}
-    sc = Scenario.from_dict(d)   # validation checks the shape only: it imports nothing (toolbox.trust)
+    sc = Scenario.from_dict(d)   # validation checks the shape only: it imports nothing (toolbox.core.trust)
     with toolbox.config.use(allow_imports=["tests"]):
         with pytest.raises(ScenarioKeyError, match=r"plant.params.ode = 'tests.ode_example:nope': cannot import"):
             build_loop(sc, "none").step()
@@ -207,8 +207,8 @@ def test_invdyn_needs_the_axis_library():
 def test_the_axis_linear_part_is_derived_when_left_out():
     """[plant] kind = "ode" with the axis library and no num/den: the linear part is the ZOH of g / (M s^2 + F_v s),
     the model emps states explicitly (its ZOH zero at -0.99929, near -1: the scenarios use ZPETC)."""
+    from toolbox.core.systems import split_zeros
     from toolbox.scenario import Scenario
-    from toolbox.systems import split_zeros
 
     d = machines.scenario_dict("emps")
     for k in ("continuous", "discretize"):

@@ -16,7 +16,7 @@ import pytest
 
 from toolbox import Scenario, paper, registry, simulate
 from toolbox.errors import MethodError, ScenarioError
-from toolbox.sweep import Sweep, run_sweep
+from toolbox.run.sweep import Sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The plugin's NLMS against the closed form on Fig. 5(b): both identify theta; NLMS lags a little.

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from toolbox import paper, simulate
-from toolbox.estimators import SeekSettings
+from toolbox.parts.estimators import SeekSettings
 
 from . import reference_vpm_loop as ref
 
@@ -153,7 +153,7 @@ def test_the_reference_is_sensitive_to_what_it_checks():
 def test_qs_u_minus_ud_amplifies_one_rounding_of_its_input():
     """Why the u - u_d comparison drives the reference's QS with u_fb + u_ff: the two are the same number to
     one rounding, yet with qs_input = "u_minus_ud" and the closed form on Fig. 5(d) the loop carries that
-    rounding up to ~2e-8 in theta_hat over 40 s (theta is weakly identifiable there, toolbox/vpm.py), so no
+    rounding up to ~2e-8 in theta_hat over 40 s (theta is weakly identifiable there, toolbox/parts/vpm.py), so no
     implementation can be held to 1e-9 on the other's arithmetic.  Measured: 2.3e-8 (difference form) against
     0.0 (sum form, the toolbox's arithmetic)."""
     kw = dict(estimator="closed_form", qs_input="u_minus_ud")

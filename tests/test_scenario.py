@@ -89,7 +89,7 @@ def test_builtin_round_trip(name, tmp_path):
 
 def test_table_files_relative_to_toml(tmp_path):
     """Tables resolve against the TOML file's folder; one outside it (``..``) is refused unless its folder is
-    allowed (toolbox.trust); outputs record each file by its relative path and SHA-256, which a reload checks."""
+    allowed (toolbox.core.trust); outputs record each file by its relative path and SHA-256, which a reload checks."""
     N = 250
     sub = tmp_path / "sub"
     sub.mkdir()

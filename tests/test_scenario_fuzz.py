@@ -119,7 +119,7 @@ def test_a_huge_table_file_is_refused_before_it_is_read(tmp_path):
     before a byte of it is read."""
     import pytest
 
-    from toolbox.signals import TABLE_BYTES_PER_ROW, TABLE_SLACK_BYTES
+    from toolbox.core.signals import TABLE_BYTES_PER_ROW, TABLE_SLACK_BYTES
 
     sc = paper.scenario("fig5b").with_values({"duration": 1.0})
     path = tmp_path / "theta.csv"
@@ -188,7 +188,7 @@ def _over(valid: dict, doc: dict) -> dict:
 def test_random_sweep_specs_validate_or_raise_a_named_error(spec):
     """Sweep specs of random keys, values and axes (huge n, NaN bounds, unknown methods, files outside the folder)
     are validated by Sweep.from_dict into a sweep or one named error: never a traceback, never a long stall."""
-    from toolbox.sweep import Sweep
+    from toolbox.run.sweep import Sweep
 
     try:
         Sweep.from_dict(spec, base_dir=ROOT / "studies" / "scenarios")

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from toolbox import paper, simulate
-from toolbox.estimators import SeekSettings, run_numpy
+from toolbox.parts.estimators import SeekSettings, run_numpy
 from toolbox.studies import seek_tuning as st
 
 from .readme_tables import readme_table

@@ -1,4 +1,4 @@
-"""toolbox.signals: theta rules (40)-(42), disturbances, references (including the S-curve)."""
+"""toolbox.core.signals: theta rules (40)-(42), disturbances, references (including the S-curve)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from toolbox import paper
-from toolbox.signals import REFERENCE_KINDS, THETA_KINDS, Rule, reference_signal, scurve_move, theta_signal
+from toolbox.core.signals import REFERENCE_KINDS, THETA_KINDS, Rule, reference_signal, scurve_move, theta_signal
 
 TS = paper.TS
 
@@ -39,7 +39,7 @@ def test_reference_of_the_paper_and_preview():
        dwell=st.floats(0.0, 0.5))
 def test_scurve_respects_limits_and_reaches_the_target(D, V, A, J, dwell):
     """The jerk-limited move: starts at rest at 0, reaches D, and |v|, |a|, |j| stay within the limits."""
-    from toolbox.signals import _scurve_segments
+    from toolbox.core.signals import _scurve_segments
 
     segs = _scurve_segments(D, V, A, J)
     T_move = sum(d for _, d in segs)

@@ -86,7 +86,7 @@ def _readme_fair_rows():
     return readme_table("paper-table")[1]
 
 
-#: The README's fair-comparison table prints 4 significant digits (toolbox.output.markdown_table, ".4g"): half a
+#: The README's fair-comparison table prints 4 significant digits (toolbox.run.output.markdown_table, ".4g"): half a
 #: unit of the 4th digit is at most 5e-4 of the value
 README_TABLE_RTOL = 5e-4
 

@@ -14,7 +14,7 @@ import pytest
 
 from toolbox import paper
 from toolbox.errors import ScenarioError, ScenarioKeyError
-from toolbox.sweep import BUILTIN_SWEEPS, Sweep, load_sweep, plot_sweep, read_results, run_sweep
+from toolbox.run.sweep import BUILTIN_SWEEPS, Sweep, load_sweep, plot_sweep, read_results, run_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -180,7 +180,7 @@ def test_points_are_made_by_index_from_the_axes():
     negative indices, slices, len, iteration and == behave as the tuple of dicts did."""
     import itertools
 
-    from toolbox.sweep import SweepPoints
+    from toolbox.run.sweep import SweepPoints
 
     sw = Sweep.from_dict(_spec())
     axes = sw.axes
@@ -221,12 +221,12 @@ def test_validation_checks_each_axis_value_once_not_each_point(monkeypatch):
 def test_a_huge_sweep_is_refused_at_once_with_its_size(axes, size, monkeypatch):
     """The product of the axes' lengths and each random axis's n are bounded (MAX_RUNS) before any value is
     made: no np.random call of n = 10^18, no list of 10^9 points; refused in well under a second."""
-    from toolbox.sweep import MAX_RUNS
+    from toolbox.run.sweep import MAX_RUNS
 
     def no_rng(*a, **k):
         raise AssertionError("a random axis was sampled before the sweep's size was checked")
 
-    monkeypatch.setattr("toolbox.sweep.np.random.default_rng", no_rng)
+    monkeypatch.setattr("toolbox.run.sweep.np.random.default_rng", no_rng)
     t0 = time.perf_counter()
     with pytest.raises(ScenarioError, match=size) as info:
         Sweep.from_dict({"base": "fig5b", "methods": ["fixed"], "axes": axes})
@@ -301,8 +301,8 @@ def test_an_mvpm_sweep_runs_and_reads_back(tmp_path):
     import numpy as np
 
     import toolbox
-    from toolbox.metrics import METRIC_KEYS, THETA_METRIC_KEYS
-    from toolbox.mvpm import MVPM_METRIC_KEYS
+    from toolbox.core.metrics import METRIC_KEYS, THETA_METRIC_KEYS
+    from toolbox.parts.mvpm import MVPM_METRIC_KEYS
 
     sw = Sweep.from_dict({"base": "fig5b", "methods": ["mvpm+dob"], "axes": {"duration": [2.0, 3.0]}})
     assert sw.metrics == (*METRIC_KEYS, *MVPM_METRIC_KEYS)
@@ -327,8 +327,8 @@ def test_a_kind_declares_its_metrics_and_an_undeclared_one_is_a_failed_row(tmp_p
     from dataclasses import dataclass
 
     from toolbox import registry
-    from toolbox.assemble import Parts
-    from toolbox.feedforward import FixedFeedforward
+    from toolbox.assembly.assemble import Parts
+    from toolbox.parts.feedforward import FixedFeedforward
 
     @dataclass(frozen=True)
     class Counted(FixedFeedforward):

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from toolbox.errors import ScenarioError
-from toolbox.sweep import Sweep, read_results, run_sweep
+from toolbox.run.sweep import Sweep, read_results, run_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -211,7 +211,7 @@ def _live(pid: int) -> bool:
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_a_killed_sweep_leaves_no_live_worker(tmp_path):
     """SIGKILL of a 2-worker sweep (the CLI in a subprocess) while its workers run: within 5 s no worker process
-    is alive (each asked the kernel for SIGKILL at its parent's death: toolbox.procs.die_with_parent, the pool's
+    is alive (each asked the kernel for SIGKILL at its parent's death: toolbox.core.procs.die_with_parent, the pool's
     initializer).  Before, both kept running as orphans for over 60 s."""
     import psutil
     import tomli_w

@@ -1,4 +1,4 @@
-"""toolbox.systems: validation, structure, and the exact CasADi realisation."""
+"""toolbox.core.systems: validation, structure, and the exact CasADi realisation."""
 
 from __future__ import annotations
 
@@ -9,8 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from toolbox import paper
-from toolbox.errors import ImproperModelError, ModelError, SamplingTimeError, UnstableModelError
-from toolbox.systems import (
+from toolbox.core.systems import (
     as_tf,
     casadi_step,
     check_stable,
@@ -19,6 +18,7 @@ from toolbox.systems import (
     split_zeros,
     stability,
 )
+from toolbox.errors import ImproperModelError, ModelError, SamplingTimeError, UnstableModelError
 
 #: A direct-form realisation vs python-control's state-space one: rounding only.
 REALISATION_RTOL = 1e-10

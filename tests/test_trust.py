@@ -99,10 +99,10 @@ def test_validation_imports_nothing_and_checks_the_shape(tmp_path):
     with pytest.raises(UntrustedImportError, match=r"'this:s': .*module 'this', which is not trusted"):
         simulate(sc)
     assert "this" not in sys.modules
-    assert toolbox.trust.untrusted(sc) == [("plant.params.ode", "this:s")]
+    assert toolbox.core.trust.untrusted(sc) == [("plant.params.ode", "this:s")]
     with toolbox.config.use(allow_imports=["this"]):
-        assert toolbox.trust.untrusted(sc) == []
-        assert toolbox.trust.is_trusted("this") and not toolbox.trust.is_trusted("thistle")
+        assert toolbox.core.trust.untrusted(sc) == []
+        assert toolbox.core.trust.is_trusted("this") and not toolbox.core.trust.is_trusted("thistle")
 
 
 def test_a_function_passed_in_python_is_trusted(tmp_path):
@@ -114,7 +114,7 @@ def test_a_function_passed_in_python_is_trusted(tmp_path):
                             "parameters": {k: toolbox.machines.EMPS[k] for k in ("mass", "gain", "viscous",
                                                                                  "coulomb", "offset")}}
     sc = Scenario.from_dict(d)
-    assert toolbox.trust.is_trusted("tests.ode_example")   # the caller held the function
+    assert toolbox.core.trust.is_trusted("tests.ode_example")   # the caller held the function
     assert np.all(np.isfinite(simulate(sc, "fixed").e))
 
 
@@ -156,7 +156,7 @@ def test_a_file_outside_the_data_files_folder_is_refused(tmp_path, how, capsys):
 
 def test_sweep_and_design_files_name_scenarios_inside_their_folder(tmp_path, capsys):
     from toolbox.design import run_spec
-    from toolbox.sweep import load_sweep
+    from toolbox.run.sweep import load_sweep
 
     inner = tmp_path / "inner"
     inner.mkdir()
@@ -175,7 +175,7 @@ def test_sweep_and_design_files_name_scenarios_inside_their_folder(tmp_path, cap
 def test_outputs_record_files_by_relative_path_and_content(tmp_path):
     """The scenario hash covers the files' content, not where the checkout lives: the same folder copied elsewhere
     hashes the same; one changed byte of a table changes it."""
-    from toolbox.output import scenario_hash, write_run
+    from toolbox.run.output import scenario_hash, write_run
 
     a = tmp_path / "a"
     a.mkdir()
@@ -238,10 +238,10 @@ def test_a_huge_table_is_refused_by_the_memory_rule_before_it_is_read(tmp_path, 
         Scenario.from_dict(d, base_dir=tmp_path)
     monkeypatch.setenv("VPMFF_MAX_MEMORY_MB", "512")
     with pytest.raises(RunTooLargeError, match=r"table file theta.csv needs about 763 MiB \(100000000 rows"):
-        toolbox.signals.read_table(tmp_path / "theta.csv", "plant.theta", 10 ** 8)
+        toolbox.core.signals.read_table(tmp_path / "theta.csv", "plant.theta", 10 ** 8)
     monkeypatch.setenv("VPMFF_MAX_MEMORY_MB", "1024")   # fits now: the zeros are one line, refused unread
     with pytest.raises(TableFileError, match=r"line 1, column 1: a line longer than 4096 bytes"):
-        toolbox.signals.read_table(tmp_path / "theta.csv", "plant.theta", 10 ** 8)
+        toolbox.core.signals.read_table(tmp_path / "theta.csv", "plant.theta", 10 ** 8)
     assert time.perf_counter() - t0 < REFUSE_SECONDS
 
 
@@ -271,7 +271,7 @@ def test_dask_workers_get_the_trusted_modules_with_each_task(tmp_path, monkeypat
     the trust settings to every task, as it hands the plugins."""
     from dask.distributed import LocalCluster
 
-    from toolbox.sweep import Sweep, read_results, run_sweep
+    from toolbox.run.sweep import Sweep, read_results, run_sweep
 
     (tmp_path / "trusted_ode.py").write_text(EVIL.replace('Path(__file__).with_name("MARKER").write_text("imported")',
                                                           "pass"))

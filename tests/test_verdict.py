@@ -20,7 +20,7 @@ from dataclasses import replace
 import pytest
 
 from toolbox import paper
-from toolbox.simulate import simulate
+from toolbox.run.simulate import simulate
 from toolbox.studies import paper as study
 
 from .readme_tables import readme_table

@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 
 from toolbox import paper, simulate
 from toolbox.analysis import freq_response
+from toolbox.core.systems import stability
 from toolbox.errors import UnstableModelError
-from toolbox.feedforward import approximate_inverse
-from toolbox.systems import stability
+from toolbox.parts.feedforward import approximate_inverse
 
 #: zero phase: |Im(z^p G P)| relative to max |G P|, and Re >= -tiny.
 ZERO_PHASE_TOL = 1e-9
@@ -205,8 +205,8 @@ def test_fir_inverse_key_runs_the_filter_fir_inverse_designs():
     (the filter starts at rest: FixedFeedforward)."""
     import scipy.signal
 
-    from toolbox.feedforward import fir_inverse
-    from toolbox.signals import reference_signal
+    from toolbox.core.signals import reference_signal
+    from toolbox.parts.feedforward import fir_inverse
 
     sc = _uz(**{"method.fir": {"taps": 24, "preview": 6}})
     res = simulate(sc, "fixed:fir")
@@ -234,7 +234,7 @@ def test_fir_inverse_beats_zpetc_at_low_frequency_on_the_log_grid():
 def test_fir_inverse_preview_is_the_dob_delay_and_zero_preview_is_refused_by_the_dob():
     """The DOB's z^-p Pv^-1 uses the same inverse: with the FIR, p = fir.preview (>= 1 required)."""
     from toolbox.errors import ModelError
-    from toolbox.simulate import build_loop
+    from toolbox.run.simulate import build_loop
 
     loop = build_loop(_uz(**{"method.fir": {"taps": 24, "preview": 6}}), "fixed:fir+dob")
     assert [b for b in loop.blocks if b.name == "dob"][0].inverse_delay == 6

@@ -12,27 +12,34 @@ import functools as _functools
 import warnings as _warnings
 from importlib.metadata import PackageNotFoundError, version
 
-from . import (  # assemble registers the built-in kinds
-    assemble,
-    config,
-    errors,
-    machines,  # registers the EMPS drive (emps, emps_payload) as built-ins
-    paper,  # registers the paper's scenarios as built-ins
-    registry,
-    systems,
-    trials,  # registers the ILC trial runner with simulate()
+from . import _moved
+
+_moved.install()   # the module paths from before the subpackages keep working, with a DeprecationWarning
+
+from . import config, errors, machines, paper  # noqa: E402  (machines and paper register their scenarios)
+from .assembly import assemble  # noqa: E402  (assemble registers the built-in kinds)
+from .assembly.methods import Method, parse_method  # noqa: E402
+from .core import registry, systems  # noqa: E402
+from .core.registry import load_plugins  # noqa: E402
+from .parts import ilc as _ilc  # noqa: E402
+from .run import trials  # noqa: E402  (registers the ILC trial runner with simulate())
+from .run.simulate import (  # noqa: E402
+    Result,
+    Run,
+    build_loop,
+    simulate,
+    simulate_many,
+    simulate_methods,
+    simulate_stream,
 )
-from . import ilc as _ilc
-from .methods import Method, parse_method
-from .registry import load_plugins
-from .scenario import Scenario, load_scenario
-from .simulate import Result, Run, build_loop, simulate, simulate_many, simulate_methods, simulate_stream
-from .sweep import read_sweep
+from .run.sweep import read_sweep  # noqa: E402
+from .scenario import Scenario, load_scenario  # noqa: E402
 
 
 @_functools.wraps(trials.run_trials)
 def _run_trials_moved(*args, **kwargs):
-    _warnings.warn("toolbox.ilc.run_trials moved to toolbox.trials.run_trials", DeprecationWarning, stacklevel=2)
+    _warnings.warn("toolbox.ilc.run_trials moved to toolbox.run.trials.run_trials", DeprecationWarning,
+                   stacklevel=2)
     return trials.run_trials(*args, **kwargs)
 
 

@@ -26,13 +26,11 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import config, memory, paper
+from . import config, paper
+from .assembly.methods import parse_methods
 from .codegen import generate
-from .design import run_spec
-from .errors import ToolboxError
-from .methods import parse_methods
-from .output import write_run
-from .registry import (
+from .core import memory
+from .core.registry import (
     estimator_kind,
     estimator_names,
     feedforward_kind,
@@ -41,11 +39,14 @@ from .registry import (
     plant_kind,
     plant_names,
 )
+from .core.trust import untrusted
+from .design import run_spec
+from .errors import ToolboxError
+from .run.output import write_run
+from .run.simulate import simulate
+from .run.sweep import BUILTIN_SWEEPS, load_sweep, plot_sweep, run_sweep
 from .scenario import load_scenario, read_toml
-from .simulate import simulate
 from .studies import STUDIES, get_study
-from .sweep import BUILTIN_SWEEPS, load_sweep, plot_sweep, run_sweep
-from .trust import untrusted
 
 __all__ = ["main"]
 
@@ -91,7 +92,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    sc = load_scenario(args.scenario)   # validation imports nothing (toolbox.trust)
+    sc = load_scenario(args.scenario)   # validation imports nothing (toolbox.core.trust)
     sys.stdout.write(sc.to_toml(file_hashes=True))
     for where, path in untrusted(sc):
         top = path.split(":")[0].split(".")[0]
@@ -158,7 +159,7 @@ def _cmd_plot_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_cache(args: argparse.Namespace) -> int:
-    from . import cache
+    from .core import cache
 
     if args.action == "info":
         i = cache.info()
@@ -244,7 +245,7 @@ def _parser() -> argparse.ArgumentParser:
     ca = sub.add_parser("cache", help="the compiled-loop cache on disk: info, prune (to its size bound) or clear")
     ca.add_argument("action", choices=("info", "prune", "clear"))
     ca.add_argument("--max-mb", default=None, help="prune: the bound in MB (default VPMFF_CACHE_MAX_MB, or "
-                                                   "toolbox.cache.DEFAULT_MAX_MB)")
+                                                   "toolbox.core.cache.DEFAULT_MAX_MB)")
     ca.set_defaults(func=_cmd_cache)
     return p
 

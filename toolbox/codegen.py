@@ -1,6 +1,6 @@
 """The per-sample controller as C: what would run on a servo drive.
 
-:func:`controller_loop` takes the blocks the simulator uses (:func:`toolbox.simulate.build_loop`)
+:func:`controller_loop` takes the blocks the simulator uses (:func:`toolbox.run.simulate.build_loop`)
 and removes the plant: the measured output ``y_meas(k)`` becomes an input.  What is left is the
 controller of Fig. 3: the identification system QS, the estimator (the seek with its N_max
 unrolled steps), theta_m = Q[theta_hat], F(z, theta), the DOB, the PD and the actuator limits.
@@ -35,15 +35,15 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .assemble import build_loop, resolve_method
-from .blocks import Block, Sum
+from .assembly.assemble import build_loop, resolve_method
+from .core.blocks import Block, Sum
+from .core.loop import Loop
 from .errors import SimulationError
-from .loop import Loop
 
 __all__ = ["Measurement", "controller_loop", "GeneratedController", "generate", "replay_inputs", "compile_harness"]
 
 _CONTROLLER_OUTPUTS = ("u", "u_fb", "u_ff", "u_d", "theta_hat", "theta_m", "phi", "estimator_steps", "u_cmd")
-#: The multi-parameter VPM's per-parameter estimates and diagnostics (toolbox.mvpm).
+#: The multi-parameter VPM's per-parameter estimates and diagnostics (toolbox.parts.mvpm).
 _MVPM_OUTPUT_PREFIXES = ("theta_hat_", "theta_m_", "mvpm_")
 
 

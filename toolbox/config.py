@@ -4,23 +4,23 @@
     Whether :func:`toolbox.simulate` runs the loop as generated C when a call does not say.
     ``None`` (the default): compiled, unless ``VPMFF_COMPILED=0`` is in the environment at the call
     (read then, so that sweep worker processes, which inherit the environment, follow the parent).
-    Each loop structure is compiled once and cached on disk (:func:`toolbox.loop.compile_loops`);
-    without a C compiler the CasADi VM runs, with one :class:`toolbox.loop.CompilerWarning`.  The
+    Each loop structure is compiled once and cached on disk (:func:`toolbox.core.loop.compile_loops`);
+    without a C compiler the CasADi VM runs, with one :class:`toolbox.core.loop.CompilerWarning`.  The
     two give the same numbers (bit for bit on x86_64; tests/test_codegen.py bounds them at 1e-12).
 ``defaults["loop_cache_size"]``
-    How many loop structures :mod:`toolbox.loop` keeps built (least recently used first out).
+    How many loop structures :mod:`toolbox.core.loop` keeps built (least recently used first out).
 ``defaults["allow_imports"]``
     Modules a data file may name code in (``"module:function"``), besides the plugins and
-    ``VPMFF_ALLOW_IMPORTS`` (:mod:`toolbox.trust`; the CLI's ``--allow-import``).
+    ``VPMFF_ALLOW_IMPORTS`` (:mod:`toolbox.core.trust`; the CLI's ``--allow-import``).
 ``defaults["allowed_dirs"]``
     Folders outside a data file's own from which it may name files, besides ``VPMFF_ALLOW_FILES``
-    (:mod:`toolbox.trust`; the CLI's ``--allow-files``).
+    (:mod:`toolbox.core.trust`; the CLI's ``--allow-files``).
 ``defaults["max_memory_mb"]``
-    The most memory [MiB] one run may be estimated to need (:mod:`toolbox.memory`); ``None``: what the
+    The most memory [MiB] one run may be estimated to need (:mod:`toolbox.core.memory`); ``None``: what the
     machine has available now, or ``VPMFF_MAX_MEMORY_MB`` (the CLI's ``--max-memory``).
 ``defaults["cache_max_mb"]``
     The bound on the compiled-loop folder on disk in MB (least recently loaded first out).  ``None``:
-    ``VPMFF_CACHE_MAX_MB`` if set, else :data:`toolbox.cache.DEFAULT_MAX_MB`.
+    ``VPMFF_CACHE_MAX_MB`` if set, else :data:`toolbox.core.cache.DEFAULT_MAX_MB`.
 
 Change them for a block of code with :func:`use` (``with toolbox.config.use(compiled=True): ...``),
 which is what the CLI's ``--compiled`` does, or set an entry for the session.

@@ -38,18 +38,18 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .analysis import closed_loop_poles, theta_grid
-from .assemble import build_loop
+from .analysis.frequency import closed_loop_poles, theta_grid
+from .assembly.assemble import build_loop
+from .assembly.methods import parse_method
+from .core.filters import PAPER_Q
+from .core.registry import estimator_names
+from .core.schema import check_int, check_number, check_string, check_table
+from .core.trust import fragment, require_scenario
 from .errors import ScenarioError, ScenarioKeyError, ScenarioTypeError
-from .feedforward import fir_inverse  # the optimal FIR inverse by QP lives with the other inverses
-from .filters import PAPER_Q
-from .methods import parse_method
-from .registry import estimator_names
+from .parts.feedforward import fir_inverse  # the optimal FIR inverse by QP lives with the other inverses
+from .run.simulate import simulate
+from .run.sweep import _scenario_values
 from .scenario import load_scenario
-from .schema import check_int, check_number, check_string, check_table
-from .simulate import simulate
-from .sweep import _scenario_values
-from .trust import fragment, require_scenario
 
 __all__ = ["SMOOTH_PARAMETERS", "butter2", "cost_function", "gradient", "apply_design", "tune", "grid_search",
            "TuneResult", "fir_inverse", "DesignSpec", "read_spec", "run_spec"]
@@ -372,7 +372,7 @@ def read_spec(spec: Mapping[str, Any], base_dir=None) -> DesignSpec:
                             "(MAX_OUTER_POINTS)")
 
     def load(name, where):
-        sc = load_scenario(name, base_dir, where)   # a file the spec names lies in its folder (toolbox.trust)
+        sc = load_scenario(name, base_dir, where)   # a file the spec names lies in its folder (toolbox.core.trust)
         require_scenario(sc)   # code it names is trusted, before any of the design runs
         sc = sc.with_values(values) if values else sc
         for n in names:

@@ -94,11 +94,11 @@ class SimulationError(ToolboxError, RuntimeError):
 
 class RunTooLargeError(ToolboxError, MemoryError):
     """A run (or a table, or a sweep) would need more memory than is available or allowed; refused before any of
-    it is allocated, with the estimate (:mod:`toolbox.memory`)."""
+    it is allocated, with the estimate (:mod:`toolbox.core.memory`)."""
 
 
 class TrustError(ScenarioError, PermissionError):
-    """A data file asked for something the user has not trusted it with (:mod:`toolbox.trust`)."""
+    """A data file asked for something the user has not trusted it with (:mod:`toolbox.core.trust`)."""
 
     def __str__(self) -> str:  # PermissionError would format (errno, strerror)
         return str(self.args[0]) if self.args else ""
@@ -131,7 +131,7 @@ def check_table_keys(table, where: str, known: tuple[str, ...], required: tuple[
                      context: str = "") -> None:
     """A settings table must be a mapping with only ``known`` keys and every ``required`` one
     (ScenarioTypeError / ScenarioKeyError, naming ``where``): the one key check of every settings table
-    (:func:`toolbox.schema.check_table` is its front); ``context`` follows the key in the message (" for
+    (:func:`toolbox.core.schema.check_table` is its front); ``context`` follows the key in the message (" for
     kind 'sine'")."""
     if not isinstance(table, Mapping):
         raise ScenarioTypeError(f"{where}: expected a table with keys {', '.join(known)}, got {table!r}")

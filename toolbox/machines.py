@@ -2,7 +2,7 @@
 
 The EMPS (electro-mechanical positioning system; Janot, Gautier, Brunot, "Data set and reference models of
 EMPS", Workshop on Nonlinear System Identification Benchmarks, 2019) is a prismatic joint driven by a DC motor
-under a 1 kHz position loop.  Its published reference model is the axis library of :mod:`toolbox.nonlinear`::
+under a 1 kHz position loop.  Its published reference model is the axis library of :mod:`toolbox.parts.nonlinear`::
 
     M q'' = g_tau u - F_v q' - F_c sign(q') - offset
 
@@ -19,7 +19,7 @@ limit of 100 m/s^3 (the acceleration ramps in 8 ms: a trapezoid to the eye, and 
 feedforward's r'' exists), over 10 s (10,000 samples).
 
 The linear part the feedforward, the VPM and the DOB invert is the ZOH of g_tau / (M s^2 + F_v s)
-(:func:`toolbox.nonlinear.axis_linear_part`).  Its sampling zero is at -0.99929, so the exact inverse would
+(:func:`toolbox.parts.nonlinear.axis_linear_part`).  Its sampling zero is at -0.99929, so the exact inverse would
 ring for seconds: the scenarios use ``method.inverse = "zpetc"``.  theta bounds [0.6, 1.2] hold the payload
 case's theta = 1 / 1.3 = 0.77 with margin.
 
@@ -37,7 +37,7 @@ from __future__ import annotations
 import copy
 from typing import Any
 
-from .nonlinear import axis_linear_part
+from .parts.nonlinear import axis_linear_part
 from .scenario import Scenario, register_builtin_scenarios
 
 __all__ = ["EMPS", "SCENARIOS", "scenario", "scenario_dict"]

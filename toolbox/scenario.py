@@ -10,12 +10,12 @@ The schema (a public contract: keys may be added, these keep working)::
     num = [0.7979e-5, 0.7957e-5]
     den = [1.0, -1.992, 0.992]
     # ... or continuous = {num = [1.0], den = [1.0, 2.0, 0.0]} with discretize = "zoh"
-    theta_acts_on = "output"         # or "input" (toolbox.plant)
+    theta_acts_on = "output"         # or "input" (toolbox.parts.plant)
     allow_unstable = false           # an unstable P is refused unless true
-    [plant.theta]                    # constant | line | sine | step | table (toolbox.signals); default constant 1
+    [plant.theta]                    # constant | line | sine | step | table (toolbox.core.signals); default constant 1
     [plant.switch]                   # optional: P -> P' at `at` seconds (num/den or continuous);
-                                     #   form = "difference_equation" | "output_map" (toolbox.plant)
-    kind = "variable_gain"           # or "ode": a nonlinear plant integrated by RK4 (toolbox.nonlinear), whose
+                                     #   form = "difference_equation" | "output_map" (toolbox.parts.plant)
+    kind = "variable_gain"           # or "ode": a nonlinear plant integrated by RK4 (toolbox.parts.nonlinear), whose
                                      #   [plant.params] are the axis library (mass, gain, viscous, coulomb,
                                      #   friction = "sign" | "tanh", velocity_scale, stribeck, stribeck_velocity,
                                      #   offset, saturation, quantization, substeps, theta_parameter = "mass" |
@@ -27,35 +27,36 @@ The schema (a public contract: keys may be added, these keep working)::
     [reference]                      # sine | multisine | scurve | table
     [controller]                     # pd (kp, kd; eq. (37)) | tf (num, den) | cascade (kp [1/s], kv: u = kv (kp
                                      #   (r - y) - v_hat)) | two_dof (e = {num, den}, y = {num, den}: u = C_e[e]
-                                     #   - C_y[y]); with C_y a feedforward adds C_y[r] (toolbox.assemble)
+                                     #   - C_y[y]); with C_y a feedforward adds C_y[r] (toolbox.assembly.assemble)
     [method]                         # feedforward = none | fixed | vpm | mvpm | oracle | oracle_raw | invdyn | bf
-                                     #   (default fixed; invdyn: the ode axis's inverse dynamics, toolbox.nonlinear;
-                                     #   bf: basis functions of the reference, toolbox.basis)
+                                     #   (default fixed; invdyn: the ode axis's inverse dynamics,
+                                     #   toolbox.parts.nonlinear;
+                                     #   bf: basis functions of the reference, toolbox.parts.basis)
                                      # inverse = "exact" | "zpetc" | "zmetc" | "npz_ignore" | "fir"; zero_radius
                                      #   (zeros with |z| < radius are cancelable, default 1.0)
                                      # fir = {taps, preview, w_max, w_min, grid, n_freq, u_max} (the
-                                     #   optimal FIR inverse, toolbox.feedforward.FIRSettings)
+                                     #   optimal FIR inverse, toolbox.parts.feedforward.FIRSettings)
                                      # dob = true | false (Fig. 3's DOB)
                                      # q_filter, q_d_filter = {num, den} | {kind = "butterworth", order,
                                      #   cutoff_hz} (default eq. (44)); q_on = "theta" | "u_ff"
                                      # inverse_order = "pre" | "post"; oracle_preview = 0 (samples)
                                      # estimator = "seek" | "closed_form" | "qp" | "rls" (optional)
                                      # bounds = [lo, hi] (required with an estimator; 0 < lo < hi)
-                                     # qs_input = "u" | "u_minus_ud" | "parallel_loop" (toolbox.vpm)
+                                     # qs_input = "u" | "u_minus_ud" | "parallel_loop" (toolbox.parts.vpm)
                                      # identification = "level" | "differenced" | "bias": what theta is fitted
-                                     #   to (toolbox.vpm.EstimatorBlock); bias_terms = ["output", "force",
+                                     #   to (toolbox.parts.vpm.EstimatorBlock); bias_terms = ["output", "force",
                                      #   "coulomb"] (bias: recursive least squares, estimator = "rls")
     [estimator]                      # optional: guard, and [estimator.seek] / .qp / .rls settings
-                                     # (toolbox.estimators; defaults documented there)
+                                     # (toolbox.parts.estimators; defaults documented there)
     [actuator]                       # optional: limit, rate_limit (> 0): saturation with DOB anti-windup
-    [ilc]                            # optional: law, trials, gamma, lead, q_filter, ... (toolbox.ilc); for the
+    [ilc]                            # optional: law, trials, gamma, lead, q_filter, ... (toolbox.parts.ilc); for the
                                      #   law bf: weight_e, weight_dtheta, max_condition
     [mvpm]                           # optional: basis = "delta" | "z", parameters = ["beta0", "beta1"],
                                      #   bounds = [[lo, hi], ...], window, rho, shape_rho, zero_radius
-                                     #   (the multi-parameter VPM, toolbox.mvpm.MVPMSettings)
+                                     #   (the multi-parameter VPM, toolbox.parts.mvpm.MVPMSettings)
     [noise]                          # optional: sigma >= 0, seed (int, default 0): measurement noise on y
     [bf]                             # optional: terms = ["acc", "vel", ...], theta = [...] (else fitted to the
-                                     #   model's inverse): the basis-function feedforward (toolbox.basis);
+                                     #   model's inverse): the basis-function feedforward (toolbox.parts.basis);
                                      #   adapt = "none" | "rls", forgetting in (0, 1], p0 > 0 (online RLS)
 
 Table files (``file = "theta.csv"``) are one numeric column with an optional header
@@ -78,17 +79,24 @@ from typing import Any
 import control
 import numpy as np
 
-from . import memory
-from .analysis import check_loop_stability
-from .basis import BFSettings
+from .analysis.frequency import check_loop_stability
+from .assembly.methods import ILC, parse_method, scenario_method_name
+from .core import memory
+from .core.filters import PAPER_Q, FilterSpec
+from .core.registry import estimator_names, feedforward_kind, feedforward_names, plant_kind
+from .core.schema import check_bool, check_number, check_numbers, check_string, check_table
+from .core.signals import DISTURBANCE_KINDS, REFERENCE_KINDS, THETA_KINDS, Rule, disturbance_signal, theta_signal
+from .core.systems import DISCRETIZE_METHODS, as_tf, check_dt, check_stable, coefficients, discretize
+from .core.trust import check_path, fragment
 from .errors import (
     ScenarioError,
     ScenarioFileNotFoundError,
     ScenarioKeyError,
     ScenarioTypeError,
 )
-from .estimators import Bounds, EstimatorSettings
-from .feedforward import (
+from .parts.basis import BFSettings
+from .parts.estimators import Bounds, EstimatorSettings
+from .parts.feedforward import (
     DEFAULT_INVERSE_ORDER,
     DEFAULT_ZERO_RADIUS,
     INVERSE_ORDERS,
@@ -96,18 +104,11 @@ from .feedforward import (
     Q_PLACEMENTS,
     FIRSettings,
 )
-from .filters import PAPER_Q, FilterSpec
-from .ilc import ILCSettings
-from .methods import ILC, parse_method, scenario_method_name
-from .mvpm import MultiParameterModel, MVPMSettings
-from .nonlinear import FUNCTION_KEYS
-from .plant import SWITCH_FORMS, THETA_ACTS_ON, check_plant_models
-from .registry import estimator_names, feedforward_kind, feedforward_names, plant_kind
-from .schema import check_bool, check_number, check_numbers, check_string, check_table
-from .signals import DISTURBANCE_KINDS, REFERENCE_KINDS, THETA_KINDS, Rule, disturbance_signal, theta_signal
-from .systems import DISCRETIZE_METHODS, as_tf, check_dt, check_stable, coefficients, discretize
-from .trust import check_path, fragment
-from .vpm import BIAS_TERMS, DEFAULT_QS_INPUT, IDENTIFICATIONS, QS_INPUTS
+from .parts.ilc import ILCSettings
+from .parts.mvpm import MultiParameterModel, MVPMSettings
+from .parts.nonlinear import FUNCTION_KEYS
+from .parts.plant import SWITCH_FORMS, THETA_ACTS_ON, check_plant_models
+from .parts.vpm import BIAS_TERMS, DEFAULT_QS_INPUT, IDENTIFICATIONS, QS_INPUTS
 
 __all__ = [
     "GRID_TOL",
@@ -230,7 +231,7 @@ class LTISpec:
 
 @dataclass(frozen=True)
 class SwitchSpec:
-    """P -> P' at ``at`` seconds (Section V-B, eq. (45)); ``form`` is how (:mod:`toolbox.plant`)."""
+    """P -> P' at ``at`` seconds (Section V-B, eq. (45)); ``form`` is how (:mod:`toolbox.parts.plant`)."""
 
     at: float
     model: LTISpec
@@ -240,7 +241,7 @@ class SwitchSpec:
 @dataclass(frozen=True)
 class PlantSpec:
     """``[plant]``: the nominal model P (also the default model of the feedforward), theta, the switch, and
-    the plant kind that turns them into a block (:mod:`toolbox.registry`; ``variable_gain`` by default,
+    the plant kind that turns them into a block (:mod:`toolbox.core.registry`; ``variable_gain`` by default,
     a plugin's kind with its ``[plant.params]``)."""
 
     model: LTISpec
@@ -310,9 +311,9 @@ class MethodConfig:
 
     ``feedforward`` and ``dob`` make the default method name (``vpm+dob``...).
     ``estimator`` (seek | closed_form | qp | rls, or None) with ``bounds`` (Assumption 1)
-    and ``qs_input`` (:mod:`toolbox.vpm`).  ``q_filter`` (Q of (22)) and ``q_d_filter``
+    and ``qs_input`` (:mod:`toolbox.parts.vpm`).  ``q_filter`` (Q of (22)) and ``q_d_filter``
     (Q_d of Fig. 3) default to eq. (44); ``q_on`` puts Q on theta (default) or on u_ff;
-    ``inverse_order`` is where 1/theta enters F and the DOB's Pv^-1 (:mod:`toolbox.feedforward`);
+    ``inverse_order`` is where 1/theta enters F and the DOB's Pv^-1 (:mod:`toolbox.parts.feedforward`);
     ``oracle_preview`` is how many samples ahead the ``oracle`` reads theta.
     """
 
@@ -389,7 +390,7 @@ class MethodConfig:
 
 @dataclass(frozen=True)
 class ActuatorSpec:
-    """``[actuator]``: optional |u| <= limit and |du/dt| <= rate_limit (toolbox.plant.Actuator)."""
+    """``[actuator]``: optional |u| <= limit and |du/dt| <= rate_limit (toolbox.parts.plant.Actuator)."""
 
     limit: float | None = None
     rate_limit: float | None = None
@@ -602,7 +603,7 @@ class Scenario:
         return tomli_w.dumps(self.to_dict(file_hashes, resolve_files=resolve_files))
 
     def imports(self) -> list[tuple[str, str]]:
-        """The code this scenario names, as (key, ``"module:function"``) pairs (:mod:`toolbox.trust` decides
+        """The code this scenario names, as (key, ``"module:function"``) pairs (:mod:`toolbox.core.trust` decides
         whether it may be imported; nothing is imported here)."""
         if self.plant.kind != "ode":
             return []
@@ -644,15 +645,15 @@ class Scenario:
         p_kind = check_string(plant_t.get("kind", PlantSpec.kind), "plant.kind")
         p_params = dict(check_table(plant_t.get("params", {}), "plant.params"))
         if p_kind == "ode":   # a Python ODE given as a function: kept as its import path (the manifest, workers)
-            from .nonlinear import function_path
+            from .parts.nonlinear import function_path
 
             for key in ("ode", "output"):
                 if callable(p_params.get(key)):
                     p_params[key] = function_path(p_params[key], f"plant.params.{key}")
         plant_kind(p_kind).check(p_params, "plant.params")
         if p_kind == "ode" and "ode" not in p_params and not any(k in plant_t for k in ("num", "continuous", "tf")):
-            # the axis library's linear part, derived: the ZOH of g / (M s^2 + F_v s) (toolbox.nonlinear)
-            from .nonlinear import axis_linear_part
+            # the axis library's linear part, derived: the ZOH of g / (M s^2 + F_v s) (toolbox.parts.nonlinear)
+            from .parts.nonlinear import axis_linear_part
 
             num, den = axis_linear_part(p_params)
             plant_t = {**plant_t, "continuous": {"num": num, "den": den},
@@ -785,7 +786,7 @@ class Scenario:
                    base_dir=base)
 
     def mvpm_model(self):
-        """The :class:`toolbox.mvpm.MultiParameterModel` of ``[mvpm]`` on the model the feedforward inverts
+        """The :class:`toolbox.parts.mvpm.MultiParameterModel` of ``[mvpm]`` on the model the feedforward inverts
         (built once per scenario)."""
         return self._mvpm_model
 
@@ -879,7 +880,7 @@ def load_scenario(spec: str | Path | Scenario, base_dir: str | Path | None = Non
     text = str(spec)
     if text in _BUILTIN:
         return _BUILTIN[text](text)
-    # named by a data file (a sweep's base, a design spec's scenarios): inside that file's folder (toolbox.trust)
+    # named by a data file (a sweep's base, a design spec's scenarios): inside that file's folder (toolbox.core.trust)
     path = check_path(text, Path(base_dir), where) if base_dir is not None else Path(text)
     if path.is_file():
         return Scenario.from_toml(path)

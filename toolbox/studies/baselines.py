@@ -19,11 +19,11 @@ from typing import Any
 import numpy as np
 
 from .. import paper
-from ..analysis import fit_alternating_decay, pole_info
-from ..feedforward import exact_inverse
-from ..metrics import METRIC_KEYS, THETA_METRIC_KEYS
-from ..output import write_manifest
-from ..simulate import simulate
+from ..analysis.frequency import fit_alternating_decay, pole_info
+from ..core.metrics import METRIC_KEYS, THETA_METRIC_KEYS
+from ..parts.feedforward import exact_inverse
+from ..run.output import write_manifest
+from ..run.simulate import simulate
 from ._main import study_main
 
 SUMMARY = "every Fig. 4/5 case with no feedforward and fixed feedforward; start-up transient of P^-1"

@@ -16,7 +16,7 @@ distance, top speed and acceleration.  The drawn values are in ``manifest.json``
 ``fixed+ilc:norm_optimal`` and ``fixed+ilc:inverse`` (lifted ILC, learning a signal), ``bf`` (theta_ff fitted to
 the model's inverse on each trial's reference), ``bf+ilc:bf`` and ``bf+dob+ilc:bf`` (ILC with basis functions,
 from the model's fit on trial 1), ``bf[adapt=rls]`` and ``bf+dob[adapt=rls]`` (the online filtered-basis RLS of
-:mod:`toolbox.basis` with ``Config.forgetting``; each trial starts from the theta_ff the last one ended with,
+:mod:`toolbox.parts.basis` with ``Config.forgetting``; each trial starts from the theta_ff the last one ended with,
 as an adaptive feedforward that keeps running between tasks; trial 1 from the model's fit).  Methods that do not
 learn run each trial's scenario once.
 
@@ -44,11 +44,11 @@ import numpy as np
 
 from .. import machines, paper
 from ..errors import ToolboxError
-from ..ilc import ILCConvergenceWarning
-from ..output import markdown_table, write_csv, write_manifest
+from ..parts.ilc import ILCConvergenceWarning
+from ..run.output import markdown_table, write_csv, write_manifest
+from ..run.simulate import simulate
+from ..run.trials import run_trials
 from ..scenario import Scenario
-from ..simulate import simulate
-from ..trials import run_trials
 from ._main import study_main
 
 SUMMARY = ("basis-function feedforward (model fit, ILC with basis functions, online RLS) vs VPM, DOB and lifted ILC "

@@ -13,7 +13,7 @@ held out on 5(a) and 5(e), subject to the largest closed-loop pole radius over t
 <= 0.9995.  Reported: initial and optimal values, the RMS error on every scenario before and after
 (the held-out ones too, also when they get worse), IPOPT's status and iterations, the pole radius
 as constrained (5 thetas) and again on a finer theta grid, the cost along the segment from the
-initial design to the optimum, and the optimum re-run through :func:`toolbox.simulate.simulate`.
+initial design to the optimum, and the optimum re-run through :func:`toolbox.run.simulate.simulate`.
 
 (c) **Derivative-free outer search** (:func:`toolbox.design.grid_search`) over non-smooth settings
 of vpm+dob with the seek estimator (the theta bounds and kappa), which have no useful gradient.
@@ -35,11 +35,11 @@ from typing import Any
 import numpy as np
 
 from .. import design, paper
-from ..analysis import closed_loop_poles, theta_grid
-from ..methods import parse_method
-from ..output import markdown_table, write_csv, write_manifest
+from ..analysis.frequency import closed_loop_poles, theta_grid
+from ..assembly.methods import parse_method
+from ..run.output import markdown_table, write_csv, write_manifest
+from ..run.simulate import simulate
 from ..scenario import load_scenario
-from ..simulate import simulate
 from ._main import study_main
 
 SUMMARY = "design by optimisation: AD gradient vs finite differences, IPOPT tuning (train/held out), outer grid"

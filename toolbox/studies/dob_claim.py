@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 
 from .. import paper
-from ..analysis import closed_loop_poles, dob_inner_loop_poles, eq28_gap, frequency_grid, stability_margin
-from ..output import markdown_table, write_csv, write_manifest
+from ..analysis.frequency import closed_loop_poles, dob_inner_loop_poles, eq28_gap, frequency_grid, stability_margin
+from ..run.output import markdown_table, write_csv, write_manifest
 from ._main import study_main
 from .baselines import startup
 

@@ -27,11 +27,11 @@ from typing import Any
 import numpy as np
 
 from .. import paper
-from ..estimators import CvxpyQP, OsqpQP, quiet_c_stdout, run_numpy
-from ..metrics import THETA_METRIC_KEYS
-from ..output import markdown_table, write_csv, write_manifest
+from ..core.metrics import THETA_METRIC_KEYS
+from ..parts.estimators import CvxpyQP, OsqpQP, quiet_c_stdout, run_numpy
+from ..run.output import markdown_table, write_csv, write_manifest
+from ..run.simulate import build_loop, simulate
 from ..scenario import Scenario
-from ..simulate import build_loop, simulate
 from ._main import study_main
 
 SUMMARY = "theta estimators (seek, closed form, QP, RLS) on Fig. 4 (a)-(d): accuracy, noise, cost"

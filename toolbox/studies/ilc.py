@@ -21,10 +21,10 @@ from typing import Any
 import numpy as np
 
 from .. import paper
-from ..ilc import ILCConvergenceWarning
-from ..output import write_csv, write_manifest
-from ..simulate import simulate
-from ..trials import run_trials
+from ..parts.ilc import ILCConvergenceWarning
+from ..run.output import write_csv, write_manifest
+from ..run.simulate import simulate
+from ..run.trials import run_trials
 from ._main import study_main
 
 SUMMARY = "ILC (inverse, P-type, on top of fixed) vs vpm+dob over repetitive and non-repetitive trials"

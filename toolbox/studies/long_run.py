@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 
 from .. import paper
-from ..output import manifest
-from ..simulate import simulate
+from ..run.output import manifest
+from ..run.simulate import simulate
 from ._main import study_main
 
 SUMMARY = "10^6 samples of vpm+dob: invariants, metric drift, and phi's drift under (43) per qs_input"

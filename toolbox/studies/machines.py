@@ -28,9 +28,9 @@ import numpy as np
 
 from .. import machines, paper
 from ..errors import SimulationError
-from ..output import markdown_table, write_csv, write_manifest
+from ..run.output import markdown_table, write_csv, write_manifest
+from ..run.simulate import Run, simulate_many
 from ..scenario import Scenario
-from ..simulate import Run, simulate_many
 from ._main import study_main
 
 SUMMARY = ("machines beyond theta P: the EMPS drive (friction, offset, cascade) and an integrating servo whose "

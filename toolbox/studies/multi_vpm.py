@@ -1,4 +1,4 @@
-"""Study ``multi_vpm``: the multi-parameter VPM (:mod:`toolbox.mvpm`) against the single gain, on plants
+"""Study ``multi_vpm``: the multi-parameter VPM (:mod:`toolbox.parts.mvpm`) against the single gain, on plants
 whose numerator changes.
 
 Cases (theta sine (41) on the output in each, the plant switching P -> P' part-way):
@@ -6,7 +6,7 @@ Cases (theta sine (41) on the output in each, the plant switching P -> P' part-w
 ``fig5e``
     The paper's Fig. 5(e): P (36) -> P' (45) at 6 s, reference 1.4 sin(t).  At 1 rad/s P' / P is
     nearly a pure gain (0.78), so the new shape is barely excited.  The built-in switch keeps the
-    difference equation's past outputs (:mod:`toolbox.plant`), which leaves y = P'[u] plus an offset
+    difference equation's past outputs (:mod:`toolbox.parts.plant`), which leaves y = P'[u] plus an offset
     that no numerator explains (the integrator holds it).
 ``fig5e, output-map switch``
     The same with ``[plant.switch] form = "output_map"``: the numerator (output map) changes and the
@@ -42,9 +42,9 @@ from typing import Any
 import numpy as np
 
 from .. import paper
-from ..output import markdown_table, write_csv, write_manifest
+from ..run.output import markdown_table, write_csv, write_manifest
+from ..run.simulate import simulate
 from ..scenario import Scenario
-from ..simulate import simulate
 from ._main import study_main
 
 SUMMARY = "multi-parameter VPM vs the single gain (fair bounds), with/without DOB, on numerator changes"
@@ -166,7 +166,7 @@ def plot_errors(results: dict[str, Any], config: Config, path: Path) -> None:
 def plot_parameters(results: dict[str, Any], config: Config, path: Path) -> None:
     from matplotlib.figure import Figure
 
-    from ..mvpm import true_parameters
+    from ..parts.mvpm import true_parameters
 
     cases = [c for c in config.cases if (c, "mvpm") in results["traces"]]
     if not cases:

@@ -37,14 +37,14 @@ from typing import Any
 import numpy as np
 
 from .. import paper
-from ..analysis import unstable_frozen_points
+from ..analysis.frequency import unstable_frozen_points
+from ..core.registry import estimator_names
 from ..errors import SimulationError
-from ..feedforward import DEFAULT_INVERSE_ORDER
-from ..output import markdown_table, scenario_entry, write_csv, write_manifest
-from ..registry import estimator_names
+from ..parts.feedforward import DEFAULT_INVERSE_ORDER
+from ..parts.vpm import DEFAULT_QS_INPUT
+from ..run.output import markdown_table, scenario_entry, write_csv, write_manifest
+from ..run.simulate import Run, simulate, simulate_many, submit_many
 from ..scenario import Scenario
-from ..simulate import Run, simulate, simulate_many, submit_many
-from ..vpm import DEFAULT_QS_INPUT
 from ._main import study_main
 
 SUMMARY = "Figs. 4 and 5 of the paper: every case x method x estimator, fair comparison, ablations"
@@ -85,9 +85,9 @@ class VerdictGrid:
     """The values of each verdict axis (:data:`VERDICT_AXES`); each must contain :data:`VERDICT_DEFAULT`'s.
 
     ``qp`` runs with ``estimator.qp.window = qp_window`` and ``rho = qp_rho``: with the default window of
-    one sample and rho = 0 the QP *is* the closed form ``clip(y / phi)`` (toolbox.estimators), so a
+    one sample and rho = 0 the QP *is* the closed form ``clip(y / phi)`` (toolbox.parts.estimators), so a
     25-sample (0.1 s) least-squares window makes it a distinct estimator.  The seek runs with
-    ``toolbox.estimators.SeekSettings()`` as they are at run time (recorded in ``estimator_settings``
+    ``toolbox.parts.estimators.SeekSettings()`` as they are at run time (recorded in ``estimator_settings``
     and the manifest, never copied here).  Q_d cutoffs are 2nd-order Butterworth designs (valid below
     the Nyquist frequency 1 / (2 Ts) = 125 Hz at Ts = 4 ms); 62.5 Hz is eq. (44) as printed.  Noise is
     Gaussian on the measured y with ``noise_seed`` (sigma = 0: no noise); r = 1.4 sin(t) (38), so

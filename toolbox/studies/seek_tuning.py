@@ -57,10 +57,10 @@ import numpy as np
 
 from .. import paper
 from ..errors import StabilityWarning
-from ..estimators import SeekSettings
-from ..output import markdown_table, write_csv, write_manifest
+from ..parts.estimators import SeekSettings
+from ..run.output import markdown_table, write_csv, write_manifest
+from ..run.simulate import Result, simulate
 from ..scenario import Scenario
-from ..simulate import Result, simulate
 from ._main import study_main
 
 SUMMARY = "the seek's settings (kappa, N_max, xi_max, m, h, delta, update) by a stated search; validation"
@@ -138,7 +138,7 @@ def validation_scenario(case: str, duration: float | None = None) -> Scenario:
 def closed_form_same_data(res: Result) -> np.ndarray:
     """The guarded, bounded closed form clip(y / phi, lo, hi) on the samples of ``res`` (its y_meas and phi),
     holding the previous value where |phi| < guard, starting from clip(1, lo, hi): the exact minimiser of
-    J at every sample, as :mod:`toolbox.estimators` defines it."""
+    J at every sample, as :mod:`toolbox.parts.estimators` defines it."""
     sc = res.scenario
     b = sc.method.bounds
     guard = sc.estimator.guard_for(res.r)
@@ -359,7 +359,7 @@ def main(out: str | Path = "results/seek_tuning", config: Config = Config()) -> 
 
 
 def seek_settings(setting: Mapping[str, Any]) -> SeekSettings:
-    """A :class:`~toolbox.estimators.SeekSettings` from a row of the study (its fields only)."""
+    """A :class:`~toolbox.parts.estimators.SeekSettings` from a row of the study (its fields only)."""
     names = {f.name for f in fields(SeekSettings)}
     return SeekSettings(**{k: v for k, v in setting.items() if k in names})
 

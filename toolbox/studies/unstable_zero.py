@@ -6,7 +6,7 @@ degree 3 in continuous time, so the ZOH adds two sampling zeros, at about -3.38 
 unit circle: the exact inverse is unstable) and -0.24.  The paper's PD (37) still stabilises it.
 The paper's theta rules (40), (41), (42) and (41) with the disturbance (43), and theta = 1 (the
 model exact: what the inverse alone achieves), are run with ZPETC, ZMETC, NPZ-ignore and the
-optimal FIR inverse with preview (:func:`toolbox.feedforward.fir_inverse`, ``Config.fir``), each as
+optimal FIR inverse with preview (:func:`toolbox.parts.feedforward.fir_inverse`, ``Config.fir``), each as
 the fixed feedforward and as the VPM feedforward (seek), with and without the DOB (whose
 z^-p Pv^-1 uses the same approximate inverse, so the FIR's preview p is also the DOB's delay).
 
@@ -31,10 +31,10 @@ import numpy as np
 
 from .. import paper
 from ..errors import ToolboxError
-from ..feedforward import approximate_inverse
-from ..output import markdown_table, write_csv, write_manifest
+from ..parts.feedforward import approximate_inverse
+from ..run.output import markdown_table, write_csv, write_manifest
+from ..run.simulate import simulate
 from ..scenario import Scenario
-from ..simulate import simulate
 from ._main import study_main
 
 SUMMARY = "ZPETC vs ZMETC vs NPZ-ignore vs the optimal FIR inverse on a servo with an unstable sampling zero"

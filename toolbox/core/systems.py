@@ -1,0 +1,369 @@
+"""Discrete LTI helpers: validation, structure, and the exact CasADi realisation.
+
+Models enter the toolbox as a ``control.TransferFunction`` (discrete time, SISO)
+or as a tuple ``(num, den, dt)`` with coefficients in descending powers of z, as
+python-control and scipy.signal use them.  :func:`as_tf` validates either form
+and returns a ``control.TransferFunction``; every other function here takes one.
+
+The realisation used inside the rolled loop is the *direct form I* difference
+equation
+
+    y(k) = -sum_{i=1..n} a_i y(k-i) + sum_{l=0..n} b_l u(k-l),
+
+with ``a`` and the lag-padded numerator ``b`` normalised by ``den[0]``.  Its
+state is the window of past inputs and outputs, ``x = [y(k-1..k-n), u(k-1..k-n)]``.
+This is the realisation the paper's plant switch (Section V-B) calls for: when
+P -> P' the new coefficients act on the kept past inputs and outputs, so y stays
+continuous.  It is also exact: no similarity transform, no rounding beyond the
+normalisation by ``den[0]``.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import control
+import numpy as np
+
+from ..errors import (
+    ImproperModelError,
+    ModelError,
+    SamplingTimeError,
+    UnstableModelError,
+)
+
+__all__ = [
+    "DT_RTOL",
+    "UNSTABLE_POLE_TOL",
+    "CIRCLE_TOL",
+    "REPEATED_POLE_TOL",
+    "DISCRETIZE_METHODS",
+    "as_tf",
+    "coefficients",
+    "check_dt",
+    "relative_degree",
+    "stability",
+    "check_stable",
+    "split_zeros",
+    "discretize",
+    "DirectForm",
+    "shift_window",
+    "casadi_step",
+]
+
+#: Two sampling times are the same when they agree to this relative tolerance.
+DT_RTOL = 1e-12
+#: A pole is unstable when |p| > 1 + UNSTABLE_POLE_TOL.  numpy places the paper's
+#: integrator of eq. (36) at 1.000000000000002, so the tolerance must exceed ~1e-15.
+UNSTABLE_POLE_TOL = 1e-9
+#: A pole with | |p| - 1 | <= CIRCLE_TOL lies on the unit circle.
+CIRCLE_TOL = 1e-6
+#: Two poles on the unit circle closer than this count as one repeated pole.
+#: numpy's roots of a double root split by ~sqrt(machine eps) ~ 1.5e-8 (times the
+#: coefficient scale), so 1e-5 catches them with room to spare.
+REPEATED_POLE_TOL = 1e-5
+
+#: Continuous-to-discrete methods accepted by :func:`discretize` (python-control names).
+DISCRETIZE_METHODS = ("zoh", "foh", "tustin", "bilinear", "matched", "impulse", "euler", "backward_diff")
+
+
+def _finite_1d(values: Any, what: str) -> np.ndarray:
+    try:
+        arr = np.atleast_1d(np.asarray(values, dtype=float)).ravel()
+    except (TypeError, ValueError) as exc:
+        raise ModelError(f"{what}: expected a list of numbers, got {values!r}") from exc
+    if arr.size == 0:
+        raise ModelError(f"{what}: expected at least one coefficient, got an empty list")
+    if not np.all(np.isfinite(arr)):
+        raise ModelError(f"{what}: coefficients must be finite, got {arr.tolist()}")
+    return arr
+
+
+def _strip(arr: np.ndarray) -> np.ndarray:
+    nz = np.flatnonzero(arr)
+    return arr[nz[0]:] if nz.size else arr[-1:]
+
+
+def check_dt(dt: Any, name: str, expected: float | None = None) -> float:
+    """Validate a sampling time and, if given, that it equals ``expected``.
+
+    Raises
+    ------
+    SamplingTimeError
+        ``dt`` is not a positive finite number (python-control's ``True``, "discrete
+        with unspecified period", is refused), or differs from ``expected`` by more
+        than :data:`DT_RTOL` relative.
+    """
+    if isinstance(dt, bool) or dt is None:
+        raise SamplingTimeError(
+            f"{name}: sampling time dt={dt!r}; expected a positive number of seconds "
+            "(a discrete-time model with a known period)"
+        )
+    try:
+        val = float(dt)
+    except (TypeError, ValueError) as exc:
+        raise SamplingTimeError(f"{name}: sampling time dt={dt!r} is not a number") from exc
+    if not math.isfinite(val) or val <= 0.0:
+        raise SamplingTimeError(f"{name}: sampling time dt={dt!r}; expected dt > 0")
+    if expected is not None and abs(val - expected) > DT_RTOL * abs(expected):
+        raise SamplingTimeError(
+            f"{name}: sampling time dt={val!r} does not match the loop's Ts={expected!r}; "
+            "every model of one loop must share one sampling time"
+        )
+    return val
+
+
+def as_tf(model: Any, name: str = "model", dt: float | None = None) -> control.TransferFunction:
+    """Validate a discrete SISO model and return it as a ``control.TransferFunction``.
+
+    Parameters
+    ----------
+    model : control.TransferFunction or tuple
+        A discrete-time SISO transfer function, or ``(num, den, dt)``, or
+        ``(num, den)`` when ``dt`` is given.  Coefficients in descending powers of z.
+    name : str
+        What the model is (``"plant"``, ``"controller"``...), used in error messages.
+    dt : float, optional
+        The loop's sampling time.  When given, the model's own dt must equal it.
+
+    Returns
+    -------
+    control.TransferFunction
+        Discrete (``dt > 0``), SISO, proper, with finite coefficients and a
+        denominator whose leading coefficient is non-zero.
+
+    Raises
+    ------
+    ModelError, ImproperModelError, SamplingTimeError
+    """
+    if isinstance(model, control.StateSpace):
+        model = control.ss2tf(model)
+    if isinstance(model, control.TransferFunction):
+        if model.ninputs != 1 or model.noutputs != 1:
+            raise ModelError(
+                f"{name}: expected a SISO model, got {model.noutputs} outputs x {model.ninputs} inputs"
+            )
+        if control.isctime(model, strict=True):
+            raise SamplingTimeError(
+                f"{name}: continuous-time model (dt=0); expected a discrete-time model. "
+                "Discretise it first (toolbox.core.systems.discretize) or give it as "
+                "[plant] continuous = {num, den} with discretize = 'zoh'"
+            )
+        num, den, mdt = model.num[0][0], model.den[0][0], model.dt
+    elif isinstance(model, (tuple, list)) and len(model) in (2, 3):
+        num, den = model[0], model[1]
+        if len(model) == 3:
+            mdt = model[2]
+        elif dt is not None:
+            mdt = dt
+        else:
+            raise SamplingTimeError(f"{name}: (num, den) given without a sampling time; pass (num, den, dt)")
+    else:
+        raise ModelError(
+            f"{name}: expected a control.TransferFunction or (num, den, dt), got {type(model).__name__}"
+        )
+    mdt = check_dt(mdt, name, dt)
+    num = _strip(_finite_1d(num, f"{name} numerator"))
+    den = _strip(_finite_1d(den, f"{name} denominator"))
+    if den[0] == 0.0:
+        raise ModelError(f"{name}: denominator is identically zero")
+    if num.size > den.size:
+        raise ImproperModelError(
+            f"{name}: improper (non-causal) transfer function, numerator degree {num.size - 1} > "
+            f"denominator degree {den.size - 1}; expected a proper model (deg num <= deg den)"
+        )
+    return control.tf(num, den, mdt)
+
+
+def coefficients(tf: control.TransferFunction) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator of a SISO transfer function (descending powers, leading zeros removed)."""
+    return _strip(np.asarray(tf.num[0][0], dtype=float)), _strip(np.asarray(tf.den[0][0], dtype=float))
+
+
+def relative_degree(tf: control.TransferFunction) -> int:
+    """deg den - deg num: the number of samples of delay of the model (d in eq. (6))."""
+    num, den = coefficients(tf)
+    return den.size - num.size
+
+
+def stability(tf_or_den: control.TransferFunction | Sequence[float]) -> tuple[str, np.ndarray]:
+    """Classify the poles of a discrete model.
+
+    Returns
+    -------
+    kind : {"stable", "marginal", "unstable"}
+        ``unstable``: a pole with |p| > 1 + UNSTABLE_POLE_TOL, or a repeated pole on
+        the unit circle (within CIRCLE_TOL).  ``marginal``: simple poles on the circle
+        only (integrators, as in the paper's plant (36)).  ``stable``: all |p| < 1.
+    culprits : ndarray
+        The poles that decided the classification (empty for ``stable``).
+    """
+    if isinstance(tf_or_den, control.TransferFunction):
+        den = coefficients(tf_or_den)[1]
+    else:
+        den = np.asarray(tf_or_den, float)
+    poles = np.roots(den) if den.size > 1 else np.zeros(0, complex)
+    mags = np.abs(poles)
+    outside = poles[mags > 1.0 + UNSTABLE_POLE_TOL]
+    on_circle = poles[np.abs(mags - 1.0) <= CIRCLE_TOL]
+    repeated = [p for i, p in enumerate(on_circle)
+                if np.any(np.abs(np.delete(on_circle, i) - p) < REPEATED_POLE_TOL)]
+    if outside.size or repeated:
+        return "unstable", np.concatenate([outside, np.asarray(repeated, complex)])
+    if on_circle.size:
+        return "marginal", on_circle
+    return "stable", np.zeros(0, complex)
+
+
+def _fmt_poles(poles: np.ndarray) -> str:
+    return ", ".join(f"{p.real:.6g}{p.imag:+.6g}j" if abs(p.imag) > 0 else f"{p.real:.16g}" for p in poles)
+
+
+def check_stable(tf: control.TransferFunction, name: str, allow_unstable: bool = False,
+                 allow_marginal: bool = True, hint: str = "") -> str:
+    """Raise :class:`UnstableModelError` unless the model's poles are acceptable.
+
+    Simple poles on the unit circle pass when ``allow_marginal``; anything unstable
+    passes only with ``allow_unstable``.  Returns the classification.
+    """
+    kind, culprits = stability(tf)
+    if kind == "unstable" and not allow_unstable:
+        raise UnstableModelError(
+            f"{name}: unstable model, poles {_fmt_poles(culprits)} (|p| > 1 or repeated on the unit circle); "
+            f"expected poles inside the unit circle or simple poles on it{hint}"
+        )
+    if kind == "marginal" and not allow_marginal:
+        raise UnstableModelError(
+            f"{name}: poles on the unit circle {_fmt_poles(culprits)}; expected all poles strictly inside{hint}"
+        )
+    return kind
+
+
+def split_zeros(tf: control.TransferFunction, radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Split the zeros into cancelable (|z| < radius) and uncancelable (|z| >= radius).
+
+    With ``radius = 1`` the uncancelable zeros are those on or outside the unit
+    circle, which an exact inverse (eqs. (4), (7)) would turn into unstable or
+    marginal poles; ZPETC (eq. (8)) handles them.  A smaller radius also keeps
+    lightly damped zeros (such as the paper's z = -0.997) out of the inverse.
+    """
+    if not (0.0 < radius):
+        raise ModelError(f"zero-split radius {radius!r}; expected a positive number")
+    num, _ = coefficients(tf)
+    zeros = np.roots(num) if num.size > 1 else np.zeros(0, complex)
+    inside = np.abs(zeros) < radius
+    return zeros[inside], zeros[~inside]
+
+
+def discretize(num: Sequence[float], den: Sequence[float], Ts: float, method: str = "zoh",
+               name: str = "plant") -> control.TransferFunction:
+    """Discretise a continuous-time ``num(s)/den(s)`` with python-control's ``sample_system``.
+
+    The result is validated by :func:`as_tf`; methods that fail on the model (e.g.
+    ``matched`` with an integrator) give non-finite coefficients and a clear error.
+    """
+    if method not in DISCRETIZE_METHODS:
+        raise ModelError(f"{name}: discretize = {method!r}; expected one of {', '.join(DISCRETIZE_METHODS)}")
+    check_dt(Ts, name)
+    num_c = _strip(_finite_1d(num, f"{name} continuous numerator"))
+    den_c = _strip(_finite_1d(den, f"{name} continuous denominator"))
+    if num_c.size > den_c.size:
+        raise ImproperModelError(
+            f"{name}: improper continuous-time model, numerator degree {num_c.size - 1} > "
+            f"denominator degree {den_c.size - 1}; expected a proper model"
+        )
+    sysc = control.tf(num_c, den_c)
+    with np.errstate(all="ignore"):
+        sysd = control.sample_system(sysc, Ts, method="bilinear" if method == "tustin" else method)
+    return as_tf(sysd, f"{name} (discretised with {method!r})", Ts)
+
+
+#: id(tf) -> (weak reference to tf, its DirectForm)
+_DF_CACHE: dict[int, tuple[Any, Any]] = {}
+
+
+@dataclass(frozen=True)
+class DirectForm:
+    """Direct-form-I realisation of a proper SISO transfer function (module docstring).
+
+    Attributes
+    ----------
+    n : int
+        Denominator degree; the state has ``2 n`` entries, past outputs then past inputs.
+    b : ndarray, shape (n + 1,)
+        Numerator normalised by ``den[0]`` and padded in front to lags 0..n
+        (``b[0] != 0`` only for a biproper model with direct feedthrough).
+    a : ndarray, shape (n,)
+        ``den[1:] / den[0]``.
+    """
+
+    n: int
+    b: np.ndarray
+    a: np.ndarray
+
+    @classmethod
+    def from_tf(cls, tf: control.TransferFunction) -> DirectForm:
+        """The realisation of ``tf``, remembered for as long as ``tf`` lives (blocks ask for it on every
+        call of state_layout, params and structure; the toolbox never changes a model in place)."""
+        hit = _DF_CACHE.get(id(tf))
+        if hit is not None and hit[0]() is tf:
+            return hit[1]
+        num, den = coefficients(tf)
+        n = den.size - 1
+        b = np.zeros(n + 1)
+        b[n + 1 - num.size:] = num / den[0]
+        b.flags.writeable = False
+        a = den[1:] / den[0]
+        a.flags.writeable = False
+        df = cls(n=n, b=b, a=a)
+        key = id(tf)
+        _DF_CACHE[key] = (weakref.ref(tf, lambda _, key=key: _DF_CACHE.pop(key, None)), df)
+        return df
+
+    @property
+    def nx(self) -> int:
+        return 2 * self.n
+
+    @property
+    def feedthrough(self) -> bool:
+        return bool(self.b[0] != 0.0)
+
+    @staticmethod
+    def output(x: Any, u: Any, b: Any, a: Any, n: int) -> Any:
+        """y(k) from the state window ``x`` and the input u(k), with (possibly symbolic) b, a."""
+        if n == 0:
+            return b[0] * u
+        return -ca.dot(a, x[:n]) + b[0] * u + ca.dot(b[1:], x[n:])
+
+    @staticmethod
+    def update(x: Any, u: Any, y: Any, n: int) -> Any:
+        """Shift the window: newest output and input in front."""
+        if n == 0:
+            return ca.SX(0, 1) if isinstance(u, ca.SX) else ca.DM(0, 1)
+        return ca.vertcat(y, x[: n - 1], u, x[n: 2 * n - 1])
+
+
+def shift_window(hist: Any, new: Any) -> Any:
+    """A delay line: ``[new, hist[0], ..., hist[-2]]`` (CasADi SX or numpy)."""
+    if isinstance(hist, ca.SX) or isinstance(new, ca.SX):
+        hist = ca.SX(hist)
+        return ca.vertcat(new, hist[:-1]) if hist.numel() > 1 else ca.SX(new)
+    return np.concatenate([[new], np.atleast_1d(np.asarray(hist))[:-1]])
+
+
+def casadi_step(tf: control.TransferFunction, name: str = "lti") -> ca.Function:
+    """An exact one-sample CasADi Function ``(x, u) -> (x_next, y)`` of ``tf``.
+
+    The realisation is :class:`DirectForm` with the coefficients embedded as
+    constants; the initial state of a model at rest is ``zeros(2 n)``.
+    """
+    df = DirectForm.from_tf(tf)
+    x = ca.SX.sym("x", df.nx)
+    u = ca.SX.sym("u")
+    y = DirectForm.output(x, u, ca.DM(df.b), ca.DM(df.a), df.n)
+    return ca.Function(name, [x, u], [DirectForm.update(x, u, y, df.n), y], ["x", "u"], ["x_next", "y"])

@@ -1,0 +1,572 @@
+"""The theta estimators of the variable parameter model (Section III): one algorithm, two back ends.
+
+Every estimator maps ``(y(k), phi(k), theta(k-1), bounds, settings) -> (theta(k), diagnostics)``
+with the identification error of eq. (10), ``eps = y - theta * phi``, and the cost of
+eqs. (12)/(18), ``J = eps^2 / 2``.  Each algorithm is written once against a small
+operations shim (:data:`NUMPY` or :data:`CASADI`) and so exists both as numpy code
+(:func:`run_numpy`, one Python call per sample) and as a CasADi SX graph (inside the
+rolled loop, fixed iteration counts unrolled with ``if_else``).  The two agree to
+rounding (a test checks 1e-12 over whole runs).
+
+Estimators
+----------
+``seek``
+    Algorithm 1 with (18)-(20).  **Initial value** (the paragraph before (20)): theta(k-1)
+    and ``m`` values within the bounds are tested and the one of least J is the start
+    theta(k-1) + theta_opt(k); every ``h`` samples the ``m`` tested values are replaced by
+    seeded random values in the bounds, and (18) keeps them only if they are better.
+    **Steps**: up to ``n_max`` evaluations of J within one control period; the increment
+    of step j is ``xi_j = kappa * s_j`` with a sign s_j (the paper's sign-function form of
+    (19)), the cumulative increment xi = sum xi_j obeys ``|xi| <= xi_max`` (the paper's
+    phi, renamed so it is not confused with the regressor): a step that would exceed it is
+    saturated at +-xi_max, evaluated, and ends the seek),
+    iterates are projected onto [lo, hi], the seek stops when ``|eps_j| < delta`` or
+    after ``n_max`` evaluations, and theta(k) is the argmin_j J of all evaluated
+    iterates (18).
+
+    *Our reading of (19)*, ``dxi_j = kappa * eps_j * deps_j``: taken as the derivative
+    with respect to theta, ``deps/dtheta = -phi`` and ``eps * deps = dJ/dtheta``, so with
+    kappa > 0 the law as printed *climbs* J.  ``update = "gradient_sign"`` (default) uses
+    the descent direction ``s_j = -sign(eps_j * deps_j/dtheta) = sign(eps_j * phi)``.
+    ``update = "difference_sign"`` reads the dot as the change between steps,
+    ``deps_j = eps_j - eps_{j-1}``: the direction is kept while |eps| falls and reversed
+    when ``eps_j * deps_j > 0`` (|eps| grew), an extremum-seeking probe that needs no
+    sign of phi; the first probe goes up.  Both descend J (tests).
+``closed_form``
+    ``theta = clip(y / phi, lo, hi)``.
+``qp``
+    The exact constrained problem ``min 1/2 sum_i (y_i - theta phi_i)^2 + rho/2 (theta - theta(k-1))^2``
+    s.t. ``lo <= theta <= hi`` over the last ``window`` samples (window = 1: this sample).
+    A 1-D convex QP over an interval: its solution is the clipped unconstrained
+    minimiser ``clip((sum phi y + rho theta(k-1)) / (sum phi^2 + rho), lo, hi)``, which is
+    what runs in the loop; :class:`CvxpyQP` and :class:`OsqpQP` solve the same problem
+    numerically (the certificates and the per-call cost comparison).
+``rls``
+    Recursive least squares with forgetting factor ``forgetting`` on ``y = theta phi``,
+    projected on the bounds after each update; the covariance starts at ``p0`` and is
+    capped at ``p_max`` (with lambda < 1 and phi = 0 it would grow as lambda^-k).  The
+    traditional one-step adaptive identification the paper says the multi-step seek beats.
+
+The guard
+---------
+y / phi is ill-conditioned where the output crosses zero: a noise sample or a small
+unmodelled input becomes an arbitrary ratio.  Every estimator therefore **holds
+theta(k-1)** while the regressor is small, ``|phi| < guard`` (for ``qp`` with a window:
+``sqrt(sum phi_i^2) < guard``).  The guard is an absolute output level; by default
+``1e-3 * max|r|`` (the scenario's reference scale): at the paper's r = 1.4 sin(t) that
+holds theta on 0.06 % of the samples, and keeps the ratio's error below 7 % for noise
+sigma = 1e-4.  ``guard = 0`` disables it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..core.registry import EstimatorKind, estimator_kind, estimator_names, register_estimator
+from ..core.schema import check_int, check_number, check_table
+from ..core.systems import shift_window
+from ..errors import ScenarioError, ScenarioKeyError, ScenarioTypeError
+
+__all__ = [  # noqa: F822 (ESTIMATORS is computed by the module's __getattr__)
+    "ESTIMATORS",
+    "SEEK_UPDATES",
+    "Bounds",
+    "SeekSettings",
+    "QPSettings",
+    "RLSSettings",
+    "EstimatorSettings",
+    "Ops",
+    "NUMPY",
+    "CASADI",
+    "state_layout",
+    "estimator_step",
+    "seek_candidates",
+    "run_numpy",
+    "CvxpyQP",
+    "OsqpQP",
+    "quiet_c_stdout",
+    "qp_kkt_residual",
+]
+
+SEEK_UPDATES = ("gradient_sign", "difference_sign")
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """The constraint of Assumption 1, theta in [lo, hi], with 0 < lo < hi (F(z, theta) divides by theta)."""
+
+    lo: float
+    hi: float
+
+    def __post_init__(self) -> None:
+        lo, hi = self.lo, self.hi
+        for name, v in (("lower", lo), ("upper", hi)):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v):
+                raise ScenarioTypeError(f"theta bounds: {name} bound {v!r} is not a finite number")
+        if not lo < hi:
+            raise ScenarioError(f"theta bounds: lower {lo!r} must be < upper {hi!r} (an empty or inverted range)")
+        if lo <= 0:
+            raise ScenarioError(
+                f"theta bounds: lower {lo!r} must be > 0 (the feedforward F(z) / theta divides by theta)"
+            )
+
+    def clip(self, theta: np.ndarray) -> np.ndarray:
+        return np.clip(theta, self.lo, self.hi)
+
+
+@dataclass(frozen=True)
+class SeekSettings:
+    """Algorithm 1 (see the module docstring).
+
+    The paper gives none of these values.  The defaults are the choice of the study
+    ``python -m toolbox study seek_tuning`` (:mod:`toolbox.studies.seek_tuning`; its table is in
+    the README, and ``tests/test_seek_tuning.py`` recomputes the chosen row): the setting of least
+    RMS distance from the bounded closed form (the exact minimiser of the same J) on Fig. 5(a)-(e),
+    with at most 20 evaluations of J per sample on average, by a three-stage coordinate search.
+    Against the first round's unsourced values (kappa 1e-3, N_max 20, m 7, h 250, delta 1e-9,
+    xi_max 0.05) the search kept kappa, N_max, h, the update and xi_max, and changed m 7 -> 15 and
+    delta 1e-9 -> 1e-6: training distance 4.5e-4 -> 2.6e-4, validation (cases beyond the paper)
+    3.2e-4 -> 2.9e-4.
+
+    ``delta`` acts: it ends the seek on about 0.6 % of the training samples (where theta stops
+    moving).  ``xi_max`` does not: the seek moves at most (N_max - 1) kappa = 0.019 per period,
+    so any xi_max above that is out of reach.  The study's bound values that bind (0.002 to 0.01)
+    cost distance (8.7e-4 to 2.4e-3), and every value from 0.02 up ties; the first round's 0.05 is
+    kept, and a user who raises kappa or N_max past it gets the bound of (19)'s paragraph.
+
+    The setting that tracks best is another: kappa 1e-4 (the study's "least T" row) tracks within
+    1.23x of the closed form on the training set against 2.26x, but sits 10x further from it in
+    theta, because it cannot follow the jumps of the closed form under a disturbance (43) or the
+    switch (45).  The default follows the stated criterion (the estimator's own job), not tracking.
+    """
+
+    n_max: int = 20          # evaluations of J per control period (N_max)
+    kappa: float = 1e-3      # step of the sign-based update (19): precision kappa/2
+    delta: float = 1e-6      # stop when |eps_j| < delta (output units)
+    xi_max: float = 0.05     # |sum of increments| per period (the paper's phi); out of reach at the defaults
+    m: int = 15              # values tested for the initial value theta(k-1) + theta_opt(k)
+    h: int = 250             # every h samples the m tested values are random (0: never)
+    seed: int = 0            # of those random values
+    update: str = "gradient_sign"
+
+    def __post_init__(self) -> None:
+        check_int(self.n_max, "estimator.seek.n_max", minimum=1)
+        check_int(self.m, "estimator.seek.m", minimum=0)
+        check_int(self.h, "estimator.seek.h", minimum=0)
+        check_int(self.seed, "estimator.seek.seed", minimum=0)
+        check_number(self.kappa, "estimator.seek.kappa", positive=True)
+        check_number(self.xi_max, "estimator.seek.xi_max", positive=True)
+        check_number(self.delta, "estimator.seek.delta", nonnegative=True)
+        if self.update not in SEEK_UPDATES:
+            raise ScenarioKeyError(
+                f"estimator.seek.update = {self.update!r}: expected one of {', '.join(SEEK_UPDATES)}")
+
+
+@dataclass(frozen=True)
+class QPSettings:
+    rho: float = 0.0         # weight on theta - theta(k-1)
+    window: int = 1          # samples in the least-squares window (W)
+
+    def __post_init__(self) -> None:
+        check_number(self.rho, "estimator.qp.rho", nonnegative=True)
+        check_int(self.window, "estimator.qp.window", minimum=1)
+
+
+@dataclass(frozen=True)
+class RLSSettings:
+    forgetting: float = 0.9    # lambda in (0, 1]: memory of about 1/(1 - lambda) samples
+    p0: float = 100.0          # initial covariance
+    p_max: float = 1e6         # covariance cap (anti-windup)
+
+    def __post_init__(self) -> None:
+        check_number(self.forgetting, "estimator.rls.forgetting", interval=(0.0, 1.0, "(]"))
+        check_number(self.p0, "estimator.rls.p0", positive=True)
+        check_number(self.p_max, "estimator.rls.p_max", positive=True)
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """The ``[estimator]`` table: the guard and one sub-table per estimator (a plugin estimator's
+    settings in ``plugins``, as (name, settings) pairs)."""
+
+    guard: float | None = None   # None: 1e-3 * max|r| of the scenario
+    seek: SeekSettings = field(default_factory=SeekSettings)
+    qp: QPSettings = field(default_factory=QPSettings)
+    rls: RLSSettings = field(default_factory=RLSSettings)
+    plugins: tuple[tuple[str, Any], ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.guard is not None:
+            check_number(self.guard, "estimator.guard", nonnegative=True)
+
+    def of(self, name: str) -> Any:
+        """The settings of estimator ``name`` (its defaults where the table gave none; None if it has none)."""
+        if name in _BUILTIN_TABLES:
+            return getattr(self, name)
+        for key, value in self.plugins:
+            if key == name:
+                return value
+        return estimator_kind(name).default_settings()
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any]) -> EstimatorSettings:
+        kinds = {name: estimator_kind(name).settings_class for name in estimator_names()
+                 if estimator_kind(name).settings_class is not None}
+        check_table(table, "estimator", ("guard", *kinds))
+        sub, plugins = {}, []
+        for name, klass in kinds.items():
+            t = check_table(table.get(name, {}), f"estimator.{name}", [f.name for f in fields(klass)])
+            if name in _BUILTIN_TABLES:
+                sub[name] = klass(**t)
+            elif t:
+                plugins.append((name, klass(**t)))
+        return cls(guard=table.get("guard"), plugins=tuple(plugins), **sub)
+
+    def to_table(self) -> dict[str, Any]:
+        out: dict[str, Any] = {} if self.guard is None else {"guard": self.guard}
+        for name in _BUILTIN_TABLES:
+            obj = getattr(self, name)
+            out[name] = {f.name: getattr(obj, f.name) for f in fields(obj)}
+        for name, obj in self.plugins:
+            out[name] = {f.name: getattr(obj, f.name) for f in fields(obj)}
+        return out
+
+    def guard_for(self, reference: np.ndarray) -> float:
+        return self.guard if self.guard is not None else 1e-3 * float(np.max(np.abs(reference)))
+
+
+#: The estimators whose settings are fields of EstimatorSettings (the others: ``plugins``).
+_BUILTIN_TABLES = ("seek", "qp", "rls")
+
+
+# ---------------------------------------------------------------------------- the operations shim
+class Ops:
+    """The scalar operations an estimator's step is written on: numpy floats (:data:`NUMPY`) or CasADi SX
+    (:data:`CASADI`).  A step that uses only these runs both one Python call per sample
+    (:func:`run_numpy`) and inside the rolled loop, where ``where`` is ``casadi.if_else`` (both branches
+    are evaluated: never divide by a value a branch guards against; use ``where`` on the divisor).
+
+    ``where(c, a, b)``, ``fmin``, ``fmax``, ``fabs``, ``sign`` (sign(0) = 0), ``land``, ``lor``, ``lnot``,
+    ``sqrt``, ``clip(x, lo, hi)`` and ``sum(vector)``.
+    """
+
+    def __init__(self, where, fmin, fmax, fabs, sign, land, lor, lnot, sqrt, vsum=None):
+        self.where, self.fmin, self.fmax, self.fabs, self.sign = where, fmin, fmax, fabs, sign
+        self.land, self.lor, self.lnot, self.sqrt = land, lor, lnot, sqrt
+        self._sum = vsum
+
+    def clip(self, x, lo, hi):
+        return self.fmin(self.fmax(x, lo), hi)
+
+    def sum(self, v):
+        return self._sum(v)
+
+
+#: The earlier private name of :class:`Ops`.
+_Ops = Ops
+
+NUMPY = Ops(where=lambda c, a, b: a if c else b, fmin=min, fmax=max, fabs=abs,
+            sign=lambda x: float(np.sign(x)), land=lambda a, b: bool(a and b), lor=lambda a, b: bool(a or b),
+            lnot=lambda a: not a, sqrt=math.sqrt, vsum=lambda v: float(np.sum(v)))
+CASADI = Ops(where=ca.if_else, fmin=ca.fmin, fmax=ca.fmax, fabs=ca.fabs, sign=ca.sign,
+             land=ca.logic_and, lor=ca.logic_or, lnot=ca.logic_not, sqrt=ca.sqrt, vsum=ca.sum1)
+
+
+def state_layout(kind: str, settings: EstimatorSettings) -> tuple[tuple[str, int, float], ...]:
+    """The estimator's memory besides theta(k-1): (name, size, initial value) per entry."""
+    return tuple(estimator_kind(kind).state_layout(settings.of(kind)))
+
+
+def _state_layout(kind: str, settings: EstimatorSettings) -> tuple[tuple[str, int], ...]:
+    return tuple((name, n) for name, n, _ in state_layout(kind, settings))
+
+
+def estimator_step(ops: Ops, kind: str, settings: EstimatorSettings, y, phi, theta_prev, lo, hi, guard,
+                   state: Mapping[str, Any], candidates: Sequence[Any]) -> tuple[Any, dict[str, Any], dict[str, Any]]:
+    """One sample of estimator ``kind``: returns (theta(k), next state, diagnostics).
+
+    ``state`` holds the estimator's own memory (RLS covariance, LS window) besides
+    theta(k-1); ``candidates`` are the values tested at k (the seek's m start values).
+    """
+    return estimator_kind(kind).step(ops, settings.of(kind), y, phi, theta_prev, lo, hi, guard, state, candidates)
+
+
+def _closed_form_step(ops, s, y, phi, theta_prev, lo, hi, guard, state, candidates):
+    small = ops.fabs(phi) < guard
+    safe = ops.where(small, 1.0, phi)
+    theta = ops.where(small, theta_prev, ops.clip(y / safe, lo, hi))
+    return theta, {}, {"steps": ops.where(small, 0.0, 1.0)}
+
+
+def _qp_state(q):
+    return (("py", q.window - 1, 0.0), ("pp", q.window - 1, 0.0)) if q.window > 1 else ()
+
+
+def _qp_step(ops, q, y, phi, theta_prev, lo, hi, guard, state, candidates):
+    small = ops.fabs(phi) < guard
+    py, pp = phi * y, phi * phi
+    new_state = {}
+    if q.window > 1:
+        hist_py, hist_pp = state["py"], state["pp"]
+        spy = py + ops.sum(hist_py)
+        spp = pp + ops.sum(hist_pp)
+        small = ops.sqrt(spp) < guard
+        new_state = {"py": shift_window(hist_py, py), "pp": shift_window(hist_pp, pp)}
+    else:
+        spy, spp = py, pp
+    den = spp + q.rho
+    safe = ops.where(small, 1.0, den)
+    theta = ops.where(small, theta_prev, ops.clip((spy + q.rho * theta_prev) / safe, lo, hi))
+    return theta, new_state, {"steps": ops.where(small, 0.0, 1.0)}
+
+
+def _rls_step(ops, r, y, phi, theta_prev, lo, hi, guard, state, candidates):
+    small = ops.fabs(phi) < guard
+    P = state["P"]
+    den = r.forgetting + phi * phi * P
+    K = P * phi / den
+    upd = ops.clip(theta_prev + K * (y - theta_prev * phi), lo, hi)
+    P_new = ops.fmin((P - K * phi * P) / r.forgetting, r.p_max)
+    return ops.where(small, theta_prev, upd), {"P": P_new}, {"steps": ops.where(small, 0.0, 1.0)}
+
+
+def _seek_step(ops, s, y, phi, theta_prev, lo, hi, guard, state, candidates):
+    small = ops.fabs(phi) < guard
+    theta, steps, by_delta, by_xi = _seek(ops, s, y, phi, theta_prev, lo, hi, candidates)
+    return ops.where(small, theta_prev, theta), {}, {"steps": ops.where(small, 0.0, steps),
+                                                     "delta_stop": ops.where(small, 0.0, by_delta),
+                                                     "xi_stop": ops.where(small, 0.0, by_xi)}
+
+
+def _seek(ops: Ops, s: SeekSettings, y, phi, theta_prev, lo, hi, candidates):
+    def cost(th):
+        e = y - th * phi
+        return 0.5 * e * e, e
+
+    # initial value theta(k-1) + theta_opt(k): argmin of J over theta(k-1) and the m tested values
+    start = theta_prev
+    J_start, _ = cost(theta_prev)
+    for c in candidates:
+        Jc, _ = cost(c)
+        # fmin is the select of J by ``better`` for J >= 0 (a tie keeps an equal value): 1 operation against 4
+        start, J_start = ops.where(Jc < J_start, c, start), ops.fmin(Jc, J_start)
+    th = start
+    J, eps = cost(th)
+    best_th, best_J = th, J
+    done = ops.fabs(eps) < s.delta
+    xi = 0.0
+    steps = 1.0
+    direction = 1.0        # difference_sign: the first probe goes up
+    eps_prev = eps
+    by_delta = ops.where(done, 1.0, 0.0)   # why the seek ended early, for the tuning study's diagnostics
+    by_xi = 0.0
+    for _ in range(s.n_max - 1):
+        if s.update == "gradient_sign":
+            step = s.kappa * ops.sign(eps * phi)          # -kappa * sign(dJ/dtheta)
+        else:
+            grew = eps * (eps - eps_prev) > 0              # eps * deps > 0: |eps| grew, turn back
+            direction = ops.where(grew, -direction, direction)
+            step = s.kappa * direction
+        raw = xi + step
+        over = ops.fabs(raw) > s.xi_max                   # the increment bound |xi| <= xi_max is reached:
+        xi_new = ops.clip(raw, -s.xi_max, s.xi_max)       # evaluate the saturated iterate, then end
+        active = ops.lnot(done)
+        th_new = ops.clip(start + xi_new, lo, hi)
+        J_new, eps_new = cost(th_new)
+        better = ops.land(active, J_new < best_J)
+        # Once done, the iterates run on unread: every output is gated by ``active`` and ``done`` stays set, so
+        # holding xi, theta and eps (a select each, 4 SX operations) changes no bit of the result for finite
+        # inputs and takes a fifth off the seek's graph (compile time; tests/test_reference_vpm_loop.py holds it
+        # to the reference bit for bit).  best_J keeps its select: as fmin(J_new, best_J), the same values,
+        # it put an fmin on the loop-carried chain and the generated controller step went from 231 to 271 ns.
+        best_th, best_J = ops.where(better, th_new, best_th), ops.where(better, J_new, best_J)
+        eps_prev = eps
+        xi, th, eps = xi_new, th_new, eps_new
+        steps = steps + active                         # active is exactly 0 or 1
+        hit_delta = ops.land(active, ops.fabs(eps_new) < s.delta)
+        by_delta = ops.lor(by_delta, hit_delta)        # flags, exactly 0 or 1
+        by_xi = ops.lor(by_xi, ops.land(active, over))
+        done = ops.lor(done, ops.lor(over, hit_delta))
+    return best_th, steps, by_delta, by_xi
+
+
+def seek_candidates(s: SeekSettings, N: int) -> np.ndarray:
+    """Fractions in [0, 1] of the m tested values at each k, shape (m, N): an even grid, and at
+    every h-th sample (k = h, 2h, ...) seeded uniform random values.  The value is lo + frac (hi - lo)."""
+    if s.m == 0:
+        return np.zeros((0, N))
+    grid = np.linspace(0.0, 1.0, s.m) if s.m > 1 else np.array([0.5])
+    out = np.repeat(grid[:, None], N, axis=1)
+    if s.h > 0:
+        ks = np.arange(s.h, N, s.h)
+        out[:, ks] = np.random.default_rng(s.seed).uniform(0.0, 1.0, size=(s.m, ks.size))
+    return out
+
+
+def _seek_fractions(s: SeekSettings, N: int) -> np.ndarray | None:
+    return seek_candidates(s, N) if s.m else None
+
+
+for _kind in (
+    EstimatorKind("seek", _seek_step, SeekSettings, continuous=("kappa", "delta", "xi_max"),
+                  candidates=_seek_fractions, diagnostics=("delta_stop", "xi_stop"),
+                  structural=("n_max", "m", "update"),
+                  summary="Algorithm 1: the multi-step seek with (18)-(20)"),
+    EstimatorKind("closed_form", _closed_form_step, summary="clip(y / phi, lo, hi), held while |phi| < guard"),
+    EstimatorKind("qp", _qp_step, QPSettings, state_layout=_qp_state, continuous=("rho",),
+                  summary="the windowed, weighted least-squares QP in the bounds, solved exactly"),
+    EstimatorKind("rls", _rls_step, RLSSettings, state_layout=lambda r: (("P", 1, r.p0),),
+                  continuous=("forgetting", "p_max"), summary="recursive least squares with forgetting, projected"),
+):
+    register_estimator(_kind)
+
+
+def __getattr__(name: str):
+    if name == "ESTIMATORS":  # every registered estimator, plugins included
+        return estimator_names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def run_numpy(kind: str, settings: EstimatorSettings, y: np.ndarray, phi: np.ndarray, bounds: Bounds,
+              guard: float, theta0: float = 1.0) -> dict[str, np.ndarray]:
+    """The estimator over a recorded (y, phi) trajectory, one numpy call per sample (open loop).
+
+    Returns ``theta_hat`` and the per-sample diagnostics: ``steps`` (evaluations of J; 0 where the
+    guard holds theta) and, for the seek, ``delta_stop`` (1 where |eps_j| < delta ended the seek)
+    and ``xi_stop`` (1 where the increment bound |xi| <= xi_max ended it).  Replaying a closed-loop
+    run's (y_meas, phi) gives that run's theta_hat exactly (the operations are the loop's)."""
+    N = len(y)
+    ek = estimator_kind(kind)
+    sub = settings.of(kind)
+    state: dict[str, Any] = {name: (np.full(n, float(v)) if n > 1 else float(v))
+                             for name, n, v in state_layout(kind, settings)}
+    fr = ek.candidates(sub, N) if ek.candidates is not None else None
+    cand = fr if fr is not None else np.zeros((0, N))
+    lo, hi = float(bounds.lo), float(bounds.hi)
+    theta = np.empty(N)
+    diags: dict[str, np.ndarray] = {}
+    prev = float(np.clip(theta0, lo, hi))
+    for k in range(N):
+        cs = [lo + f * (hi - lo) for f in cand[:, k]]
+        th, state, diag = estimator_step(NUMPY, kind, settings, float(y[k]), float(phi[k]), prev, lo, hi, guard,
+                                         state, cs)
+        theta[k] = th
+        for name, v in diag.items():
+            diags.setdefault(name, np.empty(N))[k] = v
+        prev = th
+    return {"theta_hat": theta, **diags}
+
+
+# ---------------------------------------------------------------------------- numerical QP solvers
+class CvxpyQP:
+    """The ``qp`` problem as a cvxpy DPP problem built once (Parameters), solved with OSQP.
+
+    ``solve(y, phi, theta_prev)`` with arrays of the window's samples (newest first).
+    """
+
+    def __init__(self, bounds: Bounds, rho: float = 0.0, window: int = 1, eps: float = 1e-10):
+        import cvxpy as cp
+
+        self.theta = cp.Variable()
+        self.y, self.phi = cp.Parameter(window), cp.Parameter(window)
+        self.prev, self.lo, self.hi = cp.Parameter(), cp.Parameter(), cp.Parameter()
+        self.lo.value, self.hi.value = bounds.lo, bounds.hi
+        self.rho = rho
+        obj = 0.5 * cp.sum_squares(self.y - self.theta * self.phi) + 0.5 * rho * cp.square(self.theta - self.prev)
+        self.problem = cp.Problem(cp.Minimize(obj), [self.theta >= self.lo, self.theta <= self.hi])
+        if not self.problem.is_dpp():
+            raise AssertionError("the qp estimator problem must be DPP")
+        # cvxpy's canonical form carries an auxiliary variable per residual, so the solution sits on active
+        # equality constraints and OSQP's polish (a regularised KKT solve) needs more refinement steps
+        # than its default 3 to reach 1e-7 when phi is small (measured: 6e-6 off at phi = 6e-3 with 3)
+        self.opts = dict(solver=cp.OSQP, eps_abs=eps, eps_rel=eps, polishing=True, polish_refine_iter=20,
+                         max_iter=100_000, warm_start=True)
+
+    def set_bounds(self, bounds: Bounds) -> None:
+        self.lo.value, self.hi.value = bounds.lo, bounds.hi
+
+    def solve(self, y: Sequence[float], phi: Sequence[float], theta_prev: float) -> float:
+        self.y.value, self.phi.value = np.atleast_1d(y), np.atleast_1d(phi)
+        self.prev.value = theta_prev
+        self.problem.solve(**self.opts)
+        return float(self.theta.value)
+
+
+class OsqpQP:
+    """The ``qp`` problem with OSQP directly: set up once, changed with ``update()``, warm-started.
+
+    The objective is divided by its curvature c = sum phi^2 + rho before it reaches OSQP
+    (P = [1], q = -(sum phi y + rho theta_prev) / c: the same minimiser).  Without that,
+    OSQP's stopping test on the dual residual, eps, bounds the error in theta only by
+    eps / c, which at phi = 1e-3 is 1e-4.  :attr:`dual` is reported for the unscaled
+    problem (OSQP's sign convention: > 0 on the upper bound, < 0 on the lower).
+
+    OSQP 1.x prints "Polishing not needed ..." to the C stdout on every solve with an
+    inactive bound, whatever ``verbose`` says (osqp/osqp#785); wrap long loops in
+    :func:`quiet_c_stdout`.
+    """
+
+    def __init__(self, bounds: Bounds, rho: float = 0.0, eps: float = 1e-10):
+        import osqp
+        import scipy.sparse as sp
+
+        self.rho = rho
+        self.solver = osqp.OSQP()
+        P = sp.csc_matrix(np.array([[1.0]]))
+        A = sp.csc_matrix(np.array([[1.0]]))
+        self.solver.setup(P, np.array([0.0]), A, np.array([bounds.lo]), np.array([bounds.hi]), eps_abs=eps,
+                          eps_rel=eps, polishing=True, verbose=False, warm_starting=True, max_iter=100_000)
+        self.last = None
+        self.dual = float("nan")
+
+    def set_bounds(self, bounds: Bounds) -> None:
+        self.solver.update(l=np.array([bounds.lo]), u=np.array([bounds.hi]))
+
+    def solve(self, y: Sequence[float], phi: Sequence[float], theta_prev: float) -> float:
+        y, phi = np.atleast_1d(y), np.atleast_1d(phi)
+        c = float(phi @ phi) + self.rho
+        if not c > 0:
+            raise ValueError("qp: sum phi^2 + rho = 0, the problem has no curvature (the in-loop guard holds theta)")
+        self.solver.update(q=np.array([-(float(phi @ y) + self.rho * theta_prev) / c]))
+        self.last = self.solver.solve(raise_error=True)
+        self.dual = float(self.last.y[0]) * c
+        return float(self.last.x[0])
+
+
+@contextlib.contextmanager
+def quiet_c_stdout():
+    """Silence what C libraries print to file descriptor 1 (see :class:`OsqpQP`)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def qp_kkt_residual(theta: float, dual: float, y: Sequence[float], phi: Sequence[float], theta_prev: float,
+                    bounds: Bounds, rho: float) -> dict[str, float]:
+    """KKT conditions of the ``qp`` problem at (theta, dual of lo <= theta <= hi in OSQP's sign convention:
+    dual > 0 on the upper bound, < 0 on the lower).  Returns the residuals of stationarity,
+    primal feasibility and complementarity."""
+    y, phi = np.atleast_1d(y), np.atleast_1d(phi)
+    grad = (float(phi @ phi) + rho) * theta - (float(phi @ y) + rho * theta_prev)
+    up, low = max(dual, 0.0), max(-dual, 0.0)
+    return {
+        "stationarity": abs(grad + up - low),
+        "primal": max(bounds.lo - theta, theta - bounds.hi, 0.0),
+        "complementarity": max(up * abs(bounds.hi - theta), low * abs(theta - bounds.lo)),
+    }

@@ -1,0 +1,163 @@
+"""ILC over trials (:mod:`toolbox.parts.ilc` holds the laws): run an ILC method, ``ilc:LAW`` or ``FF[...]+ilc[:LAW]``,
+trial after trial, each a :func:`toolbox.run.simulate.simulate` of the loop with the learned input u_ilc.
+
+This module sits above :mod:`toolbox.simulate` (it runs it); ``simulate(scenario, "fixed+ilc")`` reaches it
+through :func:`toolbox.core.registry.trial_runner`, which this module registers itself with.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from ..assembly.assemble import bf_theta, reference_basis
+from ..assembly.methods import Method, parse_method
+from ..core.registry import register_trial_runner
+from ..errors import ModelError
+from ..parts.ilc import (
+    PARAMETER_LAWS,
+    ILCConvergenceError,
+    ILCConvergenceWarning,
+    ILCResult,
+    ILCSettings,
+    _NormOptimal,
+    apply_q,
+    convergence_bound,
+    learning_operator,
+)
+from ..scenario import load_scenario
+from .basis_ilc import basis_convergence, basis_learning
+from .simulate import simulate
+
+__all__ = ["run_trials"]
+
+
+def run_trials(scenario, method, trials: int | None = None, trial_values: Sequence[Mapping[str, Any]] | None = None,
+               settings: ILCSettings | None = None) -> ILCResult:
+    """Run ILC ``method`` (``ilc:LAW`` or ``FF[...]+ilc[:LAW]``) over trials.
+
+    ``trial_values[j]`` are scenario values (dotted keys) for trial j (non-repetitive tasks);
+    ``settings`` overrides the scenario's ``[ilc]`` table (``law`` is taken from the method
+    name when it names one).
+    """
+    sc = load_scenario(scenario)
+    m = method if isinstance(method, Method) else parse_method(method)
+    if m.ilc is None:
+        raise ModelError(f"method {m.name!r} is not an ILC method (use ilc:LAW or FF+ilc)")
+    if m.inverse and m.inverse != sc.method.inverse:
+        # FF:INVERSE+ilc: the learning filter's P^-1 is the same inverse as the feedforward's
+        sc = sc.with_values({"method.inverse": m.inverse})
+    s = settings or sc.ilc
+    if m.ilc:
+        s = replace(s, law=m.ilc)
+    n_trials = trials or s.trials
+    values = list(trial_values or [])
+    if s.law in PARAMETER_LAWS:
+        if m.feedforward != PARAMETER_LAWS[s.law]:
+            raise ModelError(f"method {m.name!r}: [ilc] law = {s.law!r} learns the parameters of the "
+                             f"{PARAMETER_LAWS[s.law]!r} feedforward; name a signal law (inverse, ptype, norm_optimal)")
+        return _run_basis_trials(sc, m, s, n_trials, values)
+    bound = convergence_bound(sc, s)
+    if not bound["holds"]:
+        _violation(s, f"ILC {m.name}: sup |Q (1 - L T)| = {bound['sup']:.4g} >= 1 (at {bound['w_at_sup']:.4g} "
+                   "rad/s): monotonic convergence is not guaranteed")
+    base = m.without_ilc()
+    u = np.zeros(sc.N)
+    results, metrics = [], []
+    solver = None
+    diverged = False
+    for j in range(n_trials):
+        sc_j = _trial_scenario(sc, values, j)
+        res = simulate(sc_j, base, u_ilc=u)
+        results.append(res)
+        metrics.append(_trial_metrics(res, j))
+        if _diverging(m, s, metrics):
+            diverged = True
+            break
+        e = res.e_meas
+        if s.law == "norm_optimal":
+            solver = solver or _NormOptimal(sc, s, sc.N)
+            u = solver(e, u)
+        else:
+            u = apply_q(s, sc.Ts, u + learning_operator(sc_j, s)[0](e))
+    return ILCResult(method=m.name, trials=results, metrics=metrics, bound=bound, diverged=diverged, u_ilc=u)
+
+
+def _violation(s: ILCSettings, msg: str) -> None:
+    if s.on_violation == "error":
+        raise ILCConvergenceError(msg)
+    if s.on_violation == "warn":
+        warnings.warn(msg, ILCConvergenceWarning, stacklevel=3)
+
+
+def _trial_scenario(sc, values: list, j: int):
+    return sc.with_values(values[j]) if j < len(values) and values[j] else sc
+
+
+def _trial_metrics(res, j: int) -> dict:
+    mt = dict(res.metrics)
+    mt["trial"] = j + 1
+    mt["norm_e"] = float(np.linalg.norm(res.e))
+    return mt
+
+
+def _diverging(m: Method, s: ILCSettings, metrics: list) -> bool:
+    mt = metrics[-1]
+    if mt["norm_e"] > s.divergence_factor * metrics[0]["norm_e"] or not np.isfinite(mt["norm_e"]):
+        warnings.warn(f"ILC {m.name}: ||e|| grew from {metrics[0]['norm_e']:.4g} to {mt['norm_e']:.4g} by trial "
+                      f"{mt['trial']}: diverging, stopped", ILCConvergenceWarning, stacklevel=3)
+        return True
+    return False
+
+
+def _run_basis_trials(sc, m: Method, s: ILCSettings, n_trials: int, values: list) -> ILCResult:
+    """Law ``bf`` (:mod:`toolbox.parts.ilc`): theta_ff learned from trial to trial, each trial the ``bf`` loop with
+    that theta_ff.  Trial 1 starts from :func:`toolbox.assembly.assemble.bf_theta` of its scenario (``[bf] theta`` or
+    the fit to the model's inverse).  The operator is built for each trial whose reference (hence Psi) differs from the
+    trial before, and each is checked over the bounds before the first trial runs: ``bound`` is the worst check, with
+    ``trial_at_sup`` and the rate per checked trial (``trials``)."""
+    base = m.without_ilc()
+    if sc.bf.adapt != "none":
+        raise ModelError(f"method {m.name!r}: the law 'bf' learns one theta_ff per trial, and [bf] adapt = "
+                         f"{sc.bf.adapt!r} changes it within the trial; choose one (adapt = 'none', or the method "
+                         f"{base.name!r})")
+    # every trial's operator, and its rate over the bounds, before the first trial runs (trials with the same
+    # reference as the one before share one)
+    scenarios = [_trial_scenario(sc, values, j) for j in range(n_trials)]
+    operators, checks, psi = [], {}, None
+    for j, sc_j in enumerate(scenarios):
+        psi_j = reference_basis(sc_j)
+        if psi is not None and psi_j.shape == psi.shape and np.array_equal(psi_j, psi):
+            operators.append(operators[-1])
+            continue
+        psi = psi_j
+        operators.append(basis_learning(sc_j, s, psi, m.dob))
+        checks[j + 1] = basis_convergence(sc_j, s, psi, operators[-1], m.dob)
+    worst = max(checks, key=lambda t: checks[t]["sup"])
+    bound = {**checks[worst], "trial_at_sup": worst, "trials": {t: c["sup"] for t, c in checks.items()}}
+    if not bound["holds"]:
+        _violation(s, f"ILC {m.name}: the basis-function update's rate rho(I - gamma (A + W_d)^-1 B_theta) = "
+                   f"{bound['sup']:.4g} >= 1 at theta = {bound['theta_at_sup']:.4g}"
+                   + (f" on trial {worst}'s reference" if len(checks) > 1 else "") + ": theta_ff diverges there")
+    theta = bf_theta(scenarios[0])
+    thetas = [theta]
+    results, metrics = [], []
+    diverged = False
+    for j, sc_j in enumerate(scenarios):
+        res = simulate(sc_j.with_values({"bf.theta": [float(v) for v in theta]}), base)
+        results.append(res)
+        metrics.append(_trial_metrics(res, j))
+        if _diverging(m, s, metrics):
+            diverged = True
+            break
+        theta = theta + operators[j].step(res.e_meas)
+        thetas.append(theta)
+    return ILCResult(method=m.name, trials=results, metrics=metrics, bound=bound, diverged=diverged,
+                     u_ilc=np.zeros(sc.N), theta_ff=np.array(thetas))
+
+
+register_trial_runner(run_trials)
