@@ -13,7 +13,8 @@ from __future__ import annotations
 import argparse
 import time
 
-from toolbox.run.sweep import Sweep, _scenario_values
+from toolbox.core.axes import scenario_values
+from toolbox.run.sweep import Sweep
 from toolbox.scenario import Scenario
 
 
@@ -32,7 +33,7 @@ def main() -> None:
     t0 = time.perf_counter()
     base = Scenario.from_dict(sw.base, base_dir=sw.base_dir)
     for p in sw.points:   # the check before issue 26: every point's scenario built
-        base.with_values(_scenario_values(p))
+        base.with_values(scenario_values(p))
     old = time.perf_counter() - t0
     print(f"{len(sw.points):,} points, every point's scenario: {old:.2f} s")
     print(f"ratio: {old / new:.0f}x")

@@ -41,14 +41,14 @@ import numpy as np
 from .analysis.frequency import closed_loop_poles, theta_grid
 from .assembly.assemble import build_loop
 from .assembly.methods import parse_method
-from .core.filters import PAPER_Q
+from .core.axes import scenario_values
+from .core.filters import PAPER_Q, butterworth_table
 from .core.registry import estimator_names
 from .core.schema import check_int, check_number, check_string, check_table
 from .core.trust import fragment, require_scenario
 from .errors import ScenarioError, ScenarioKeyError, ScenarioTypeError
 from .parts.feedforward import fir_inverse  # the optimal FIR inverse by QP lives with the other inverses
 from .run.simulate import simulate
-from .run.sweep import _scenario_values
 from .scenario import load_scenario
 
 __all__ = ["SMOOTH_PARAMETERS", "butter2", "cost_function", "gradient", "apply_design", "tune", "grid_search",
@@ -159,9 +159,9 @@ def apply_design(scenario, names: Sequence[str], values: Sequence[float]):
         if n in ("kp", "kd"):
             upd[f"controller.{n}"] = v
         elif n == "q_cutoff_hz":
-            upd["method.q_filter"] = {"kind": "butterworth", "order": 2, "cutoff_hz": v}
+            upd["method.q_filter"] = butterworth_table(v)
         elif n == "q_d_cutoff_hz":
-            upd["method.q_d_filter"] = {"kind": "butterworth", "order": 2, "cutoff_hz": v}
+            upd["method.q_d_filter"] = butterworth_table(v)
         elif n == "rho":
             upd["estimator"] = {**scenario.estimator.to_table(), "qp": {**scenario.estimator.to_table()["qp"],
                                                                          "rho": v}}
@@ -277,7 +277,7 @@ def grid_search(scenarios: Sequence, method: str, grid: Mapping[str, Sequence[An
     rows = []
     for combo in itertools.product(*(grid[k] for k in keys)):
         point = dict(zip(keys, combo))
-        vals = _scenario_values(point)
+        vals = scenario_values(point)
         cost = float(np.mean([simulate(s.with_values(vals), method, estimator=estimator).metrics["rms_e"]
                               for s in scenarios]))
         rows.append({**point, "mean_rms_e": cost})
@@ -379,7 +379,7 @@ def read_spec(spec: Mapping[str, Any], base_dir=None) -> DesignSpec:
             _current(sc, n)   # each parameter applies to each scenario (a pd controller, a Butterworth filter)
         for k, v in outer.items():
             for x in v:
-                sc.with_values(_scenario_values({k: x}))   # each outer value, one at a time
+                sc.with_values(scenario_values({k: x}))   # each outer value, one at a time
         return sc
 
     train = tuple(load(n, f"design.train[{i}]") for i, n in enumerate(_string_list(spec["train"], "design.train")))
@@ -412,8 +412,8 @@ def run_spec(spec: Mapping[str, Any], base_dir=None) -> dict[str, Any]:
     if d.outer:
         gs = grid_search(train, d.method, d.outer, d.estimator)
         best = {k: v for k, v in gs["best"].items() if k != "mean_rms_e"}
-        train = [s.with_values(_scenario_values(best)) for s in train]
-        test = [s.with_values(_scenario_values(best)) for s in test]
+        train = [s.with_values(scenario_values(best)) for s in train]
+        test = [s.with_values(scenario_values(best)) for s in test]
         out["outer"] = gs
     res = tune(train, test, d.method, list(d.names), d.box, d.radius, d.u_weight, d.estimator, d.max_iter)
     out["result"] = res

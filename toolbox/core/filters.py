@@ -65,7 +65,7 @@ class FilterSpec:
     def to_table(self) -> dict[str, Any]:
         if self.kind == "coefficients":
             return {"num": list(self.num), "den": list(self.den)}
-        return {"kind": "butterworth", "order": self.order, "cutoff_hz": self.cutoff_hz}
+        return butterworth_table(self.cutoff_hz, self.order)
 
     def tf(self, Ts: float, where: str = "q_filter") -> control.TransferFunction:
         """The validated filter at sampling time Ts (proper, stable, unit DC gain); designed and checked once
@@ -94,6 +94,12 @@ class FilterSpec:
 @functools.lru_cache(maxsize=256)
 def _filter_tf(spec: FilterSpec, Ts: float, where: str) -> control.TransferFunction:
     return spec._design(Ts, where)
+
+
+def butterworth_table(cutoff_hz: float, order: int = 2) -> dict[str, Any]:
+    """The scenario table of a Butterworth Q filter (``{kind = "butterworth", order, cutoff_hz}``): the one place
+    sweeps, design specs and studies write it."""
+    return {"kind": "butterworth", "order": order, "cutoff_hz": cutoff_hz}
 
 
 #: Q = Q_d of eq. (44) as printed.

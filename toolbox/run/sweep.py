@@ -56,7 +56,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
@@ -64,6 +64,7 @@ from .. import config
 from ..assembly.assemble import declared_metrics
 from ..assembly.methods import parse_method
 from ..core import cache
+from ..core.axes import DERIVED, scenario_values
 from ..core.procs import die_with_parent
 from ..core.registry import estimator_kind, estimator_names, load_plugins, loaded_plugins
 from ..core.schema import check_int, check_number, check_string, check_table
@@ -86,35 +87,6 @@ __all__ = ["DERIVED", "MAX_RUNS", "Sweep", "SweepPoints", "load_sweep", "run_swe
            "plot_sweep", "BUILTIN_SWEEPS"]
 
 
-class Derived(NamedTuple):
-    """A derived axis: ``values(v)`` gives the scenario values of the axis value ``v``; ``sets`` the dotted keys
-    they set (two axes may not set one key); ``description`` for the docs."""
-
-    values: Callable[[Any], dict[str, Any]]
-    sets: tuple[str, ...]
-    description: str
-
-
-def _bounds_width(w: Any) -> dict[str, Any]:
-    w = check_number(w, "bounds_width", positive=True)
-    return {"method.bounds": [1.0 - w / 2.0, 1.0 + w / 2.0]}
-
-
-def _butterworth(key: str, axis: str) -> Callable[[Any], dict[str, Any]]:
-    def values(f: Any) -> dict[str, Any]:
-        return {key: {"kind": "butterworth", "order": 2, "cutoff_hz": check_number(f, axis, positive=True)}}
-
-    return values
-
-
-#: Derived axes: name -> :class:`Derived` (the function giving scenario values, the keys it sets, a description).
-DERIVED: dict[str, Derived] = {
-    "bounds_width": Derived(_bounds_width, ("method.bounds",), "theta bounds [1 - w/2, 1 + w/2]"),
-    "q_cutoff_hz": Derived(_butterworth("method.q_filter", "q_cutoff_hz"), ("method.q_filter",),
-                           "Q of (22) as a 2nd-order Butterworth with this cutoff [Hz] (the paper's (44) is 62.5 Hz)"),
-    "q_d_cutoff_hz": Derived(_butterworth("method.q_d_filter", "q_d_cutoff_hz"), ("method.q_d_filter",),
-                             "Q_d of the DOB as a 2nd-order Butterworth with this cutoff [Hz]"),
-}
 RANDOM_KINDS = ("uniform", "loguniform")
 _SPEC_KEYS = ("base", "methods", "estimator", "axes", "name", "description")
 #: Built-in sweeps shipped as package data (toolbox/sweeps/*.toml: copy one to start your own).
@@ -205,16 +177,6 @@ def _check_overlaps(keys: Sequence[str]) -> None:
                                                "scenario key on one axis")
 
 
-def _scenario_values(point: Mapping[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, val in point.items():
-        if key in DERIVED:
-            out.update(DERIVED[key].values(val))
-        else:
-            out[key] = val
-    return out
-
-
 def _check_axis_values(base: Scenario, axes: Mapping[str, Sequence[Any]], random: Iterable[str]) -> None:
     """Each value of each axis once against the base scenario (a random axis at its smallest and largest sample).
 
@@ -231,7 +193,7 @@ def _check_axis_values(base: Scenario, axes: Mapping[str, Sequence[Any]], random
                 continue
             seen.add(tag)
             try:
-                base.with_values(_scenario_values({key: v}))
+                base.with_values(scenario_values({key: v}))
             except ModelError:
                 continue
             except ToolboxError as exc:
@@ -373,7 +335,7 @@ class Sweep:
                    points=SweepPoints(axes), spec=dict(spec), metrics=tuple(metrics))
 
     def scenario(self, point: Mapping[str, Any]):
-        return Scenario.from_dict(self.base, base_dir=self.base_dir).with_values(_scenario_values(point))
+        return Scenario.from_dict(self.base, base_dir=self.base_dir).with_values(scenario_values(point))
 
 
 def _check_estimators(base: Scenario, methods: Sequence[str], estimator: str | None,
@@ -831,7 +793,7 @@ def run_points(base: dict, base_dir: str | None, points: Sequence[tuple[int, dic
     runs, keys, rows = [], [], []
     for index, point in points:
         try:   # a point the scenario refuses (an unstable loop, a bad value) is a failed row, and the sweep goes on
-            sc = sc0.with_values(_scenario_values(point))
+            sc = sc0.with_values(scenario_values(point))
             planned = []
             for name in methods:
                 m = parse_method(name)

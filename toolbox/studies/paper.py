@@ -38,6 +38,7 @@ import numpy as np
 
 from .. import paper
 from ..analysis.frequency import unstable_frozen_points
+from ..core.filters import butterworth_table
 from ..core.registry import estimator_names
 from ..errors import SimulationError
 from ..parts.feedforward import DEFAULT_INVERSE_ORDER
@@ -290,7 +291,7 @@ def _verdict_values(point: Mapping[str, Any], grid: VerdictGrid, fixed: bool) ->
             values["estimator.qp.window"] = grid.qp_window
             values["estimator.qp.rho"] = grid.qp_rho
     if point["q_d_cutoff_hz"] != PAPER_Q_D_CUTOFF_HZ:
-        values["method.q_d_filter"] = {"kind": "butterworth", "order": 2, "cutoff_hz": point["q_d_cutoff_hz"]}
+        values["method.q_d_filter"] = butterworth_table(point["q_d_cutoff_hz"])
     if point["noise_sigma"] > 0:
         values["noise"] = {"sigma": point["noise_sigma"], "seed": grid.noise_seed}
     return values
