@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import tomli_w
 
-from toolbox import Scenario, cli, paper, simulate
+from toolbox import Scenario, cli, paper, simulate, validate
 from toolbox.core.filters import FilterSpec
 from toolbox.core.systems import as_tf
 from toolbox.errors import (
@@ -271,8 +271,8 @@ def _cli_one_line(capsys, argv):
 
 @pytest.mark.parametrize("label, data, exc, pattern", SCENARIO_ROWS, ids=[r[0] for r in SCENARIO_ROWS])
 def test_bad_scenario(label, data, exc, pattern, tmp_path, capsys):
-    with pytest.raises(exc, match=pattern):
-        Scenario.from_dict(copy.deepcopy(data))
+    with pytest.raises(exc, match=pattern):   # the reading or the validation step beneath the assembly
+        validate(Scenario.from_dict(copy.deepcopy(data)))
     f = tmp_path / "bad.toml"
     f.write_text(tomli_w.dumps(data))
     line = _cli_one_line(capsys, ["run", str(f), "--out", str(tmp_path / "o"), "--no-plot"])

@@ -19,6 +19,7 @@ from toolbox.parts.mvpm import (
     MultiParameterModel,
     MVPMFeedforward,
     MVPMSettings,
+    model_of,
     osqp_reference,
     qp_matrices,
     true_parameters,
@@ -47,7 +48,7 @@ def test_in_loop_active_set_qp_matches_osqp_called_from_python(fig5e_run):
     samples with and without active constraints."""
     r = fig5e_run
     sc = r.scenario
-    mpm = sc.mvpm_model()
+    mpm = model_of(sc)
     st = sc.mvpm
     W = st.window
     phi = np.column_stack([r.signals[f"phi_{nm}"] for nm in mpm.names])
@@ -71,7 +72,7 @@ def test_theta_hat_stays_in_the_box_and_the_model_zeros_inside_the_radius(fig5e_
     """The box of Assumption 1 per parameter, and the zero-radius constraint (Rouche, exact for m = 1):
     every theta_hat and every (projected) theta_m gives model zeros with |z| <= zero_radius."""
     r = fig5e_run
-    mpm = r.scenario.mvpm_model()
+    mpm = model_of(r.scenario)
     for kind in ("theta_hat", "theta_m"):
         T = np.column_stack([r.signals[f"{kind}_{nm}"] for nm in mpm.names])
         assert np.all(T >= np.array(mpm.lo) - 1e-12) and np.all(T <= np.array(mpm.hi) + 1e-12)
@@ -86,7 +87,7 @@ def test_zero_constraint_is_sufficient_for_three_coefficients():
     from toolbox.parts.mvpm.qp import _constraints
 
     sc = mv.scenario(mv.Config(duration=4.0), "two coefficients and a sampling zero")
-    mpm = sc.mvpm_model()
+    mpm = model_of(sc)
     G, h = _constraints(mpm, mpm.df.b, mpm.lo, mpm.hi, mpm.zero_radius)
     G, h = np.array(G, float), np.array(h, float)
     rng = np.random.default_rng(0)
@@ -159,7 +160,7 @@ def test_issue10_a_single_gain_cannot_describe_a_numerator_change():
     assert np.mean(at_bound[late]) > 0.8
     assert after(vpm) > 0.8 * after(fixed)
     assert after(multi) < 0.2 * min(after(vpm), after(fixed))
-    mpm = sc.mvpm_model()
+    mpm = model_of(sc)
     true = true_parameters(sc, mpm, multi.theta_true)
     th = np.column_stack([multi.signals[f"theta_hat_{nm}"] for nm in mpm.names])
     tail = sc.t >= sc.t[-1] - 5.0

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import toolbox
-from toolbox import Scenario, load_scenario, paper, simulate
+from toolbox import Scenario, load_scenario, paper, simulate, validate
 from toolbox.errors import (
     AlgebraicLoopError,
     ImproperModelError,
@@ -27,6 +27,7 @@ from toolbox.errors import (
     UnstableModelError,
     UntrustedPathError,
 )
+from toolbox.parts.mvpm import model_of
 
 ISSUE_EXAMPLE = """
 name = "fig5b"
@@ -244,8 +245,9 @@ BAD = [
 
 @pytest.mark.parametrize("label, make, exc, pattern", BAD, ids=[b[0] for b in BAD])
 def test_bad_scenarios_raise_named_errors(label, make, exc, pattern):
+    """Refused by reading the scenario or by the validation step beneath the assembly (its models)."""
     with pytest.raises(exc, match=pattern):
-        Scenario.from_dict(make())
+        validate(Scenario.from_dict(make()))
 
 
 def test_unstable_plant_accepted_when_allowed():
@@ -330,7 +332,7 @@ def test_derived_models_are_computed_once_and_signals_are_read_only():
     sc = paper.scenario("fig5e")
     for name in ("plant_tf", "switch_tf", "model_tf", "controller_tf", "q_tf", "q_d_tf", "t"):
         assert getattr(sc, name) is getattr(sc, name), name
-    assert sc.theta() is sc.theta() and sc.mvpm_model() is sc.mvpm_model()
+    assert sc.theta() is sc.theta() and model_of(sc) is model_of(sc)
     with pytest.raises(ValueError):
         sc.theta()[0] = 2.0
     other = sc.with_values({"plant.theta.amplitude": 0.2})

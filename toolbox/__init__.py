@@ -19,6 +19,7 @@ _moved.install()   # the module paths from before the subpackages keep working, 
 from . import config, errors, machines, paper  # noqa: E402  (machines and paper register their scenarios)
 from .assembly import assemble  # noqa: E402  (assemble registers the built-in kinds)
 from .assembly.methods import Method, parse_method  # noqa: E402
+from .assembly.validate import load_scenario, validate  # noqa: E402
 from .core import registry, systems  # noqa: E402
 from .core.registry import load_plugins  # noqa: E402
 from .parts import ilc as _ilc  # noqa: E402
@@ -33,7 +34,7 @@ from .run.simulate import (  # noqa: E402
     simulate_stream,
 )
 from .run.sweep import read_sweep  # noqa: E402
-from .scenario import Scenario, load_scenario  # noqa: E402
+from .scenario import Scenario  # noqa: E402
 
 
 @_functools.wraps(trials.run_trials)
@@ -60,6 +61,7 @@ __all__ = [
     "errors",
     "load_plugins",
     "load_scenario",
+    "validate",
     "machines",
     "paper",
     "registry",

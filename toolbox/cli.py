@@ -8,6 +8,7 @@
     python -m toolbox plot-sweep DIR [--metric rms_e] [--x AXIS] [--y AXIS]
     python -m toolbox codegen SCENARIO --out DIR [--method vpm+dob]
     python -m toolbox design SPEC.toml --out DIR
+    python -m toolbox schema [--format md|json]   (every scenario table and key, from the declarations)
     python -m toolbox cache info|prune|clear [--max-mb MB]   (the compiled-loop cache on disk)
     python -m toolbox --compiled ...   (the rolled loop as generated C)
     python -m toolbox --plugin MODULE ...   (load a plugin's kinds first; repeatable; also VPMFF_PLUGINS)
@@ -28,9 +29,12 @@ from pathlib import Path
 
 from . import config, paper
 from .assembly.methods import parse_methods
+from .assembly.validate import load_scenario
 from .codegen import generate
 from .core import memory
 from .core.registry import (
+    controller_kind,
+    controller_names,
     estimator_kind,
     estimator_names,
     feedforward_kind,
@@ -45,7 +49,7 @@ from .errors import ToolboxError
 from .run.output import write_run
 from .run.simulate import simulate
 from .run.sweep import BUILTIN_SWEEPS, load_sweep, plot_sweep, run_sweep
-from .scenario import load_scenario, read_toml
+from .scenario import read_toml
 from .studies import STUDIES, get_study
 
 __all__ = ["main"]
@@ -84,7 +88,8 @@ def _cmd_list(args: argparse.Namespace) -> int:
         print(f"  {name:<23} {load_sweep(name).spec.get('description', '')}")
     for title, names, get in (("feedforward kinds (FF of FF[:INVERSE][+dob])", feedforward_names(), feedforward_kind),
                               ("estimators (--estimator)", estimator_names(), estimator_kind),
-                              ("plant kinds ([plant] kind)", plant_names(), plant_kind)):
+                              ("plant kinds ([plant] kind)", plant_names(), plant_kind),
+                              ("controller kinds ([controller] kind)", controller_names(), controller_kind)):
         print(f"{title}:")
         for name in names:
             print(f"  {name:<15} {get(name).summary}")
@@ -150,6 +155,13 @@ def _cmd_design(args: argparse.Namespace) -> int:
           f"iterations); RMS e on train {fmt(r.train_before)} -> {fmt(r.train_after)}, held out "
           f"{fmt(r.test_before)} -> {fmt(r.test_after)}; max pole radius {r.radius_after:.6f} "
           f"(held out: {r.test_radius_after:.6f}); wrote {d}/design.json")
+    return 0
+
+
+def _cmd_schema(args: argparse.Namespace) -> int:
+    from .core.sections import schema, schema_markdown
+
+    sys.stdout.write(schema_markdown() if args.format == "md" else json.dumps(schema(), indent=2) + "\n")
     return 0
 
 
@@ -236,6 +248,9 @@ def _parser() -> argparse.ArgumentParser:
     de.add_argument("spec")
     de.add_argument("--out", required=True)
     de.set_defaults(func=_cmd_design)
+    sc = sub.add_parser("schema", help="every table and key of a scenario file, with type, default and doc")
+    sc.add_argument("--format", choices=("md", "json"), default="md")
+    sc.set_defaults(func=_cmd_schema)
     ps = sub.add_parser("plot-sweep", help="heatmap of a metric over two sweep axes, one panel per method")
     ps.add_argument("dir")
     ps.add_argument("--metric", default="rms_e")

@@ -41,6 +41,7 @@ import numpy as np
 from .analysis.frequency import closed_loop_poles, theta_grid
 from .assembly.assemble import build_loop
 from .assembly.methods import parse_method
+from .assembly.validate import load_scenario
 from .core.axes import scenario_values
 from .core.filters import PAPER_Q, butterworth_table
 from .core.registry import estimator_names
@@ -49,7 +50,6 @@ from .core.trust import fragment, require_scenario
 from .errors import ScenarioError, ScenarioKeyError, ScenarioTypeError
 from .parts.feedforward import fir_inverse  # the optimal FIR inverse by QP lives with the other inverses
 from .run.simulate import simulate
-from .scenario import load_scenario
 
 __all__ = ["SMOOTH_PARAMETERS", "butter2", "cost_function", "gradient", "apply_design", "tune", "grid_search",
            "TuneResult", "fir_inverse", "DesignSpec", "read_spec", "run_spec"]

@@ -20,7 +20,6 @@ the loop's signal names, so nothing is retyped by hand.
 from __future__ import annotations
 
 import cmath
-import functools
 import math
 import warnings
 from collections.abc import Mapping, Sequence
@@ -31,9 +30,9 @@ import numpy as np
 
 from ..assembly.assemble import build_loop
 from ..assembly.methods import Method, parse_method
+from ..assembly.validate import THETA_GRID_POINTS, check_loop_stability, theta_grid
 from ..core.blocks import Sum
-from ..core.systems import coefficients, stability
-from ..errors import StabilityWarning, UnstableModelError
+from ..errors import StabilityWarning
 
 __all__ = ["pole_info", "fit_alternating_decay", "frequency_grid", "freq_response", "loop_systems",
            "disturbance_to_error", "eq28_gap", "interconnected_a", "closed_loop_poles", "dob_inner_loop_poles",
@@ -215,59 +214,6 @@ def stability_margin(poles: np.ndarray, exclude: Sequence[complex] = (), tol: fl
     for x in exclude:
         p = p[np.abs(p - x) > tol]
     return float(1.0 - np.max(np.abs(p))) if p.size else 1.0
-
-
-#: The frozen gains of every stability check (the nominal loop's, the DOB's, the design constraint's):
-#: this many points from the lower to the upper bound, both included (theta_grid).
-THETA_GRID_POINTS = 9
-
-
-def theta_grid(bounds, points: int | None = None) -> np.ndarray:
-    """The frozen thetas the stability checks use: :data:`THETA_GRID_POINTS` (or ``points``) from lo to hi;
-    [1] without bounds."""
-    if bounds is None:
-        return np.array([1.0])
-    return np.linspace(bounds.lo, bounds.hi, THETA_GRID_POINTS if points is None else points)
-
-
-def check_loop_stability(scenario) -> None:
-    """The frozen-theta loop theta P C / (1 + theta P C) without the DOB, with P and with P' if the plant
-    switches: refused (UnstableModelError) when unstable at theta = 1 unless ``[controller]
-    allow_unstable_loop``; a StabilityWarning naming theta and the pole when unstable at a point of
-    :func:`theta_grid` (:func:`check_dob_stability` adds the DOB).  Called when a scenario is built; the
-    roots are computed once per set of values they read (P, P', C and the bounds, :func:`_loop_roots`)."""
-    cn, cd = coefficients(scenario.controller_tf)
-    plants = [("P", scenario.plant_tf)] + ([("P'", scenario.switch_tf)] if scenario.switch_tf is not None else [])
-    b = scenario.method.bounds
-    thetas = tuple(float(t) for t in theta_grid(b)) if b is not None else ()
-    for label, P in plants:
-        pn, pd = coefficients(P)
-        (kind, poles), unstable = _loop_roots(tuple(pn), tuple(pd), tuple(cn), tuple(cd), thetas)
-        if kind == "unstable" and not scenario.controller.allow_unstable_loop:
-            raise UnstableModelError(
-                f"controller: the nominal closed loop with {label} (theta = 1) is unstable, poles "
-                f"{', '.join(f'{p:.6g}' for p in poles)}; expected a stabilising controller (or set "
-                "[controller] allow_unstable_loop = true)")
-        if unstable is not None:
-            theta, worst = unstable
-            warnings.warn(f"{scenario.name}: the closed loop with {label} is unstable at theta = {theta:.4g} "
-                          f"inside the bounds: pole {worst:.6g} (|p| = {abs(worst):.6g})",
-                          StabilityWarning, stacklevel=5)
-
-
-@functools.lru_cache(maxsize=1024)
-def _loop_roots(pn: tuple, pd: tuple, cn: tuple, cd: tuple, thetas: tuple):
-    """(stability at theta = 1, (poles)), and the first theta of ``thetas`` with an unstable loop and its
-    largest pole (or None): the roots of A_P A_C + theta B_P B_C."""
-    def char(theta):
-        return np.polyadd(np.polymul(pd, cd), theta * np.polymul(pn, cn))
-
-    nominal = stability(char(1.0))
-    for theta in thetas:
-        kind, poles = stability(char(theta))
-        if kind == "unstable":
-            return nominal, (theta, poles[np.argmax(np.abs(poles))])
-    return nominal, None
 
 
 _DOB_CHECKED: dict = {}

@@ -51,8 +51,17 @@ from ..parts.mvpm import (
     MVPMFeedforward,
     MVPMIdentification,
     MVPMThetaModel,
+    model_of,
 )
-from ..parts.nonlinear import InverseDynamicsFeedforward, ODEPlant, check_ode_params
+from ..parts.nonlinear import (
+    FUNCTION_KEYS,
+    InverseDynamicsFeedforward,
+    ODEPlant,
+    check_ode_params,
+    ode_linear_part,
+    ode_params_doc,
+    prepare_ode_params,
+)
 from ..parts.plant import Actuator, VariableGainPlant
 from ..parts.vpm import EstimatorBlock, IdentificationSystem
 from .methods import Method, parse_method
@@ -272,7 +281,7 @@ def _build_mvpm(ctx: Context) -> Parts:
     sc, cfg, st = ctx.scenario, ctx.scenario.method, ctx.scenario.mvpm
     if cfg.q_on != "theta":
         raise ScenarioKeyError("mvpm filters its parameters by Q (q_on = 'theta'); q_on = 'u_ff' is not supported")
-    mpm = sc.mvpm_model()
+    mpm = model_of(sc)
     ff = MVPMFeedforward(mpm)
     front = (MVPMIdentification(mpm, cfg.qs_input),
              MVPMEstimator(mpm, int(st.window), float(st.rho), ctx.guard(ff.preview), float(st.shape_rho)),
@@ -297,7 +306,7 @@ for _kind in (
                     needs_estimator=True, model_gain="theta", estimated_gain=True),
     FeedforwardKind("mvpm", _build_mvpm, "the multi-parameter VPM: a gain per numerator coefficient",
                     inverses=("exact",), observes=False, model_gain="theta", estimated_gain=True,
-                    check_scenario=lambda sc: sc.mvpm_model(), metrics=MVPM_METRIC_KEYS,
+                    check_scenario=model_of, metrics=MVPM_METRIC_KEYS,
                     inverse_hint="mvpm inverts Pv(z, theta) exactly, its zeros kept inside [mvpm] zero_radius; "
                                  "it takes no approximate inverse"),
     FeedforwardKind("oracle", _oracle_builder(clipped=True),
@@ -362,7 +371,9 @@ def _ode_plant(scenario) -> ODEPlant:
 
 register_plant(PlantKind("ode", _ode_plant, check_ode_params,
                          "x' = f(x, u, p, d) by RK4 between samples: the axis library (mass, friction, offset, "
-                         "saturation, encoder) or your own ODE (toolbox.parts.nonlinear)"))
+                         "saturation, encoder) or your own ODE (toolbox.parts.nonlinear)",
+                         prepare=prepare_ode_params, linear_part=ode_linear_part, params_doc=ode_params_doc,
+                         code_keys=FUNCTION_KEYS))
 register_plant(PlantKind("variable_gain", _variable_gain_plant, _no_params,
                          "y = theta(k) P[u + d] (or P[theta (u + d)]), with the switch P -> P', (43) and noise"))
 

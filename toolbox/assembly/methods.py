@@ -34,7 +34,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from ..core.registry import FeedforwardKind, feedforward_kind, feedforward_names
+from ..core.registry import ILC_FEEDFORWARD, FeedforwardKind, feedforward_kind, feedforward_names
 from ..errors import MethodError
 from ..parts.feedforward import INVERSES
 from ..parts.ilc import ILC_LAWS, PARAMETER_LAWS
@@ -44,7 +44,7 @@ __all__ = ["FEEDFORWARDS", "IMPLEMENTED_FEEDFORWARDS", "ILC", "Method", "parse_m
            "scenario_method_name"]
 
 #: The grammar's own word for learning from zero (``ilc:LAW``); not a feedforward kind.
-ILC = "ilc"
+ILC = ILC_FEEDFORWARD   # the grammar keeps this name (toolbox.core.registry.RESERVED)
 _GRAMMAR = re.compile(r"^(?P<ff>[a-z][a-z0-9_]*)(?::(?P<inv>[a-z_]+))?(?P<dob>\+dob)?"
                       r"(?P<ilc>\+ilc(?::(?P<law>[a-z_]+))?)?$")
 

@@ -41,11 +41,13 @@ from typing import Any
 
 from ..errors import MethodError, ScenarioKeyError
 from .metrics import THETA_METRIC_KEYS
+from .sections import register_section, section, settings_section, unregister_section
 
 __all__ = ["ENTRY_POINT_GROUP", "FeedforwardKind", "EstimatorKind", "PlantKind", "register_feedforward",
            "register_estimator", "register_plant", "feedforward_kind", "estimator_kind", "plant_kind",
            "feedforward_names", "estimator_names", "plant_names", "load_plugins", "loaded_plugins",
-           "unregister", "register_trial_runner", "trial_runner"]
+           "unregister", "register_trial_runner", "trial_runner", "ControllerKind", "register_controller",
+           "controller_kind", "controller_names"]
 
 #: The entry-point group a package declares its plugin module under (``[project.entry-points."vpmff.plugins"]``).
 ENTRY_POINT_GROUP = "vpmff.plugins"
@@ -91,6 +93,12 @@ class FeedforwardKind:
         tracking metrics every run has (:data:`toolbox.core.metrics.METRIC_KEYS`) and the estimator's
         (:attr:`EstimatorKind.metrics`).  A sweep's table has a column for each declared name, so a name a
         run reports undeclared makes that run a failed row.  Default: none.
+    settings : type or None
+        The kind's settings: a frozen dataclass (fields documented with :func:`toolbox.core.sections.key`) read
+        from its own table ``[table]`` of a scenario (default: ``[feedforward]``); ``scenario.settings(table)``
+        (or ``getattr(scenario, table)``) gives the instance.  Registering the kind registers the table.
+    table : str or None
+        The table's name (default ``"feedforward"`` when ``settings`` is given).
     """
 
     name: str
@@ -106,9 +114,13 @@ class FeedforwardKind:
     reads_true_theta: bool = False
     check_scenario: Callable[[Any], None] | None = field(default=None, repr=False)
     metrics: tuple[str, ...] = ()
+    settings: type | None = None
+    table: str | None = None
 
     def __post_init__(self) -> None:
         _check_name(self.name, "feedforward")
+        if self.settings is not None and self.table is None:
+            object.__setattr__(self, "table", "feedforward")   # frozen: the one default, at construction
         _check_metrics(self, "feedforward")
         if self.model_gain not in MODEL_GAINS:
             raise ValueError(f"feedforward {self.name!r}: model_gain = {self.model_gain!r}; expected one of "
@@ -196,13 +208,22 @@ class PlantKind:
     """One plant kind (``[plant] kind``): ``build(scenario) -> Block`` providing ``y``, ``y_meas``, ``d`` and
     ``theta_true`` from ``u``; ``check(params, where)`` validates ``[plant.params]`` at construction;
     ``metrics`` names the metrics its block reports (``Block.metrics``; default none, as
-    :attr:`FeedforwardKind.metrics`)."""
+    :attr:`FeedforwardKind.metrics`).  ``prepare(params, where) -> params`` normalises the parameters before
+    the check (a Python function given as the ODE becomes its import path); ``linear_part(params)`` gives the
+    ``[plant]`` model table where the file states none (or None: then the file must); ``params_doc()`` the
+    documented keys of ``[plant.params]`` (:class:`toolbox.core.sections.KeyRow`) for the schema;
+    ``code_keys`` the keys of ``[plant.params]`` whose values name code (``"package.module:function"``), which
+    only a trusted module may back (:mod:`toolbox.core.trust`)."""
 
     name: str
     build: Callable[[Any], Any] = field(repr=False)
     check: Callable[[Mapping[str, Any], str], None] = field(default=lambda params, where: None, repr=False)
     summary: str = ""
     metrics: tuple[str, ...] = ()
+    prepare: Callable[[dict, str], dict] | None = field(default=None, repr=False)
+    linear_part: Callable[[Mapping[str, Any]], Mapping[str, Any] | None] | None = field(default=None, repr=False)
+    params_doc: Callable[[], list] | None = field(default=None, repr=False)
+    code_keys: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         _check_name(self.name, "plant kind")
@@ -242,8 +263,10 @@ _FEEDFORWARDS: dict[str, FeedforwardKind] = {}
 _ESTIMATORS: dict[str, EstimatorKind] = {}
 _PLANTS: dict[str, PlantKind] = {}
 _TABLES = {FeedforwardKind: _FEEDFORWARDS, EstimatorKind: _ESTIMATORS, PlantKind: _PLANTS}
+#: The feedforward name of the ILC methods (``ilc:LAW``), which the grammar of method names keeps for itself.
+ILC_FEEDFORWARD = "ilc"
 #: Names the grammar of method names keeps for itself (toolbox.assembly.methods).
-RESERVED = ("ilc", "dob")
+RESERVED = (ILC_FEEDFORWARD, "dob")
 
 
 def _register(kind, replace: bool):
@@ -257,10 +280,19 @@ def _register(kind, replace: bool):
 
 
 def register_feedforward(kind: FeedforwardKind, replace: bool = False) -> FeedforwardKind:
-    """Add a feedforward kind (a plugin's, or a built-in one); the same object twice is a no-op."""
+    """Add a feedforward kind (a plugin's, or a built-in one); the same object twice is a no-op.  A kind with
+    ``settings`` registers its table too (:func:`toolbox.core.sections.settings_section`)."""
     if not isinstance(kind, FeedforwardKind):
         raise TypeError(f"register_feedforward: expected a FeedforwardKind, got {kind!r}")
-    return _register(kind, replace)
+    if kind.settings is not None:
+        owner = next((k for k in _FEEDFORWARDS.values() if k.table == kind.table and k.name != kind.name), None)
+        if owner is not None and owner.settings is not kind.settings:
+            raise ValueError(f"feedforward {kind.name!r}: table [{kind.table}] holds the settings of {owner.name!r}; "
+                             "expected a table of its own (FeedforwardKind(table=...))")
+    _register(kind, replace)
+    if kind.settings is not None and section(kind.table) is None:
+        register_section(settings_section(kind.table, kind.settings, f"settings of the feedforward {kind.name!r}"))
+    return kind
 
 
 def register_estimator(kind: EstimatorKind, replace: bool = False) -> EstimatorKind:
@@ -277,11 +309,14 @@ def register_plant(kind: PlantKind, replace: bool = False) -> PlantKind:
     return _register(kind, replace)
 
 
-def unregister(kind: FeedforwardKind | EstimatorKind | PlantKind) -> None:
-    """Remove a kind (tests and interactive sessions)."""
+def unregister(kind: FeedforwardKind | EstimatorKind | PlantKind | ControllerKind) -> None:
+    """Remove a kind (tests and interactive sessions), and the table it registered."""
     table = _TABLES[type(kind)]
     if table.get(kind.name) is kind:
         del table[kind.name]
+    if isinstance(kind, FeedforwardKind) and kind.settings is not None and section(kind.table) is not None:
+        if not any(k.table == kind.table for k in _FEEDFORWARDS.values()):
+            unregister_section(section(kind.table))
 
 
 def feedforward_names() -> tuple[str, ...]:
@@ -370,3 +405,52 @@ def load_plugins(modules: Iterable[str] = (), entry_points: bool = True, environ
                               "registers its kinds with toolbox.core.registry") from exc
         _LOADED.append(name)
     return tuple(_LOADED)
+
+
+# ---------------------------------------------------------------------------- controller kinds
+@dataclass(frozen=True)
+class ControllerKind:
+    """One controller kind (``[controller] kind``): its settings class, the ``[controller]`` table's keys.
+
+    ``settings`` is a frozen dataclass with ``from_table(table, where, Ts)`` and ``to_table()`` (the table
+    with its ``kind``) whose instance is ``scenario.controller``; it provides the controller's LTI pair
+    ``two_dof(Ts) -> (C_e, C_y or None)`` of u_fb = C_e[e_meas] - C_y[y_meas], which the loop, the analysis,
+    the ILC's T, the DOB and codegen read.  A kind without one (``lti = False``) is refused by name by those
+    features; its blocks come from ``build(scenario) -> blocks`` instead (reading ``e_meas`` and ``y_meas``,
+    providing ``u_fb``)."""
+
+    name: str
+    settings: type = field(repr=False)
+    summary: str = ""
+    lti: bool = True
+    build: Callable[[Any], tuple] | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        _check_name(self.name, "controller kind")
+        for attr in ("from_table", "to_table"):
+            if not hasattr(self.settings, attr):
+                raise ValueError(f"controller kind {self.name!r}: settings {self.settings!r} has no {attr}")
+        if not self.lti and self.build is None:
+            raise ValueError(f"controller kind {self.name!r}: a kind without an LTI pair needs build(scenario)")
+
+
+_CONTROLLERS: dict[str, ControllerKind] = {}
+_TABLES[ControllerKind] = _CONTROLLERS
+
+
+def register_controller(kind: ControllerKind, replace: bool = False) -> ControllerKind:
+    """Add a controller kind."""
+    if not isinstance(kind, ControllerKind):
+        raise TypeError(f"register_controller: expected a ControllerKind, got {kind!r}")
+    return _register(kind, replace)
+
+
+def controller_names() -> tuple[str, ...]:
+    return tuple(_CONTROLLERS)
+
+
+def controller_kind(name: str, where: str = "controller.kind") -> ControllerKind:
+    if not isinstance(name, str) or name not in _CONTROLLERS:
+        raise ScenarioKeyError(f"{where} = {name!r}: expected one of {', '.join(_CONTROLLERS)} "
+                               "(or a plugin's: --plugin MODULE)")
+    return _CONTROLLERS[name]

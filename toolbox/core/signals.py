@@ -24,6 +24,7 @@ import numpy as np
 
 from ..errors import ScenarioFileNotFoundError, ScenarioKeyError, ScenarioTypeError, TableFileError, check_table_keys
 from .schema import check_number, check_numbers
+from .sections import KeyRow, Section, WriteContext, register_section
 from .trust import check_path, fragment
 
 __all__ = [
@@ -32,7 +33,11 @@ __all__ = [
     "THETA_KINDS",
     "DISTURBANCE_KINDS",
     "REFERENCE_KINDS",
+    "KIND_SUMMARIES",
+    "KEY_DOCS",
     "file_sha256",
+    "kind_rows",
+    "rule_table",
     "read_table",
     "theta_signal",
     "disturbance_signal",
@@ -71,6 +76,32 @@ REFERENCE_KINDS: dict[str, dict[str, Any]] = {
     "scurve": {"distance": REQUIRED, "v_max": REQUIRED, "a_max": REQUIRED, "j_max": REQUIRED,
                "dwell": 0.0},
     "table": {"file": REQUIRED, "sha256": None},
+}
+#: One line per kind, for the schema reference.
+KIND_SUMMARIES: dict[str, dict[str, str]] = {
+    "theta": {"constant": "theta = value", "line": "theta = offset + slope t, eq. (40)",
+              "sine": "theta = offset + amplitude sin(omega t + phase), eqs. (41), (42)",
+              "step": "theta = before, then after from t = at", "table": "one value a sample, from a file"},
+    "disturbance": {"none": "no input disturbance", "constant": "d = value",
+                    "sine": "d = amplitude sin(omega t + phase)",
+                    "output_cosine": "d(k) = amplitude cos(gain y(k-1)), eq. (43) (evaluated inside the loop)",
+                    "table": "one value a sample, from a file"},
+    "reference": {"sine": "r = amplitude sin(omega t + phase), eq. (38)",
+                  "multisine": "r = sum of amplitudes_i sin(omegas_i t + phases_i)",
+                  "scurve": "out-and-back jerk-limited moves of distance with dwell between (toolbox.core.signals)",
+                  "table": "one value a sample (N + the inverse's preview), from a file"},
+}
+#: One line per key, for the schema reference.
+KEY_DOCS: dict[str, str] = {
+    "value": "the constant", "offset": "offset", "slope": "slope [1/s]", "amplitude": "amplitude",
+    "omega": "angular frequency [rad/s]", "phase": "phase [rad]", "before": "value before the step",
+    "after": "value from the step on", "at": "time of the step [s]", "gain": "gain on y(k-1) inside the cosine",
+    "amplitudes": "amplitudes, one per component", "omegas": "angular frequencies [rad/s], one per component",
+    "phases": "phases [rad], one per component (default 0)", "distance": "length of a move, > 0",
+    "v_max": "speed limit, > 0", "a_max": "acceleration limit, > 0", "j_max": "jerk limit, > 0",
+    "dwell": "rest between moves [s], >= 0",
+    "file": "a one-column file (optional header, # comments), relative to the scenario's folder",
+    "sha256": "the file's SHA-256, checked when read (outputs record it)",
 }
 _LIST_KEYS = {"amplitudes", "omegas", "phases"}
 _STR_KEYS = {"file", "sha256"}
@@ -402,3 +433,34 @@ def scurve_move(t: np.ndarray, distance: float, v_max: float, a_max: float, j_ma
     jerk = np.array([j for j, _ in cycle])[idx]
     P, V, A = np.array(p0)[idx], np.array(v0)[idx], np.array(a0)[idx]
     return P + V * dt + A * dt * dt / 2 + jerk * dt ** 3 / 6
+
+
+# ---------------------------------------------------------------------------- the tables of a scenario
+def rule_table(rule: Rule, where: str, wctx: WriteContext) -> dict[str, Any]:
+    """A rule's table; with ``file_hashes``, a table file as written with its SHA-256 (:meth:`Rule.file_record`)."""
+    tab = rule.to_table()
+    if wctx.file_hashes and rule.kind == "table":
+        tab.update(rule.file_record(where))
+    return tab
+
+
+def kind_rows(family: str, kinds: Mapping[str, Mapping[str, Any]]) -> dict[str, tuple[str, list[KeyRow]]]:
+    """The documented keys of each kind of a signal family (the schema reference)."""
+    out = {}
+    for kind, schema in kinds.items():
+        rows = [KeyRow(k, "list of float" if k in _LIST_KEYS else "str" if k in _STR_KEYS else "float",
+                       "required" if d is REQUIRED else "none" if d is None else repr(d), KEY_DOCS.get(k, ""))
+                for k, d in schema.items()]
+        out[kind] = (KIND_SUMMARIES[family][kind], rows)
+    return out
+
+
+register_section(Section(
+    "disturbance", lambda t, ctx: Rule.from_table({"kind": "none"} if t is None else t, "disturbance", "disturbance",
+                                                  DISTURBANCE_KINDS, ctx.base_dir),
+    lambda r, wctx: rule_table(r, "disturbance", wctx), "the input disturbance d(k) of Fig. 1, chosen by kind",
+    order=30, kinds=lambda: kind_rows("disturbance", DISTURBANCE_KINDS)))
+register_section(Section(
+    "reference", lambda t, ctx: Rule.from_table(t, "reference", "reference", REFERENCE_KINDS, ctx.base_dir),
+    lambda r, wctx: rule_table(r, "reference", wctx), "the reference r(k), chosen by kind", order=40, required=True,
+    kinds=lambda: kind_rows("reference", REFERENCE_KINDS)))

@@ -20,9 +20,10 @@ normalisation by ``den[0]``.
 
 from __future__ import annotations
 
+import functools
 import math
 import weakref
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,8 +35,12 @@ from ..errors import (
     ImproperModelError,
     ModelError,
     SamplingTimeError,
+    ScenarioKeyError,
+    ScenarioTypeError,
     UnstableModelError,
 )
+from .schema import check_numbers, check_string, check_table
+from .sections import KeyRow
 
 __all__ = [
     "DT_RTOL",
@@ -54,6 +59,8 @@ __all__ = [
     "DirectForm",
     "shift_window",
     "casadi_step",
+    "LTISpec",
+    "LTI_KEYS",
 ]
 
 #: Two sampling times are the same when they agree to this relative tolerance.
@@ -367,3 +374,86 @@ def casadi_step(tf: control.TransferFunction, name: str = "lti") -> ca.Function:
     u = ca.SX.sym("u")
     y = DirectForm.output(x, u, ca.DM(df.b), ca.DM(df.a), df.n)
     return ca.Function(name, [x, u], [DirectForm.update(x, u, y, df.n), y], ["x", "u"], ["x_next", "y"])
+
+
+# ---------------------------------------------------------------------------- a model as a table
+#: The keys of a model table: ``num``/``den`` (descending powers of z), or ``continuous = {num, den}`` with
+#: ``discretize``, or (in Python) ``tf``, a ``control.TransferFunction``.
+LTI_KEYS = ("num", "den", "continuous", "discretize", "tf")
+
+
+def _coeffs(value: Any, where: str) -> tuple[float, ...]:
+    out = check_numbers(value, where)
+    if not out:
+        raise ScenarioTypeError(f"{where}: expected at least one coefficient, got an empty list")
+    return out
+
+
+@functools.lru_cache(maxsize=512)
+def _lti_tf(spec: LTISpec, Ts: float) -> control.TransferFunction:
+    return control.tf(list(spec.num), list(spec.den), Ts)
+
+
+@dataclass(frozen=True)
+class LTISpec:
+    """A discrete model by its coefficients, optionally remembering the continuous model it came from (the
+    model tables of a scenario: ``[plant]``, ``[model]``, a ``tf`` controller, a switch)."""
+
+    num: tuple[float, ...]
+    den: tuple[float, ...]
+    continuous: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    discretize: str | None = None
+
+    def tf(self, Ts: float) -> control.TransferFunction:
+        """The model at Ts (one object per (model, Ts): scenarios of a sweep share it; never changed in place)."""
+        return _lti_tf(self, float(Ts))
+
+    def to_table(self) -> dict[str, Any]:
+        if self.continuous is not None:
+            return {"continuous": {"num": list(self.continuous[0]), "den": list(self.continuous[1])},
+                    "discretize": self.discretize}
+        return {"num": list(self.num), "den": list(self.den)}
+
+    @classmethod
+    def from_tf(cls, tf: control.TransferFunction) -> LTISpec:
+        num, den = coefficients(tf)
+        return cls(tuple(float(v) for v in num), tuple(float(v) for v in den))
+
+    @classmethod
+    def read(cls, table: Mapping[str, Any], where: str, Ts: float) -> LTISpec:
+        """Read the model keys of ``table`` (num/den, continuous/discretize, or tf)."""
+        given = [k for k in ("num", "continuous", "tf") if k in table]
+        if len(given) != 1:
+            if not given:
+                raise ScenarioKeyError(
+                    f"{where}: missing required key 'num' and 'den' (or continuous = {{num, den}})"
+                )
+            raise ScenarioKeyError(f"{where}: give one of num/den, continuous, tf; got {', '.join(given)}")
+        if "discretize" in table and "continuous" not in table:
+            raise ScenarioKeyError(f"{where}.discretize: only valid together with {where}.continuous")
+        if "tf" in table:
+            return cls.from_tf(as_tf(table["tf"], where, Ts))
+        if "num" in table:
+            if "den" not in table:
+                raise ScenarioKeyError(f"{where}: missing required key 'den' (num is given)")
+            num, den = _coeffs(table["num"], f"{where}.num"), _coeffs(table["den"], f"{where}.den")
+            return cls.from_tf(as_tf((num, den, Ts), where))
+        if "den" in table:
+            raise ScenarioKeyError(f"{where}: unknown key 'den' beside continuous")
+        cont = check_table(table["continuous"], f"{where}.continuous")
+        check_table(cont, f"{where}.continuous", ("num", "den"))
+        for k in ("num", "den"):
+            if k not in cont:
+                raise ScenarioKeyError(f"{where}.continuous: missing required key {k!r}")
+        cnum, cden = _coeffs(cont["num"], f"{where}.continuous.num"), _coeffs(cont["den"], f"{where}.continuous.den")
+        method = check_string(table.get("discretize", "zoh"), f"{where}.discretize", DISCRETIZE_METHODS)
+        spec = cls.from_tf(discretize(cnum, cden, Ts, method, where))
+        return cls(spec.num, spec.den, (cnum, cden), method)
+
+    @classmethod
+    def key_rows(cls) -> list:
+        """The keys of a model table, for the schema reference."""
+        return [KeyRow("num", "list of float", "required", "numerator, descending powers of z"),
+                KeyRow("den", "list of float", "required", "denominator, descending powers of z"),
+                KeyRow("continuous", "{num, den}", "none", "instead of num/den: a continuous model in s"),
+                KeyRow("discretize", "str", "'zoh'", f"how continuous is sampled: {', '.join(DISCRETIZE_METHODS)}")]

@@ -12,3 +12,15 @@
 
 They import :mod:`toolbox.core` only.
 """
+
+from . import (  # noqa: F401  (each registers its tables: toolbox.core.sections)
+    basis,
+    controllers,
+    estimators,
+    feedforward,
+    ilc,
+    method,
+    mvpm,
+    nonlinear,
+    plant,
+)

@@ -68,6 +68,7 @@ import numpy as np
 
 from ..core.blocks import Block
 from ..core.schema import check_number, check_string, check_table
+from ..core.sections import Section, key_rows, register_section
 from ..core.systems import DirectForm
 from ..errors import ModelError, ScenarioKeyError, ScenarioTypeError
 
@@ -275,3 +276,17 @@ class AdaptiveBasisFeedforward(Block):
 
     def structure(self):
         return ("AdaptiveBasisFeedforward", self.name, self.terms, DirectForm.from_tf(self.J).n)
+
+
+# ---------------------------------------------------------------------------- the [bf] table
+#: One line per key of ``[bf]`` (the schema reference).
+BF_KEY_DOCS: dict[str, str] = {
+    "terms": f"the basis terms, some of {', '.join(BF_TERMS)}",
+    "theta": "theta_ff, one per term (default: fitted to the model's inverse)",
+    "adapt": f"online adaptation: {', '.join(BF_ADAPT)}", "forgetting": "rls: forgetting factor in (0, 1]",
+    "p0": "rls: initial covariance, > 0",
+}
+register_section(Section(
+    "bf", lambda t, ctx: BFSettings.from_table({} if t is None else t),
+    lambda s, wctx: None if s == BFSettings() else s.to_table(), "the basis-function feedforward (kind bf)",
+    order=100, keys=lambda: key_rows(BFSettings, docs=BF_KEY_DOCS)))

@@ -73,6 +73,7 @@ import numpy as np
 
 from ..core.registry import EstimatorKind, estimator_kind, estimator_names, register_estimator
 from ..core.schema import check_int, check_number, check_table
+from ..core.sections import KeyRow, Section, key_rows, register_section
 from ..core.systems import shift_window
 from ..errors import ScenarioError, ScenarioKeyError, ScenarioTypeError
 
@@ -570,3 +571,37 @@ def qp_kkt_residual(theta: float, dual: float, y: Sequence[float], phi: Sequence
         "primal": max(bounds.lo - theta, theta - bounds.hi, 0.0),
         "complementarity": max(up * abs(bounds.hi - theta), low * abs(theta - bounds.lo)),
     }
+
+
+# ---------------------------------------------------------------------------- the [estimator] table
+#: One line per key of ``[estimator]`` and its sub-tables (the schema reference).
+ESTIMATOR_KEY_DOCS: dict[str, dict[str, str]] = {
+    "estimator": {"guard": "hold theta while the regressors' norm is below it (output units); none: 1e-3 max|r|"},
+    "seek": {"n_max": "evaluations of J per control period (N_max of Algorithm 1)",
+             "kappa": "step of the sign-based update (19): precision kappa / 2",
+             "delta": "stop when |eps_j| < delta (output units)",
+             "xi_max": "bound on the sum of increments per period (the paper's phi)",
+             "m": "values tested for the initial value theta(k-1) + theta_opt(k)",
+             "h": "every h samples the m tested values are random (0: never)", "seed": "of those random values",
+             "update": f"the update law: {', '.join(SEEK_UPDATES)}"},
+    "qp": {"rho": "weight on theta - theta(k-1), >= 0", "window": "samples in the least-squares window W, >= 1"},
+    "rls": {"forgetting": "lambda in (0, 1]: a memory of about 1 / (1 - lambda) samples",
+            "p0": "initial covariance, > 0", "p_max": "covariance cap (anti-windup), > 0"},
+}
+
+
+def _estimator_rows() -> list:
+    rows = key_rows(EstimatorSettings, skip=("seek", "qp", "rls", "plugins"), docs=ESTIMATOR_KEY_DOCS["estimator"])
+    for name in estimator_names():
+        klass = estimator_kind(name).settings_class
+        if klass is not None:
+            rows += [KeyRow(f"{name}.{r.name}", r.type, r.default, r.doc)
+                     for r in key_rows(klass, docs=ESTIMATOR_KEY_DOCS.get(name))]
+    return rows
+
+
+register_section(Section(
+    "estimator", lambda t, ctx: EstimatorSettings.from_table({} if t is None else t),
+    lambda e, wctx: None if e == EstimatorSettings() else e.to_table(),
+    "the theta estimators' settings: guard, and one sub-table [estimator.NAME] each", order=70,
+    keys=_estimator_rows))

@@ -77,6 +77,7 @@ import scipy.signal
 from ..core import memory
 from ..core.filters import FilterSpec
 from ..core.schema import check_int, check_number, check_string, check_table
+from ..core.sections import Section, key_rows, register_section
 from ..errors import ModelError, ScenarioTypeError, SimulationError, ToolboxError
 
 __all__ = ["ILC_LAWS", "ILCSettings", "ILCConvergenceWarning", "ILCConvergenceError", "BasisConditionError",
@@ -325,3 +326,23 @@ class ILCResult:
     @property
     def last(self):
         return self.trials[-1]
+
+
+# ---------------------------------------------------------------------------- the [ilc] table
+#: One line per key of ``[ilc]`` (the schema reference).
+ILC_KEY_DOCS: dict[str, str] = {
+    "law": f"the learning law: {', '.join(ILC_LAWS)} (or the law of FF+ilc:LAW)", "trials": "trials, >= 1",
+    "gamma": "learning gain; none: 4 for ptype, 1 for inverse and bf",
+    "lead": "P-type lead m in samples", "q_filter": "Q of the learning update: a filter table, or 'none'",
+    "on_violation": f"when the convergence condition fails: {', '.join(ON_VIOLATION)}",
+    "divergence_factor": "stop when RMS e grows by this factor over the first trial's",
+    "weight_e": "norm-optimal and bf: weight on the error", "weight_du": "norm-optimal: weight on the change of u",
+    "weight_u": "norm-optimal: weight on u", "u_max": "norm-optimal: |u| <= u_max, > 0",
+    "max_samples": "norm-optimal: the lifted QP is N x N; N above this is refused",
+    "weight_dtheta": "bf: W_d relative to diag(Psi^T J^T W_e J Psi)",
+    "max_condition": "bf: refuse a basis whose equilibrated A is worse conditioned",
+}
+register_section(Section(
+    "ilc", lambda t, ctx: ILCSettings.from_table({} if t is None else t),
+    lambda s, wctx: None if s == ILCSettings() else s.to_table(), "iterative learning control over trials",
+    order=80, keys=lambda: key_rows(ILCSettings, docs=ILC_KEY_DOCS)))

@@ -54,6 +54,7 @@ import numpy as np
 
 from ..core.blocks import Block
 from ..core.schema import check_number
+from ..core.sections import KeyRow
 from ..core.trust import check_function_path, import_function, trust_callable
 from ..errors import ModelError, ScenarioKeyError, ScenarioTypeError
 from .plant import gain_plant_lti
@@ -71,6 +72,22 @@ FUNCTION_KEYS = ("ode", "output")
 #: ``[plant.params]`` keys of a user ODE.
 ODE_KEYS = ("ode", "states", "output", "parameters", "theta_parameter", "theta_scaling", "saturation",
             "quantization", "substeps")
+#: One line per ``[plant.params]`` key (the schema reference).
+PARAM_DOCS: dict[str, str] = {
+    "mass": "moving mass M (axis library), > 0", "gain": "drive gain g (force per unit u), > 0",
+    "viscous": "viscous friction F_v, >= 0", "coulomb": "Coulomb friction F_c, >= 0",
+    "friction": "the sign function of the friction: sign, or tanh(v / velocity_scale)",
+    "velocity_scale": "v_s of the tanh friction, > 0", "stribeck": "Stribeck term F_s, >= 0",
+    "stribeck_velocity": "v_st of the Stribeck term, > 0", "offset": "constant force the model subtracts",
+    "saturation": "|u| <= saturation inside the plant (unseen by the controller)",
+    "quantization": "encoder step q of the measured y (0: none)", "substeps": "RK4 steps a sample, >= 1",
+    "theta_parameter": "the parameter theta scales: mass (M0 / theta) or gain (g0 theta); your ODE: a name of "
+                       "parameters",
+    "ode": "your ODE as 'package.module:function' (trusted modules only: docs/trust.md)",
+    "states": "the number of states of your ODE", "output": "h(x) as 'package.module:function' (default x[0])",
+    "parameters": "a table of the numbers your ODE reads as p",
+    "theta_scaling": "your ODE: theta scales its parameter as gain (p theta) or inverse (p / theta)",
+}
 #: Fewer RK4 sub-steps than this are refused (the issue's floor; the error of RK4 falls as h^4).
 MIN_SUBSTEPS = 1
 
@@ -371,3 +388,33 @@ class InverseDynamicsFeedforward(Block):
     def structure(self):
         t = dict(self.params_table)
         return ("InverseDynamicsFeedforward", self.name, t.get("friction", "sign"), float(t.get("stribeck", 0.0)) > 0)
+
+
+# ---------------------------------------------------------------------------- the ode kind's hooks of [plant]
+def prepare_ode_params(params: dict, where: str) -> dict:
+    """A Python function given as ``ode`` or ``output`` becomes its import path (what the manifest writes and
+    sweep workers import); the caller holds it, so its module is trusted (:func:`function_path`)."""
+    out = dict(params)
+    for key in FUNCTION_KEYS:
+        if callable(out.get(key)):
+            out[key] = function_path(out[key], f"{where}.{key}")
+    return out
+
+
+def ode_linear_part(params: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The ``[plant]`` model the axis library implies where the file states none (:func:`axis_linear_part`,
+    sampled by ``discretize``, default ZOH); None for your own ODE, whose linear part the file must state."""
+    if "ode" in params:
+        return None
+    num, den = axis_linear_part(params)
+    return {"continuous": {"num": num, "den": den}}
+
+
+def ode_params_doc() -> list:
+    """The documented keys of ``[plant.params]`` of ``kind = "ode"``: the axis library's, then your ODE's."""
+    rows = [KeyRow(f"params.{k}", type(d).__name__ if d is not None else "float",
+                   "required" if d is None and k in ("mass", "gain") else "none" if d is None else repr(d),
+                   PARAM_DOCS[k]) for k, d in AXIS_KEYS.items()]
+    return rows + [KeyRow(f"params.{k}", "str" if k in FUNCTION_KEYS else "table" if k == "parameters" else
+                          "int" if k == "states" else "str", "required" if k in ("ode", "states") else "none",
+                          PARAM_DOCS[k]) for k in ODE_KEYS if k not in AXIS_KEYS]

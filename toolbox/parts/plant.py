@@ -28,16 +28,22 @@ Modelling choices the paper leaves open, made here:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import control
 import numpy as np
 
 from ..core.blocks import Block
-from ..core.systems import DirectForm, relative_degree, shift_window
-from ..errors import AlgebraicLoopError, ModelError
+from ..core.registry import plant_kind, plant_names
+from ..core.schema import check_bool, check_number, check_string, check_table
+from ..core.sections import KeyRow, ReadContext, Section, WriteContext, register_section
+from ..core.signals import THETA_KINDS, Rule, kind_rows, rule_table
+from ..core.systems import LTI_KEYS, DirectForm, LTISpec, relative_degree, shift_window
+from ..errors import AlgebraicLoopError, ModelError, ScenarioKeyError, ScenarioTypeError
 
-__all__ = ["THETA_ACTS_ON", "SWITCH_FORMS", "VariableGainPlant", "Actuator", "check_plant_models", "gain_plant_lti"]
+__all__ = ["THETA_ACTS_ON", "SWITCH_FORMS", "VariableGainPlant", "Actuator", "check_plant_models", "gain_plant_lti",
+           "PlantSpec", "SwitchSpec", "ActuatorSpec", "NoiseSpec"]
 
 THETA_ACTS_ON = ("output", "input")
 SWITCH_FORMS = ("difference_equation", "output_map")
@@ -262,3 +268,159 @@ class Actuator(Block):
 
     def structure(self):
         return ("Actuator", self.name, self.limit is not None, self.rate_limit is not None)
+
+
+# ---------------------------------------------------------------------------- the [plant], [actuator], [noise] tables
+@dataclass(frozen=True)
+class SwitchSpec:
+    """P -> P' at ``at`` seconds (Section V-B, eq. (45)); ``form`` is how (:class:`VariableGainPlant`)."""
+
+    at: float
+    model: LTISpec
+    form: str = "difference_equation"
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """``[plant]``: the nominal model P (also the default model of the feedforward), theta, the switch, and
+    the plant kind that turns them into a block (:mod:`toolbox.core.registry`; ``variable_gain`` by default,
+    a plugin's kind with its ``[plant.params]``)."""
+
+    model: LTISpec
+    theta: Rule
+    theta_acts_on: str = "output"
+    switch: SwitchSpec | None = None
+    allow_unstable: bool = False
+    kind: str = "variable_gain"
+    params: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def parameters(self) -> dict[str, Any]:
+        return dict(self.params)
+
+
+_PLANT_KEYS = (*LTI_KEYS, "theta_acts_on", "allow_unstable", "theta", "switch", "kind", "params")
+
+
+def _read_switch(sw: Any, Ts: float) -> SwitchSpec:
+    if isinstance(sw, control.TransferFunction):
+        raise ScenarioTypeError("plant.switch: expected a table with 'at' and the model P'")
+    sw = check_table(sw, "plant.switch")
+    check_table(sw, "plant.switch", ("at", "form", *LTI_KEYS))
+    if "at" not in sw:
+        raise ScenarioKeyError("plant.switch: missing required key 'at' (the switch time in seconds)")
+    return SwitchSpec(check_number(sw["at"], "plant.switch.at", nonnegative=True),
+                      LTISpec.read({k: v for k, v in sw.items() if k != "form"}, "plant.switch", Ts),
+                      check_string(sw.get("form", "difference_equation"), "plant.switch.form", SWITCH_FORMS))
+
+
+def read_plant(table: Any, ctx: ReadContext) -> PlantSpec:
+    """The ``[plant]`` table (a ``control.TransferFunction`` in Python is its model); the kind's parameters are
+    prepared and checked by the kind (:class:`toolbox.core.registry.PlantKind`), which may also give the model
+    where the table states none."""
+    t = check_table({"tf": table} if isinstance(table, control.TransferFunction) else table, "plant")
+    check_table(t, "plant", _PLANT_KEYS)
+    name = check_string(t.get("kind", PlantSpec.kind), "plant.kind")
+    params = dict(check_table(t.get("params", {}), "plant.params"))
+    kind = plant_kind(name)
+    if kind.prepare is not None:
+        params = kind.prepare(params, "plant.params")
+    kind.check(params, "plant.params")
+    if kind.linear_part is not None and not any(k in t for k in ("num", "continuous", "tf")):
+        t = {**t, **(kind.linear_part(params) or {})}
+    theta = Rule.from_table(t.get("theta", {"kind": "constant", "value": 1.0}), "plant.theta", "theta", THETA_KINDS,
+                            ctx.base_dir)
+    return PlantSpec(LTISpec.read(t, "plant", ctx.Ts), theta,
+                     check_string(t.get("theta_acts_on", "output"), "plant.theta_acts_on", THETA_ACTS_ON),
+                     _read_switch(t["switch"], ctx.Ts) if "switch" in t else None,
+                     check_bool(t.get("allow_unstable", False), "plant.allow_unstable"), name,
+                     tuple(sorted(params.items())))
+
+
+def write_plant(plant: PlantSpec, wctx: WriteContext) -> dict[str, Any]:
+    out: dict[str, Any] = {**plant.model.to_table(), "theta_acts_on": plant.theta_acts_on}
+    if plant.kind != PlantSpec.kind:
+        out["kind"] = plant.kind
+    if plant.params:
+        out["params"] = dict(plant.params)
+    if plant.allow_unstable:
+        out["allow_unstable"] = True
+    out["theta"] = rule_table(plant.theta, "plant.theta", wctx)
+    if plant.switch is not None:
+        out["switch"] = {"at": plant.switch.at, **plant.switch.model.to_table()}
+        if plant.switch.form != "difference_equation":
+            out["switch"]["form"] = plant.switch.form
+    return out
+
+
+def _plant_kinds() -> dict[str, tuple[str, list[KeyRow]]]:
+    common = [*LTISpec.key_rows(),
+              KeyRow("theta_acts_on", "str", "'output'", f"where theta scales P: {', '.join(THETA_ACTS_ON)}"),
+              KeyRow("allow_unstable", "bool", "false", "simulate an unstable P anyway"),
+              KeyRow("theta", "table", "constant 1", "the theta rule [plant.theta], chosen by kind (below)"),
+              KeyRow("switch", "table", "none", "P -> P' at `at` seconds: at, the model, form = "
+                     f"{' | '.join(SWITCH_FORMS)}")]
+    out = {}
+    for name in plant_names():
+        k = plant_kind(name)
+        out[name] = (k.summary, common + (k.params_doc() if k.params_doc is not None else []))
+    for kind, (summary, rows) in kind_rows("theta", THETA_KINDS).items():
+        out[f"theta: {kind}"] = (summary, rows)
+    return out
+
+
+@dataclass(frozen=True)
+class ActuatorSpec:
+    """``[actuator]``: optional |u| <= limit and |du/dt| <= rate_limit (:class:`Actuator`)."""
+
+    limit: float | None = None
+    rate_limit: float | None = None
+
+
+def read_actuator(table: Any, ctx: ReadContext) -> ActuatorSpec | None:
+    if table is None:
+        return None
+    at = check_table(table, "actuator")
+    check_table(at, "actuator", ("limit", "rate_limit"))
+    return ActuatorSpec(*(check_number(at[k], f"actuator.{k}", positive=True) if k in at else None
+                          for k in ("limit", "rate_limit")))
+
+
+@dataclass(frozen=True)
+class NoiseSpec:
+    """Gaussian measurement noise N(0, sigma^2) on y, from ``numpy.random.default_rng(seed)``."""
+
+    sigma: float
+    seed: int = 0
+
+    def sample(self, N: int) -> np.ndarray:
+        return self.sigma * np.random.default_rng(self.seed).standard_normal(N)
+
+
+def read_noise(table: Any, ctx: ReadContext) -> NoiseSpec | None:
+    if table is None:
+        return None
+    nt = check_table(table, "noise")
+    check_table(nt, "noise", ("sigma", "seed"))
+    if "sigma" not in nt:
+        raise ScenarioKeyError("noise: missing required key 'sigma'")
+    seed = nt.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ScenarioTypeError(f"noise.seed: expected an integer >= 0, got {seed!r}")
+    return NoiseSpec(check_number(nt["sigma"], "noise.sigma", nonnegative=True), int(seed))
+
+
+register_section(Section("plant", read_plant, write_plant, "the plant P1(z, theta) of Fig. 1, chosen by kind",
+                         order=10, required=True, kinds=_plant_kinds))
+register_section(Section(
+    "actuator", read_actuator,
+    lambda a, wctx: None if a is None else {k: v for k, v in (("limit", a.limit), ("rate_limit", a.rate_limit))
+                                            if v is not None},
+    "optional saturation of u with the DOB's anti-windup", order=110,
+    keys=lambda: [KeyRow("limit", "float", "none", "|u| <= limit, > 0"),
+                  KeyRow("rate_limit", "float", "none", "|du/dt| <= rate_limit [1/s], > 0")]))
+register_section(Section(
+    "noise", read_noise, lambda n, wctx: None if n is None else {"sigma": n.sigma, "seed": n.seed},
+    "optional measurement noise on y", order=120,
+    keys=lambda: [KeyRow("sigma", "float", "required", "standard deviation, >= 0"),
+                  KeyRow("seed", "int", "0", "seed of numpy.random.default_rng")]))

@@ -23,12 +23,13 @@ from .. import config
 from ..analysis.frequency import check_dob_stability
 from ..assembly.assemble import ESTIMATOR_RECORDED, RECORDED, build_loop, resolve_estimator, resolve_method
 from ..assembly.methods import Method, parse_method
+from ..assembly.validate import load_scenario, validate
 from ..core import memory
 from ..core.loop import Loop, compile_loops, run_loops
 from ..core.metrics import tracking_metrics
 from ..core.registry import trial_runner
 from ..errors import SimulationError
-from ..scenario import Scenario, load_scenario
+from ..scenario import Scenario
 
 __all__ = ["RECORDED", "ESTIMATOR_RECORDED", "PendingRuns", "Result", "Run", "build_loop", "simulate",
            "simulate_many", "simulate_methods", "simulate_stream", "submit_many"]
@@ -209,8 +210,9 @@ def _prepare(scenario, method, estimator, u_ilc=None, how="simulate", chunk=100_
 
     The run's memory is estimated here, for the way it will run (``how``: simulate or stream), and a run over the
     bound is refused before its buffers exist (:mod:`toolbox.core.memory`)."""
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario)   # read and validated (toolbox.assembly.validate), once per scenario
     m = resolve_method(sc, method)
+    validate(sc, [m])
     if m.ilc is not None:
         ilc = trial_runner()(sc, m)
         return replace(ilc.last, method=m, trials=ilc.metrics)

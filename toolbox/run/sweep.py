@@ -63,6 +63,7 @@ import numpy as np
 from .. import config
 from ..assembly.assemble import declared_metrics
 from ..assembly.methods import parse_method
+from ..assembly.validate import load_scenario, validate
 from ..core import cache
 from ..core.axes import DERIVED, scenario_values
 from ..core.procs import die_with_parent
@@ -79,7 +80,7 @@ from ..errors import (
     ScenarioTypeError,
     ToolboxError,
 )
-from ..scenario import Scenario, builtin_scenario_names, load_scenario, read_toml
+from ..scenario import Scenario, builtin_scenario_names, read_toml
 from .output import manifest
 from .simulate import Run, simulate_many
 
@@ -193,7 +194,7 @@ def _check_axis_values(base: Scenario, axes: Mapping[str, Sequence[Any]], random
                 continue
             seen.add(tag)
             try:
-                base.with_values(scenario_values({key: v}))
+                validate(base.with_values(scenario_values({key: v})))
             except ModelError:
                 continue
             except ToolboxError as exc:

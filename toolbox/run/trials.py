@@ -16,6 +16,7 @@ import numpy as np
 
 from ..assembly.assemble import bf_theta, reference_basis
 from ..assembly.methods import Method, parse_method
+from ..assembly.validate import load_scenario
 from ..core.registry import register_trial_runner
 from ..errors import ModelError
 from ..parts.ilc import (
@@ -29,7 +30,6 @@ from ..parts.ilc import (
     convergence_bound,
     learning_operator,
 )
-from ..scenario import load_scenario
 from .basis_ilc import basis_convergence, basis_learning
 from .simulate import simulate
 

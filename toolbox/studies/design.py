@@ -37,9 +37,9 @@ import numpy as np
 from .. import design, paper
 from ..analysis.frequency import closed_loop_poles, theta_grid
 from ..assembly.methods import parse_method
+from ..assembly.validate import load_scenario
 from ..run.output import markdown_table, write_csv, write_manifest
 from ..run.simulate import simulate
-from ..scenario import load_scenario
 from ._main import study_main
 
 SUMMARY = "design by optimisation: AD gradient vs finite differences, IPOPT tuning (train/held out), outer grid"

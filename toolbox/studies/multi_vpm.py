@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from .. import paper
+from ..parts.mvpm import model_of
 from ..run.output import markdown_table, write_csv, write_manifest
 from ..run.simulate import simulate
 from ..scenario import Scenario
@@ -110,7 +111,7 @@ def scenario(config: Config, case: str) -> Scenario:
 
 def _wide(sc: Scenario) -> Scenario:
     """The single gain with bounds spanning the multi-parameter box (its positive part: a gain divides)."""
-    mpm = sc.mvpm_model()
+    mpm = model_of(sc)
     return sc.with_values({"method.bounds": [min(lo for lo in mpm.lo if lo > 0), max(mpm.hi)]})
 
 
@@ -175,7 +176,7 @@ def plot_parameters(results: dict[str, Any], config: Config, path: Path) -> None
     axes = np.atleast_1d(fig.subplots(len(cases), 1))
     for ax, case in zip(axes, cases):
         res = results["traces"][(case, "mvpm")]
-        mpm = res.scenario.mvpm_model()
+        mpm = model_of(res.scenario)
         true = true_parameters(res.scenario, mpm, res.theta_true)
         for j, nm in enumerate(mpm.names):
             line, = ax.plot(res.t, res.signals[f"theta_hat_{nm}"], lw=0.7, label=f"theta_hat {nm}")

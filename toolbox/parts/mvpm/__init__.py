@@ -75,11 +75,12 @@ from __future__ import annotations
 from ...core.metrics import AT_BOUND_TOL
 from .blocks import MVPMDisturbanceObserver, MVPMEstimator, MVPMFeedforward, MVPMIdentification, MVPMThetaModel
 from .diagnostics import MVPM_METRIC_KEYS, mvpm_metrics, run_metrics
-from .model import MultiParameterModel, basis_matrix, true_parameters, zero_radius_of
+from .model import MultiParameterModel, basis_matrix, model_of, true_parameters, zero_radius_of
 from .qp import active_set_solve, osqp_reference, qp_matrices
 from .settings import BASES, FEAS_TOL, MAX_ACTIVE_SETS, MAX_PARAMETERS, MVPMSettings
 
-__all__ = ["MVPM_METRIC_KEYS", "mvpm_metrics", "run_metrics", "MVPMSettings", "MultiParameterModel", "MAX_PARAMETERS",
+__all__ = ["model_of", "MVPM_METRIC_KEYS", "mvpm_metrics", "run_metrics", "MVPMSettings", "MultiParameterModel",
+           "MAX_PARAMETERS",
            "MVPMIdentification", "MVPMEstimator", "MVPMThetaModel", "MVPMFeedforward", "MVPMDisturbanceObserver",
            "qp_matrices", "osqp_reference", "active_set_solve", "zero_radius_of", "true_parameters", "AT_BOUND_TOL",
            "BASES", "basis_matrix", "FEAS_TOL", "MAX_ACTIVE_SETS"]

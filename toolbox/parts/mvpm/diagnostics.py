@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import true_parameters
+from .model import model_of, true_parameters
 
 #: The names of :func:`run_metrics` (the mvpm kind declares them: ``FeedforwardKind.metrics``, the columns of a
 #: sweep's table); ``rms_parameter_error`` only where the true parameters exist (an empty cell elsewhere).
@@ -24,7 +24,7 @@ def run_metrics(signals, scenario) -> dict[str, float]:
     (Q may overshoot the polytope); the RMS parameter error where the true parameters exist
     (:func:`true_parameters`)."""
     sc = scenario
-    mpm = sc.mvpm_model()
+    mpm = model_of(sc)
     sig = signals
     th = np.column_stack([sig[f"theta_hat_{nm}"] for nm in mpm.names])
     tm = np.column_stack([sig[f"theta_m_{nm}"] for nm in mpm.names])

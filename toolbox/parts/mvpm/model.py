@@ -181,3 +181,13 @@ def true_parameters(scenario, mpm: MultiParameterModel, theta_true: np.ndarray) 
         ratio = np.linalg.solve(Q, num / den[0]) / np.linalg.solve(Q, num_m / den_m[0])
         out[start:] = np.outer(theta_true[start:], ratio[list(mpm.index)])
     return out
+
+
+def model_of(scenario) -> MultiParameterModel:
+    """The :class:`MultiParameterModel` of a scenario's ``[mvpm]`` on the model its feedforward inverts, with its
+    ``[method] bounds`` as the default bounds; built once per scenario (kept in ``scenario.memo``)."""
+    memo = scenario.memo
+    if "mvpm_model" not in memo:
+        memo["mvpm_model"] = MultiParameterModel.from_settings(scenario.model_tf, scenario.mvpm,
+                                                               scenario.method.bounds)
+    return memo["mvpm_model"]

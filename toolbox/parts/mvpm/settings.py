@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from ...core.schema import check_int, check_number, check_string, check_table
+from ...core.sections import Section, key_rows, register_section
 from ...errors import ScenarioKeyError, ScenarioTypeError
 
 #: The unrolled active-set solve enumerates subsets of constraints: kept to n <= 3 parameters.
@@ -96,3 +97,18 @@ class MVPMSettings:
 #: Numerator bases: "z", B = sum_i beta_i z^(m-i) (beta_i = b_i, the coefficients of (35));
 #: "delta", B = sum_i beta_i (z - 1)^(m-i) (beta_m = B(1) sets the DC gain).
 BASES = ("z", "delta")
+
+
+#: One line per key of ``[mvpm]`` (the schema reference).
+MVPM_KEY_DOCS: dict[str, str] = {
+    "parameters": "numerator coefficients b0 .. bm that vary (default: all, at most 3)",
+    "bounds": "one [lo, hi] per parameter (default: [method] bounds each)",
+    "window": "samples W of the least-squares window, >= 1", "rho": "relative weight on theta - theta(k-1), > 0",
+    "zero_radius": "the model's zeros stay inside this radius, in (0, 1)",
+    "shape_rho": "relative weight on the spread of theta about its mean, >= 0",
+    "basis": f"numerator basis: {', '.join(BASES)}",
+}
+register_section(Section(
+    "mvpm", lambda t, ctx: MVPMSettings.from_table({} if t is None else t),
+    lambda s, wctx: None if s == MVPMSettings() else s.to_table(), "the multi-parameter VPM", order=90,
+    keys=lambda: key_rows(MVPMSettings, docs=MVPM_KEY_DOCS)))
