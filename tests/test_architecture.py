@@ -98,3 +98,44 @@ def test_no_import_cycles_counting_imports_inside_functions():
 def test_feedforward_names_are_compared_in_the_grammar_only():
     offenders = sorted(m for m, f in _modules().items() if m != GRAMMAR and _DISPATCH.search(f.read_text()))
     assert offenders == []
+
+
+def _function_lengths(path: Path) -> dict[str, int]:
+    out = {}
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            out[node.name] = node.end_lineno - node.lineno + 1
+    return out
+
+
+#: The scenario parser (issue 27): a loop over the registered tables, at most this many lines.
+MAX_PARSER_LINES = 60
+
+
+def test_the_scenario_is_data_and_its_parser_a_loop_over_the_tables():
+    """scenario.py imports none of the analysis, the method grammar or the multi-parameter VPM (their checks
+    are the validation step's: toolbox/assembly/validate.py), and Scenario.from_dict is at most 60 lines."""
+    path = PKG / "scenario.py"
+    edges = _edges(_modules())["toolbox.scenario"]
+    banned = [e for e in edges if e.startswith(("toolbox.analysis", "toolbox.assembly", "toolbox.parts.mvpm",
+                                                 "toolbox.run"))]
+    assert banned == [], banned
+    assert _function_lengths(path)["from_dict"] <= MAX_PARSER_LINES
+
+
+def test_old_module_paths_give_the_new_modules_with_a_deprecation_warning():
+    """toolbox.loop (before the subpackages) is toolbox.core.loop itself, with a DeprecationWarning, until 1.0."""
+    import importlib
+    import sys
+    import warnings
+
+    import toolbox.core.loop
+    import toolbox.parts.mvpm.model
+
+    for old, new in (("toolbox.loop", toolbox.core.loop), ("toolbox.mvpm.model", toolbox.parts.mvpm.model)):
+        sys.modules.pop(old, None)
+        with warnings.catch_warnings(record=True) as rec:
+            warnings.simplefilter("always")
+            mod = importlib.import_module(old)
+        assert mod is new
+        assert any(issubclass(w.category, DeprecationWarning) and "moved to" in str(w.message) for w in rec), old

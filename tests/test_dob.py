@@ -7,7 +7,7 @@ import control
 import numpy as np
 import pytest
 
-from toolbox import Scenario, paper, simulate
+from toolbox import Scenario, paper, simulate, validate
 from toolbox.core.filters import FilterSpec
 from toolbox.errors import ModelError, ScenarioError, UnstableModelError
 from toolbox.parts.dob import DisturbanceObserver
@@ -122,13 +122,13 @@ def test_q_filters_butterworth_gives_eq44_and_bad_filters_are_refused():
     q = FilterSpec("butterworth", order=2, cutoff_hz=62.5).tf(paper.TS)
     np.testing.assert_allclose(q.num[0][0], paper.Q_NUM, atol=5e-5)
     np.testing.assert_allclose(q.den[0][0], paper.Q_DEN, atol=5e-5)
-    sc = paper.scenario("fig5b")
+    sc = paper.scenario("fig5b")   # a filter's models are checked by the validation step, before any run
     with pytest.raises(ModelError, match=r"method.q_filter: DC gain Q\(1\) = 0.5"):
-        sc.with_values({"method.q_filter": {"num": [0.5], "den": [1.0]}})
+        validate(sc.with_values({"method.q_filter": {"num": [0.5], "den": [1.0]}}))
     with pytest.raises(ModelError, match=r"method.q_d_filter: .*unstable|method.q_d_filter: poles"):
-        sc.with_values({"method.q_d_filter": {"num": [-0.2], "den": [1.0, -1.2]}})
+        validate(sc.with_values({"method.q_d_filter": {"num": [-0.2], "den": [1.0, -1.2]}}))
     with pytest.raises(ModelError, match=r"cutoff_hz = 200.0 must be below the Nyquist"):
-        sc.with_values({"method.q_filter": {"kind": "butterworth", "order": 2, "cutoff_hz": 200.0}})
+        validate(sc.with_values({"method.q_filter": {"kind": "butterworth", "order": 2, "cutoff_hz": 200.0}}))
     with pytest.raises(ScenarioError, match=r"method.q_filter: unknown key 'cutoff'"):
         sc.with_values({"method.q_filter": {"kind": "butterworth", "order": 2, "cutoff": 20.0}})
     # a designed filter in the scenario runs

@@ -147,16 +147,16 @@ def test_random_lti_loops_match_python_control(loop, theta):
 
 def test_a_loop_unstable_inside_the_bounds_warns_naming_theta_and_the_pole():
     """Issue 9 item 2, without the DOB: a PD that is stable at theta = 1 but not at theta = 1.4 (the top
-    of the bounds) gives a StabilityWarning at construction naming that theta and the pole, checked here
+    of the bounds) gives a StabilityWarning at validation naming that theta and the pole, checked here
     against the pole python-control finds at theta = 1.4 (the frozen loop 1 + theta P C)."""
     import control
 
-    from toolbox import Scenario
+    from toolbox import Scenario, validate
 
     d = paper.scenario_dict("fig5b")
     d["controller"] = {"kind": "pd", "kp": 145.0, "kd": 362.5}
     with pytest.warns(StabilityWarning, match=r"unstable at theta = 1\.4 inside the bounds: pole") as rec:
-        sc = Scenario.from_dict(d)
+        sc = validate(Scenario.from_dict(d))
     msg = str(rec[0].message)
     poles = control.feedback(1.4 * sc.plant_tf * sc.controller_tf, 1).poles()
     worst = poles[np.argmax(np.abs(poles))]

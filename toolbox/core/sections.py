@@ -116,7 +116,8 @@ class Section:
     keys : callable or None
         ``keys() -> list of KeyRow``: the keys of a table of fixed keys.
     kinds : callable or None
-        ``kinds() -> {kind: (summary, list of KeyRow)}``: the keys of each kind, for a table a ``kind`` chooses.
+        ``kinds() -> {kind: (summary, list of KeyRow)}``: the keys of each kind, for a table a ``kind`` chooses
+        (a name with a space is a heading of its own, e.g. ``'[plant.theta] kind = "sine"'``).
     """
 
     name: str
@@ -249,7 +250,6 @@ def schema_markdown() -> str:
         if "keys" in t:
             lines += ["", *_table(t["keys"])]
         for kind, entry in t.get("kinds", {}).items():
-            title = f"kind = \"{kind}\"" if ": " not in kind else f"[{t['name']}.{kind.split(': ')[0]}] kind = " \
-                f"\"{kind.split(': ')[1]}\""
+            title = kind if " " in kind else f"kind = \"{kind}\""   # a heading of its own, or a kind's name
             lines += ["", f"### {title}", "", entry["summary"] + ".", "", *_table(entry["keys"])]
     return "\n".join(lines) + "\n"

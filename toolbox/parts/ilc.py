@@ -342,7 +342,28 @@ ILC_KEY_DOCS: dict[str, str] = {
     "weight_dtheta": "bf: W_d relative to diag(Psi^T J^T W_e J Psi)",
     "max_condition": "bf: refuse a basis whose equilibrated A is worse conditioned",
 }
+#: The ILC laws (``[ilc] law``, or ``FF+ilc:LAW``): one line each and the keys of ``[ilc]`` each reads besides
+#: ``law``, ``trials``, ``on_violation`` and ``divergence_factor``, which every law reads.
+LAWS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "inverse": ("u_{j+1} = Q[u_j + gamma z^-d P^-1 e_j]: the model-inverse law", ("gamma", "q_filter")),
+    "ptype": ("u_{j+1} = Q[u_j + gamma e_j(k + lead)]: P-type with lead", ("gamma", "lead", "q_filter")),
+    "norm_optimal": ("the lifted N x N norm-optimal QP (cvxpy/OSQP), optionally |u| <= u_max",
+                     ("weight_e", "weight_du", "weight_u", "u_max", "max_samples")),
+    "bf": ("the basis-function feedforward's theta_ff learned by a norm-optimal step (toolbox.run.basis_ilc)",
+           ("gamma", "weight_e", "weight_dtheta", "max_condition")),
+}
+assert tuple(LAWS) == ILC_LAWS   # one list of laws
+
+
+def _law_rows() -> dict:
+    rows = {r.name: r for r in key_rows(ILCSettings, docs=ILC_KEY_DOCS)}
+    common = ("law", "trials", "on_violation", "divergence_factor")
+    return {f'[ilc] law = "{law}"': (summary, [rows[k] for k in (*common, *keys)])
+            for law, (summary, keys) in LAWS.items()}
+
+
 register_section(Section(
     "ilc", lambda t, ctx: ILCSettings.from_table({} if t is None else t),
-    lambda s, wctx: None if s == ILCSettings() else s.to_table(), "iterative learning control over trials",
-    order=80, keys=lambda: key_rows(ILCSettings, docs=ILC_KEY_DOCS)))
+    lambda s, wctx: None if s == ILCSettings() else s.to_table(), "iterative learning control over trials; "
+    "the law chooses which keys apply", order=80, keys=lambda: key_rows(ILCSettings, docs=ILC_KEY_DOCS),
+    kinds=_law_rows))

@@ -365,7 +365,7 @@ def _plant_kinds() -> dict[str, tuple[str, list[KeyRow]]]:
         k = plant_kind(name)
         out[name] = (k.summary, common + (k.params_doc() if k.params_doc is not None else []))
     for kind, (summary, rows) in kind_rows("theta", THETA_KINDS).items():
-        out[f"theta: {kind}"] = (summary, rows)
+        out[f'[plant.theta] kind = "{kind}"'] = (summary, rows)
     return out
 
 
