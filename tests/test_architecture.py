@@ -98,3 +98,25 @@ def test_no_import_cycles_counting_imports_inside_functions():
 def test_feedforward_names_are_compared_in_the_grammar_only():
     offenders = sorted(m for m, f in _modules().items() if m != GRAMMAR and _DISPATCH.search(f.read_text()))
     assert offenders == []
+
+
+def test_an_old_module_path_gives_the_same_module_with_a_deprecation_warning():
+    """toolbox.compat: ``toolbox.loop`` is ``toolbox.core.loop`` itself (a monkeypatch through either holds)."""
+    import importlib
+    import importlib.util
+    import sys
+    import warnings
+
+    import toolbox.core.loop
+    from toolbox.compat import MOVED, REMOVED_IN
+
+    assert MOVED["toolbox.loop"] == "toolbox.core.loop"
+    sys.modules.pop("toolbox.loop", None)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        old = importlib.import_module("toolbox.loop")
+    assert old is toolbox.core.loop
+    assert [str(w.message) for w in caught if w.category is DeprecationWarning] == [
+        f"toolbox.loop moved to toolbox.core.loop; the old path goes in {REMOVED_IN}"]
+    for old_name, new_name in MOVED.items():   # every entry names a module that exists
+        assert importlib.util.find_spec(new_name) is not None, (old_name, new_name)

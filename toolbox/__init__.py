@@ -12,9 +12,9 @@ import functools as _functools
 import warnings as _warnings
 from importlib.metadata import PackageNotFoundError, version
 
-from . import _moved
+from . import compat
 
-_moved.install()   # the module paths from before the subpackages keep working, with a DeprecationWarning
+compat.install()   # the module paths from before the subpackages keep working, with a DeprecationWarning
 
 from . import config, errors, machines, paper  # noqa: E402  (machines and paper register their scenarios)
 from .assembly import assemble  # noqa: E402  (assemble registers the built-in kinds)
