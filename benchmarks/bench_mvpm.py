@@ -31,9 +31,9 @@ def _osqp_warm(mpm, problems, thetas) -> tuple[float, float]:
     import scipy.sparse as sp
 
     from toolbox.parts.estimators import quiet_c_stdout
-    from toolbox.parts.mvpm.qp import _constraints
+    from toolbox.parts.mvpm.qp import constraint_rows
 
-    G, h = (np.array(v, float) for v in _constraints(mpm, mpm.df.b, mpm.lo, mpm.hi, mpm.zero_radius))
+    G, h = (np.array(v, float) for v in constraint_rows(mpm, mpm.df.b, mpm.lo, mpm.hi, mpm.zero_radius))
 
     def scaled(H, g):
         s = 1.0 / np.sqrt(np.diag(H))

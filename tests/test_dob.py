@@ -264,7 +264,7 @@ def test_stability_check_poles_equal_control_interconnect(case, method):
     from toolbox.analysis import frequency as analysis
 
     sc = paper.scenario(case)
-    loop = analysis._analysis_loop(sc, method)
+    loop = analysis.analysis_loop(sc, method)
     for theta, theta_m, switched in ((1.0, 1.0, False), (1.2, 0.8, True), (0.8, 1.2, False)):
         systems = analysis.loop_systems(loop, {"theta": theta, "theta_m": theta_m, "switched": switched})
         ours = analysis.closed_loop_poles(sc, method, theta, theta_m, switched, loop=loop)
@@ -284,7 +284,7 @@ def test_the_simulation_loop_keys_the_dob_check_as_the_analysis_loop_does(method
 
     sc = paper.scenario("fig5e")
     keys = [[b.lti_key() for b in lp.blocks if b.lti_key() is not None]
-            for lp in (build_loop(sc, method, estimator), analysis._analysis_loop(sc, method))]
+            for lp in (build_loop(sc, method, estimator), analysis.analysis_loop(sc, method))]
     assert keys[0] == keys[1]
     assert analysis.unstable_frozen_points(sc, method, build_loop(sc, method, estimator)) == \
         analysis.unstable_frozen_points(paper.scenario("fig5e"), method)

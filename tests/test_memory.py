@@ -110,12 +110,12 @@ def test_the_lifted_ilc_estimate_bounds_the_measured_peak():
     import numpy as np
 
     from toolbox import memory, paper
-    from toolbox.parts.ilc import ILCSettings, _NormOptimal
+    from toolbox.parts.ilc import ILCSettings, NormOptimalUpdate
 
     sc = paper.scenario("fig5b").with_values({"duration": 2.4})
     tracemalloc.start()
     try:
-        solver = _NormOptimal(sc, ILCSettings(law="norm_optimal"), sc.N)
+        solver = NormOptimalUpdate(sc, ILCSettings(law="norm_optimal"), sc.N)
         solver(np.full(sc.N, 1e-3), np.zeros(sc.N))
         peak = tracemalloc.get_traced_memory()[1]
     finally:

@@ -83,11 +83,11 @@ def test_theta_hat_stays_in_the_box_and_the_model_zeros_inside_the_radius(fig5e_
 def test_zero_constraint_is_sufficient_for_three_coefficients():
     """m = 2: the linear rows sgn(c0) c0 R^2 >= |c1| R + |c2| imply every zero inside R (checked on random
     feasible points against numpy's roots)."""
-    from toolbox.parts.mvpm.qp import _constraints
+    from toolbox.parts.mvpm.qp import constraint_rows
 
     sc = mv.scenario(mv.Config(duration=4.0), "two coefficients and a sampling zero")
     mpm = sc.mvpm_model()
-    G, h = _constraints(mpm, mpm.df.b, mpm.lo, mpm.hi, mpm.zero_radius)
+    G, h = constraint_rows(mpm, mpm.df.b, mpm.lo, mpm.hi, mpm.zero_radius)
     G, h = np.array(G, float), np.array(h, float)
     rng = np.random.default_rng(0)
     pts = rng.uniform(mpm.lo, mpm.hi, size=(20000, 3))

@@ -35,10 +35,11 @@ from ..core.blocks import Sum
 from ..core.systems import coefficients, stability
 from ..errors import StabilityWarning, UnstableModelError
 
-__all__ = ["pole_info", "fit_alternating_decay", "frequency_grid", "freq_response", "loop_systems",
-           "disturbance_to_error", "eq28_gap", "interconnected_a", "closed_loop_poles", "dob_inner_loop_poles",
-           "stability_margin", "THETA_GRID_POINTS", "theta_grid", "check_loop_stability", "DOB_CHECK_CACHE_SIZE",
-           "MISMATCHED_POINTS", "frozen_points", "unstable_frozen_points", "check_dob_stability"]
+__all__ = ["pole_info", "fit_alternating_decay", "frequency_grid", "freq_response", "loop_systems", "analysis_loop",
+           "interconnect", "disturbance_to_error", "eq28_gap", "interconnected_a", "closed_loop_poles",
+           "dob_inner_loop_poles", "stability_margin", "THETA_GRID_POINTS", "theta_grid", "check_loop_stability",
+           "DOB_CHECK_CACHE_SIZE", "MISMATCHED_POINTS", "frozen_points", "unstable_frozen_points",
+           "check_dob_stability"]
 
 
 def pole_info(z: complex, Ts: float) -> dict[str, float]:
@@ -96,10 +97,26 @@ def loop_systems(loop, op: Mapping[str, Any]) -> list:
     return out
 
 
-def _analysis_loop(scenario, method: str):
-    """The simulator's loop for ``method``; the estimator is irrelevant at a frozen theta (it has no LTI
-    form), so it is dropped, except that vpm needs one to build (any: the closed form, or under
-    ``identification = "bias"``, which the closed form cannot run, the scenario's own)."""
+def analysis_loop(scenario, method: str):
+    """The simulator's loop for ``method``, as the frozen-theta analyses (here and :mod:`toolbox.run.basis_ilc`)
+    linearise it.
+
+    The estimator is irrelevant at a frozen theta (it has no LTI form), so it is dropped, except that vpm needs
+    one to build (any: the closed form, or under ``identification = "bias"``, which the closed form cannot run,
+    the scenario's own).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    method : str
+        A method name (:mod:`toolbox.assembly.methods`).
+
+    Returns
+    -------
+    Loop
+        The loop :func:`toolbox.assembly.assemble.build_loop` builds, whose blocks' ``lti`` give
+        :func:`loop_systems`.
+    """
     if parse_method(method).kind.needs_estimator:
         cfg = scenario.method
         est = cfg.estimator if cfg.identification == "bias" and cfg.estimator else "closed_form"
@@ -107,7 +124,22 @@ def _analysis_loop(scenario, method: str):
     return build_loop(scenario, method, observe=False)
 
 
-def _interconnect(systems: list, inputs: Sequence[str], outputs: Sequence[str]) -> control.StateSpace:
+def interconnect(systems: list, inputs: Sequence[str], outputs: Sequence[str]) -> control.StateSpace:
+    """The blocks' systems joined by signal name, from ``inputs`` to ``outputs``.
+
+    Parameters
+    ----------
+    systems : list of control.StateSpace
+        Named systems (:func:`loop_systems`).
+    inputs, outputs : sequence of str
+        Signal names of the interconnection's inputs and outputs.
+
+    Returns
+    -------
+    control.StateSpace
+        A plain state-space system (python-control's ``InterconnectedSystem`` dropped: later arithmetic on it
+        is the ordinary one).
+    """
     sys = control.interconnect(systems, inplist=list(inputs), outlist=list(outputs), check_unused=False)
     return control.ss(sys.A, sys.B, sys.C, sys.D, sys.dt)
 
@@ -119,9 +151,9 @@ def disturbance_to_error(scenario, method: str = "fixed", theta: float = 1.0, th
     ``method`` without ``+dob`` gives H_DE, with it H'_DE.  ``theta`` is the plant's frozen
     gain, ``theta_m`` the model's (in the DOB's Pv = theta_m P); ``switched`` uses P'.
     """
-    loop = _analysis_loop(scenario, method)
+    loop = analysis_loop(scenario, method)
     op = {"theta": theta, "theta_m": theta_m, "switched": switched}
-    return _interconnect(loop_systems(loop, op), ["d_ext"], ["e"])
+    return interconnect(loop_systems(loop, op), ["d_ext"], ["e"])
 
 
 def eq28_gap(scenario, w: np.ndarray, theta: float = 1.0, theta_m: float = 1.0, switched: bool = False,
@@ -134,7 +166,7 @@ def eq28_gap(scenario, w: np.ndarray, theta: float = 1.0, theta_m: float = 1.0, 
     """
     H = freq_response(disturbance_to_error(scenario, method, theta, theta_m, switched), w, scenario.Ts)
     Hd = freq_response(disturbance_to_error(scenario, method + "+dob", theta, theta_m, switched), w, scenario.Ts)
-    dob = next(b for b in _analysis_loop(scenario, method + "+dob").blocks if b.name == "dob")
+    dob = next(b for b in analysis_loop(scenario, method + "+dob").blocks if b.name == "dob")
     z = np.exp(1j * w * scenario.Ts)
     pred = H * (1.0 - z ** (-dob.inverse_delay) * freq_response(scenario.q_d_tf, w, scenario.Ts))
     return {"w": w, "H_DE": H, "H_DE_dob": Hd, "prediction": pred,
@@ -186,7 +218,7 @@ def closed_loop_poles(scenario, method: str = "fixed", theta: float = 1.0, theta
     """Poles of the whole linear loop (plant, controller, DOB if ``+dob``) at the operating point
     (``loop``: the analysis loop of ``method``, if already built): the eigenvalues of
     :func:`interconnected_a` of the blocks' python-control systems."""
-    loop = loop if loop is not None else _analysis_loop(scenario, method)
+    loop = loop if loop is not None else analysis_loop(scenario, method)
     op = {"theta": theta, "theta_m": theta_m, "switched": switched}
     A = interconnected_a(loop_systems(loop, op))
     return np.linalg.eigvals(A) if A.size else np.zeros(0, complex)
@@ -196,11 +228,11 @@ def dob_inner_loop_poles(scenario, theta: float = 1.0, theta_m: float = 1.0, swi
                          method: str = "fixed+dob") -> np.ndarray:
     """Poles of the DOB's inner loop: plant and DOB closed through u = u_c + u_d, without C."""
 
-    loop = _analysis_loop(scenario, method)
+    loop = analysis_loop(scenario, method)
     op = {"theta": theta, "theta_m": theta_m, "switched": switched}
     keep = [b for b in loop.blocks if b.name in ("plant", "dob")]
     systems = [s for b in keep for s in b.lti(op)] + Sum("inner", "u", ((1.0, "u_c"), (1.0, "u_d"))).lti(op)
-    return np.asarray(_interconnect(systems, ["u_c"], ["y"]).poles())
+    return np.asarray(interconnect(systems, ["u_c"], ["y"]).poles())
 
 
 def stability_margin(poles: np.ndarray, exclude: Sequence[complex] = (), tol: float = 1e-6) -> float:
@@ -313,7 +345,7 @@ def unstable_frozen_points(scenario, method, loop=None) -> list[tuple[float, flo
     memo = getattr(scenario, "memo", None)
     if memo is not None and ("unstable_frozen_points", name) in memo:  # the same (immutable) scenario again
         return memo[("unstable_frozen_points", name)]
-    key_loop = loop if loop is not None else _analysis_loop(scenario, name)
+    key_loop = loop if loop is not None else analysis_loop(scenario, name)
     points = tuple(frozen_points(scenario, m))
     switches = (False, True) if scenario.plant.switch is not None else (False,)
     lti_keys = tuple(k for k in (b.lti_key() for b in key_loop.blocks) if k is not None)
@@ -322,7 +354,7 @@ def unstable_frozen_points(scenario, method, loop=None) -> list[tuple[float, flo
         if memo is not None:
             memo[("unstable_frozen_points", name)] = _DOB_CHECKED[key]
         return _DOB_CHECKED[key]
-    loop = _analysis_loop(scenario, name)
+    loop = analysis_loop(scenario, name)
     bad = []
     for theta, theta_m in points:
         for switched in switches:

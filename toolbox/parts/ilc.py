@@ -80,7 +80,7 @@ from ..core.schema import check_int, check_number, check_string, check_table
 from ..errors import ModelError, ScenarioTypeError, SimulationError, ToolboxError
 
 __all__ = ["ILC_LAWS", "ILCSettings", "ILCConvergenceWarning", "ILCConvergenceError", "BasisConditionError",
-           "ILCResult", "process_sensitivity", "learning_operator", "convergence_bound"]
+           "ILCResult", "NormOptimalUpdate", "process_sensitivity", "learning_operator", "convergence_bound"]
 
 ILC_LAWS = ("inverse", "ptype", "norm_optimal", "bf")
 #: Laws that learn the parameters of a feedforward kind rather than an input signal: law -> the kind.
@@ -268,8 +268,28 @@ def convergence_bound(scenario, settings: ILCSettings, n: int = 3000) -> dict[st
     return {"sup": float(val[i]), "w_at_sup": float(w[i]), "holds": bool(val[i] < 1.0)}
 
 
-class _NormOptimal:
-    """The lifted norm-optimal update as a cvxpy DPP problem, built once."""
+class NormOptimalUpdate:
+    """The lifted norm-optimal update (law ``norm_optimal``) as a cvxpy DPP problem, built once per trial
+    length; :func:`toolbox.run.trials.run_trials` calls it after each trial.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its process sensitivity T (:func:`process_sensitivity`) is lifted into an N x N Toeplitz matrix.
+    settings : ILCSettings
+        The weights and ``u_max``; ``max_samples`` bounds N.
+    N : int
+        Samples of a trial.
+
+    Raises
+    ------
+    ModelError
+        N exceeds ``settings.max_samples``.
+
+    Notes
+    -----
+    Called with the last trial's error and input, ``(e, u)``, it returns the next trial's input.
+    """
 
     def __init__(self, scenario, settings: ILCSettings, N: int):
         import cvxpy as cp

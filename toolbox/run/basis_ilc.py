@@ -13,7 +13,7 @@ from typing import Any
 import control
 import numpy as np
 
-from ..analysis.frequency import _analysis_loop, _interconnect, loop_systems, theta_grid
+from ..analysis.frequency import analysis_loop, interconnect, loop_systems, theta_grid
 from ..parts.ilc import BasisConditionError, ILCSettings
 
 __all__ = ["BasisLearning", "feedforward_loop", "basis_response", "basis_learning", "basis_convergence"]
@@ -25,9 +25,9 @@ def feedforward_loop(scenario, dob: bool, theta: float = 1.0) -> control.StateSp
 
     The DOB reads u, which includes u_ff: with an exact model it leaves u_ff alone (J = P S), and with theta != 1 it
     pulls J towards the model's below Q_d's bandwidth."""
-    loop = _analysis_loop(scenario, "none+dob" if dob else "none")
+    loop = analysis_loop(scenario, "none+dob" if dob else "none")
     op = {"theta": float(theta), "theta_m": 1.0, "switched": False}
-    return _interconnect(loop_systems(loop, op), ["u_ff"], ["y"])
+    return interconnect(loop_systems(loop, op), ["u_ff"], ["y"])
 
 
 def basis_response(scenario, psi: np.ndarray, dob: bool, theta: float = 1.0) -> np.ndarray:

@@ -24,7 +24,7 @@ from ..parts.ilc import (
     ILCConvergenceWarning,
     ILCResult,
     ILCSettings,
-    _NormOptimal,
+    NormOptimalUpdate,
     apply_q,
     convergence_bound,
     learning_operator,
@@ -80,7 +80,7 @@ def run_trials(scenario, method, trials: int | None = None, trial_values: Sequen
             break
         e = res.e_meas
         if s.law == "norm_optimal":
-            solver = solver or _NormOptimal(sc, s, sc.N)
+            solver = solver or NormOptimalUpdate(sc, s, sc.N)
             u = solver(e, u)
         else:
             u = apply_q(s, sc.Ts, u + learning_operator(sc_j, s)[0](e))

@@ -18,7 +18,7 @@ from ..feedforward import exact_inverse
 from ..vpm import MEASURED_QS_INPUTS, qs_drive
 from .diagnostics import run_metrics
 from .model import MultiParameterModel
-from .qp import _constraints, active_set_solve
+from .qp import active_set_solve, constraint_rows
 
 
 @dataclass(frozen=True)
@@ -92,7 +92,7 @@ class MVPMEstimator(Block):
         reg = p["rho"] * sw + 1e-300
         H = H0 + reg * ca.SX.eye(n) + p["shape_rho"] * sw * (ca.SX.eye(n) - ca.SX.ones(n, n) / n)
         g = ca.mtimes(Phi.T, win_t) + reg * x["theta"]
-        G, h = _constraints(self.mpm, p["b"], [p["lo"][j] for j in range(n)], [p["hi"][j] for j in range(n)],
+        G, h = constraint_rows(self.mpm, p["b"], [p["lo"][j] for j in range(n)], [p["hi"][j] for j in range(n)],
                             p["R"])
         theta, n_active = active_set_solve(H, g, G, h, x["theta"])
         held = ca.sqrt(tr) < p["guard"]
@@ -163,7 +163,7 @@ class MVPMThetaModel(Block):
                                                                           for j, nm in enumerate(names)}}
         n = self.n
         tq = ca.vertcat(*[DirectForm.output(x[f"q{j}"], th[j], p["b"], p["a"], self._nq()) for j in range(n)])
-        G, h = _constraints(self.mpm, p["model_b"], [p["lo"][j] for j in range(n)], [p["hi"][j] for j in range(n)],
+        G, h = constraint_rows(self.mpm, p["model_b"], [p["lo"][j] for j in range(n)], [p["hi"][j] for j in range(n)],
                             p["R"])
         tm, _ = active_set_solve(ca.SX.eye(n), tq, G, h, th)   # min |t - tq|^2 over the feasible set
         moved = ca.norm_2(tm - tq) > 1e-12

@@ -12,9 +12,28 @@ from .model import MultiParameterModel
 from .settings import FEAS_TOL
 
 
-def _constraints(mpm: MultiParameterModel, b, lo, hi, R):
-    """Rows G (list of lists) and h with G theta <= h, each row of unit scale: the box, then the 2^m
-    zero-radius rows (normalised by |c_0| R^m, which is positive)."""
+def constraint_rows(mpm: MultiParameterModel, b, lo, hi, R):
+    """The QP's inequality constraints ``G theta <= h``, each row of unit scale: the box, then the 2^m
+    zero-radius rows (normalised by |c_0| R^m, which is positive).
+
+    Shared by the OSQP reference (numbers) and the loop's blocks (:mod:`toolbox.parts.mvpm.blocks`: CasADi
+    symbols), so both solve the same problem.
+
+    Parameters
+    ----------
+    mpm : MultiParameterModel
+    b : sequence
+        The model's numerator coefficients (numbers or CasADi symbols).
+    lo, hi : sequence
+        The box of theta, per parameter.
+    R : float
+        The zero radius.
+
+    Returns
+    -------
+    G : list of list
+    h : list
+    """
     n = mpm.n
     G, h = [], []
     for j in range(n):
@@ -127,7 +146,7 @@ def osqp_reference(mpm: MultiParameterModel, H: np.ndarray, g: np.ndarray, eps: 
 
     from ..estimators import quiet_c_stdout
 
-    G, h = _constraints(mpm, mpm.df.b, mpm.lo, mpm.hi, mpm.zero_radius)
+    G, h = constraint_rows(mpm, mpm.df.b, mpm.lo, mpm.hi, mpm.zero_radius)
     G, h = np.array(G, float), np.array(h, float)
     s = 1.0 / np.sqrt(np.diag(H))          # x = s * z: unit diagonal
     Hs, gs, Gs = H * np.outer(s, s), g * s, G * s[None, :]
