@@ -22,7 +22,7 @@ from .assembly.methods import Method, parse_method  # noqa: E402
 from .core import registry, systems  # noqa: E402
 from .core.registry import load_plugins  # noqa: E402
 from .parts import ilc as _ilc  # noqa: E402
-from .run import trials  # noqa: E402  (registers the ILC trial runner with simulate())
+from .run import trials  # noqa: E402
 from .run.simulate import (  # noqa: E402
     Result,
     Run,

@@ -45,7 +45,7 @@ from .metrics import THETA_METRIC_KEYS
 __all__ = ["ENTRY_POINT_GROUP", "FeedforwardKind", "EstimatorKind", "PlantKind", "register_feedforward",
            "register_estimator", "register_plant", "feedforward_kind", "estimator_kind", "plant_kind",
            "feedforward_names", "estimator_names", "plant_names", "load_plugins", "loaded_plugins",
-           "unregister", "register_trial_runner", "trial_runner"]
+           "unregister"]
 
 #: The entry-point group a package declares its plugin module under (``[project.entry-points."vpmff.plugins"]``).
 ENTRY_POINT_GROUP = "vpmff.plugins"
@@ -315,21 +315,6 @@ def plant_kind(name: str, where: str = "plant.kind") -> PlantKind:
         raise ScenarioKeyError(f"{where} = {name!r}: expected one of {', '.join(_PLANTS)} "
                                "(or a plugin's: --plugin MODULE)")
     return _PLANTS[name]
-
-
-_TRIAL_RUNNER: list[Callable[..., Any]] = []
-
-
-def register_trial_runner(runner: Callable[..., Any]) -> None:
-    """The function that runs ILC methods over trials (:func:`toolbox.run.trials.run_trials` registers itself):
-    ``simulate()`` hands an ILC method to it without importing the trial runner, which sits above it."""
-    _TRIAL_RUNNER[:] = [runner]
-
-
-def trial_runner() -> Callable[..., Any]:
-    if not _TRIAL_RUNNER:
-        raise MethodError("ILC methods need the trial runner: import toolbox (or toolbox.run.trials) first")
-    return _TRIAL_RUNNER[0]
 
 
 _LOADED: list[str] = []

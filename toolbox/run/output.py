@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..scenario import Scenario
-from .simulate import Result
+from .single import Result
 
 __all__ = ["scenario_hash", "manifest", "write_run", "TIMESERIES_SIGNALS", "markdown_table", "write_csv"]
 

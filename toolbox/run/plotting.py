@@ -7,7 +7,7 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
-from .simulate import Result
+from .single import Result
 
 __all__ = ["plot_errors"]
 

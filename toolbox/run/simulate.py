@@ -5,134 +5,35 @@
 scenario.  Everything the loop needs is computed before the run as arrays (the
 reference with its preview, theta_true, the disturbance, seeded noise); the horizon
 loop itself is one call of a ``mapaccum`` Function.
+
+Every public function here takes any method: one run of a single-run method is :mod:`toolbox.run.single`'s,
+and an ILC method (``ilc:LAW``, ``FF+ilc``) goes to :func:`toolbox.run.trials.run_trials`, which runs its
+trials with :mod:`toolbox.run.single` itself.  This module sits above both, so no import goes back up.
 """
 
 from __future__ import annotations
 
-import functools
 import multiprocessing
 import os
 from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from .. import config
-from ..analysis.frequency import check_dob_stability
-from ..assembly.assemble import ESTIMATOR_RECORDED, RECORDED, build_loop, resolve_estimator, resolve_method
+from ..assembly.assemble import ESTIMATOR_RECORDED, RECORDED, build_loop, resolve_method
 from ..assembly.methods import Method, parse_method
-from ..core import memory
-from ..core.loop import Loop, compile_loops, run_loops
+from ..core.loop import compile_loops, run_loops
 from ..core.metrics import tracking_metrics
-from ..core.registry import trial_runner
 from ..errors import SimulationError
 from ..scenario import Scenario, load_scenario
+from .single import Result, check_finite, make_result, prepare_run
+from .trials import run_trials
 
 __all__ = ["RECORDED", "ESTIMATOR_RECORDED", "PendingRuns", "Result", "Run", "build_loop", "simulate",
            "simulate_many", "simulate_methods", "simulate_stream", "submit_many"]
-
-
-@dataclass(frozen=True)
-class Result:
-    """One run: the time grid, every recorded signal by name, the state trajectory and the metrics."""
-
-    scenario: Scenario
-    method: Method
-    estimator: str | None
-    t: np.ndarray = field(repr=False)
-    signals: Mapping[str, np.ndarray] = field(repr=False)
-    loop: Loop = field(repr=False)
-    states: np.ndarray = field(repr=False)
-    trials: list | None = field(default=None, repr=False)   # ILC: per-trial metrics
-
-    def __getattr__(self, name: str) -> np.ndarray:
-        signals = self.__dict__.get("signals", {})
-        if name in signals:
-            return signals[name]
-        raise AttributeError(f"Result has no attribute or signal {name!r}; signals: {', '.join(signals)}")
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        return self.signals[name]
-
-    def state(self, name: str) -> np.ndarray:
-        """Trajectory of a named state (``"plant.lti"``, ``"feedforward.x"``...), shape (N + 1, size)."""
-        idx = self.loop.state_index
-        if name not in idx:
-            raise KeyError(f"unknown state {name!r}; known: {', '.join(idx)}")
-        return self.states[:, idx[name]]
-
-    @property
-    def name(self) -> str:
-        """The method name as written (the key in metrics.json)."""
-        return self.method.name
-
-    def to_timeresponse(self):
-        """The run as a ``control.TimeResponseData`` on its N sample times (python-control's ``.plot()``,
-        ``.to_pandas()``): outputs y and e, inputs u, u_ff and u_d (zero without a DOB), and the named states
-        at the N samples (x(0) .. x(N-1): the trajectory's last row, x(N), is dropped, as python-control pairs a
-        state with each time), labelled ``block.state[i]``; one trace (arrays signal x trace x time), labelled
-        by the method."""
-        import control
-
-        N = len(self.t)
-        zeros = np.zeros(N)
-        inputs = [self.signals.get(k, zeros) for k in ("u", "u_ff", "u_d")]
-        labels = []
-        for name, sl in self.loop.state_index.items():
-            n = sl.stop - sl.start
-            labels += [name] if n == 1 else [f"{name}[{i}]" for i in range(n)]
-        states = np.asarray(self.states[:N]).T[:, None, :]
-        # one trace (python-control's multi-trace layout: signal x trace x time), labelled by the method
-        return control.TimeResponseData(
-            self.t, np.vstack([self.signals["y"], self.signals["e"]])[:, None, :],
-            states=states if states.size else None, inputs=np.vstack(inputs)[:, None, :],
-            output_labels=["y", "e"], input_labels=["u", "u_ff", "u_d"], state_labels=labels or None,
-            title=f"{self.scenario.name}: {self.name}", sysname=self.scenario.name, multi_trace=True,
-            trace_labels=[self.name], trace_types=["forced"], issiso=False)
-
-    def to_pandas(self):
-        """Every recorded signal as a column of a ``pandas.DataFrame`` (float64), indexed by the time ``t``
-        [s].  Needs pandas (``pip install 'vpmff-toolbox[data]'``)."""
-        pd = _pandas()
-        frame = pd.DataFrame({k: np.asarray(v, dtype=float) for k, v in self.signals.items()},
-                             index=pd.Index(np.asarray(self.t, dtype=float), name="t"))
-        frame.attrs.update({"scenario": self.scenario.name, "method": self.name, "Ts": self.scenario.Ts})
-        return frame
-
-    @functools.cached_property
-    def metrics(self) -> dict[str, float]:
-        """Tracking metrics, then every block's own (an estimator's identification metrics, the
-        multi-parameter VPM's diagnostics); computed once per result."""
-        out = tracking_metrics(self.signals, self.scenario.Ts)
-        for b in self.loop.blocks:
-            out.update(b.metrics(self.signals, self.scenario))
-        return out
-
-
-def _pandas():
-    try:
-        import pandas
-    except ImportError:
-        raise ImportError("pandas is not installed: pip install 'vpmff-toolbox[data]' (pandas and pyarrow)") from None
-    return pandas
-
-
-def _check_finite(signals: Mapping[str, np.ndarray], Ts: float) -> None:
-    if all(np.isfinite(v).all() for v in signals.values()):
-        return
-    first = None
-    for name, v in signals.items():
-        bad = np.flatnonzero(~np.isfinite(v))
-        if bad.size and (first is None or bad[0] < first[0]):
-            first = (int(bad[0]), name, v[bad[0]])
-    if first is not None:
-        k, name, val = first
-        raise SimulationError(
-            f"signal {name!r} became {val} at sample k = {k} (t = {k * Ts:.6g} s); the run is unstable or "
-            "ill-posed and no result is returned"
-        )
 
 
 def simulate(scenario: Scenario | str, method: str | Method | None = None, *, estimator: str | None = None,
@@ -166,7 +67,7 @@ def simulate(scenario: Scenario | str, method: str | Method | None = None, *, es
     if isinstance(prepared, Result):
         return prepared
     sc, m, est, loop = prepared
-    return _result(sc, m, est, loop, loop.run(sc.N, x0, compiled))
+    return make_result(sc, m, est, loop, loop.run(sc.N, x0, compiled))
 
 
 def simulate_stream(scenario: Scenario | str, method: str | Method | None = None, directory=None, *,
@@ -194,7 +95,7 @@ def simulate_stream(scenario: Scenario | str, method: str | Method | None = None
     sc, m, est, loop = prepared
     signals, x_end, finite = loop.run_stream(sc.N, directory, chunk=chunk, compiled=compiled)
     if not finite:   # find and name the first bad sample (reads the files; only when there is one)
-        _check_finite(signals, sc.Ts)
+        check_finite(signals, sc.Ts)
     metrics = tracking_metrics(signals, sc.Ts)
     for b in loop.blocks:
         metrics.update(b.metrics(signals, sc))
@@ -205,30 +106,15 @@ def simulate_stream(scenario: Scenario | str, method: str | Method | None = None
 
 
 def _prepare(scenario, method, estimator, u_ilc=None, how="simulate", chunk=100_000):
-    """What simulate() does before the run: the loop to roll, or the Result of an ILC method (its trials).
-
-    The run's memory is estimated here, for the way it will run (``how``: simulate or stream), and a run over the
-    bound is refused before its buffers exist (:mod:`toolbox.core.memory`)."""
+    """What simulate() does before the run: the loop to roll (:func:`toolbox.run.single.prepare_run`), or the
+    Result of an ILC method, whose trials :func:`toolbox.run.trials.run_trials` runs (the last trial, with the
+    per-trial metrics in ``Result.trials``)."""
     sc = load_scenario(scenario)
     m = resolve_method(sc, method)
     if m.ilc is not None:
-        ilc = trial_runner()(sc, m)
+        ilc = run_trials(sc, m)
         return replace(ilc.last, method=m, trials=ilc.metrics)
-    est = resolve_estimator(sc, estimator)
-    if u_ilc is not None and np.shape(u_ilc) != (sc.N,):
-        raise SimulationError(f"u_ilc has shape {np.shape(u_ilc)}; expected ({sc.N},)")
-    loop = build_loop(sc, m, est, u_ilc)
-    need, detail = memory.run_bytes(loop, sc.N, how, chunk)
-    memory.check(need, f"scenario {sc.name!r}, method {m.name!r}" + (" (streamed)" if how == "stream" else ""),
-                 detail)
-    if m.dob:
-        check_dob_stability(sc, m, loop)
-    return sc, m, est, loop
-
-
-def _result(sc, m, est, loop, raw) -> Result:
-    _check_finite(raw.signals, sc.Ts)
-    return Result(scenario=sc, method=m, estimator=est, t=sc.t, signals=raw.signals, loop=loop, states=raw.states)
+    return prepare_run(sc, m, estimator, u_ilc, how, chunk)
 
 
 @dataclass(frozen=True)
@@ -374,7 +260,7 @@ def _simulate_part(jobs: Sequence[Run], reduce, compiled, group=_default_group) 
         raws = run_loops([p[3] for _, p in todo], [p[0].N for _, p in todo], compiled=compiled)
         for (i, (sc, m, est, loop)), raw in zip(todo, raws):
             try:
-                res = _result(sc, m, est, loop, raw)
+                res = make_result(sc, m, est, loop, raw)
             except SimulationError as exc:
                 done[i] = exc
                 continue

@@ -82,6 +82,7 @@ from ..errors import (
 from ..scenario import Scenario, builtin_scenario_names, load_scenario, read_toml
 from .output import manifest
 from .simulate import Run, simulate_many
+from .single import import_pandas
 
 __all__ = ["DERIVED", "MAX_RUNS", "Sweep", "SweepPoints", "load_sweep", "run_sweep", "read_results", "read_sweep",
            "plot_sweep", "BUILTIN_SWEEPS"]
@@ -694,9 +695,7 @@ def read_sweep(out: str | Path):
     ``results.parquet`` when the sweep wrote it (pyarrow installed) after the CSV's last row, else ``results.csv``
     through :func:`read_results` (its rows checked, a cut last line dropped).  Needs pandas (``pip install
     'vpmff-toolbox[data]'``)."""
-    from .simulate import _pandas
-
-    pd = _pandas()
+    pd = import_pandas()
     out = Path(out)
     parquet, csv_path = out / "results.parquet", out / RESULTS_FILE
     if parquet.is_file() and (not csv_path.is_file() or parquet.stat().st_mtime >= csv_path.stat().st_mtime):

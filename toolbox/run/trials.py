@@ -1,8 +1,8 @@
 """ILC over trials (:mod:`toolbox.parts.ilc` holds the laws): run an ILC method, ``ilc:LAW`` or ``FF[...]+ilc[:LAW]``,
-trial after trial, each a :func:`toolbox.run.simulate.simulate` of the loop with the learned input u_ilc.
+trial after trial, each one run of the loop with the learned input u_ilc (:func:`toolbox.run.single.simulate_single`).
 
-This module sits above :mod:`toolbox.simulate` (it runs it); ``simulate(scenario, "fixed+ilc")`` reaches it
-through :func:`toolbox.core.registry.trial_runner`, which this module registers itself with.
+``simulate(scenario, "fixed+ilc")`` (:mod:`toolbox.run.simulate`, above this module) hands an ILC method here;
+a trial is a single-run method, run by :mod:`toolbox.run.single` below both.
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ import numpy as np
 
 from ..assembly.assemble import bf_theta, reference_basis
 from ..assembly.methods import Method, parse_method
-from ..core.registry import register_trial_runner
 from ..errors import ModelError
 from ..parts.ilc import (
     PARAMETER_LAWS,
@@ -31,7 +30,7 @@ from ..parts.ilc import (
 )
 from ..scenario import load_scenario
 from .basis_ilc import basis_convergence, basis_learning
-from .simulate import simulate
+from .single import simulate_single
 
 __all__ = ["run_trials"]
 
@@ -72,7 +71,7 @@ def run_trials(scenario, method, trials: int | None = None, trial_values: Sequen
     diverged = False
     for j in range(n_trials):
         sc_j = _trial_scenario(sc, values, j)
-        res = simulate(sc_j, base, u_ilc=u)
+        res = simulate_single(sc_j, base, u_ilc=u)
         results.append(res)
         metrics.append(_trial_metrics(res, j))
         if _diverging(m, s, metrics):
@@ -148,7 +147,7 @@ def _run_basis_trials(sc, m: Method, s: ILCSettings, n_trials: int, values: list
     results, metrics = [], []
     diverged = False
     for j, sc_j in enumerate(scenarios):
-        res = simulate(sc_j.with_values({"bf.theta": [float(v) for v in theta]}), base)
+        res = simulate_single(sc_j.with_values({"bf.theta": [float(v) for v in theta]}), base)
         results.append(res)
         metrics.append(_trial_metrics(res, j))
         if _diverging(m, s, metrics):
@@ -159,5 +158,3 @@ def _run_basis_trials(sc, m: Method, s: ILCSettings, n_trials: int, values: list
     return ILCResult(method=m.name, trials=results, metrics=metrics, bound=bound, diverged=diverged,
                      u_ilc=np.zeros(sc.N), theta_ff=np.array(thetas))
 
-
-register_trial_runner(run_trials)
