@@ -57,6 +57,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import toolbox  # noqa: E402
+import toolbox.core.compiled as C  # noqa: E402
 import toolbox.core.loop as L  # noqa: E402
 from toolbox import cache, codegen, paper  # noqa: E402
 from toolbox.assembly.assemble import plant_block  # noqa: E402
@@ -86,7 +87,7 @@ def machine() -> dict:
                    if ln.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    cc = L._compiler()
+    cc = C._compiler()
     ccv = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout.splitlines()[0] if cc else None
     return {"platform": platform.platform(), "machine": platform.machine(), "cpu": cpu, "cores": os.cpu_count(),
             "python": platform.python_version(), "casadi": ca.__version__, "control": control.__version__,
@@ -136,7 +137,7 @@ def main_job(tmp: Path, tiny: bool, baseline: str | None) -> dict:
 
 # ---------------------------------------------------------------------------- 2. one run
 def _limit_library(tmp: Path) -> ctypes.CDLL | None:
-    cc = L._compiler()
+    cc = C._compiler()
     if cc is None:
         return None
     so = tmp / "limit_loop.so"
@@ -241,7 +242,7 @@ def sweep(tmp: Path, tiny: bool) -> dict:
 
 # ---------------------------------------------------------------------------- 4. the generated controller
 def controller_step(tmp: Path, tiny: bool) -> dict:
-    if L._compiler() is None:
+    if C._compiler() is None:
         return {"skipped": "no C compiler"}
     out = {}
     sc = paper.scenario("fig5d").with_values({"duration": 2.0} if tiny else {})
@@ -259,14 +260,14 @@ def controller_step(tmp: Path, tiny: bool) -> dict:
 
 # ---------------------------------------------------------------------------- 5. the compile level
 def compile_level(tmp: Path, tiny: bool, rep: int) -> dict:
-    cc = L._compiler()
+    cc = C._compiler()
     if cc is None:
         return {"skipped": "no C compiler"}
     sc = paper.scenario("fig5b").with_values({"duration": 2.0} if tiny else {})
     loop = toolbox.build_loop(sc, "vpm+dob", "seek")
     F = loop.step()
     src = tmp / "seek_driver.c"
-    src.write_text(L._driver_source(F))
+    src.write_text(C._driver_source(F))
     sizes = (F.size1_in(0), F.size1_in(1), F.size1_in(2), F.size1_out(1))
     W = np.ascontiguousarray(loop.pack_signals(sc.N).T)[None]
     p = loop.pack_params()[None]

@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+import toolbox.core.compiled as C
 import toolbox.core.loop as L
 from toolbox import build_loop, cache, config, paper
 from toolbox.errors import CacheError, CacheSettingError
@@ -97,7 +98,7 @@ def _same(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None:
 def _target(case: str, method: str) -> Path:
     """The cache name of the structure's library, computed as compile_loops does."""
     lp = build_loop(paper.scenario(case).with_values({"duration": DURATION}), method)
-    return cache.cache_dir() / f"loop_{L._digest(L._driver_source(lp.step()), L._compiler())}.so"
+    return cache.cache_dir() / f"loop_{C._digest(C._driver_source(lp.step()), C._compiler())}.so"
 
 
 @pytest.fixture(scope="module")
@@ -152,8 +153,8 @@ def test_a_foreign_library_exporting_the_expected_symbol_is_rebuilt_not_loaded(c
     digest = lib.stem.split("_", 1)[1]
     other = build_loop(paper.scenario(CASES[1][0]).with_values({"duration": DURATION}), CASES[1][1])
     src = tmp_path / "foreign.c"
-    src.write_text(L._renamed(L._driver_source(other.step()), digest))
-    subprocess.run([L._compiler(), *L.DRIVER_CFLAGS, str(src), "-o", str(tmp_path / "foreign.so"), "-lm"], check=True)
+    src.write_text(C._renamed(C._driver_source(other.step()), digest))
+    subprocess.run([C._compiler(), *L.DRIVER_CFLAGS, str(src), "-o", str(tmp_path / "foreign.so"), "-lm"], check=True)
     genuine = cache.read(lib)
     shutil.copyfile(tmp_path / "foreign.so", lib)   # the record stays the genuine library's
     # the attack is real: loaded unchecked, the foreign library has the symbol, runs, and gives other numbers

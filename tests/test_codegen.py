@@ -79,7 +79,7 @@ def test_compiled_loop_is_cached_on_disk(tmp_path):
 
 
 def test_no_compiler_falls_back_to_the_vm_with_one_warning(monkeypatch):
-    import toolbox.core.loop as L
+    import toolbox.core.compiled as L
 
     monkeypatch.setattr(L, "_compiler", lambda: None)
     monkeypatch.setattr(L, "_WARNED", set())
@@ -152,6 +152,7 @@ def test_compiled_is_the_default_and_a_failing_compiler_falls_back_to_the_vm_onc
     fails gives one CompilerWarning and the VM's numbers."""
     import warnings
 
+    import toolbox.core.compiled as C
     import toolbox.core.loop as L
     from toolbox import config
 
@@ -162,7 +163,7 @@ def test_compiled_is_the_default_and_a_failing_compiler_falls_back_to_the_vm_onc
     sc = paper.scenario("fig5b").with_values({"duration": 1.0})
     vm = simulate(sc, "vpm+dob", compiled=False)
     L.clear_cache()
-    monkeypatch.setattr(L, "_WARNED", set())
+    monkeypatch.setattr(C, "_WARNED", set())
     monkeypatch.setenv("CC", "false")   # a "compiler" that always fails
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
