@@ -1,7 +1,7 @@
 """Run one command (a C compiler) so that it, and every process it starts, ends when our starter does.
 
-Started by :func:`toolbox.core.compiled._run_compiler` as ``python -I -S _ccguard.py PARENT_PID CMD...`` in a new session
-(its own process group), it runs ``CMD`` in that group and exits with its status.  When the process that started
+Started by :func:`toolbox.core.compiled._run_compiler` as ``python -I -S _ccguard.py PARENT_PID CMD...`` in a new
+session (its own process group), it runs ``CMD`` in that group and exits with its status.  When the process that started
 it dies, even by SIGKILL, the kernel sends this one SIGTERM (``prctl(PR_SET_PDEATHSIG)`` on Linux; elsewhere a
 thread polls the parent's pid every second), and it kills the whole group: the compiler driver and the
 ``cc1``/``as``/``ld`` it started, which a death signal on the driver alone would leave running.
