@@ -226,7 +226,7 @@ def test_a_huge_sweep_is_refused_at_once_with_its_size(axes, size, monkeypatch):
     def no_rng(*a, **k):
         raise AssertionError("a random axis was sampled before the sweep's size was checked")
 
-    monkeypatch.setattr("toolbox.run.sweep.np.random.default_rng", no_rng)
+    monkeypatch.setattr("toolbox.run.sweep.spec.np.random.default_rng", no_rng)
     t0 = time.perf_counter()
     with pytest.raises(ScenarioError, match=size) as info:
         Sweep.from_dict({"base": "fig5b", "methods": ["fixed"], "axes": axes})

@@ -281,12 +281,12 @@ def test_a_kill_at_any_instant_of_the_resume_repair_keeps_every_finished_row(tmp
     in a forked child killed (os._exit, which like SIGKILL flushes nothing) before each of its file operations
     (open, each write, fsync, close, rename, the folder's fsync) and in the middle of each write; after every
     kill the file holds every one of the 1,197 finished rows, byte for byte, and a repair after it completes."""
-    from toolbox import sweep as sweep_mod
+    from toolbox.run.sweep import results as sweep_results
 
     sw, out, finished = _synthetic(tmp_path)
     path = out / "results.csv"
     original = path.read_bytes()
-    monkeypatch.setattr(sweep_mod, "CHUNK_BYTES", 4096)   # ~70 writes of the 280 kB kept: many instants
+    monkeypatch.setattr(sweep_results, "CHUNK_BYTES", 4096)   # ~70 writes of the 280 kB kept: many instants
     ops = ("open", "write", "fsync", "close", "replace")
 
     def in_child(kill_at: int | None, half: bool) -> int:
@@ -312,7 +312,7 @@ def test_a_kill_at_any_instant_of_the_resume_repair_keeps_every_finished_row(tmp
                     setattr(os, name, hook(name, getattr(os, name)))
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    sweep_mod._repair(path, sw, sw.columns)
+                    sweep_results.repair_results(path, sw, sw.columns)
                 os._exit(min(count[0], 98))
             finally:
                 os._exit(97)
@@ -338,7 +338,7 @@ def test_a_kill_at_any_instant_of_the_resume_repair_keeps_every_finished_row(tmp
     assert (out / ".results.csv.partial").is_file()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        done = sweep_mod._repair(path, sw, sw.columns)
+        done = sweep_results.repair_results(path, sw, sw.columns)
     said = [str(w.message) for w in caught]
     assert len(said) == 3 and all(f"line {n} (row {n - 1}): {why}" in m for n, why, m in zip(
         (1199, 1200, 1201), ("not UTF-8", "point = 400: expected 0 <= point < 400", "cut mid-write"), said)), said
