@@ -1,4 +1,4 @@
-"""The verdict table of the paper study (toolbox.studies.paper.verdict): vpm+dob against fixed+dob across
+"""The verdict table of the paper study (toolbox.studies.paper_verdict.verdict): vpm+dob against fixed+dob across
 the settings the paper leaves open, recomputed here from independent simulate() calls.
 
 One restricted but faithful verdict (the paper's 40 s on fig5b and fig5e, the switch P -> P'; every axis
@@ -211,8 +211,10 @@ def test_a_failed_fixed_dob_invariance_runs_fixed_dob_per_configuration(monkeypa
                              q_d_cutoffs_hz=(62.5,), noise_sigmas=(0.0,))
     config = study.Config(cases=("fig5b",), estimators=("seek",), ablation=False, duration=2.0,
                           verdict_cases=("fig5b",), verdict_grid=grid, workers=1)
-    real = study._fixed_dob_invariance
-    monkeypatch.setattr(study, "_fixed_dob_invariance",
+    from toolbox.studies import paper_verdict
+
+    real = paper_verdict._fixed_dob_invariance
+    monkeypatch.setattr(paper_verdict, "_fixed_dob_invariance",
                         lambda *a: {**real(*a), "identical": False})
     v = study.verdict(config)
     assert v["runs"] == {"vpm+dob": 2, "fixed+dob": 2}
