@@ -98,6 +98,28 @@ def _bad(where: str, path: Path, lineno: int, column: int, what: str) -> TableFi
     return TableFileError(f"{where}: {path.name} line {lineno}, column {column}: {what}")
 
 
+def _table_cell(raw: bytes, lineno: int, where: str, path: Path) -> tuple[str | None, int]:
+    """The one cell of line ``lineno`` of a table file and its column (1-based), or (None, 0) for a blank or
+    ``#`` comment line.  Raises :class:`TableFileError` for a line longer than :data:`MAX_LINE_BYTES` (``raw`` is
+    read at most one byte past it), bytes that are not UTF-8, or more than one column."""
+    if len(raw) > MAX_LINE_BYTES:
+        raise _bad(where, path, lineno, 1, f"a line longer than {MAX_LINE_BYTES} bytes (MAX_LINE_BYTES); "
+                   "expected one number a line")
+    try:
+        line = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise _bad(where, path, lineno, exc.start + 1, f"bytes that are not UTF-8 "
+                   f"({fragment(raw[exc.start:exc.start + 8], QUOTE_CHARS)})") from None
+    text = line.strip()
+    if not text or text.startswith("#"):
+        return None, 0
+    cells = [c for c in text.replace(",", " ").split() if c]
+    column = len(line) - len(line.lstrip()) + 1
+    if len(cells) != 1:
+        raise _bad(where, path, lineno, column, f"expected one column, found {len(cells)}")
+    return cells[0], column
+
+
 def read_table(path: Path, where: str, expected_rows: int | None = None, hint: str = "",
                sha256: str | None = None) -> np.ndarray:
     """Read a table file: one numeric column, an optional header line, blank lines and ``#`` comments ignored.
@@ -139,32 +161,19 @@ def read_table(path: Path, where: str, expected_rows: int | None = None, hint: s
     with open(path, "rb") as fh:
         # lines read at most MAX_LINE_BYTES at a time: one huge line (a file of zeros, no newline) is never held
         for lineno, raw in enumerate(iter(lambda: fh.readline(MAX_LINE_BYTES + 1), b""), start=1):
-            if len(raw) > MAX_LINE_BYTES:
-                raise _bad(where, path, lineno, 1, f"a line longer than {MAX_LINE_BYTES} bytes (MAX_LINE_BYTES); "
-                           "expected one number a line")
+            cell, column = _table_cell(raw, lineno, where, path)
             digest.update(raw)
-            try:
-                line = raw.decode("utf-8")
-            except UnicodeDecodeError as exc:
-                raise _bad(where, path, lineno, exc.start + 1, f"bytes that are not UTF-8 "
-                           f"({fragment(raw[exc.start:exc.start + 8], QUOTE_CHARS)})") from None
-            text = line.strip()
-            if not text or text.startswith("#"):
+            if cell is None:
                 continue
-            cells = [c for c in text.replace(",", " ").split() if c]
-            column = len(line) - len(line.lstrip()) + 1
-            if len(cells) != 1:
-                raise _bad(where, path, lineno, column, f"expected one column, found {len(cells)}")
             try:
-                val = float(cells[0])
+                val = float(cell)
             except ValueError:
                 if n == 0 and not header_seen:  # the optional header line
                     header_seen = True
                     continue
-                raise _bad(where, path, lineno, column, f"{fragment(cells[0], QUOTE_CHARS)} is not a number"
-                           ) from None
+                raise _bad(where, path, lineno, column, f"{fragment(cell, QUOTE_CHARS)} is not a number") from None
             if not math.isfinite(val):
-                raise _bad(where, path, lineno, column, f"non-finite value {fragment(cells[0], QUOTE_CHARS)}")
+                raise _bad(where, path, lineno, column, f"non-finite value {fragment(cell, QUOTE_CHARS)}")
             if n < capacity:
                 values[n] = val
             n += 1   # rows past the capacity are counted, not kept (the size rule bounds how many there can be)
