@@ -201,6 +201,34 @@ class FIRSettings:
         return {k: v for k, v in asdict(self).items() if v is not None}
 
 
+def _fir_bounded(M: np.ndarray, b: np.ndarray, c: np.ndarray, U: np.ndarray, u_max: float, x0: np.ndarray
+                 ) -> tuple[np.ndarray, str]:
+    """:func:`fir_inverse`'s QP with the bound active: min |M x - b|^2 s.t. c . x = 1 and |U x| <= u_max (U x is
+    u_ff on the reference), warm-started at the unbounded solution ``x0``; the solution and its status.  An
+    inaccurate end (OSQP's, on an ill-conditioned FIR basis) is one UserWarning saying how far the bound holds."""
+    import warnings
+
+    import cvxpy as cp
+
+    x = cp.Variable(x0.size)
+    x.value = x0
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(M @ x - b)), [c @ x == 1, cp.abs(U @ x) <= u_max])
+    with warnings.catch_warnings():  # an inaccurate end is reported below, in our words
+        warnings.simplefilter("ignore", UserWarning)
+        prob.solve(solver=cp.OSQP, eps_abs=1e-8, eps_rel=1e-8, max_iter=100_000, polishing=True,
+                   polish_refine_iter=20, warm_start=True)
+    if x.value is None:
+        raise ModelError(f"fir: the QP with |u_ff| <= {u_max} failed ({prob.status})")
+    xv, status = np.asarray(x.value), f"{prob.status} (QP, |u_ff| bound active)"
+    if prob.status != cp.OPTIMAL:
+        excess = float(np.max(np.abs(U @ xv)) / u_max - 1.0)
+        # stacklevel 3: the warning names fir_inverse's caller
+        warnings.warn(f"fir: OSQP ended the |u_ff| <= {u_max:g} QP with status {prob.status!r} (the FIR "
+                      f"basis is ill-conditioned); the bound holds to {max(excess, 0.0):.1e} relative and "
+                      "the objective may be above the optimum", UserWarning, stacklevel=3)
+    return xv, status
+
+
 def fir_inverse(model, taps: int, preview: int, w_max: float | None = None, n_freq: int = 400,
                 u_max: float | None = None, reference: np.ndarray | None = None, grid: str = "log",
                 w_min: float | None = None) -> dict[str, Any]:
@@ -221,8 +249,6 @@ def fir_inverse(model, taps: int, preview: int, w_max: float | None = None, n_fr
     and NPZ-ignore.  Returns the filter (``tf``, descending powers of z), the preview, the coefficients
     and the objective.
     """
-    import cvxpy as cp
-
     if isinstance(taps, bool) or not isinstance(taps, (int, np.integer)) or taps < 1:
         raise ModelError(f"fir: taps = {taps!r}: expected an integer >= 1")
     if isinstance(preview, bool) or not isinstance(preview, (int, np.integer)) or preview < 0:
@@ -275,23 +301,7 @@ def fir_inverse(model, taps: int, preview: int, w_max: float | None = None, n_fr
         R = np.lib.stride_tricks.sliding_window_view(rp, taps)[:, ::-1][preview: r.size]  # rows: k = 0..N-1
         U = R @ Hmap * scale
         if np.max(np.abs(U @ xv)) > u_max:  # the bound is active: solve the QP
-            x = cp.Variable(m)
-            x.value = xv
-            prob = cp.Problem(cp.Minimize(cp.sum_squares(M @ x - b)), [c @ x == 1, cp.abs(U @ x) <= u_max])
-            import warnings
-
-            with warnings.catch_warnings():  # an inaccurate end is reported below, in our words
-                warnings.simplefilter("ignore", UserWarning)
-                prob.solve(solver=cp.OSQP, eps_abs=1e-8, eps_rel=1e-8, max_iter=100_000, polishing=True,
-                           polish_refine_iter=20, warm_start=True)
-            if x.value is None:
-                raise ModelError(f"fir: the QP with |u_ff| <= {u_max} failed ({prob.status})")
-            xv, status = np.asarray(x.value), f"{prob.status} (QP, |u_ff| bound active)"
-            if prob.status != cp.OPTIMAL:
-                excess = float(np.max(np.abs(U @ xv)) / u_max - 1.0)
-                warnings.warn(f"fir: OSQP ended the |u_ff| <= {u_max:g} QP with status {prob.status!r} (the FIR "
-                              f"basis is ill-conditioned); the bound holds to {max(excess, 0.0):.1e} relative and "
-                              "the objective may be above the optimum", UserWarning, stacklevel=2)
+            xv, status = _fir_bounded(M, b, c, U, u_max, xv)
     ht = xv * scale
     h = np.convolve(diff, ht)
     tf = control.tf(h, np.concatenate([[1.0], np.zeros(taps - 1)]), Ts)
