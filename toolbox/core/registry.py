@@ -168,6 +168,13 @@ class EstimatorKind:
     structural: tuple[str, ...] | None = None
     summary: str = ""
     metrics: tuple[str, ...] = THETA_METRIC_KEYS
+    #: The ``[method] identification`` modes it runs (toolbox.parts.estimators.IDENTIFICATIONS); by default the
+    #: paper's level regression (10) only.  ``"bias"`` also needs ``bias_fit``.
+    identifications: tuple[str, ...] = ("level",)
+    #: How it fits y = theta phi + c . z under ``identification = "bias"`` (a toolbox.parts.estimators.BiasFit).
+    bias_fit: Any = field(default=None, repr=False)
+    #: ``continuous`` settings the cost of a run is smooth in, which design by optimisation tunes (toolbox.design).
+    designable: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         _check_name(self.name, "estimator")

@@ -56,6 +56,16 @@ theta(k-1)** while the regressor is small, ``|phi| < guard`` (for ``qp`` with a 
 ``1e-3 * max|r|`` (the scenario's reference scale): at the paper's r = 1.4 sin(t) that
 holds theta on 0.06 % of the samples, and keeps the ratio's error below 7 % for noise
 sigma = 1e-4.  ``guard = 0`` disables it.
+
+Identification modes
+--------------------
+``[method] identification`` chooses what theta is fitted to (:data:`IDENTIFICATIONS`;
+:class:`toolbox.parts.vpm.EstimatorBlock` builds the regressors).  Each kind declares the modes it
+runs (``EstimatorKind.identifications``; a kind that does not declare runs ``level`` only): the
+scalar step above serves ``level`` (eq. (10)) and ``differenced`` (the same step on the first
+differences), and ``bias`` (y = theta phi + c . z) needs a vector least squares, the kind's
+:class:`BiasFit`: :data:`RLS_BIAS` for ``rls``, :data:`QP_BIAS` for ``qp``.  Another mode is refused
+by name, with the kinds that can run it (:func:`check_identification`).
 """
 
 from __future__ import annotations
@@ -64,7 +74,7 @@ import contextlib
 import math
 import os
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -74,7 +84,7 @@ import numpy as np
 from ..core.registry import EstimatorKind, estimator_kind, estimator_names, register_estimator
 from ..core.schema import check_int, check_number, check_table
 from ..core.systems import shift_window
-from ..errors import ScenarioError, ScenarioKeyError, ScenarioTypeError
+from ..errors import ModelError, ScenarioError, ScenarioKeyError, ScenarioTypeError
 
 __all__ = [  # noqa: F822 (ESTIMATORS is computed by the module's __getattr__)
     "ESTIMATORS",
@@ -88,7 +98,14 @@ __all__ = [  # noqa: F822 (ESTIMATORS is computed by the module's __getattr__)
     "NUMPY",
     "CASADI",
     "state_layout",
+    "state_names",
     "estimator_step",
+    "IDENTIFICATIONS",
+    "BiasFit",
+    "RLS_BIAS",
+    "QP_BIAS",
+    "identifications",
+    "check_identification",
     "seek_candidates",
     "run_numpy",
     "CvxpyQP",
@@ -286,7 +303,9 @@ def state_layout(kind: str, settings: EstimatorSettings) -> tuple[tuple[str, int
     return tuple(estimator_kind(kind).state_layout(settings.of(kind)))
 
 
-def _state_layout(kind: str, settings: EstimatorSettings) -> tuple[tuple[str, int], ...]:
+def state_names(kind: str, settings: EstimatorSettings) -> tuple[tuple[str, int], ...]:
+    """The estimator's memory besides theta(k-1) as (name, size) pairs: the states of its loop block
+    (:class:`toolbox.parts.vpm.EstimatorBlock`)."""
     return tuple((name, n) for name, n, _ in state_layout(kind, settings))
 
 
@@ -416,18 +435,137 @@ def _seek_fractions(s: SeekSettings, N: int) -> np.ndarray | None:
     return seek_candidates(s, N) if s.m else None
 
 
+# ---------------------------------------------------------------------------- identification modes
+#: ``[method] identification``: what theta is fitted to (:class:`toolbox.parts.vpm.EstimatorBlock`).  ``level``:
+#: y = theta phi, the paper's (10); ``differenced``: delta y = theta delta phi, the same scalar step on differences;
+#: ``bias``: y = theta phi + c . z with offset terms z, a vector least squares the kind supplies as a :class:`BiasFit`.
+IDENTIFICATIONS = ("level", "differenced", "bias")
+
+
+@dataclass(frozen=True)
+class BiasFit:
+    """How an estimator kind runs ``identification = "bias"``: y = theta phi + c . z, theta in the bounds.
+
+    The regressor ``z = [phi, z_1, ...]`` (n entries) is built by the estimator block; the fit owns the estimate's
+    memory and its update (:attr:`toolbox.core.registry.EstimatorKind.bias_fit` names it).
+
+    Parameters
+    ----------
+    state_layout : callable
+        ``state_layout(settings, n) -> ((name, size, initial), ...)``: the fit's memory besides theta(k-1) and
+        c(k-1), for n unknowns; ``initial`` a number or an array of ``size`` entries.
+    step : callable
+        ``step(settings, y, z, theta_prev, coef_prev, lo, hi, state) -> (theta, coef, state')`` on CasADi SX (the
+        kind's ``continuous`` settings are symbols); ``coef`` holds the n - 1 offset coefficients.
+    structure : callable
+        ``structure(settings) -> tuple``: the settings that are constants of the graph (part of the loop's key).
+    """
+
+    state_layout: Callable[[Any, int], tuple] = field(repr=False)
+    step: Callable[..., tuple] = field(repr=False)
+    structure: Callable[[Any], tuple] = field(default=lambda settings: (), repr=False)
+
+
+def identifications(kind: str) -> tuple[str, ...]:
+    """The identification modes estimator ``kind`` declares (:data:`IDENTIFICATIONS`; a kind that does not declare
+    runs ``level`` only)."""
+    return tuple(estimator_kind(kind).identifications)
+
+
+def check_identification(kind: str, identification: str, where: str = "method.identification") -> None:
+    """Refuse an identification mode that is unknown or that estimator ``kind`` does not declare.
+
+    Raises
+    ------
+    ModelError
+        Naming the mode, the estimator and the registered estimators that can run it.
+    """
+    if identification not in IDENTIFICATIONS:
+        raise ModelError(f"{where} = {identification!r}: expected one of {', '.join(IDENTIFICATIONS)}")
+    ek = estimator_kind(kind)
+    if identification not in ek.identifications:
+        able = [n for n in estimator_names() if identification in estimator_kind(n).identifications]
+        raise ModelError(f"estimator {kind!r} cannot run identification = {identification!r}; the ones that can: "
+                         f"{', '.join(able) or 'none registered'}")
+    if identification == "bias" and ek.bias_fit is None:
+        raise ModelError(f"estimator {kind!r} declares identification = 'bias' without a bias_fit (a BiasFit: how "
+                         "it fits theta and the offset terms together)")
+
+
+def _rls_bias_state(r: RLSSettings, n: int) -> tuple:
+    return (("cov", n * n, (float(r.p0) * np.eye(n)).ravel()),)
+
+
+def _rls_bias_step(r, y, z, theta_prev, coef_prev, lo, hi, state):
+    """``identification = "bias"`` by recursive least squares with the forgetting of ``[estimator.rls]`` on
+    y = theta phi + c . z, theta projected into the bounds after each update (the covariance capped at p_max, as
+    the scalar RLS).  Identifiable where phi and the terms are not collinear over the memory 1 / (1 - lambda): a
+    reference that moves (and reverses, for the Coulomb term)."""
+    n = z.numel()
+    P = ca.reshape(state["cov"], n, n)
+    w = ca.vertcat(theta_prev, coef_prev)
+    lam = r.forgetting   # a parameter, not a constant: a sweep over it shares the structure
+    Pz = ca.mtimes(P, z)
+    den = lam + ca.dot(z, Pz)
+    K = Pz / den
+    w_new = w + K * (y - ca.dot(w, z))
+    theta = ca.fmin(ca.fmax(w_new[0], lo), hi)
+    P_new = (P - ca.mtimes(K, Pz.T)) / lam
+    P_new = 0.5 * (P_new + P_new.T)   # symmetric to rounding
+    P_new = ca.fmin(P_new, r.p_max)
+    return theta, w_new[1:], {"cov": ca.reshape(P_new, n * n, 1)}
+
+
+def _qp_bias_state(q: QPSettings, n: int) -> tuple:
+    return (("normal", n * n, 0.0), ("rhs", n, 0.0))
+
+
+def _qp_bias_step(q, y, z, theta_prev, coef_prev, lo, hi, state):
+    """``identification = "bias"`` by the QP: the exponentially weighted least squares of y = theta phi + c . z with
+    a memory of ``window`` samples (lambda = 1 - 1 / window), plus rho (theta - theta(k-1))^2, with theta in the
+    bounds, solved exactly every sample from the weighted normal equations (the states): minimising over c for
+    each theta leaves a convex quadratic in theta, so the bounded optimum is the unconstrained theta clipped, and
+    c solves the reduced system.  A ridge of 1e-9 of the normal matrix's mean diagonal keeps it invertible while
+    the memory fills.  (A sliding window of explicit samples needs a state per sample: with 4 parameters it is
+    ill-conditioned below some hundred samples, 18 % at a bound at 25.)"""
+    n = z.numel()
+    lam = 1.0 - 1.0 / q.window
+    S = lam * ca.reshape(state["normal"], n, n) + ca.mtimes(z, z.T)
+    b = lam * state["rhs"] + z * y
+    e0 = ca.DM.zeros(n, 1)
+    e0[0] = 1.0
+    A = S + q.rho * ca.mtimes(e0, e0.T) + (1e-9 * ca.trace(S) / n + 1e-300) * ca.DM.eye(n)
+    rhs = b + q.rho * theta_prev * e0
+    theta = ca.fmin(ca.fmax(ca.solve(A, rhs)[0], lo), hi)
+    rest = ca.solve(A[1:, 1:], rhs[1:] - A[1:, 0] * theta)
+    return theta, rest, {"normal": ca.reshape(S, n * n, 1), "rhs": b}
+
+
+#: The bias-mode fits of the built-in least-squares estimators.
+RLS_BIAS = BiasFit(_rls_bias_state, _rls_bias_step)
+QP_BIAS = BiasFit(_qp_bias_state, _qp_bias_step, structure=lambda q: (q.window,))  # lambda: a graph constant
+
+#: The scalar step runs on any (y, phi) pair, so every built-in kind runs the differenced regression too.
+_SCALAR = ("level", "differenced")
+
 for _kind in (
     EstimatorKind("seek", _seek_step, SeekSettings, continuous=("kappa", "delta", "xi_max"),
                   candidates=_seek_fractions, diagnostics=("delta_stop", "xi_stop"),
                   structural=("n_max", "m", "update"),
-                  summary="Algorithm 1: the multi-step seek with (18)-(20)"),
-    EstimatorKind("closed_form", _closed_form_step, summary="clip(y / phi, lo, hi), held while |phi| < guard"),
+                  summary="Algorithm 1: the multi-step seek with (18)-(20)", identifications=_SCALAR),
+    EstimatorKind("closed_form", _closed_form_step, summary="clip(y / phi, lo, hi), held while |phi| < guard",
+                  identifications=_SCALAR),
+    # rho enters the closed-form solution smoothly (no active set while the bounds do not bind): designable
     EstimatorKind("qp", _qp_step, QPSettings, state_layout=_qp_state, continuous=("rho",),
-                  summary="the windowed, weighted least-squares QP in the bounds, solved exactly"),
+                  summary="the windowed, weighted least-squares QP in the bounds, solved exactly",
+                  identifications=(*_SCALAR, "bias"), bias_fit=QP_BIAS, designable=("rho",)),
     EstimatorKind("rls", _rls_step, RLSSettings, state_layout=lambda r: (("P", 1, r.p0),),
-                  continuous=("forgetting", "p_max"), summary="recursive least squares with forgetting, projected"),
+                  continuous=("forgetting", "p_max"), summary="recursive least squares with forgetting, projected",
+                  identifications=(*_SCALAR, "bias"), bias_fit=RLS_BIAS),
 ):
     register_estimator(_kind)
+
+
 
 
 def __getattr__(name: str):

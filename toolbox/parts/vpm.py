@@ -62,14 +62,16 @@ from ..core.systems import DirectForm, relative_degree
 from ..errors import AlgebraicLoopError, ModelError
 from .estimators import (
     CASADI,
+    IDENTIFICATIONS,
     Bounds,
     EstimatorSettings,
-    _state_layout,
+    check_identification,
     state_layout,
+    state_names,
 )
 
 __all__ = ["QS_INPUTS", "MEASURED_QS_INPUTS", "qs_drive", "DEFAULT_QS_INPUT", "VariableParameterModel",
-           "IdentificationSystem", "EstimatorBlock"]
+           "IdentificationSystem", "EstimatorBlock", "IDENTIFICATIONS", "BIAS_TERMS"]
 
 QS_INPUTS = ("u", "u_minus_ud", "parallel_loop")
 #: The QS inputs made of measured signals (the multi-parameter VPM's QS takes these too).
@@ -150,13 +152,8 @@ class IdentificationSystem(Block):
         return ("IdentificationSystem", self.name, self._df.n, self.qs_input, nc)
 
 
-#: ``[method] identification``: what the estimator regresses (EstimatorBlock.regression).
-IDENTIFICATIONS = ("level", "differenced", "bias")
-#: The offset terms of ``identification = "bias"`` besides theta phi (EstimatorBlock.regression_bias).
+#: The offset terms of ``identification = "bias"`` besides theta phi (EstimatorBlock.bias_regressor).
 BIAS_TERMS = ("output", "force", "coulomb")
-#: The estimators of the bias mode: recursive least squares (RLS, theta clipped after each update), or the exact
-#: bounded least squares of the QP on exponentially weighted normal equations (memory ``[estimator.qp] window``).
-BIAS_ESTIMATORS = ("rls", "qp")
 
 
 @dataclass(frozen=True)
@@ -169,6 +166,11 @@ class EstimatorBlock(Block):
     seek's N_max, m and update rule, the QP's window) shape the graph.  The estimator's tested values
     (the seek's m start values) are exogenous signals; its diagnostics besides ``steps`` are outputs
     ``estimator_NAME``.
+
+    ``identification`` (``[method] identification``) is one the kind declares
+    (``EstimatorKind.identifications``, checked by :func:`toolbox.parts.estimators.check_identification`):
+    ``level`` and ``differenced`` run the kind's scalar step on the pair of :meth:`regression`; ``bias``
+    runs the kind's :class:`~toolbox.parts.estimators.BiasFit` on the regressor of :meth:`bias_regressor`.
     """
 
     kind: str
@@ -183,13 +185,8 @@ class EstimatorBlock(Block):
     name: str = "estimator"
 
     def __post_init__(self) -> None:
-        if self.identification not in IDENTIFICATIONS:
-            raise ModelError(f"method.identification = {self.identification!r}: expected one of "
-                             f"{', '.join(IDENTIFICATIONS)}")
+        check_identification(self.kind, self.identification)
         if self.identification == "bias":
-            if self.kind not in BIAS_ESTIMATORS:
-                raise ModelError(f"method.identification = 'bias' fits theta and the offset terms together by least "
-                                 f"squares: it runs with estimator = 'rls' or 'qp', not {self.kind!r}")
             if self.model is None:
                 raise ModelError("method.identification = 'bias' needs QS's model P (for P[1] and P[sign(v)])")
             bad = [t for t in self.bias_terms if t not in BIAS_TERMS]
@@ -213,25 +210,30 @@ class EstimatorBlock(Block):
     def _sub(self):
         return self.settings.of(self.kind)
 
+    def _bias_layout(self) -> tuple:
+        """The bias fit's memory, (name, size, initial) (BiasFit.state_layout)."""
+        return tuple(self._kind.bias_fit.state_layout(self._sub, self._n_bias))
+
     def state_layout(self):
         if self.identification == "bias":
             n, nm = self._n_bias, self._model_df.nx
-            fit = (("cov", n * n),) if self.kind == "rls" else (("normal", n * n), ("rhs", n))
+            fit = tuple((k, size) for k, size, _ in self._bias_layout())
             return (("theta", 1), ("coef", n - 1), *fit, ("p_one", nm), ("p_sign", nm), ("y_prev", 1))
         diff = (("y_prev", 1), ("phi_prev", 1)) if self.identification == "differenced" else ()
-        return (("theta", 1), *_state_layout(self.kind, self.settings), *diff)
+        return (("theta", 1), *state_names(self.kind, self.settings), *diff)
 
     def x0(self):
         # Remark 1 starts theta at 1; inside the bounds, which may exclude 1
         x = {"theta": np.array([float(np.clip(self.theta0, self.bounds.lo, self.bounds.hi))])}
+        if self.identification == "bias":   # the offsets start at 0, the fit's memory where it says
+            x.update({k: np.zeros(n) for k, n in self.state_layout()[1:]})
+            for k, size, v in self._bias_layout():
+                x[k] = np.broadcast_to(np.asarray(v, float), (size,)).copy()
+            return x
         for k, n, v in state_layout(self.kind, self.settings):
             x[k] = np.full(n, float(v))
         if self.identification == "differenced":   # y(-1) = phi(-1) = 0: the loop starts at rest
             x["y_prev"], x["phi_prev"] = np.zeros(1), np.zeros(1)
-        if self.identification == "bias":
-            x = {"theta": x["theta"], **{k: np.zeros(n) for k, n in self.state_layout()[1:]}}
-            if self.kind == "rls":
-                x["cov"] = (float(self.settings.rls.p0) * np.eye(self._n_bias)).ravel()
         return x
 
     def params(self):
@@ -269,7 +271,7 @@ class EstimatorBlock(Block):
         if "estimator_candidates" in s:
             fr = s["estimator_candidates"]
             cands = [lo + fr[i] * (hi - lo) for i in range(fr.numel())]
-        state = {k: x[k] for k, _ in _state_layout(self.kind, self.settings)}
+        state = {k: x[k] for k, _ in state_names(self.kind, self.settings)}
         y, phi = self.regression(x, s)
         return self._kind.step(CASADI, self._symbolic_settings(p), y, phi, x["theta"], lo, hi,
                                p["guard"], state, cands)
@@ -288,63 +290,30 @@ class EstimatorBlock(Block):
             return s["y_meas"] - x["y_prev"], s["phi"] - x["phi_prev"]
         return s["y_meas"], s["phi"]
 
-    def _bias_step(self, x, s, p):
-        """``identification = "bias"``: y_meas = theta phi + c . z by recursive least squares with the forgetting
-        of ``[estimator.rls]``, theta projected into the bounds after each update.  The terms z: ``output`` 1 (a
-        constant output offset), ``force`` P[1] (a constant force at the plant input, whose response through an
-        integrating P is a ramp), ``coulomb`` P[sign(v_hat)] with v_hat = (y(k) - y(k-1)) / Ts (Coulomb friction
-        on the measured velocity).  Identifiable where phi and the terms are not collinear over the memory
-        1 / (1 - lambda): a reference that moves (and reverses, for the Coulomb term)."""
+    def bias_regressor(self, x, p):
+        """``identification = "bias"``: the terms z of y_meas = theta phi + c . z, by name.  ``output`` 1 (a constant
+        output offset), ``force`` P[1] (a constant force at the plant input, whose response through an integrating
+        P is a ramp), ``coulomb`` P[sign(v_hat)] with v_hat = (y(k) - y(k-1)) / Ts (Coulomb friction on the
+        measured velocity).  The kind's BiasFit fits theta and c (toolbox.parts.estimators)."""
         df = self._model_df
-        terms = {"output": ca.SX(1.0),
-                 "force": DirectForm.output(x["p_one"], 0.0, p["m_b"], p["m_a"], df.n),
-                 "coulomb": DirectForm.output(x["p_sign"], 0.0, p["m_b"], p["m_a"], df.n)}
-        z = ca.vertcat(s["phi"], *[terms[t] for t in self.bias_terms])
-        n = self._n_bias
-        if self.kind == "qp":
-            return self._bias_exact(x, s, p, z, terms)
-        P = ca.reshape(x["cov"], n, n)
-        w = ca.vertcat(x["theta"], x["coef"])
-        lam = p["forgetting"]   # a parameter, not a constant: a sweep over it shares the structure
-        Pz = ca.mtimes(P, z)
-        den = lam + ca.dot(z, Pz)
-        K = Pz / den
-        w_new = w + K * (s["y_meas"] - ca.dot(w, z))
-        theta = ca.fmin(ca.fmax(w_new[0], p["lo"]), p["hi"])
-        P_new = (P - ca.mtimes(K, Pz.T)) / lam
-        P_new = 0.5 * (P_new + P_new.T)   # symmetric to rounding
-        P_new = ca.fmin(P_new, p["p_max"])
-        state = {"coef": w_new[1:], "cov": ca.reshape(P_new, n * n, 1), "terms": terms}
-        return theta, state
+        return {"output": ca.SX(1.0),
+                "force": DirectForm.output(x["p_one"], 0.0, p["m_b"], p["m_a"], df.n),
+                "coulomb": DirectForm.output(x["p_sign"], 0.0, p["m_b"], p["m_a"], df.n)}
 
-    def _bias_exact(self, x, s, p, z, terms):
-        """``identification = "bias"`` with ``qp``: the exponentially weighted least squares of y = theta phi + c.z
-        with a memory of ``window`` samples (lambda = 1 - 1 / window), plus rho (theta - theta(k-1))^2, with theta
-        in the bounds, solved exactly every sample from the weighted normal equations (the states): minimising
-        over c for each theta leaves a convex quadratic in theta, so the bounded optimum is the unconstrained
-        theta clipped, and c solves the reduced system.  A ridge of 1e-9 of the normal matrix's mean diagonal
-        keeps it invertible while the memory fills.  (A sliding window of explicit samples needs a state per
-        sample: with 4 parameters it is ill-conditioned below some hundred samples, 18 % at a bound at 25.)"""
-        n = self._n_bias
-        lam = 1.0 - 1.0 / self.settings.qp.window
-        S = lam * ca.reshape(x["normal"], n, n) + ca.mtimes(z, z.T)
-        b = lam * x["rhs"] + z * s["y_meas"]
-        e0 = ca.DM.zeros(n, 1)
-        e0[0] = 1.0
-        A = S + p["rho"] * ca.mtimes(e0, e0.T) + (1e-9 * ca.trace(S) / n + 1e-300) * ca.DM.eye(n)
-        rhs = b + p["rho"] * x["theta"] * e0
-        theta = ca.fmin(ca.fmax(ca.solve(A, rhs)[0], p["lo"]), p["hi"])
-        rest = ca.solve(A[1:, 1:], rhs[1:] - A[1:, 0] * theta)
-        return theta, {"coef": rest, "normal": ca.reshape(S, n * n, 1), "rhs": b, "terms": terms}
+    def _bias_step(self, x, s, p):
+        terms = self.bias_regressor(x, p)
+        z = ca.vertcat(s["phi"], *[terms[t] for t in self.bias_terms])
+        state = {k: x[k] for k, _, _ in self._bias_layout()}
+        theta, coef, fit = self._kind.bias_fit.step(self._symbolic_settings(p), s["y_meas"], z, x["theta"],
+                                                    x["coef"], p["lo"], p["hi"], state)
+        return theta, coef, fit, terms
 
     def output(self, x, s, p):
         if self.identification == "bias":
-            theta, state = self._bias_step(x, s, p)
-            fit = {"_estimator_bias_cov": state["cov"]} if self.kind == "rls" else \
-                {"_estimator_bias_normal": state["normal"], "_estimator_bias_rhs": state["rhs"]}
-            return {"theta_hat": theta, "estimator_steps": ca.SX(1.0), "_estimator_bias_coef": state["coef"],
-                    **fit, "_estimator_p_one": state["terms"]["force"],
-                    "_estimator_p_sign": state["terms"]["coulomb"]}
+            theta, coef, fit, terms = self._bias_step(x, s, p)
+            return {"theta_hat": theta, "estimator_steps": ca.SX(1.0), "_estimator_bias_coef": coef,
+                    **{f"_estimator_bias_{k}": v for k, v in fit.items()},
+                    "_estimator_p_one": terms["force"], "_estimator_p_sign": terms["coulomb"]}
         theta, new_state, diag = self._step(x, s, p)
         out = {"theta_hat": theta, "estimator_steps": diag["steps"]}
         out.update({f"estimator_{d}": diag[d] for d in self._kind.diagnostics})
@@ -355,14 +324,13 @@ class EstimatorBlock(Block):
         if self.identification == "bias":
             df = self._model_df
             sign_v = ca.sign((s["y_meas"] - x["y_prev"]) * p["inv_Ts"])
-            fit = {"cov": s["_estimator_bias_cov"]} if self.kind == "rls" else \
-                {"normal": s["_estimator_bias_normal"], "rhs": s["_estimator_bias_rhs"]}
+            fit = {k: s[f"_estimator_bias_{k}"] for k, _, _ in self._bias_layout()}
             return {"theta": s["theta_hat"], "coef": s["_estimator_bias_coef"], **fit,
                     "p_one": DirectForm.update(x["p_one"], 1.0, s["_estimator_p_one"], df.n),
                     "p_sign": DirectForm.update(x["p_sign"], sign_v, s["_estimator_p_sign"], df.n),
                     "y_prev": s["y_meas"]}
         out = {"theta": s["theta_hat"]}
-        for k, _ in _state_layout(self.kind, self.settings):
+        for k, _ in state_names(self.kind, self.settings):
             out[k] = s[f"_estimator_state_{k}"]
         if self.identification == "differenced":
             out["y_prev"], out["phi_prev"] = s["y_meas"], s["phi"]
@@ -372,7 +340,7 @@ class EstimatorBlock(Block):
         return theta_metrics(signals["theta_hat"], signals["theta_true"], self.bounds, signals["estimator_steps"])
 
     def structure(self):
-        bias = (self._model_df.n, self.bias_terms) if self.identification == "bias" else ()
-        if self.identification == "bias" and self.kind == "qp":
-            bias += (self._sub.window,)   # lambda = 1 - 1 / window is a constant of the graph
+        bias = ()
+        if self.identification == "bias":   # the fit's graph constants (the QP's lambda = 1 - 1 / window)
+            bias = (self._model_df.n, self.bias_terms, *self._kind.bias_fit.structure(self._sub))
         return ("EstimatorBlock", self.name, self.kind, self._kind.structure(self._sub), self.identification, *bias)
