@@ -32,11 +32,14 @@ import numpy as np
 from ..assembly.assemble import build_loop
 from ..assembly.methods import Method, parse_method
 from ..core.blocks import Sum
+from ..core.registry import estimator_names
 from ..core.systems import coefficients, stability
-from ..errors import StabilityWarning, UnstableModelError
+from ..errors import ModelError, StabilityWarning, UnstableModelError
+from ..parts.estimators import identifications
 
 __all__ = ["pole_info", "fit_alternating_decay", "frequency_grid", "freq_response", "loop_systems",
-           "disturbance_to_error", "eq28_gap", "interconnected_a", "closed_loop_poles", "dob_inner_loop_poles",
+           "analysis_estimator", "disturbance_to_error", "eq28_gap", "interconnected_a", "closed_loop_poles",
+           "dob_inner_loop_poles",
            "stability_margin", "THETA_GRID_POINTS", "theta_grid", "check_loop_stability", "DOB_CHECK_CACHE_SIZE",
            "MISMATCHED_POINTS", "frozen_points", "unstable_frozen_points", "check_dob_stability"]
 
@@ -96,14 +99,32 @@ def loop_systems(loop, op: Mapping[str, Any]) -> list:
     return out
 
 
+def analysis_estimator(scenario) -> str:
+    """An estimator to build a loop with for the frozen-theta analysis: the scenario's own if it runs the
+    scenario's ``[method] identification``, else the first registered kind that declares that mode
+    (``EstimatorKind.identifications``).  Which one does not change the analysis: no estimator has an LTI
+    form (``Block.lti`` is empty), theta is frozen at the operating point instead.
+
+    Raises
+    ------
+    ModelError
+        No registered estimator runs the scenario's identification mode.
+    """
+    cfg = scenario.method
+    own = cfg.estimator
+    if own is not None and cfg.identification in identifications(own):
+        return own
+    able = [name for name in estimator_names() if cfg.identification in identifications(name)]
+    if not able:
+        raise ModelError(f"method.identification = {cfg.identification!r}: no registered estimator runs it")
+    return able[0]
+
+
 def _analysis_loop(scenario, method: str):
     """The simulator's loop for ``method``; the estimator is irrelevant at a frozen theta (it has no LTI
-    form), so it is dropped, except that vpm needs one to build (any: the closed form, or under
-    ``identification = "bias"``, which the closed form cannot run, the scenario's own)."""
+    form), so it is dropped, except that vpm needs one to build (:func:`analysis_estimator`)."""
     if parse_method(method).kind.needs_estimator:
-        cfg = scenario.method
-        est = cfg.estimator if cfg.identification == "bias" and cfg.estimator else "closed_form"
-        return build_loop(scenario, method, est)
+        return build_loop(scenario, method, analysis_estimator(scenario))
     return build_loop(scenario, method, observe=False)
 
 
