@@ -16,6 +16,12 @@ A block is a small immutable object that knows
   once every signal of sample k exists.  Splitting the two is what lets a strictly
   proper plant give y(k) before the controller computes u(k).
 
+A block may also declare its **design parameters** (``designables``, each a :class:`Designable`: the
+name users write, the scenario key, the current value, the valid values) and map their values to its
+parameters symbolically (``design(values)``: e.g. (kp, kd) -> the PD's numerator of eq. (37), a
+Butterworth cutoff -> Q's (b, a)), so :mod:`toolbox.design` differentiates a run's cost with
+respect to them without knowing which block owns what.
+
 ``structure()`` returns everything that changes the *shape* of the symbolic graph
 (orders, switches, kinds), never a numeric value: the loop caches its CasADi
 Function by the blocks' structures.  Blocks must therefore use only ``p`` and
@@ -24,19 +30,62 @@ Function by the blocks' structures.  Blocks must therefore use only ``p`` and
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import casadi as ca
 import control
 import numpy as np
 
+from .schema import check_number
 from .systems import DirectForm
 
-__all__ = ["Block", "LTIBlock", "Sum", "Reference", "ILCInput"]
+__all__ = ["Designable", "Block", "LTIBlock", "Sum", "Reference", "ILCInput"]
 
 Sym = Any  # casadi.SX
+
+
+@dataclass(frozen=True)
+class Designable:
+    """A parameter of a block that design by optimisation tunes (:mod:`toolbox.design`), as the block declares it.
+
+    Parameters
+    ----------
+    name : str
+        The design name users write (``kd``, ``q_d_cutoff_hz``).
+    key : str
+        The scenario key :func:`toolbox.design.apply_design` writes (``controller.kd``, ``method.q_d_filter``).
+    owner : str
+        What it is, for messages and the docs ("the PD controller's kd (37)").
+    value : float or None
+        Its value in the scenario the block was built from; None where the block cannot offer it (``why``).
+    interval : (lo, hi, brackets)
+        The values it may take, as :func:`toolbox.core.schema.check_number` reads an interval.
+    scenario_value : callable
+        ``scenario_value(v)``: what is written at ``key`` (the value itself, or a filter's table).
+    validate : callable or None
+        ``validate(v)``: a further check that raises on a value the block cannot take (a settings class's own).
+    why : str or None
+        Why the block, as built, cannot offer it (a coefficient filter has no cutoff); None where it can.
+    """
+
+    name: str
+    key: str
+    owner: str
+    value: float | None = None
+    interval: tuple[float, float, str] = (-math.inf, math.inf, "()")
+    scenario_value: Callable[[float], Any] = field(default=float, repr=False)
+    validate: Callable[[float], Any] | None = field(default=None, repr=False)
+    why: str | None = None
+
+    def check(self, value: Any, where: str) -> float:
+        """``value`` as a float if the parameter may take it; else the error of :func:`check_number` at ``where``."""
+        v = check_number(value, where, interval=self.interval)
+        if self.validate is not None:
+            self.validate(v)
+        return v
 
 
 class Block:
@@ -73,6 +122,20 @@ class Block:
     def metrics(self, signals: Mapping[str, np.ndarray], scenario: Any) -> dict[str, float]:
         """The block's own metrics of a finished run (``Result.metrics`` gathers every block's): an
         estimator reports its identification metrics, the multi-parameter VPM its diagnostics."""
+        return {}
+
+    #: The design names instances of the class can offer, with what each is (the documented set of toolbox.design);
+    #: ``designables()`` says which one instance offers and with which value.
+    design_names: ClassVar[Mapping[str, str]] = {}
+
+    def designables(self) -> tuple[Designable, ...]:
+        """The design parameters this block declares (module docstring); none by default."""
+        return ()
+
+    def design(self, values: Mapping[str, Any]) -> dict[str, Any]:
+        """This block's parameters (names of ``params()``) as symbolic functions of its design parameters:
+        ``values`` holds a number or a CasADi symbol for every one of ``designables()``; the result holds each
+        parameter that depends on them, with as many entries as ``params()`` gives it."""
         return {}
 
     def lti_key(self) -> tuple | None:

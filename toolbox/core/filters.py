@@ -15,17 +15,20 @@ import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
+import casadi as ca
 import control
 import numpy as np
 import scipy.signal
 
 from ..errors import ModelError, ScenarioKeyError, ScenarioTypeError
+from .blocks import Designable
 from .schema import check_int, check_number, check_numbers, check_table
 from .systems import as_tf, check_stable, coefficients
 
-__all__ = ["DC_GAIN_TOL", "FILTER_KINDS", "FilterSpec", "PAPER_Q"]
+__all__ = ["DC_GAIN_TOL", "FILTER_KINDS", "FilterSpec", "PAPER_Q", "butterworth_table", "butter2", "cutoff_designable",
+           "CutoffDesign"]
 
 #: |Q(1) - 1| must not exceed this (the paper's (44), printed to 4 digits, is at 0).
 DC_GAIN_TOL = 1e-4
@@ -104,3 +107,65 @@ def butterworth_table(cutoff_hz: float, order: int = 2) -> dict[str, Any]:
 
 #: Q = Q_d of eq. (44) as printed.
 PAPER_Q = FilterSpec("coefficients", (0.2929, 0.5858, 0.2929), (1.0, -1.301e-16, 0.1716))
+
+
+def butter2(fc: Any, Ts: float) -> tuple[Any, Any]:
+    """The 2nd-order digital Butterworth low-pass of scipy.signal.butter(2, fc, fs=1/Ts), symbolic in ``fc``.
+
+    The closed form of the bilinear design with prewarping: K = tan(pi fc Ts), n = 1 + sqrt(2) K + K^2,
+    b = [K^2, 2 K^2, K^2] / n, a = [2 (K^2 - 1), 1 - sqrt(2) K + K^2] / n, normalised by den[0] as the
+    DirectForm layout has it (a without its leading 1).  At Ts = 4 ms, fc = 62.5 Hz (fs/4) it is eq. (44).
+
+    Returns
+    -------
+    b, a : casadi column vectors of 3 and 2 entries
+    """
+    K = ca.tan(math.pi * fc * Ts)
+    n = 1 + math.sqrt(2.0) * K + K * K
+    b = ca.vertcat(K * K, 2 * K * K, K * K) / n
+    a = ca.vertcat(2 * (K * K - 1), 1 - math.sqrt(2.0) * K + K * K) / n
+    return b, a
+
+
+def cutoff_designable(spec: FilterSpec | None, Ts: float, name: str, key: str, owner: str) -> Designable:
+    """The cutoff of a Q filter as a design parameter (``toolbox.core.blocks.Designable``): a 2nd-order
+    Butterworth's, below the Nyquist frequency 1 / (2 Ts), mapped to (b, a) by :func:`butter2`.
+
+    A filter given by coefficients (the paper's (44) as printed, even though it is the 62.5 Hz design at 4 ms),
+    or of another order, has no cutoff to design: the declaration then says so (``why``) and what to write.
+    """
+    if spec is not None and spec.kind == "butterworth" and spec.order == 2:
+        return Designable(name, key, owner, float(spec.cutoff_hz), (0.0, 0.5 / float(Ts), "()"),
+                          scenario_value=butterworth_table)
+    what = ("built from a transfer function, not a filter spec" if spec is None else
+            "a coefficient filter" if spec.kind == "coefficients" else f"a Butterworth filter of order {spec.order}")
+    return Designable(name, key, owner, why=f"{key} is {what}, which has no cutoff to design; give {key} = "
+                                            "{kind = 'butterworth', order = 2, cutoff_hz = ...}")
+
+
+class CutoffDesign:
+    """Mixin of a block with a Q filter among its parameters: it declares the filter's cutoff as a design parameter
+    (:func:`cutoff_designable`) and maps it to the filter's (b, a) by :func:`butter2` (``Block.designables``,
+    ``Block.design``).
+
+    The class sets ``cutoff = (design name, scenario key, b parameter, a parameter)`` and ``design_names``; an
+    instance holds ``filter_spec`` (the FilterSpec its filter was designed from, or None) and ``Ts``, and says by
+    ``_filtered()`` whether it has the filter at all.
+    """
+
+    cutoff: ClassVar[tuple[str, str, str, str]]
+    design_names: ClassVar[Mapping[str, str]]
+
+    def _filtered(self) -> bool:
+        return True
+
+    def designables(self) -> tuple[Designable, ...]:
+        if not self._filtered():
+            return ()
+        name, key, _, _ = self.cutoff
+        return (cutoff_designable(self.filter_spec, self.Ts, name, key, self.design_names[name]),)
+
+    def design(self, values: Mapping[str, Any]) -> dict[str, Any]:
+        name, _, b_name, a_name = self.cutoff
+        b, a = butter2(values[name], self.Ts)
+        return {b_name: b, a_name: a}
