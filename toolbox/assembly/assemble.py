@@ -42,6 +42,7 @@ from ..core.systems import coefficients
 from ..core.trust import import_function
 from ..errors import ModelError, ScenarioKeyError, SimulationError
 from ..parts.basis import AdaptiveBasisFeedforward, BasisFeedforward, basis_matrix, fit_theta
+from ..parts.controller import PDController
 from ..parts.dob import DisturbanceObserver
 from ..parts.feedforward import FixedFeedforward, ThetaModel, VPMFeedforward, ZeroFeedforward, approximate_inverse
 from ..parts.mvpm import (
@@ -123,12 +124,13 @@ class Context:
         if not self.method.dob:
             return ()
         sc, cfg = self.scenario, self.scenario.method
+        q_d = {"q_d": sc.q_d_tf, "filter_spec": cfg.q_d_filter, "Ts": float(sc.Ts)}   # Q_d and its design
         if self.inverse_kind == "exact":
-            return (DisturbanceObserver(model=sc.model_tf, q_d=sc.q_d_tf, order=cfg.inverse_order,
-                                        theta_signal=theta_signal, compensated=compensated),)
+            return (DisturbanceObserver(model=sc.model_tf, order=cfg.inverse_order, theta_signal=theta_signal,
+                                        compensated=compensated, **q_d),)
         G, p = self.inverse()
-        return (DisturbanceObserver(model=sc.model_tf, q_d=sc.q_d_tf, order=cfg.inverse_order, inverse=G,
-                                    inverse_delay=p, theta_signal=theta_signal, compensated=compensated),)
+        return (DisturbanceObserver(model=sc.model_tf, order=cfg.inverse_order, inverse=G, inverse_delay=p,
+                                    theta_signal=theta_signal, compensated=compensated, **q_d),)
 
     def unit_gain(self) -> tuple[Block, ...]:
         """theta_m = 1 for the DOB of a fixed model (nothing without ``+dob``)."""
@@ -235,7 +237,8 @@ def _build_bf(ctx: Context) -> Parts:
 def _build_vpm(ctx: Context) -> Parts:
     sc, cfg = ctx.scenario, ctx.scenario.method
     ff = _vpm_feedforward(ctx, cfg.q_on == "u_ff")
-    theta = ThetaModel("estimate", q=sc.q_tf if cfg.q_on == "theta" else None)
+    theta = ThetaModel("estimate", q=sc.q_tf if cfg.q_on == "theta" else None, filter_spec=cfg.q_filter,
+                       Ts=float(sc.Ts))
     return Parts(ff, (theta,), ctx.dob(), ("theta_m",))
 
 
@@ -260,7 +263,8 @@ def _oracle_builder(clipped: bool):
             theta_all = cfg.bounds.clip(theta_all)
             q = sc.q_tf if cfg.q_on == "theta" else None
         theta = ThetaModel("oracle", q=q, values=theta_all[cfg.oracle_preview:],
-                           now=theta_all[:N] if cfg.oracle_preview > 0 else None)
+                           now=theta_all[:N] if cfg.oracle_preview > 0 else None, filter_spec=cfg.q_filter,
+                           Ts=float(sc.Ts))
         return Parts(ff, (theta,), ctx.dob("theta_now" if cfg.oracle_preview > 0 else "theta_m"), ("theta_m",))
 
     return build
@@ -279,7 +283,8 @@ def _build_mvpm(ctx: Context) -> Parts:
              MVPMThetaModel(mpm, q=sc.q_tf))
     record = tuple(f"{k}_{nm}" for k in ("theta_hat", "theta_m", "phi") for nm in mpm.names) + (
         "mvpm_phi0", "mvpm_at_bound", "mvpm_zero_active", "mvpm_held", "mvpm_n_active", "mvpm_projected")
-    dob = (MVPMDisturbanceObserver(mpm, sc.q_d_tf),) if ctx.method.dob else ()
+    dob = (MVPMDisturbanceObserver(mpm, sc.q_d_tf, filter_spec=cfg.q_d_filter, Ts=float(sc.Ts)),) \
+        if ctx.method.dob else ()
     return Parts(ff, front, dob, record)
 
 
@@ -430,6 +435,9 @@ def _controller_blocks(scenario, feedforward: Block) -> tuple[tuple, tuple]:
     scales only the inverse, the C_y[r] part undoes the controller's own feedback of the reference.  The DOB
     reads u and y, so it inverts the plant whatever the controller is."""
     ce, cy = scenario.controller_parts
+    c = scenario.controller
+    if c.kind == "pd":   # (37): its gains are design parameters (toolbox.parts.controller)
+        return (PDController("controller", ce, "e_meas", "u_fb", kp=c.kp, kd=c.kd, Ts=float(scenario.Ts)),), ()
     if cy is None:
         return (LTIBlock("controller", ce, "e_meas", "u_fb"),), ()
     blocks = (LTIBlock("controller", ce, "e_meas", "u_fb_e"), LTIBlock("controller_y", cy, "y_meas", "u_fb_y"),
@@ -487,8 +495,10 @@ def build_loop(scenario, method: str | Method | None = None, estimator: str | No
         if cfg.qs_input == "parallel_loop" and scenario.controller_parts[1] is not None:
             raise ScenarioKeyError(f"method.qs_input = 'parallel_loop' copies a one-degree-of-freedom controller; "
                                    f"the scenario's is {scenario.controller.kind!r}: use 'u' or 'u_minus_ud'")
+        c = scenario.controller
         ident = (
-            IdentificationSystem(model=scenario.model_tf, qs_input=cfg.qs_input, controller=scenario.controller_tf),
+            IdentificationSystem(model=scenario.model_tf, qs_input=cfg.qs_input, controller=scenario.controller_tf,
+                                 pd=(c.kp, c.kd, float(scenario.Ts)) if c.kind == "pd" else None),
             EstimatorBlock(kind=est, settings=scenario.estimator, bounds=cfg.bounds,
                            guard=scenario.estimator.guard_for(ref.values[:N] if cfg.identification == "level"
                                                               else np.diff(ref.values[:N], prepend=0.0)),

@@ -34,11 +34,17 @@ import control
 import numpy as np
 
 from ..core.blocks import Block
+from ..core.filters import CutoffDesign, FilterSpec
 from ..core.systems import DirectForm, shift_window
 from ..errors import ModelError, UnstableModelError
 from .feedforward import DEFAULT_INVERSE_ORDER, INVERSE_ORDERS, exact_inverse
 
-__all__ = ["DisturbanceObserver", "dob_lti"]
+__all__ = ["DisturbanceObserver", "dob_lti", "Q_D_CUTOFF", "Q_D_DESIGN_NAMES"]
+
+#: The DOB's design parameter, Q_d's cutoff: (design name, scenario key, b parameter, a parameter) (CutoffDesign).
+Q_D_CUTOFF = ("q_d_cutoff_hz", "method.q_d_filter", "qd_b", "qd_a")
+#: What it is, for messages and the documented set of toolbox.design.
+Q_D_DESIGN_NAMES = {"q_d_cutoff_hz": "the cutoff of the DOB's Q_d"}
 
 
 def dob_lti(inverse: control.TransferFunction, delay: int, q_d: control.TransferFunction, theta_m: float,
@@ -54,9 +60,10 @@ def dob_lti(inverse: control.TransferFunction, delay: int, q_d: control.Transfer
 
 
 @dataclass(frozen=True)
-class DisturbanceObserver(Block):
+class DisturbanceObserver(CutoffDesign, Block):
     """The DOB block: reads ``y_meas``, ``theta_m`` and (in its update) the applied input ``u``;
-    provides ``u_d``."""
+    provides ``u_d``.  Declares Q_d's cutoff ``q_d_cutoff_hz`` (key ``method.q_d_filter``) as a design
+    parameter when ``filter_spec`` is a 2nd-order Butterworth (:class:`toolbox.core.filters.CutoffDesign`)."""
 
     model: control.TransferFunction = field(repr=False)
     q_d: control.TransferFunction = field(repr=False)
@@ -69,6 +76,11 @@ class DisturbanceObserver(Block):
     # reads u minus it, else it would estimate that part as a disturbance too and compensate it a second time
     compensated: str | None = None
     name: str = "dob"
+    filter_spec: FilterSpec | None = field(default=None, repr=False)   # what Q_d was designed from (its cutoff)
+    Ts: float | None = None
+
+    cutoff = Q_D_CUTOFF
+    design_names = Q_D_DESIGN_NAMES
 
     def __post_init__(self) -> None:
         if self.order not in INVERSE_ORDERS:

@@ -34,6 +34,7 @@ import control
 import numpy as np
 
 from ..core.blocks import Block, LTIBlock
+from ..core.filters import CutoffDesign, FilterSpec
 from ..core.schema import check_int, check_number, check_string, check_table
 from ..core.systems import DirectForm, coefficients, relative_degree, split_zeros
 from ..errors import ModelError, UnstableModelError
@@ -351,7 +352,7 @@ THETA_SOURCES = ("estimate", "oracle", "one")
 
 
 @dataclass(frozen=True)
-class ThetaModel(Block):
+class ThetaModel(CutoffDesign, Block):
     """The theta the feedforward and the DOB use, ``theta_m``.
 
     ``source``:
@@ -368,6 +369,9 @@ class ThetaModel(Block):
         the gain of sample k; it passes through its own copy of Q.
     ``"one"``
         theta_m = 1 (the fixed model).
+
+    With Q, the block declares Q's cutoff ``q_cutoff_hz`` (key ``method.q_filter``) as a design parameter
+    when ``filter_spec`` is a 2nd-order Butterworth (:class:`toolbox.core.filters.CutoffDesign`).
     """
 
     source: str
@@ -375,6 +379,11 @@ class ThetaModel(Block):
     values: np.ndarray | None = field(default=None, repr=False)
     now: np.ndarray | None = field(default=None, repr=False)  # oracle with preview: theta_true(k) for the DOB
     name: str = "theta_model"
+    filter_spec: FilterSpec | None = field(default=None, repr=False)   # what Q was designed from (its cutoff)
+    Ts: float | None = None
+
+    cutoff = ("q_cutoff_hz", "method.q_filter", "b", "a")
+    design_names = {"q_cutoff_hz": "the cutoff of Q on theta (22)"}
 
     def __post_init__(self) -> None:
         if self.source not in THETA_SOURCES:
@@ -384,6 +393,9 @@ class ThetaModel(Block):
 
     def _n(self) -> int:
         return DirectForm.from_tf(self.q).n if self.q is not None and self.source != "one" else 0
+
+    def _filtered(self) -> bool:
+        return self._n() > 0
 
     def state_layout(self):
         n = self._n()

@@ -48,18 +48,19 @@ Theta starts at 1 (Remark 1: theta(0) = [1 ... 1]), clipped into the bounds when
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import SimpleNamespace
 
 import casadi as ca
 import control
 import numpy as np
 
-from ..core.blocks import Block
+from ..core.blocks import Block, Designable
 from ..core.metrics import theta_metrics
 from ..core.registry import estimator_kind
 from ..core.systems import DirectForm, relative_degree
 from ..errors import AlgebraicLoopError, ModelError
+from .controller import PDController, pd_numerator
 from .estimators import (
     CASADI,
     IDENTIFICATIONS,
@@ -99,12 +100,19 @@ class VariableParameterModel:
 
 @dataclass(frozen=True)
 class IdentificationSystem(Block):
-    """QS of Fig. 2: provides ``phi`` (module docstring for ``qs_input``)."""
+    """QS of Fig. 2: provides ``phi`` (module docstring for ``qs_input``).
+
+    With ``qs_input = "parallel_loop"`` and a PD controller (``pd`` gives its (kp, kd, Ts)), the parallel
+    loop's copy of C declares the PD's design parameters too, so a design of kp or kd moves both copies.
+    """
 
     model: control.TransferFunction = field(repr=False)
     qs_input: str = "u"
     controller: control.TransferFunction | None = field(default=None, repr=False)
     name: str = "qs"
+    pd: tuple[float, float, float] | None = None   # (kp, kd, Ts) of the controller when it is the PD of (37)
+
+    design_names = PDController.design_names
 
     def __post_init__(self) -> None:
         if relative_degree(self.model) < 1:
@@ -146,6 +154,16 @@ class IdentificationSystem(Block):
         u_a = u_fb + s["u_ff"]
         return {"model": DirectForm.update(x["model"], u_a, s["phi"], n),
                 "controller": DirectForm.update(x["controller"], e_a, u_fb, nc)}
+
+    def designables(self):
+        if self.qs_input != "parallel_loop" or self.pd is None:
+            return ()
+        kp, kd, Ts = self.pd
+        return PDController("qs_controller", self.controller, "e_a", "u_fb_a", kp=kp, kd=kd, Ts=Ts).designables()
+
+    def design(self, values):
+        """The parallel loop's C: ``c_b`` of (37) (:func:`toolbox.parts.controller.pd_numerator`)."""
+        return {"c_b": pd_numerator(values["kp"], values["kd"], self.pd[2])}
 
     def structure(self):
         nc = DirectForm.from_tf(self.controller).n if self.controller is not None else None
@@ -338,6 +356,24 @@ class EstimatorBlock(Block):
 
     def metrics(self, signals, scenario):
         return theta_metrics(signals["theta_hat"], signals["theta_true"], self.bounds, signals["estimator_steps"])
+
+    def designables(self):
+        """The kind's ``designable`` settings (the qp estimator's rho), each a parameter of the sample Function as
+        it is (a ``continuous`` setting), with the key ``estimator.KIND.SETTING`` and the settings class's own
+        validation."""
+        ek, sub = self._kind, self._sub
+        out = []
+        for f in ek.designable:
+            if f not in ek.continuous:
+                raise ModelError(f"estimator {self.kind!r}: designable setting {f!r} is not continuous (a parameter of "
+                                 "the loop); declare it in continuous too")
+            out.append(Designable(f, f"estimator.{self.kind}.{f}", f"the {self.kind} estimator's {f}",
+                                  float(getattr(sub, f)), validate=lambda v, f=f: replace(sub, **{f: v})))
+        return tuple(out)
+
+    def design(self, values):
+        """A designable setting enters the sample Function as itself."""
+        return {f: values[f] for f in self._kind.designable}
 
     def structure(self):
         bias = ()

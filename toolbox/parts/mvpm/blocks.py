@@ -10,10 +10,11 @@ import control
 import numpy as np
 
 from ...core.blocks import Block
+from ...core.filters import CutoffDesign, FilterSpec
 from ...core.metrics import AT_BOUND_TOL  # one at-bound tolerance for the single gain and every mvpm parameter
 from ...core.systems import DirectForm, shift_window
 from ...errors import ScenarioKeyError
-from ..dob import dob_lti
+from ..dob import Q_D_CUTOFF, Q_D_DESIGN_NAMES, dob_lti
 from ..feedforward import exact_inverse
 from ..vpm import MEASURED_QS_INPUTS, qs_drive
 from .diagnostics import run_metrics
@@ -220,13 +221,18 @@ class MVPMFeedforward(Block):
 
 
 @dataclass(frozen=True)
-class MVPMDisturbanceObserver(Block):
+class MVPMDisturbanceObserver(CutoffDesign, Block):
     """u_d = Q_d[u(k - d) - (z^-d Pv(theta_m(k))^-1)[y_meas](k)], as :class:`toolbox.parts.dob.DisturbanceObserver`
-    with the time-varying inverse."""
+    with the time-varying inverse (and the same design parameter, Q_d's cutoff)."""
 
     mpm: MultiParameterModel
     q_d: control.TransferFunction = field(repr=False)
     name: str = "dob"
+    filter_spec: FilterSpec | None = field(default=None, repr=False)   # what Q_d was designed from (its cutoff)
+    Ts: float | None = None
+
+    cutoff = Q_D_CUTOFF
+    design_names = Q_D_DESIGN_NAMES
 
     def _nq(self) -> int:
         return DirectForm.from_tf(self.q_d).n
