@@ -24,9 +24,14 @@ def _richardson(f, x, i, h):
     return (4 * central(h / 2) - central(h)) / 3
 
 
+#: eq. (44) as the design it is (a filter given by coefficients has no cutoff to differentiate)
+Q_62_5 = {"kind": "butterworth", "order": 2, "cutoff_hz": 62.5}
+
+
 @pytest.mark.parametrize("method, extra, names", [
     ("oracle_raw+dob", {}, ["kp", "kd"]),
-    ("vpm+dob", {"method.estimator": "qp", "estimator": {"qp": {"rho": 0.05}}}, ["kp", "kd", "q_cutoff_hz", "rho"]),
+    ("vpm+dob", {"method.estimator": "qp", "estimator": {"qp": {"rho": 0.05}}, "method.q_filter": Q_62_5},
+     ["kp", "kd", "q_cutoff_hz", "rho"]),
 ])
 def test_ad_gradient_matches_finite_differences_on_fig5b(method, extra, names):
     """The gradient of RMS(e) through the whole rolled run of Fig. 5(b) (the qp estimator with rho > 0, or the
@@ -34,7 +39,7 @@ def test_ad_gradient_matches_finite_differences_on_fig5b(method, extra, names):
     |g_i| > 1e-8 ||g||."""
     sc = paper.scenario("fig5b").with_values(extra)
     J = design.cost_function(sc, method, names)
-    x = np.array([design._current(sc, n) for n in names])
+    x = np.array([p.value for p in design.design_parameters(sc, method, names).values()])
     g = np.asarray(J(x)[1]).ravel()
 
     def f(v):

@@ -2,17 +2,24 @@
 
 The rolled loop is one CasADi expression of its design parameters, so a tracking cost over a whole
 run has an exact gradient by algorithmic differentiation (reverse mode through ``mapaccum``).  The
-*smooth* design parameters are mapped into the loop's parameter vector symbolically:
+*smooth* design parameters are declared by the blocks that own them (``Block.designables``,
+:class:`toolbox.core.blocks.Designable`: the name, the scenario key, the current value, the valid values),
+and each block maps their values into its own parameters symbolically (``Block.design``):
 
 ``kp``, ``kd``
-    the PD controller (37): its numerator is [kp + kd/Ts, -kd/Ts] (a ``pd`` controller);
+    the PD controller (37) (:class:`toolbox.parts.controller.PDController`): its numerator is
+    [kp + kd/Ts, -kd/Ts] (and the parallel loop's copy of C in QS, with ``qs_input = "parallel_loop"``);
 ``q_cutoff_hz``, ``q_d_cutoff_hz``
-    the cutoff of Q (22) and of Q_d, each a 2nd-order Butterworth (the paper's (44) is the one at
-    62.5 Hz), through the closed form of scipy.signal.butter's bilinear design with prewarping:
-    K = tan(pi fc Ts), b = [K^2, 2 K^2, K^2] / n, a = [2 (K^2 - 1), 1 - sqrt(2) K + K^2] / n,
-    n = 1 + sqrt(2) K + K^2;
+    the cutoff of Q (22) (the theta model) and of Q_d (the DOB), each a 2nd-order Butterworth, through the
+    closed form of scipy.signal.butter's bilinear design with prewarping (:func:`toolbox.core.filters.butter2`).
+    A filter given by coefficients has no cutoff: the paper's (44) is the 62.5 Hz design at Ts = 4 ms, and a
+    design that starts from it says so (``{kind = "butterworth", order = 2, cutoff_hz = 62.5}``);
 ``rho``
-    the weight of the ``qp`` estimator.
+    the weight of the ``qp`` estimator (its kind's ``designable`` settings, as themselves).
+
+:func:`smooth_parameters` is that documented set (``SMOOTH_PARAMETERS``, its names); which of them a loop
+offers is for its blocks to say (:func:`design_parameters`), and a name it does not offer is refused with the
+ones it does.
 
 The cost is ``RMS(e) + u_weight * RMS(u)`` over the run (e = r - y with the true output).
 Integer or non-smooth settings (the filter order, N_max, kappa, the guard, the bounds) act through
@@ -30,7 +37,6 @@ held-out scenarios that the optimiser did not see.
 from __future__ import annotations
 
 import itertools
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -39,103 +45,148 @@ import casadi as ca
 import numpy as np
 
 from .analysis.frequency import closed_loop_poles, theta_grid
-from .assembly.assemble import build_loop
+from .assembly.assemble import build_loop, resolve_estimator, resolve_method
 from .assembly.methods import parse_method
 from .core.axes import scenario_values
-from .core.filters import PAPER_Q, butterworth_table
-from .core.registry import estimator_names
+from .core.blocks import Designable
+from .core.filters import butter2
+from .core.loop import Loop
+from .core.registry import estimator_kind, estimator_names
 from .core.schema import check_int, check_number, check_string, check_table
 from .core.trust import fragment, require_scenario
-from .errors import ScenarioError, ScenarioKeyError, ScenarioTypeError
-from .parts.feedforward import fir_inverse  # the optimal FIR inverse by QP lives with the other inverses
+from .errors import ModelError, ScenarioError, ScenarioKeyError, ScenarioTypeError
+from .parts.controller import PDController
+from .parts.dob import DisturbanceObserver
+from .parts.feedforward import ThetaModel, fir_inverse  # fir_inverse: the optimal FIR inverse lives with the others
 from .run.simulate import simulate
 from .scenario import load_scenario
 
-__all__ = ["SMOOTH_PARAMETERS", "butter2", "cost_function", "gradient", "apply_design", "tune", "grid_search",
-           "TuneResult", "fir_inverse", "DesignSpec", "read_spec", "run_spec"]
+__all__ = [  # noqa: F822 (SMOOTH_PARAMETERS is computed by the module's __getattr__)
+    "SMOOTH_PARAMETERS", "smooth_parameters", "design_parameters", "butter2", "cost_function", "gradient",
+    "apply_design", "tune", "grid_search", "TuneResult", "fir_inverse", "DesignSpec", "read_spec", "run_spec"]
 
-SMOOTH_PARAMETERS = ("kp", "kd", "q_cutoff_hz", "q_d_cutoff_hz", "rho")
-
-
-def butter2(fc, Ts):
-    """2nd-order digital Butterworth low-pass (scipy.signal.butter(2, fc, fs=1/Ts)), symbolic in fc:
-    the numerator b (3) and the denominator's a (2), normalised by den[0] (the DirectForm layout)."""
-    K = ca.tan(math.pi * fc * Ts)
-    n = 1 + math.sqrt(2.0) * K + K * K
-    b = ca.vertcat(K * K, 2 * K * K, K * K) / n
-    a = ca.vertcat(2 * (K * K - 1), 1 - math.sqrt(2.0) * K + K * K) / n
-    return b, a
+#: The block classes of the built-in loops that declare design parameters (their ``design_names``), in the
+#: order the docs list them; the estimator kinds' ``designable`` settings follow.
+_DECLARING = (PDController, ThetaModel, DisturbanceObserver)
 
 
-def _current(scenario, name: str) -> float:
-    cfg = scenario.method
-    if name in ("kp", "kd"):
-        if scenario.controller.kind != "pd":
-            raise ScenarioKeyError(
-                f"design: {name!r} needs a pd controller, the scenario has {scenario.controller.kind!r}")
-        return float(getattr(scenario.controller, name))
-    if name in ("q_cutoff_hz", "q_d_cutoff_hz"):
-        spec = cfg.q_filter if name == "q_cutoff_hz" else cfg.q_d_filter
-        if spec.kind == "butterworth" and spec.order == 2:
-            return float(spec.cutoff_hz)
-        # the paper's (44) is the 62.5 Hz design at Ts = 4 ms; other coefficient filters have no cutoff
-        if spec == PAPER_Q and abs(scenario.Ts - 0.004) < 1e-12:
-            return 62.5
-        key = "method.q_filter" if name == "q_cutoff_hz" else "method.q_d_filter"
-        raise ScenarioKeyError(f"design: {name!r} needs {key} = {{kind = 'butterworth', order = 2, cutoff_hz}}")
-    if name == "rho":
-        return float(scenario.estimator.qp.rho)
-    raise ScenarioKeyError(f"design: {name!r} is not a smooth parameter ({', '.join(SMOOTH_PARAMETERS)}); tune "
-                           "non-smooth settings by grid_search (the spec's [outer] table)")
+def smooth_parameters() -> dict[str, str]:
+    """The documented set of smooth design parameters, name -> what it is: the names the built-in blocks
+    declare (``design_names``: kp, kd, q_cutoff_hz, q_d_cutoff_hz) and every registered estimator kind's
+    ``designable`` settings (the qp estimator's rho; a plugin's too)."""
+    out: dict[str, str] = {}
+    for cls in _DECLARING:
+        out.update(cls.design_names)
+    for name in estimator_names():
+        for f in estimator_kind(name).designable:
+            out.setdefault(f, f"the {name} estimator's {f}")
+    return out
 
 
-def _parameter_vector(loop, scenario, names: Sequence[str], d: ca.MX) -> ca.MX:
-    p0 = loop.pack_params()
+def __getattr__(name: str):
+    if name == "SMOOTH_PARAMETERS":   # the names of smooth_parameters(), plugins included
+        return tuple(smooth_parameters())
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _declarations(loop: Loop) -> dict[str, list[tuple[Any, Designable]]]:
+    """name -> (block, declaration) of every design parameter the loop's blocks declare (a name may have
+    several owners: the PD and the parallel loop's copy of it)."""
+    out: dict[str, list[tuple[Any, Designable]]] = {}
+    for b in loop.blocks:
+        for p in b.designables():
+            out.setdefault(p.name, []).append((b, p))
+    return out
+
+
+def _describe(scenario, method, estimator) -> str:
+    m = resolve_method(scenario, method).name
+    est = resolve_estimator(scenario, estimator)
+    return f"{m}, estimator {est!r}" if est is not None else m
+
+
+def _offered(loop: Loop, names: Sequence[str], what: str) -> dict[str, Designable]:
+    """The declarations of ``names`` in ``loop``, in that order; a name it does not offer is refused by name, with
+    the ones it does (``what`` describes the loop: method and estimator)."""
+    decl = _declarations(loop)
+    available = [n for n, ds in decl.items() if all(p.why is None for _, p in ds)]
+    offers = f"it offers {', '.join(available)}" if available else "it offers none"
+    if len(set(names)) != len(names):
+        raise ScenarioKeyError(f"design: parameters {list(names)!r}: a parameter is named twice")
+    out = {}
+    for n in names:
+        if n in decl:
+            why = next((p.why for _, p in decl[n] if p.why is not None), None)
+            if why is not None:
+                raise ScenarioKeyError(f"design: {n!r} does not apply to this loop ({what}): {why}")
+            out[n] = decl[n][0][1]
+            continue
+        known = smooth_parameters()
+        if n in known:
+            raise ScenarioKeyError(f"design: {n!r}: {known[n]} is not part of this loop ({what}; {offers})")
+        raise ScenarioKeyError(f"design: {n!r} is not a smooth parameter of this loop ({what}; {offers}); tune "
+                               "non-smooth settings by grid_search (the spec's [outer] table)")
+    return out
+
+
+def design_parameters(scenario, method: str | None = None, names: Sequence[str] | None = None,
+                      estimator: str | None = None) -> dict[str, Designable]:
+    """The design parameters the loop of ``scenario`` and ``method`` (default: the scenario's own) offers, as
+    its blocks declare them: name -> :class:`toolbox.core.blocks.Designable` (the scenario's current value, the
+    scenario key, the valid values).  With ``names``: exactly those, in that order.
+
+    Raises
+    ------
+    ScenarioKeyError
+        A name the loop does not offer (or, as built, cannot: a coefficient filter has no cutoff), named with
+        the ones it does.
+    """
+    loop = build_loop(scenario, method, estimator)
+    if names is None:
+        return {n: ds[0][1] for n, ds in _declarations(loop).items() if all(p.why is None for _, p in ds)}
+    return _offered(loop, list(names), _describe(scenario, method, estimator))
+
+
+def _parameter_vector(loop: Loop, names: Sequence[str], d: ca.MX) -> ca.MX:
+    """The loop's packed parameters with the design vector ``d`` (the values of ``names``) written in: each block
+    that declares one of them maps its design values to its own parameters (``Block.design``: (37) for the PD,
+    :func:`butter2` for a cutoff, a setting as itself), its other design parameters at their current values;
+    every other entry is the loop's number."""
+    pe = [ca.MX(v) for v in loop.pack_params()]
     idx = loop.param_index
-    pe = [ca.MX(v) for v in p0]
-
-    def need(key, why):
-        if key not in idx:
-            raise ScenarioKeyError(f"design: {why} is not part of this loop (no {key!r}); check the method")
-        return idx[key]
-
-    for i, name in enumerate(names):
-        if name == "kp" or name == "kd":
-            sl = need("controller.b", "the PD controller")
-            kp = d[names.index("kp")] if "kp" in names else _current(scenario, "kp")
-            kd = d[names.index("kd")] if "kd" in names else _current(scenario, "kd")
-            pe[sl.start] = kp + kd / scenario.Ts
-            pe[sl.start + 1] = -kd / scenario.Ts
-        elif name in ("q_cutoff_hz", "q_d_cutoff_hz"):
-            bkey, akey = ("theta_model.b", "theta_model.a") if name == "q_cutoff_hz" else ("dob.qd_b", "dob.qd_a")
-            bs, as_ = need(bkey, "Q on theta" if name == "q_cutoff_hz" else "the DOB's Q_d"), need(akey, name)
-            b, a = butter2(d[i], scenario.Ts)
-            for j in range(3):
-                pe[bs.start + j] = b[j]
-            for j in range(2):
-                pe[as_.start + j] = a[j]
-        elif name == "rho":
-            sl = need("estimator.rho", "the qp estimator's rho")
-            pe[sl.start] = d[i]
-        else:
-            raise ScenarioKeyError(f"design: unknown parameter {name!r}; smooth parameters: "
-                                   f"{', '.join(SMOOTH_PARAMETERS)}")
+    for b in loop.blocks:
+        own = b.designables()
+        if not any(p.name in names for p in own):
+            continue
+        values: dict[str, Any] = {}
+        for p in own:
+            if p.name in names:
+                values[p.name] = d[names.index(p.name)]
+            elif p.value is None:
+                raise ScenarioKeyError(f"design: {b.name}: {p.why}")
+            else:
+                values[p.name] = p.value
+        for key, expr in b.design(values).items():
+            sl = idx[f"{b.name}.{key}"]
+            expr = expr if isinstance(expr, ca.MX) else ca.MX(expr)
+            if expr.numel() != sl.stop - sl.start:
+                raise ModelError(f"design: block {b.name!r} maps its design parameters to {expr.numel()} entries of "
+                                 f"{key!r}, which has {sl.stop - sl.start}")
+            for j in range(sl.stop - sl.start):
+                pe[sl.start + j] = expr[j]
     return ca.vertcat(*pe)
 
 
-def cost_function(scenario, method: str, names: Sequence[str], u_weight: float = 0.0,
-                  estimator: str | None = None) -> ca.Function:
-    """``J(d) -> (cost, gradient)`` for the design vector d (values of ``names``) on ``scenario``."""
-    names = list(names)
-    for n in names:
-        if n not in SMOOTH_PARAMETERS:
-            raise ScenarioKeyError(f"design: {n!r} is not a smooth parameter ({', '.join(SMOOTH_PARAMETERS)}); "
-                                   "tune it by grid_search")
+def _prepare(scenario, method: str | None, names: Sequence[str], estimator: str | None
+             ) -> tuple[Loop, dict[str, Designable]]:
+    """The loop and the declarations of ``names`` in it (refused by name where it does not offer one)."""
     loop = build_loop(scenario, method, estimator)
-    N = scenario.N
+    return loop, _offered(loop, list(names), _describe(scenario, method, estimator))
+
+
+def _cost(loop: Loop, N: int, names: Sequence[str], u_weight: float) -> ca.Function:
     d = ca.MX.sym("d", len(names))
-    X, OUT = loop.rolled(N)(ca.DM(loop.pack_x0()), ca.DM(loop.pack_signals(N)), _parameter_vector(loop, scenario,
-                                                                                                    names, d))
+    X, OUT = loop.rolled(N)(ca.DM(loop.pack_x0()), ca.DM(loop.pack_signals(N)), _parameter_vector(loop, names, d))
     e = OUT[loop.record.index("e"), :]
     J = ca.sqrt(ca.sumsqr(e) / N)
     if u_weight:
@@ -143,31 +194,37 @@ def cost_function(scenario, method: str, names: Sequence[str], u_weight: float =
     return ca.Function("design_cost", [d], [J, ca.gradient(J, d)], ["d"], ["J", "grad"])
 
 
+def cost_function(scenario, method: str, names: Sequence[str], u_weight: float = 0.0,
+                  estimator: str | None = None) -> ca.Function:
+    """``J(d) -> (cost, gradient)`` for the design vector d (values of ``names``, design parameters the loop's
+    blocks declare: :func:`design_parameters`) on ``scenario``."""
+    names = list(names)
+    loop, _ = _prepare(scenario, method, names, estimator)
+    return _cost(loop, scenario.N, names, u_weight)
+
+
 def gradient(scenario, method: str, names: Sequence[str], values: Sequence[float] | None = None,
              u_weight: float = 0.0, estimator: str | None = None) -> dict[str, Any]:
-    """The cost and its AD gradient at ``values`` (default: the scenario's own)."""
-    vals = np.asarray(values if values is not None else [_current(scenario, n) for n in names], float)
-    J, g = cost_function(scenario, method, names, u_weight, estimator)(vals)
-    return {"names": list(names), "values": vals, "cost": float(J), "gradient": np.asarray(g).ravel()}
+    """The cost and its AD gradient at ``values`` (default: the scenario's own, as the blocks declare them)."""
+    names = list(names)
+    loop, decl = _prepare(scenario, method, names, estimator)
+    vals = np.asarray(values if values is not None else [decl[n].value for n in names], float)
+    J, g = _cost(loop, scenario.N, names, u_weight)(vals)
+    return {"names": names, "values": vals, "cost": float(J), "gradient": np.asarray(g).ravel()}
 
 
-def apply_design(scenario, names: Sequence[str], values: Sequence[float]):
-    """The scenario with the design values written into its keys (filters as Butterworth designs)."""
-    upd: dict[str, Any] = {}
-    for n, v in zip(names, values):
-        v = float(v)
-        if n in ("kp", "kd"):
-            upd[f"controller.{n}"] = v
-        elif n == "q_cutoff_hz":
-            upd["method.q_filter"] = butterworth_table(v)
-        elif n == "q_d_cutoff_hz":
-            upd["method.q_d_filter"] = butterworth_table(v)
-        elif n == "rho":
-            upd["estimator"] = {**scenario.estimator.to_table(), "qp": {**scenario.estimator.to_table()["qp"],
-                                                                         "rho": v}}
-        else:
-            raise ScenarioKeyError(f"design: unknown parameter {n!r}")
+def _apply(scenario, decl: Mapping[str, Designable], values: Sequence[float]):
+    if len(values) != len(decl):
+        raise ScenarioError(f"design: {len(values)} values for {len(decl)} parameters ({', '.join(decl)})")
+    upd = {p.key: p.scenario_value(p.check(v, f"design: {n}")) for (n, p), v in zip(decl.items(), values)}
     return scenario.with_values(upd)
+
+
+def apply_design(scenario, names: Sequence[str], values: Sequence[float], method: str | None = None,
+                 estimator: str | None = None):
+    """The scenario with the design values written into the keys their blocks declare (a cutoff as its
+    Butterworth table); ``method``: the loop whose blocks declare them (default: the scenario's own)."""
+    return _apply(scenario, design_parameters(scenario, method, names, estimator), values)
 
 
 def _max_pole_radius(scenarios, method: str) -> float:
@@ -186,11 +243,12 @@ def _max_pole_radius(scenarios, method: str) -> float:
 
 
 class _RadiusCallback(ca.Callback):
-    """max closed-loop pole radius of a design (python-control), for IPOPT; derivatives by finite differences."""
+    """max closed-loop pole radius of a design (python-control), for IPOPT; derivatives by finite differences.
+    ``designs``: (scenario, declarations of the names) pairs (:func:`_prepare`)."""
 
-    def __init__(self, scenarios, method, names):
+    def __init__(self, designs, method, names):
         ca.Callback.__init__(self)
-        self.scenarios, self.method, self.names = list(scenarios), method, list(names)
+        self.designs, self.method, self.names = list(designs), method, list(names)
         self.construct("pole_radius", {"enable_fd": True, "fd_method": "central"})
 
     def get_n_in(self):
@@ -204,7 +262,7 @@ class _RadiusCallback(ca.Callback):
 
     def eval(self, arg):
         d = np.asarray(arg[0]).ravel()
-        return [_max_pole_radius([apply_design(s, self.names, d) for s in self.scenarios], self.method)]
+        return [_max_pole_radius([_apply(s, decl, d) for s, decl in self.designs], self.method)]
 
 
 @dataclass
@@ -224,29 +282,44 @@ class TuneResult:
     test_radius_after: float = float("nan")
 
 
+def _check_box(decl: Mapping[str, Designable], box: Mapping[str, tuple[float, float]], where: str = "design.box"
+               ) -> tuple[list[float], list[float]]:
+    """(lower, upper) bounds of ``box`` for the declared names: lo < hi, both values the parameter may take."""
+    lbx, ubx = [], []
+    for n, p in decl.items():
+        lo, hi = box[n]
+        if not lo < hi:
+            raise ScenarioError(f"design: box for {n!r} is [{lo}, {hi}]; expected lo < hi")
+        lbx.append(p.check(lo, f"{where}.{n}[0]"))
+        ubx.append(p.check(hi, f"{where}.{n}[1]"))
+    return lbx, ubx
+
+
 def tune(train: Sequence, test: Sequence, method: str, names: Sequence[str],
          box: Mapping[str, tuple[float, float]], radius: float = 0.9995, u_weight: float = 0.0,
          estimator: str | None = None, max_iter: int = 30) -> TuneResult:
     """Minimise the mean cost over ``train`` by IPOPT in the box, subject to the pole radius <= ``radius``;
-    report the cost on ``train`` and on the held-out ``test`` before and after."""
+    report the cost on ``train`` and on the held-out ``test`` before and after.  The start is the first training
+    scenario's design (its blocks' declared values), clipped into the box."""
     if not train:
         raise ScenarioError("design: at least one training scenario is needed")
     names = list(names)
-    x0 = np.array([_current(train[0], n) for n in names])
-    lbx = [box[n][0] for n in names]
-    ubx = [box[n][1] for n in names]
-    for n, lo, hi in zip(names, lbx, ubx):
-        if not lo < hi:
-            raise ScenarioError(f"design: box for {n!r} is [{lo}, {hi}]; expected lo < hi")
-    x0 = np.clip(x0, lbx, ubx)
+    prepared = [_prepare(s, method, names, estimator) for s in (*train, *test)]
+    decls = [decl for _, decl in prepared]
+    for decl in decls[1:]:
+        _check_box(decl, box)   # the box lies where every scenario's parameters may go (each Ts has its Nyquist)
+    lbx, ubx = _check_box(decls[0], box)
+    x0 = np.clip(np.array([decls[0][n].value for n in names]), lbx, ubx)
     d = ca.MX.sym("d", len(names))
-    costs = [cost_function(s, method, names, u_weight, estimator) for s in train]
-    test_costs = [cost_function(s, method, names, u_weight, estimator) for s in test]
+    fns = [_cost(loop, s.N, names, u_weight) for (loop, _), s in zip(prepared, (*train, *test))]
+    costs, test_costs = fns[:len(train)], fns[len(train):]
     scale = np.array([float(c(x0)[0]) for c in costs])
     scale[scale <= 0] = 1.0
     obj = sum(c(d)[0] / s for c, s in zip(costs, scale)) / len(costs)   # each scenario's cost relative to its start
     # every training scenario (and P' where its plant switches) must stay inside the radius
-    rad = _RadiusCallback(train, method, names)
+    train_designs = list(zip(train, decls[:len(train)]))
+    test_designs = list(zip(test, decls[len(train):]))
+    rad = _RadiusCallback(train_designs, method, names)
     solver = ca.nlpsol("tune", "ipopt", {"x": d, "f": obj, "g": rad(d)},
                        {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": max_iter,
                         "ipopt.hessian_approximation": "limited-memory", "ipopt.sb": "yes",
@@ -258,13 +331,15 @@ def tune(train: Sequence, test: Sequence, method: str, names: Sequence[str],
     def values(fns, x):
         return [float(f(x)[0]) for f in fns]
 
+    def radius_at(designs, x):
+        return _max_pole_radius([_apply(s, decl, x) for s, decl in designs], method)
+
     return TuneResult(
         names=names, initial=x0, optimum=xopt,
         train_before=values(costs, x0), train_after=values(costs, xopt),
         test_before=values(test_costs, x0), test_after=values(test_costs, xopt),
-        radius_after=_max_pole_radius([apply_design(s, names, xopt) for s in train], method),  # afterwards
-        test_radius_after=_max_pole_radius([apply_design(s, names, xopt) for s in test], method) if test else
-        float("nan"),
+        radius_after=radius_at(train_designs, xopt),  # afterwards
+        test_radius_after=radius_at(test_designs, xopt) if test else float("nan"),
         ipopt_status=str(stats.get("return_status")),
         iterations=int(stats.get("iter_count", -1)))
 
@@ -333,10 +408,11 @@ def read_spec(spec: Mapping[str, Any], base_dir=None) -> DesignSpec:
     if parse_method(method).ilc is not None:
         raise ScenarioError(f"design.method = {method!r}: learns over trials; a design tunes single-run methods")
     names = _string_list(spec["parameters"], "design.parameters")
+    known = smooth_parameters()
     for n in names:
-        if n not in SMOOTH_PARAMETERS:
+        if n not in known:
             raise ScenarioKeyError(f"design.parameters: {fragment(n)} is not a smooth parameter "
-                                   f"({', '.join(SMOOTH_PARAMETERS)}); tune non-smooth settings by grid_search (the "
+                                   f"({', '.join(known)}); tune non-smooth settings by grid_search (the "
                                    "spec's [outer] table)")
     if len(set(names)) != len(names):
         raise ScenarioKeyError(f"design.parameters = {names!r}: a parameter is named twice")
@@ -375,8 +451,9 @@ def read_spec(spec: Mapping[str, Any], base_dir=None) -> DesignSpec:
         sc = load_scenario(name, base_dir, where)   # a file the spec names lies in its folder (toolbox.core.trust)
         require_scenario(sc)   # code it names is trusted, before any of the design runs
         sc = sc.with_values(values) if values else sc
-        for n in names:
-            _current(sc, n)   # each parameter applies to each scenario (a pd controller, a Butterworth filter)
+        # each parameter is declared by a block of each scenario's loop (a pd controller, a Butterworth filter),
+        # and the box lies where each may go
+        _check_box(design_parameters(sc, method, names, est), box)
         for k, v in outer.items():
             for x in v:
                 sc.with_values(scenario_values({k: x}))   # each outer value, one at a time

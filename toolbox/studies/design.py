@@ -5,7 +5,9 @@ RMS tracking error with respect to the smooth design parameters, against Richard
 central finite differences (steps of 2% and 1% of each value), for the raw oracle with the DOB and for
 the VPM with the DOB and the ``qp`` estimator (rho > 0: no sign or argmin on the path).  A component
 is checked when |g_i| > 1e-8 ||g||; smaller ones (e.g. Q_d in the oracle loop, which without a
-disturbance has nothing to reject) are listed but not judged.
+disturbance has nothing to reject) are listed but not judged.  The filters start at the paper's (44) stated as
+the design it is, the 62.5 Hz 2nd-order Butterworth at Ts = 4 ms (:data:`START_FILTER`): a filter given by
+coefficients has no cutoff to differentiate.
 
 (b) **Tuning by IPOPT** on the example spec ``studies/designs/q_d_fixed_dob.toml`` (:data:`SPEC`, a
 copy a test keeps identical): kd and the Q_d cutoff of fixed+dob, trained on Fig. 5(b) and 5(d),
@@ -37,6 +39,7 @@ import numpy as np
 from .. import design, paper
 from ..analysis.frequency import closed_loop_poles, theta_grid
 from ..assembly.methods import parse_method
+from ..core.filters import butterworth_table
 from ..run.output import markdown_table, write_csv, write_manifest
 from ..run.simulate import simulate
 from ..scenario import load_scenario
@@ -56,10 +59,16 @@ SPEC: dict[str, Any] = {
     "values": {"method.q_d_filter": {"kind": "butterworth", "order": 2, "cutoff_hz": 62.5}},
 }
 
+#: Where the gradient check's filters start: eq. (44) is this design (Q = Q_d, cutoff fs/4 at Ts = 4 ms), stated as
+#: one so that its cutoff is a design parameter (the same coefficients to rounding; the loop's are butter2's).
+START_FILTER = butterworth_table(62.5)
+
 #: label -> (method, scenario values on top of fig5b, smooth parameters) for the gradient check
 GRADIENT_CASES: dict[str, tuple[str, dict[str, Any], tuple[str, ...]]] = {
-    "oracle_raw+dob": ("oracle_raw+dob", {}, ("kp", "kd", "q_d_cutoff_hz")),
-    "vpm+dob, qp": ("vpm+dob", {"method.estimator": "qp"}, ("kp", "kd", "q_cutoff_hz", "q_d_cutoff_hz", "rho")),
+    "oracle_raw+dob": ("oracle_raw+dob", {"method.q_d_filter": START_FILTER}, ("kp", "kd", "q_d_cutoff_hz")),
+    "vpm+dob, qp": ("vpm+dob", {"method.estimator": "qp", "method.q_filter": START_FILTER,
+                                "method.q_d_filter": START_FILTER},
+                    ("kp", "kd", "q_cutoff_hz", "q_d_cutoff_hz", "rho")),
 }
 
 #: a component of the gradient is judged when |g_i| > RELEVANT * ||g||
@@ -127,7 +136,7 @@ def gradient_check(config: Config) -> tuple[list[dict[str, Any]], list]:
         sc = paper.scenario("fig5b").with_values(vals)
         used.append(sc)
         J = design.cost_function(sc, method, names)
-        x = np.array([design._current(sc, n) for n in names])
+        x = np.array([p.value for p in design.design_parameters(sc, method, names).values()])
         cost, g = J(x)
         g = np.asarray(g).ravel()
 
@@ -168,7 +177,7 @@ def tuning(config: Config) -> dict[str, Any]:
         for sc, b, a in zip(scs, before, after):
             costs.append({"scenario": sc.name, "role": role, "rms_e_before": float(b), "rms_e_after": float(a),
                           "change_percent": 100.0 * (a - b) / b,
-                          "rms_e_after_by_simulate": float(simulate(design.apply_design(sc, names, r.optimum),
+                          "rms_e_after_by_simulate": float(simulate(design.apply_design(sc, names, r.optimum, method),
                                                                     method).metrics["rms_e"])})
     box = s["box"]
     params = [{"parameter": n, "initial": float(x0), "optimum": float(x1), "box_lo": float(box[n][0]),
@@ -191,10 +200,10 @@ def tuning(config: Config) -> dict[str, Any]:
     for role, scs in (("train", train), ("test (held out)", test)):
         for sc in scs:
             for switched in ([False, True] if sc.plant.switch is not None else [False]):
-                before = _fine_radius(design.apply_design(sc, names, r.initial), method, config.radius_check_points,
-                                      switched)
-                after = _fine_radius(design.apply_design(sc, names, r.optimum), method, config.radius_check_points,
-                                     switched)
+                before = _fine_radius(design.apply_design(sc, names, r.initial, method), method,
+                                      config.radius_check_points, switched)
+                after = _fine_radius(design.apply_design(sc, names, r.optimum, method), method,
+                                     config.radius_check_points, switched)
                 stability.append({"scenario": sc.name, "role": role, "plant": "P'" if switched else "P",
                                   "max_pole_radius_before": before, "max_pole_radius_after": after,
                                   "within_limit_after": "yes" if after <= s["radius"] else "NO"})
