@@ -127,6 +127,9 @@ def test_a_coefficient_filter_has_no_cutoff_and_another_controller_no_pd_gains()
     cascade = sc.with_values({"controller": {"kind": "cascade", "kp": 20.0, "kv": 0.5}})
     with pytest.raises(ScenarioKeyError, match=r"'kd': the PD controller's kd \(37\) is not part of this loop"):
         design.design_parameters(cascade, "fixed", ["kd"])
+    zero = sc.with_values({"controller.kp": 0.0, "controller.kd": 0.0, "controller.allow_unstable_loop": True})
+    with pytest.raises(ScenarioKeyError, match=r"'kd' does not apply .*: the PD is zero \(kp = kd = 0\)"):
+        design.design_parameters(zero, "fixed", ["kd"])
 
 
 def test_values_outside_a_parameters_range_are_refused_by_name():

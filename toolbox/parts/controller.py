@@ -39,17 +39,26 @@ class PDController(LTIBlock):
 
     design_names = {"kp": "the PD controller's kp (37)", "kd": "the PD controller's kd (37)"}
 
+    def _zero(self) -> bool:
+        """kp = kd = 0: the tf reduces to 0, a realisation without the numerator of (37)."""
+        return self.df.n == 0
+
     def __post_init__(self) -> None:
         # the gains must be the tf's: a mismatch would make the design start from another controller than runs
         b = np.asarray(ca.DM(pd_numerator(float(self.kp), float(self.kd), float(self.Ts)))).ravel()
-        if self.df.n != 1 or not np.allclose(self.df.b, b, rtol=1e-12, atol=0.0) or self.df.a[0] != 0.0:
+        same = np.all(b == 0.0) if self._zero() else (
+            self.df.n == 1 and np.allclose(self.df.b, b, rtol=1e-12, atol=0.0) and self.df.a[0] == 0.0)
+        if not same:
             raise ModelError(f"{self.name}: the PD's tf is not kp + kd (z - 1) / (Ts z) with kp = {self.kp!r}, "
                              f"kd = {self.kd!r}, Ts = {self.Ts!r}")
 
     def designables(self) -> tuple[Designable, ...]:
+        why = "the PD is zero (kp = kd = 0) and its tf reduces to 0; start from a nonzero kp" if self._zero() else None
         # kp > 0: the proportional action the integrating plants of the paper need; kd = 0 is a P controller
-        return (Designable("kp", "controller.kp", self.design_names["kp"], float(self.kp), (0.0, math.inf, "()")),
-                Designable("kd", "controller.kd", self.design_names["kd"], float(self.kd), (0.0, math.inf, "[)")))
+        return (Designable("kp", "controller.kp", self.design_names["kp"], float(self.kp), (0.0, math.inf, "()"),
+                           why=why),
+                Designable("kd", "controller.kd", self.design_names["kd"], float(self.kd), (0.0, math.inf, "[)"),
+                           why=why))
 
     def design(self, values):
         """``b`` of (37) from ``values["kp"]``, ``values["kd"]`` (:func:`pd_numerator`)."""
