@@ -144,7 +144,7 @@ def test_bias_identification_survives_coulomb_friction_on_the_emps(estimator):
 
 def test_bias_identification_is_validated():
     sc = paper.scenario("fig5b")
-    with pytest.raises(ScenarioKeyError, match="needs estimator = 'rls' or 'qp', not 'seek'"):
+    with pytest.raises(ScenarioKeyError, match=r"estimator = 'seek' does not run it; the estimators that do: qp, rls"):
         sc.with_values({"method.identification": "bias"})
     with pytest.raises(ScenarioKeyError, match=r"method.bias_terms\[\] = 'viscous'"):
         sc.with_values({"method.bias_terms": ["output", "viscous"]})

@@ -20,7 +20,7 @@ from ..core.schema import check_bool, check_number, check_string, check_table
 from ..core.sections import KeyRow, ReadContext, Section, register_section
 from ..core.systems import LTI_KEYS, LTISpec
 from ..errors import ScenarioKeyError, ScenarioTypeError
-from .estimators import Bounds
+from .estimators import Bounds, identifications
 from .feedforward import (
     DEFAULT_INVERSE_ORDER,
     DEFAULT_ZERO_RADIUS,
@@ -87,12 +87,13 @@ class MethodConfig:
         if bad or not self.bias_terms or len(set(self.bias_terms)) != len(self.bias_terms):
             raise ScenarioKeyError(f"method.bias_terms = {list(self.bias_terms)!r}: expected distinct entries of "
                                    f"{', '.join(BIAS_TERMS)}")
-        if self.identification == "bias" and self.estimator not in (None, "rls", "qp"):
-            raise ScenarioKeyError(f"method.identification = 'bias' fits theta and the offset terms by least squares: "
-                                   f"it needs estimator = 'rls' or 'qp', not {self.estimator!r}")
         if self.identification not in IDENTIFICATIONS:
             raise ScenarioKeyError(f"method.identification = {self.identification!r}: expected one of "
                                    f"{', '.join(IDENTIFICATIONS)}")
+        if self.estimator in estimator_names() and self.identification not in identifications(self.estimator):
+            able = [n for n in estimator_names() if self.identification in identifications(n)]
+            raise ScenarioKeyError(f"method.identification = {self.identification!r}: estimator = {self.estimator!r} "
+                                   f"does not run it; the estimators that do: {', '.join(able) or 'none registered'}")
         if self.inverse not in INVERSES:
             raise ScenarioKeyError(f"method.inverse = {self.inverse!r}: expected one of {', '.join(INVERSES)}")
         if not (isinstance(self.zero_radius, (int, float)) and not isinstance(self.zero_radius, bool)
