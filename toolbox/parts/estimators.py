@@ -70,22 +70,26 @@ by name, with the kinds that can run it (:func:`check_identification`).
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
-import sys
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from ..core.registry import EstimatorKind, estimator_kind, estimator_names, register_estimator
-from ..core.schema import check_int, check_number, check_table
-from ..core.sections import KeyRow, Section, key_rows, register_section
 from ..core.systems import shift_window
-from ..errors import ModelError, ScenarioError, ScenarioKeyError, ScenarioTypeError
+from ..errors import ModelError
+from .estimator_settings import (  # noqa: F401  (the settings are data: their own module, named here too)
+    SEEK_UPDATES,
+    Bounds,
+    EstimatorSettings,
+    QPSettings,
+    RLSSettings,
+    SeekSettings,
+)
+from .qp_solvers import CvxpyQP, OsqpQP, qp_kkt_residual, quiet_c_stdout  # noqa: F401
 
 __all__ = [  # noqa: F822 (ESTIMATORS is computed by the module's __getattr__)
     "ESTIMATORS",
@@ -114,157 +118,6 @@ __all__ = [  # noqa: F822 (ESTIMATORS is computed by the module's __getattr__)
     "quiet_c_stdout",
     "qp_kkt_residual",
 ]
-
-SEEK_UPDATES = ("gradient_sign", "difference_sign")
-
-
-@dataclass(frozen=True)
-class Bounds:
-    """The constraint of Assumption 1, theta in [lo, hi], with 0 < lo < hi (F(z, theta) divides by theta)."""
-
-    lo: float
-    hi: float
-
-    def __post_init__(self) -> None:
-        lo, hi = self.lo, self.hi
-        for name, v in (("lower", lo), ("upper", hi)):
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v):
-                raise ScenarioTypeError(f"theta bounds: {name} bound {v!r} is not a finite number")
-        if not lo < hi:
-            raise ScenarioError(f"theta bounds: lower {lo!r} must be < upper {hi!r} (an empty or inverted range)")
-        if lo <= 0:
-            raise ScenarioError(
-                f"theta bounds: lower {lo!r} must be > 0 (the feedforward F(z) / theta divides by theta)"
-            )
-
-    def clip(self, theta: np.ndarray) -> np.ndarray:
-        return np.clip(theta, self.lo, self.hi)
-
-
-@dataclass(frozen=True)
-class SeekSettings:
-    """Algorithm 1 (see the module docstring).
-
-    The paper gives none of these values.  The defaults are the choice of the study
-    ``python -m toolbox study seek_tuning`` (:mod:`toolbox.studies.seek_tuning`; its table is in
-    the README, and ``tests/test_seek_tuning.py`` recomputes the chosen row): the setting of least
-    RMS distance from the bounded closed form (the exact minimiser of the same J) on Fig. 5(a)-(e),
-    with at most 20 evaluations of J per sample on average, by a three-stage coordinate search.
-    Against the first round's unsourced values (kappa 1e-3, N_max 20, m 7, h 250, delta 1e-9,
-    xi_max 0.05) the search kept kappa, N_max, h, the update and xi_max, and changed m 7 -> 15 and
-    delta 1e-9 -> 1e-6: training distance 4.5e-4 -> 2.6e-4, validation (cases beyond the paper)
-    3.2e-4 -> 2.9e-4.
-
-    ``delta`` acts: it ends the seek on about 0.6 % of the training samples (where theta stops
-    moving).  ``xi_max`` does not: the seek moves at most (N_max - 1) kappa = 0.019 per period,
-    so any xi_max above that is out of reach.  The study's bound values that bind (0.002 to 0.01)
-    cost distance (8.7e-4 to 2.4e-3), and every value from 0.02 up ties; the first round's 0.05 is
-    kept, and a user who raises kappa or N_max past it gets the bound of (19)'s paragraph.
-
-    The setting that tracks best is another: kappa 1e-4 (the study's "least T" row) tracks within
-    1.23x of the closed form on the training set against 2.26x, but sits 10x further from it in
-    theta, because it cannot follow the jumps of the closed form under a disturbance (43) or the
-    switch (45).  The default follows the stated criterion (the estimator's own job), not tracking.
-    """
-
-    n_max: int = 20          # evaluations of J per control period (N_max)
-    kappa: float = 1e-3      # step of the sign-based update (19): precision kappa/2
-    delta: float = 1e-6      # stop when |eps_j| < delta (output units)
-    xi_max: float = 0.05     # |sum of increments| per period (the paper's phi); out of reach at the defaults
-    m: int = 15              # values tested for the initial value theta(k-1) + theta_opt(k)
-    h: int = 250             # every h samples the m tested values are random (0: never)
-    seed: int = 0            # of those random values
-    update: str = "gradient_sign"
-
-    def __post_init__(self) -> None:
-        check_int(self.n_max, "estimator.seek.n_max", minimum=1)
-        check_int(self.m, "estimator.seek.m", minimum=0)
-        check_int(self.h, "estimator.seek.h", minimum=0)
-        check_int(self.seed, "estimator.seek.seed", minimum=0)
-        check_number(self.kappa, "estimator.seek.kappa", positive=True)
-        check_number(self.xi_max, "estimator.seek.xi_max", positive=True)
-        check_number(self.delta, "estimator.seek.delta", nonnegative=True)
-        if self.update not in SEEK_UPDATES:
-            raise ScenarioKeyError(
-                f"estimator.seek.update = {self.update!r}: expected one of {', '.join(SEEK_UPDATES)}")
-
-
-@dataclass(frozen=True)
-class QPSettings:
-    rho: float = 0.0         # weight on theta - theta(k-1)
-    window: int = 1          # samples in the least-squares window (W)
-
-    def __post_init__(self) -> None:
-        check_number(self.rho, "estimator.qp.rho", nonnegative=True)
-        check_int(self.window, "estimator.qp.window", minimum=1)
-
-
-@dataclass(frozen=True)
-class RLSSettings:
-    forgetting: float = 0.9    # lambda in (0, 1]: memory of about 1/(1 - lambda) samples
-    p0: float = 100.0          # initial covariance
-    p_max: float = 1e6         # covariance cap (anti-windup)
-
-    def __post_init__(self) -> None:
-        check_number(self.forgetting, "estimator.rls.forgetting", interval=(0.0, 1.0, "(]"))
-        check_number(self.p0, "estimator.rls.p0", positive=True)
-        check_number(self.p_max, "estimator.rls.p_max", positive=True)
-
-
-@dataclass(frozen=True)
-class EstimatorSettings:
-    """The ``[estimator]`` table: the guard and one sub-table per estimator (a plugin estimator's
-    settings in ``plugins``, as (name, settings) pairs)."""
-
-    guard: float | None = None   # None: 1e-3 * max|r| of the scenario
-    seek: SeekSettings = field(default_factory=SeekSettings)
-    qp: QPSettings = field(default_factory=QPSettings)
-    rls: RLSSettings = field(default_factory=RLSSettings)
-    plugins: tuple[tuple[str, Any], ...] = ()
-
-    def __post_init__(self) -> None:
-        if self.guard is not None:
-            check_number(self.guard, "estimator.guard", nonnegative=True)
-
-    def of(self, name: str) -> Any:
-        """The settings of estimator ``name`` (its defaults where the table gave none; None if it has none)."""
-        if name in _BUILTIN_TABLES:
-            return getattr(self, name)
-        for key, value in self.plugins:
-            if key == name:
-                return value
-        return estimator_kind(name).default_settings()
-
-    @classmethod
-    def from_table(cls, table: Mapping[str, Any]) -> EstimatorSettings:
-        kinds = {name: estimator_kind(name).settings_class for name in estimator_names()
-                 if estimator_kind(name).settings_class is not None}
-        check_table(table, "estimator", ("guard", *kinds))
-        sub, plugins = {}, []
-        for name, klass in kinds.items():
-            t = check_table(table.get(name, {}), f"estimator.{name}", [f.name for f in fields(klass)])
-            if name in _BUILTIN_TABLES:
-                sub[name] = klass(**t)
-            elif t:
-                plugins.append((name, klass(**t)))
-        return cls(guard=table.get("guard"), plugins=tuple(plugins), **sub)
-
-    def to_table(self) -> dict[str, Any]:
-        out: dict[str, Any] = {} if self.guard is None else {"guard": self.guard}
-        for name in _BUILTIN_TABLES:
-            obj = getattr(self, name)
-            out[name] = {f.name: getattr(obj, f.name) for f in fields(obj)}
-        for name, obj in self.plugins:
-            out[name] = {f.name: getattr(obj, f.name) for f in fields(obj)}
-        return out
-
-    def guard_for(self, reference: np.ndarray) -> float:
-        return self.guard if self.guard is not None else 1e-3 * float(np.max(np.abs(reference)))
-
-
-#: The estimators whose settings are fields of EstimatorSettings (the others: ``plugins``).
-_BUILTIN_TABLES = ("seek", "qp", "rls")
-
 
 # ---------------------------------------------------------------------------- the operations shim
 class Ops:
@@ -603,143 +456,3 @@ def run_numpy(kind: str, settings: EstimatorSettings, y: np.ndarray, phi: np.nda
             diags.setdefault(name, np.empty(N))[k] = v
         prev = th
     return {"theta_hat": theta, **diags}
-
-
-# ---------------------------------------------------------------------------- numerical QP solvers
-class CvxpyQP:
-    """The ``qp`` problem as a cvxpy DPP problem built once (Parameters), solved with OSQP.
-
-    ``solve(y, phi, theta_prev)`` with arrays of the window's samples (newest first).
-    """
-
-    def __init__(self, bounds: Bounds, rho: float = 0.0, window: int = 1, eps: float = 1e-10):
-        import cvxpy as cp
-
-        self.theta = cp.Variable()
-        self.y, self.phi = cp.Parameter(window), cp.Parameter(window)
-        self.prev, self.lo, self.hi = cp.Parameter(), cp.Parameter(), cp.Parameter()
-        self.lo.value, self.hi.value = bounds.lo, bounds.hi
-        self.rho = rho
-        obj = 0.5 * cp.sum_squares(self.y - self.theta * self.phi) + 0.5 * rho * cp.square(self.theta - self.prev)
-        self.problem = cp.Problem(cp.Minimize(obj), [self.theta >= self.lo, self.theta <= self.hi])
-        if not self.problem.is_dpp():
-            raise AssertionError("the qp estimator problem must be DPP")
-        # cvxpy's canonical form carries an auxiliary variable per residual, so the solution sits on active
-        # equality constraints and OSQP's polish (a regularised KKT solve) needs more refinement steps
-        # than its default 3 to reach 1e-7 when phi is small (measured: 6e-6 off at phi = 6e-3 with 3)
-        self.opts = dict(solver=cp.OSQP, eps_abs=eps, eps_rel=eps, polishing=True, polish_refine_iter=20,
-                         max_iter=100_000, warm_start=True)
-
-    def set_bounds(self, bounds: Bounds) -> None:
-        self.lo.value, self.hi.value = bounds.lo, bounds.hi
-
-    def solve(self, y: Sequence[float], phi: Sequence[float], theta_prev: float) -> float:
-        self.y.value, self.phi.value = np.atleast_1d(y), np.atleast_1d(phi)
-        self.prev.value = theta_prev
-        self.problem.solve(**self.opts)
-        return float(self.theta.value)
-
-
-class OsqpQP:
-    """The ``qp`` problem with OSQP directly: set up once, changed with ``update()``, warm-started.
-
-    The objective is divided by its curvature c = sum phi^2 + rho before it reaches OSQP
-    (P = [1], q = -(sum phi y + rho theta_prev) / c: the same minimiser).  Without that,
-    OSQP's stopping test on the dual residual, eps, bounds the error in theta only by
-    eps / c, which at phi = 1e-3 is 1e-4.  :attr:`dual` is reported for the unscaled
-    problem (OSQP's sign convention: > 0 on the upper bound, < 0 on the lower).
-
-    OSQP 1.x prints "Polishing not needed ..." to the C stdout on every solve with an
-    inactive bound, whatever ``verbose`` says (osqp/osqp#785); wrap long loops in
-    :func:`quiet_c_stdout`.
-    """
-
-    def __init__(self, bounds: Bounds, rho: float = 0.0, eps: float = 1e-10):
-        import osqp
-        import scipy.sparse as sp
-
-        self.rho = rho
-        self.solver = osqp.OSQP()
-        P = sp.csc_matrix(np.array([[1.0]]))
-        A = sp.csc_matrix(np.array([[1.0]]))
-        self.solver.setup(P, np.array([0.0]), A, np.array([bounds.lo]), np.array([bounds.hi]), eps_abs=eps,
-                          eps_rel=eps, polishing=True, verbose=False, warm_starting=True, max_iter=100_000)
-        self.last = None
-        self.dual = float("nan")
-
-    def set_bounds(self, bounds: Bounds) -> None:
-        self.solver.update(l=np.array([bounds.lo]), u=np.array([bounds.hi]))
-
-    def solve(self, y: Sequence[float], phi: Sequence[float], theta_prev: float) -> float:
-        y, phi = np.atleast_1d(y), np.atleast_1d(phi)
-        c = float(phi @ phi) + self.rho
-        if not c > 0:
-            raise ValueError("qp: sum phi^2 + rho = 0, the problem has no curvature (the in-loop guard holds theta)")
-        self.solver.update(q=np.array([-(float(phi @ y) + self.rho * theta_prev) / c]))
-        self.last = self.solver.solve(raise_error=True)
-        self.dual = float(self.last.y[0]) * c
-        return float(self.last.x[0])
-
-
-@contextlib.contextmanager
-def quiet_c_stdout():
-    """Silence what C libraries print to file descriptor 1 (see :class:`OsqpQP`)."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
-
-
-def qp_kkt_residual(theta: float, dual: float, y: Sequence[float], phi: Sequence[float], theta_prev: float,
-                    bounds: Bounds, rho: float) -> dict[str, float]:
-    """KKT conditions of the ``qp`` problem at (theta, dual of lo <= theta <= hi in OSQP's sign convention:
-    dual > 0 on the upper bound, < 0 on the lower).  Returns the residuals of stationarity,
-    primal feasibility and complementarity."""
-    y, phi = np.atleast_1d(y), np.atleast_1d(phi)
-    grad = (float(phi @ phi) + rho) * theta - (float(phi @ y) + rho * theta_prev)
-    up, low = max(dual, 0.0), max(-dual, 0.0)
-    return {
-        "stationarity": abs(grad + up - low),
-        "primal": max(bounds.lo - theta, theta - bounds.hi, 0.0),
-        "complementarity": max(up * abs(bounds.hi - theta), low * abs(theta - bounds.lo)),
-    }
-
-
-# ---------------------------------------------------------------------------- the [estimator] table
-#: One line per key of ``[estimator]`` and its sub-tables (the schema reference).
-ESTIMATOR_KEY_DOCS: dict[str, dict[str, str]] = {
-    "estimator": {"guard": "hold theta while the regressors' norm is below it (output units); none: 1e-3 max|r|"},
-    "seek": {"n_max": "evaluations of J per control period (N_max of Algorithm 1)",
-             "kappa": "step of the sign-based update (19): precision kappa / 2",
-             "delta": "stop when |eps_j| < delta (output units)",
-             "xi_max": "bound on the sum of increments per period (the paper's phi)",
-             "m": "values tested for the initial value theta(k-1) + theta_opt(k)",
-             "h": "every h samples the m tested values are random (0: never)", "seed": "of those random values",
-             "update": f"the update law: {', '.join(SEEK_UPDATES)}"},
-    "qp": {"rho": "weight on theta - theta(k-1), >= 0", "window": "samples in the least-squares window W, >= 1"},
-    "rls": {"forgetting": "lambda in (0, 1]: a memory of about 1 / (1 - lambda) samples",
-            "p0": "initial covariance, > 0", "p_max": "covariance cap (anti-windup), > 0"},
-}
-
-
-def _estimator_rows() -> list:
-    rows = key_rows(EstimatorSettings, skip=("seek", "qp", "rls", "plugins"), docs=ESTIMATOR_KEY_DOCS["estimator"])
-    for name in estimator_names():
-        klass = estimator_kind(name).settings_class
-        if klass is not None:
-            rows += [KeyRow(f"{name}.{r.name}", r.type, r.default, r.doc)
-                     for r in key_rows(klass, docs=ESTIMATOR_KEY_DOCS.get(name))]
-    return rows
-
-
-register_section(Section(
-    "estimator", lambda t, ctx: EstimatorSettings.from_table({} if t is None else t),
-    lambda e, wctx: None if e == EstimatorSettings() else e.to_table(),
-    "the theta estimators' settings: guard, and one sub-table [estimator.NAME] each", order=70,
-    keys=_estimator_rows))
