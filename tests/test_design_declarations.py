@@ -15,7 +15,7 @@ import scipy.signal
 
 from toolbox import build_loop, design, paper, simulate
 from toolbox.errors import ModelError, ScenarioError, ScenarioKeyError, ScenarioTypeError
-from toolbox.parts.controller import PDController
+from toolbox.parts.controllers import PDController
 
 #: eq. (44) as the design it is: the 62.5 Hz 2nd-order Butterworth at Ts = 4 ms
 Q_62_5 = {"kind": "butterworth", "order": 2, "cutoff_hz": 62.5}

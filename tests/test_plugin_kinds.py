@@ -149,3 +149,30 @@ def test_the_plugin_sweep_in_python_has_its_axes_checked(kinds, tmp_path):
     sw = Sweep.from_dict({"base": f.name, "methods": ["scaled"], "axes": {"scaled_ff.gain": [0.8, 0.9]}}, tmp_path)
     run_sweep(sw, tmp_path / "o", workers=1, progress=False)
     assert len(list(csv.DictReader(open(tmp_path / "o" / "results.csv")))) == 2
+
+
+#: The design's AD gradient against central finite differences (h = 1e-4 x), relative: measured 3.6e-6 on kp,
+#: 4.3e-5 on ki, 7.5e-7 on kd (fig5b, 4 s, fixed+dob; the difference quotient's error, not the AD's).
+GRADIENT_RTOL = 1e-4
+
+
+def test_design_tunes_the_plugin_controllers_gains(kinds):
+    """The PID's block declares kp, ki and kd: design's AD gradient equals finite differences of the simulated
+    cost, and IPOPT lowers the cost within the box."""
+    from toolbox import design
+
+    sc = paper.scenario("fig5b").with_values({"duration": 4.0, "controller": _pid(ki=0.5),
+                                              "method.estimator": None})
+    assert set(design.design_parameters(sc, "fixed+dob")) >= {"kp", "ki", "kd"}
+    names, x = ["kp", "ki", "kd"], [4.0, 0.5, 10.0]
+    g = design.gradient(sc, "fixed+dob", names, x)
+    for i, n in enumerate(names):
+        h = 1e-4 * x[i]
+        up, dn = list(x), list(x)
+        up[i] += h
+        dn[i] -= h
+        fd = (design.gradient(sc, "fixed+dob", names, up)["cost"] -
+              design.gradient(sc, "fixed+dob", names, dn)["cost"]) / (2 * h)
+        assert g["gradient"][i] == pytest.approx(fd, rel=GRADIENT_RTOL), n
+    res = design.tune([sc], [], "fixed+dob", ["ki", "kd"], {"ki": (0.0, 2.0), "kd": (5.0, 20.0)}, max_iter=5)
+    assert res.train_after[0] <= res.train_before[0]

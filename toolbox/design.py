@@ -7,7 +7,7 @@ run has an exact gradient by algorithmic differentiation (reverse mode through `
 and each block maps their values into its own parameters symbolically (``Block.design``):
 
 ``kp``, ``kd``
-    the PD controller (37) (:class:`toolbox.parts.controller.PDController`): its numerator is
+    the PD controller (37) (:class:`toolbox.parts.controllers.PDController`): its numerator is
     [kp + kd/Ts, -kd/Ts] (and the parallel loop's copy of C in QS, with ``qs_input = "parallel_loop"``);
 ``q_cutoff_hz``, ``q_d_cutoff_hz``
     the cutoff of Q (22) (the theta model) and of Q_d (the DOB), each a 2nd-order Butterworth, through the
@@ -52,11 +52,10 @@ from .core.axes import scenario_values
 from .core.blocks import Designable
 from .core.filters import butter2
 from .core.loop import Loop
-from .core.registry import estimator_kind, estimator_names
+from .core.registry import controller_kind, controller_names, estimator_kind, estimator_names
 from .core.schema import check_int, check_number, check_string, check_table
 from .core.trust import fragment, require_scenario
 from .errors import ModelError, ScenarioError, ScenarioKeyError, ScenarioTypeError
-from .parts.controller import PDController
 from .parts.dob import DisturbanceObserver
 from .parts.feedforward import ThetaModel, fir_inverse  # fir_inverse: the optimal FIR inverse lives with the others
 from .run.simulate import simulate
@@ -66,8 +65,9 @@ __all__ = [  # noqa: F822 (SMOOTH_PARAMETERS is computed by the module's __getat
     "apply_design", "tune", "grid_search", "TuneResult", "fir_inverse", "DesignSpec", "read_spec", "run_spec"]
 
 #: The block classes of the built-in loops that declare design parameters (their ``design_names``), in the
-#: order the docs list them; the estimator kinds' ``designable`` settings follow.
-_DECLARING = (PDController, ThetaModel, DisturbanceObserver)
+#: order the docs list them, after the controller kinds' (``ControllerKind.design_names``); the estimator kinds'
+#: ``designable`` settings follow.
+_DECLARING = (ThetaModel, DisturbanceObserver)
 
 
 def smooth_parameters() -> dict[str, str]:
@@ -75,6 +75,9 @@ def smooth_parameters() -> dict[str, str]:
     declare (``design_names``: kp, kd, q_cutoff_hz, q_d_cutoff_hz) and every registered estimator kind's
     ``designable`` settings (the qp estimator's rho; a plugin's too)."""
     out: dict[str, str] = {}
+    for name in controller_names():
+        for k, v in controller_kind(name).design_names.items():
+            out.setdefault(k, v)
     for cls in _DECLARING:
         out.update(cls.design_names)
     for name in estimator_names():

@@ -31,6 +31,7 @@ from ..core.metrics import METRIC_KEYS
 from ..core.registry import (
     FeedforwardKind,
     PlantKind,
+    controller_kind,
     estimator_kind,
     feedforward_kind,
     plant_kind,
@@ -42,7 +43,6 @@ from ..core.systems import coefficients
 from ..core.trust import import_function
 from ..errors import ModelError, ScenarioKeyError, SimulationError
 from ..parts.basis import AdaptiveBasisFeedforward, BasisFeedforward, basis_matrix, fit_theta
-from ..parts.controller import PDController
 from ..parts.dob import DisturbanceObserver
 from ..parts.feedforward import FixedFeedforward, ThetaModel, VPMFeedforward, ZeroFeedforward, approximate_inverse
 from ..parts.mvpm import (
@@ -445,10 +445,10 @@ def _controller_blocks(scenario, feedforward: Block) -> tuple[tuple, tuple]:
     (21)), and the controller gives -C_y[r] of it, so u_ff = P^-1[r] / theta + C_y[r]; the 1/theta of (21)
     scales only the inverse, the C_y[r] part undoes the controller's own feedback of the reference.  The DOB
     reads u and y, so it inverts the plant whatever the controller is."""
+    kind = controller_kind(scenario.controller.kind)
+    if kind.build is not None:   # the kind's own blocks (the PD's declare its gains: toolbox.parts.controllers)
+        return tuple(kind.build(scenario)), ()
     ce, cy = scenario.controller_parts
-    c = scenario.controller
-    if c.kind == "pd":   # (37): its gains are design parameters (toolbox.parts.controller)
-        return (PDController("controller", ce, "e_meas", "u_fb", kp=c.kp, kd=c.kd, Ts=float(scenario.Ts)),), ()
     if cy is None:
         return (LTIBlock("controller", ce, "e_meas", "u_fb"),), ()
     blocks = (LTIBlock("controller", ce, "e_meas", "u_fb_e"), LTIBlock("controller_y", cy, "y_meas", "u_fb_y"),

@@ -406,15 +406,18 @@ class ControllerKind:
     ``settings`` is a frozen dataclass with ``from_table(table, where, Ts)`` and ``to_table()`` (the table
     with its ``kind``) whose instance is ``scenario.controller``; it provides the controller's LTI pair
     ``two_dof(Ts) -> (C_e, C_y or None)`` of u_fb = C_e[e_meas] - C_y[y_meas], which the loop, the analysis,
-    the ILC's T, the DOB and codegen read.  A kind without one (``lti = False``) is refused by name by those
-    features; its blocks come from ``build(scenario) -> blocks`` instead (reading ``e_meas`` and ``y_meas``,
-    providing ``u_fb``)."""
+    the ILC's T, the DOB and codegen read.  The loop's controller blocks are LTI blocks of that pair unless
+    ``build(scenario) -> blocks`` gives them (reading ``e_meas`` and ``y_meas``, providing ``u_fb``; the PD's
+    block declares its gains as design parameters).  A kind without an LTI pair (``lti = False``) must build its
+    blocks, and the features that need the pair refuse it by name.  ``design_names`` names the design parameters
+    its blocks declare (``Block.designables``), with what each is, for design specs and the docs."""
 
     name: str
     settings: type = field(repr=False)
     summary: str = ""
     lti: bool = True
     build: Callable[[Any], tuple] | None = field(default=None, repr=False)
+    design_names: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         _check_name(self.name, "controller kind")

@@ -13,23 +13,31 @@ frozen-theta analysis, the ILC's process sensitivity, the QS loop and codegen al
 
 With C_y, a feedforward adds C_y[r] to its u_ff (:mod:`toolbox.assembly.assemble`), so that the controller's own
 feedback of the reference is undone.
+
+The loop's controller blocks are LTI blocks of that pair, unless the kind builds its own (``ControllerKind.build``):
+the PD of eq. (37) does, :class:`PDController`, whose gains are design parameters (:mod:`toolbox.design`): it
+declares kp and kd and maps them to its numerator.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+import casadi as ca
 import control
+import numpy as np
 
+from ..core.blocks import Designable, LTIBlock
 from ..core.registry import ControllerKind, controller_kind, controller_names, register_controller
 from ..core.schema import check_bool, check_number, check_table
 from ..core.sections import KeyRow, ReadContext, Section, key, key_rows, register_section
 from ..core.systems import LTI_KEYS, LTISpec
-from ..errors import ScenarioKeyError
+from ..errors import ModelError, ScenarioKeyError
 
-__all__ = ["Cascade", "ControllerSettings", "PD", "TF", "TwoDOF", "read_controller"]
+__all__ = ["Cascade", "ControllerSettings", "PD", "PDController", "TF", "TwoDOF", "pd_numerator", "read_controller"]
 
 _ALLOW_DOC = "simulate even if the nominal closed loop (theta = 1) is unstable"
 
@@ -169,7 +177,60 @@ class TwoDOF(ControllerSettings):
         return {k: LTISpec.read(check_table(table[k], f"{where}.{k}"), f"{where}.{k}", Ts) for k in cls.KEYS}
 
 
-for _cls, _summary in ((PD, "C = kp + kd (z - 1) / (Ts z), eq. (37)"), (TF, "any proper C(z) on e"),
+def pd_numerator(kp: Any, kd: Any, Ts: float) -> Any:
+    """The numerator b of eq. (37) over the denominator z, as the DirectForm layout holds it:
+    ``[kp + kd / Ts, -kd / Ts]`` (numbers or CasADi symbols)."""
+    return ca.vertcat(kp + kd / Ts, -kd / Ts)
+
+
+@dataclass(frozen=True)
+class PDController(LTIBlock):
+    """The PD controller of eq. (37) on ``input``: an :class:`LTIBlock` of ``tf`` (the scenario's C) that declares
+    ``kp`` and ``kd`` as design parameters (keys ``controller.kp``, ``controller.kd``) and maps them to its
+    numerator by :func:`pd_numerator` (its denominator, z, does not depend on them)."""
+
+    kp: float = 0.0
+    kd: float = 0.0
+    Ts: float = 1.0
+
+    design_names = {"kp": "the PD controller's kp (37)", "kd": "the PD controller's kd (37)"}
+
+    def _zero(self) -> bool:
+        """kp = kd = 0: the tf reduces to 0, a realisation without the numerator of (37)."""
+        return self.df.n == 0
+
+    def __post_init__(self) -> None:
+        # the gains must be the tf's: a mismatch would make the design start from another controller than runs
+        b = np.asarray(ca.DM(pd_numerator(float(self.kp), float(self.kd), float(self.Ts)))).ravel()
+        same = np.all(b == 0.0) if self._zero() else (
+            self.df.n == 1 and np.allclose(self.df.b, b, rtol=1e-12, atol=0.0) and self.df.a[0] == 0.0)
+        if not same:
+            raise ModelError(f"{self.name}: the PD's tf is not kp + kd (z - 1) / (Ts z) with kp = {self.kp!r}, "
+                             f"kd = {self.kd!r}, Ts = {self.Ts!r}")
+
+    def designables(self) -> tuple[Designable, ...]:
+        why = "the PD is zero (kp = kd = 0) and its tf reduces to 0; start from a nonzero kp" if self._zero() else None
+        # kp > 0: the proportional action the integrating plants of the paper need; kd = 0 is a P controller
+        return (Designable("kp", "controller.kp", self.design_names["kp"], float(self.kp), (0.0, math.inf, "()"),
+                           why=why),
+                Designable("kd", "controller.kd", self.design_names["kd"], float(self.kd), (0.0, math.inf, "[)"),
+                           why=why))
+
+    def design(self, values):
+        """``b`` of (37) from ``values["kp"]``, ``values["kd"]`` (:func:`pd_numerator`)."""
+        return {"b": pd_numerator(values["kp"], values["kd"], self.Ts)}
+
+
+def _pd_blocks(scenario) -> tuple:
+    """The PD's block: its gains declared as design parameters (:class:`PDController`)."""
+    c = scenario.controller
+    return (PDController("controller", scenario.controller_parts[0], "e_meas", "u_fb", kp=c.kp, kd=c.kd,
+                         Ts=float(scenario.Ts)),)
+
+
+register_controller(ControllerKind("pd", PD, "C = kp + kd (z - 1) / (Ts z), eq. (37)", build=_pd_blocks,
+                                   design_names=PDController.design_names))
+for _cls, _summary in ((TF, "any proper C(z) on e"),
                        (Cascade, "u = kv (kp (r - y) - v_hat), position and velocity loops"),
                        (TwoDOF, "u = C_e[e] - C_y[y]")):
     register_controller(ControllerKind(_cls.kind, _cls, _summary))

@@ -60,7 +60,7 @@ from ..core.metrics import theta_metrics
 from ..core.registry import estimator_kind
 from ..core.systems import DirectForm, relative_degree
 from ..errors import AlgebraicLoopError, ModelError
-from .controller import PDController, pd_numerator
+from .controllers import PDController, pd_numerator
 from .estimators import (
     CASADI,
     IDENTIFICATIONS,
@@ -162,7 +162,7 @@ class IdentificationSystem(Block):
         return PDController("qs_controller", self.controller, "e_a", "u_fb_a", kp=kp, kd=kd, Ts=Ts).designables()
 
     def design(self, values):
-        """The parallel loop's C: ``c_b`` of (37) (:func:`toolbox.parts.controller.pd_numerator`)."""
+        """The parallel loop's C: ``c_b`` of (37) (:func:`toolbox.parts.controllers.pd_numerator`)."""
         return {"c_b": pd_numerator(values["kp"], values["kd"], self.pd[2])}
 
     def structure(self):
