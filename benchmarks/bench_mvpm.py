@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from toolbox import codegen, paper
-from toolbox.parts.mvpm import osqp_reference, qp_matrices
+from toolbox.parts.mvpm import model_of, osqp_reference, qp_matrices
 from toolbox.run.simulate import build_loop, simulate
 from toolbox.studies.estimators import best_time
 
@@ -76,7 +76,7 @@ def main() -> None:
         print(f"{method:<12} {vm / N * 1e6:13.3f} {c / N * 1e6:12.3f} {vm / base:15.2f}")
 
     res = simulate(sc, "mvpm")
-    mpm, st = sc.mvpm_model(), sc.mvpm
+    mpm, st = model_of(sc), sc.mvpm
     W = st.window
     phi = np.column_stack([res.signals[f"phi_{nm}"] for nm in mpm.names])
     target = res.y_meas - res.mvpm_phi0

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import time
 
+from toolbox.assembly.validate import validate
 from toolbox.core.axes import scenario_values
 from toolbox.run.sweep import Sweep
 from toolbox.scenario import Scenario
@@ -32,8 +33,8 @@ def main() -> None:
     print(f"{len(sw.points):,} points, each axis value once ({100 + n_omega:,} scenarios): {new:.2f} s")
     t0 = time.perf_counter()
     base = Scenario.from_dict(sw.base, base_dir=sw.base_dir)
-    for p in sw.points:   # the check before issue 26: every point's scenario built
-        base.with_values(scenario_values(p))
+    for p in sw.points:   # the check before issue 26: every point's scenario built (and, since 27, validated)
+        validate(base.with_values(scenario_values(p)))
     old = time.perf_counter() - t0
     print(f"{len(sw.points):,} points, every point's scenario: {old:.2f} s")
     print(f"ratio: {old / new:.0f}x")
