@@ -75,6 +75,7 @@ REFERENCE_KINDS: dict[str, dict[str, Any]] = {
     "multisine": {"amplitudes": REQUIRED, "omegas": REQUIRED, "phases": None},
     "scurve": {"distance": REQUIRED, "v_max": REQUIRED, "a_max": REQUIRED, "j_max": REQUIRED,
                "dwell": 0.0},
+    "ramp": {"velocity": REQUIRED, "offset": 0.0},                        # a constant-velocity move
     "table": {"file": REQUIRED, "sha256": None},
 }
 #: One line per kind, for the schema reference.
@@ -89,6 +90,7 @@ KIND_SUMMARIES: dict[str, dict[str, str]] = {
     "reference": {"sine": "r = amplitude sin(omega t + phase), eq. (38)",
                   "multisine": "r = sum of amplitudes_i sin(omegas_i t + phases_i)",
                   "scurve": "out-and-back jerk-limited moves of distance with dwell between (toolbox.core.signals)",
+                  "ramp": "r = offset + velocity t: a constant-velocity move (an identification rides on it)",
                   "table": "one value a sample (N + the inverse's preview), from a file"},
 }
 #: One line per key, for the schema reference.
@@ -99,7 +101,7 @@ KEY_DOCS: dict[str, str] = {
     "amplitudes": "amplitudes, one per component", "omegas": "angular frequencies [rad/s], one per component",
     "phases": "phases [rad], one per component (default 0)", "distance": "length of a move, > 0",
     "v_max": "speed limit, > 0", "a_max": "acceleration limit, > 0", "j_max": "jerk limit, > 0",
-    "dwell": "rest between moves [s], >= 0",
+    "dwell": "rest between moves [s], >= 0", "velocity": "speed of the move [units/s]",
     "file": "a one-column file (optional header, # comments), relative to the scenario's folder",
     "sha256": "the file's SHA-256, checked when read (outputs record it)",
 }
@@ -382,6 +384,8 @@ def reference_signal(rule: Rule, N: int, preview: int, Ts: float, where: str = "
         return np.sin(np.outer(t, oms) + ph) @ amps
     if rule.kind == "scurve":
         return scurve_move(t, s["distance"], s["v_max"], s["a_max"], s["j_max"], s["dwell"])
+    if rule.kind == "ramp":
+        return s["offset"] + s["velocity"] * t
     if rule.kind == "table":
         return rule.read(where, N + preview,
                          f" (N + p with N = duration/Ts = {N} and p = {preview}, the preview the chosen inverse needs)")
