@@ -1,7 +1,7 @@
 """Excitation signals of an identification experiment: a periodic random-phase multisine and a log chirp.
 
 The multisine is the signal of the frequency-domain methods (Pintelon & Schoukens, *System Identification: A
-Frequency Domain Approach*, 2nd ed., Wiley-IEEE 2012, ch. 2 and 5): a sum of sines at chosen lines
+Frequency Domain Approach*, 2nd ed., Wiley-IEEE 2012): a sum of sines at chosen lines
 k / (P Ts) of one period of P samples, flat amplitude, seeded random phases.  Applied for whole periods it leaks
 nothing: the DFT of each steady-state period is exact at the lines, and the spread of the periods is the noise
 (:mod:`toolbox.sysid.frf`).  Its crest factor (peak / RMS) is lowered by the time-frequency swapping of Van der
@@ -72,7 +72,7 @@ class Multisine:
     @property
     def meta(self) -> dict[str, Any]:
         """The signal's description for ``log.json`` (the period and the lines are what the FRF reads)."""
-        return {"signal": "multisine", "period": self.period, "lines": [int(k) for k in self.lines],
+        return {"signal": "multisine", "Ts": self.Ts, "period": self.period, "lines": [int(k) for k in self.lines],
                 "band": list(self.band) if self.band is not None else None, "seed": self.seed,
                 "amplitude": self.amplitude, "scale": self.scale, "crest_factor": self.crest_factor}
 
@@ -89,8 +89,8 @@ class Chirp:
 
     @property
     def meta(self) -> dict[str, Any]:
-        return {"signal": "log_chirp", "band": [self.f1, self.f2], "duration": len(self.signal) * self.Ts,
-                "amplitude": self.amplitude}
+        return {"signal": "log_chirp", "Ts": self.Ts, "band": [self.f1, self.f2],
+                "duration": len(self.signal) * self.Ts, "amplitude": self.amplitude}
 
 
 def _lines(period: int, Ts: float, band: Sequence[float] | None, lines: Sequence[int] | None) -> np.ndarray:
