@@ -8,6 +8,7 @@
     python -m toolbox plot-sweep DIR [--metric rms_e] [--x AXIS] [--y AXIS]
     python -m toolbox codegen SCENARIO --out DIR [--method vpm+dob]
     python -m toolbox design SPEC.toml --out DIR
+    python -m toolbox identify LOG.csv --out DIR [--order NB,NA] [--delay D] [--method frf|oe] [--period P]
     python -m toolbox schema [--format md|json]   (every scenario table and key, from the declarations)
     python -m toolbox cache info|prune|clear [--max-mb MB]   (the compiled-loop cache on disk)
     python -m toolbox --compiled ...   (the rolled loop as generated C)
@@ -158,6 +159,26 @@ def _cmd_design(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_identify(args: argparse.Namespace) -> int:
+    import warnings
+
+    from .sysid.identify import identify, parse_count, parse_order
+
+    opts = {"order": parse_order(args.order), "delay": parse_count(args.delay, "--delay") or 0,
+            "period": parse_count(args.period, "--period"), "integrators": parse_count(args.integrators,
+                                                                                       "--integrators") or 0}
+    with warnings.catch_warnings():   # each is one "warning:" line below (and in report.md)
+        warnings.simplefilter("ignore")
+        res = identify(args.log, args.out, method=args.method, continuous=args.continuous, **opts)
+    for w in res.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    ft = res.fit
+    print(f"identify: {res.frf.method}; {ft.method}: nb = {ft.nb}, na = {ft.na}, delay = {ft.delay}, "
+          f"{ft.criterion['name']} = {ft.criterion['value']:.6g}, " + ("stable" if ft.stable else "UNSTABLE fit")
+          + f"; wrote {', '.join(str(p) for p in res.paths.values())}")
+    return 0
+
+
 def _cmd_schema(args: argparse.Namespace) -> int:
     from .core.sections import schema, schema_markdown
 
@@ -248,6 +269,20 @@ def _parser() -> argparse.ArgumentParser:
     de.add_argument("spec")
     de.add_argument("--out", required=True)
     de.set_defaults(func=_cmd_design)
+    idf = sub.add_parser("identify", help="a plant model from an experiment's log (toolbox.sysid): FRF, fit, "
+                                          "model.toml, report")
+    idf.add_argument("log", help="log.csv (t, u, y; r, u_ff, w where present; log.json beside it read)")
+    idf.add_argument("--out", required=True, help="output directory (model.toml, frf.csv, report.md, fit.png, "
+                                                  "manifest.json)")
+    idf.add_argument("--order", default=None, help="NB,NA: degrees of B and A in z, NB < NA (default: selected by "
+                                                   "MDL)")
+    idf.add_argument("--delay", default=None, help="D: samples of pure delay, folded into num/den (default 0)")
+    idf.add_argument("--method", default="frf", help="frf (fit the FRF, default) or oe (output error in time)")
+    idf.add_argument("--period", default=None, help="P: the period in samples (default: log.json's; none: Welch)")
+    idf.add_argument("--integrators", default=None, help="poles fixed at z = 1, counted in NA (default 0)")
+    idf.add_argument("--continuous", action="store_true", help="fit a continuous model sampled by ZOH (--order in "
+                                                               "s)")
+    idf.set_defaults(func=_cmd_identify)
     sc = sub.add_parser("schema", help="every table and key of a scenario file, with type, default and doc")
     sc.add_argument("--format", choices=("md", "json"), default="md")
     sc.set_defaults(func=_cmd_schema)

@@ -97,11 +97,21 @@ def _check(values: Mapping[str, Any], where: str, meta: Mapping[str, Any]) -> Lo
         k = int(off[0])
         raise TableFileError(f"{where}: column 't' is not uniform: step {dt[k]!r} at row {k + 2} against Ts = "
                              f"{Ts!r}; expected a uniform grid (to {T_RTOL} of Ts)")
+    Ts = _sample_time(cols["t"])
     meta_Ts = meta.get("Ts")
     if meta_Ts is not None and not math.isclose(float(meta_Ts), Ts, rel_tol=T_RTOL):
         raise TableFileError(f"{where}: log.json says Ts = {meta_Ts!r}, column 't' steps by {Ts!r}")
     return Log(t=cols["t"], y=cols["y"], u=cols["u"], r=cols.get("r"), u_ff=cols.get("u_ff"), w=cols.get("w"),
                Ts=float(meta_Ts) if meta_Ts is not None else Ts, meta=dict(meta))
+
+
+def _sample_time(t: np.ndarray) -> float:
+    """Ts of a uniform ``t``: its span over N - 1 steps (a median step of ``k * 1e-3`` reads 1.0000000000000009e-3),
+    written with 12 significant digits when that moves it by at most 1e-12 of itself: a clock's Ts has no more,
+    and the toolbox compares a log's Ts with a scenario's."""
+    Ts = float((t[-1] - t[0]) / (len(t) - 1))
+    short = float(f"{Ts:.12g}")
+    return short if abs(short - Ts) <= 1e-12 * Ts else Ts
 
 
 def read_log(source: str | Path | Mapping[str, Any] | Any, meta: Mapping[str, Any] | None = None) -> Log:
