@@ -72,7 +72,11 @@ SCENARIO_ROWS = [  # (id, scenario dict, exception, regex); also written to a TO
     ("Q on the unit circle", _sc(**{"method.q_filter": {"num": [0.0, 1.0], "den": [1.0, -1.0]}}), ModelError,
      r"poles on the unit circle|DC gain"),
     ("unstable plant", _sc(**{"plant.den": [1.0, -2.5, 1.2]}), UnstableModelError, r"allow_unstable = true"),
-    ("repeated integrator", _sc(**{"plant.den": [1.0, -2.0, 1.0]}), UnstableModelError, r"repeated on the unit circle"),
+    # a double integrator (a motion axis) is accepted (test_a_double_integrator_is_accepted); three are not
+    ("triple integrator", _sc(**{"plant.den": [1.0, -3.0, 3.0, -1.0]}), UnstableModelError,
+     r"poles 1, 1, 1 \(3 poles at z = 1, more than the 2 of a double integrator\)"),
+    ("repeated pole at z = -1", _sc(**{"plant.den": [1.0, 2.0, 1.0]}), UnstableModelError,
+     r"repeated on the unit circle away from z = 1"),
     ("unknown top key", _sc(colour="red"), ScenarioKeyError, r"scenario: unknown key 'colour'"),
     ("unknown plant key", _sc(**{"plant.gain": 2.0}), ScenarioKeyError, r"plant: unknown key 'gain'"),
     ("unknown theta setting", _sc(**{"plant.theta.amplitdue": 0.1}), ScenarioKeyError, r"unknown key 'amplitdue'"),
@@ -259,6 +263,20 @@ def test_error_classes_subclass_the_builtins():
 
 def test_the_paper_plant_is_accepted():
     Scenario.from_dict(_sc())  # its integrator (a pole at 1.000000000000002) is a simple pole on the circle
+
+
+@pytest.mark.parametrize("plant", [
+    {"den": [1.0, -2.0, 1.0]},                                                   # (z - 1)^2
+    {"den": [1.0, -2.3, 1.6, -0.3]},                                             # (z - 1)^2 (z - 0.3)
+    {"continuous": {"num": [1.0], "den": [0.05, 0.0, 0.0]}, "discretize": "zoh"},   # 1/(m s^2), its ZOH
+], ids=["double", "double with a lag", "continuous 1/(m s^2)"])
+def test_a_double_integrator_is_accepted(plant):
+    """A motion axis from force to position: a double pole at z = 1 needs no allow_unstable (the fig5b PD
+    stabilises it at every theta of the bounds)."""
+    d = _sc(**{f"plant.{k}": None for k in ("num", "den")})
+    d["plant"].update(plant if "continuous" in plant else {"num": [0.7979e-5, 0.7957e-5], **plant})
+    sc = validate(Scenario.from_dict(d))
+    assert not sc.plant.allow_unstable
 
 
 def _cli_one_line(capsys, argv):

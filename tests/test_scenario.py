@@ -198,7 +198,8 @@ BAD = [
     ("plant biproper", _set("plant.num", [1.0, 0.5, 0.1]), AlgebraicLoopError, r"relative degree 0"),
     ("plant unstable", _set("plant.den", [1.0, -2.5, 1.0]), UnstableModelError,
      r"plant: unstable model.*allow_unstable = true"),
-    ("plant double integrator", _set("plant.den", [1.0, -2.0, 1.0]), UnstableModelError, r"repeated"),
+    ("plant triple integrator", _set("plant.den", [1.0, -3.0, 3.0, -1.0]), UnstableModelError,
+     r"3 poles at z = 1"),   # a double integrator is accepted (tests/test_bad_inputs.py)
     ("theta_acts_on bad", _set("plant.theta_acts_on", "middle"), ScenarioKeyError,
      r"plant.theta_acts_on = 'middle': expected one of output, input"),
     ("allow_unstable not bool", _set("plant.allow_unstable", "yes"), ScenarioTypeError, r"expected true or false"),

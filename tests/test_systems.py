@@ -14,6 +14,7 @@ from toolbox.core.systems import (
     casadi_step,
     check_stable,
     discretize,
+    integrators,
     relative_degree,
     split_zeros,
     stability,
@@ -68,7 +69,19 @@ def test_stability_classification():
     assert stability(as_tf(P))[0] == "marginal"
     assert stability([1.0, -0.5])[0] == "stable"
     assert stability([1.0, -1.01])[0] == "unstable"
-    assert stability(np.poly([1.0, 1.0, 0.3]))[0] == "unstable"  # double integrator
+    # a double pole at z = 1 (a double integrator, a motion axis) is marginal; np.roots puts one root of
+    # (z - 1)^2 (z + 1) at 1 + 5e-9, past UNSTABLE_POLE_TOL: the multiplicity is decided on the coefficients
+    for den in (np.poly([1.0, 1.0, 0.3]), np.poly([1.0, 1.0, -1.0]), [1.0, -2.0, 1.0]):
+        kind, culprits = stability(den)
+        assert kind == "marginal" and np.sum(culprits == 1.0) == 2, (den, culprits)
+    assert integrators(np.poly([1.0, 1.0, 0.3]))[0] == 2 and integrators(paper.P_DEN)[0] == 1
+    assert stability(np.poly([1.0, 1.0, 1.0]))[0] == "unstable"   # a triple integrator
+    assert stability(np.poly([1.0, 1.0, 1.2]))[0] == "unstable"   # a double integrator and a pole outside
+    assert stability(np.poly([-1.0, -1.0, 0.2]))[0] == "unstable"   # repeated at z = -1
+    with pytest.raises(UnstableModelError, match=r"poles 1, 1, 1 \(3 poles at z = 1, more than the 2"):
+        check_stable(as_tf(([1], np.poly([1.0, 1.0, 1.0]), 0.1)), "plant")
+    with pytest.raises(UnstableModelError, match=r"poles on the unit circle 1, 1"):   # a Q filter may not
+        check_stable(as_tf(([1], [1.0, -2.0, 1.0], 0.1)), "Q", allow_marginal=False)
     assert stability(np.poly([np.exp(1j), np.exp(-1j)]).real)[0] == "marginal"
     assert stability(np.poly([np.exp(1j), np.exp(-1j), np.exp(1j), np.exp(-1j)]).real)[0] == "unstable"
     with pytest.raises(UnstableModelError, match=r"plant: unstable model, poles 1\.01"):

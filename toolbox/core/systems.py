@@ -47,11 +47,14 @@ __all__ = [
     "UNSTABLE_POLE_TOL",
     "CIRCLE_TOL",
     "REPEATED_POLE_TOL",
+    "INTEGRATOR_TOL",
+    "MAX_INTEGRATORS",
     "DISCRETIZE_METHODS",
     "as_tf",
     "coefficients",
     "check_dt",
     "relative_degree",
+    "integrators",
     "stability",
     "check_stable",
     "split_zeros",
@@ -74,6 +77,15 @@ CIRCLE_TOL = 1e-6
 #: numpy's roots of a double root split by ~sqrt(machine eps) ~ 1.5e-8 (times the
 #: coefficient scale), so 1e-5 catches them with room to spare.
 REPEATED_POLE_TOL = 1e-5
+#: The denominator has a pole at z = 1 of multiplicity m when its first m Taylor coefficients about z = 1
+#: (den(z) = sum_j c_j (z - 1)^j, c_j = den^(j)(1) / j!) satisfy |c_j| <= INTEGRATOR_TOL * sum|den|.  Decided on
+#: the coefficients, not on the roots: numpy splits a double root at 1 into 1 +- ~1e-8..1e-6 (a root of
+#: (z - 1)^2 (z + 1) lands at 1 + 5e-9, past UNSTABLE_POLE_TOL), while c_0 and c_1 come out of exact synthetic
+#: division below 1e-16 for every ZOH of 1/s^2 (times a lag or a resonance) measured.
+INTEGRATOR_TOL = 1e-9
+#: Poles at z = 1 accepted as integrators without ``allow_unstable``: a motion axis from force to position is
+#: the double integrator 1/(m s^2), whose ZOH has a double pole at z = 1.
+MAX_INTEGRATORS = 2
 
 #: Continuous-to-discrete methods accepted by :func:`discretize` (python-control names).
 DISCRETIZE_METHODS = ("zoh", "foh", "tustin", "bilinear", "matched", "impulse", "euler", "backward_diff")
@@ -198,23 +210,42 @@ def relative_degree(tf: control.TransferFunction) -> int:
     return den.size - num.size
 
 
-def stability(tf_or_den: control.TransferFunction | Sequence[float]) -> tuple[str, np.ndarray]:
-    """Classify the poles of a discrete model.
+def _den(tf_or_den: control.TransferFunction | Sequence[float]) -> np.ndarray:
+    if isinstance(tf_or_den, control.TransferFunction):
+        return coefficients(tf_or_den)[1]
+    return np.asarray(tf_or_den, float)
+
+
+def integrators(tf_or_den: control.TransferFunction | Sequence[float]) -> tuple[int, np.ndarray]:
+    """The multiplicity of the pole at z = 1 and the denominator with it divided out.
+
+    Synthetic division by (z - 1), repeated while its remainder (the next Taylor coefficient of den about
+    z = 1) is below :data:`INTEGRATOR_TOL` times sum|den|.
 
     Returns
     -------
-    kind : {"stable", "marginal", "unstable"}
-        ``unstable``: a pole with |p| > 1 + UNSTABLE_POLE_TOL, or a repeated pole on
-        the unit circle (within CIRCLE_TOL).  ``marginal``: simple poles on the circle
-        only (integrators, as in the paper's plant (36)).  ``stable``: all |p| < 1.
-    culprits : ndarray
-        The poles that decided the classification (empty for ``stable``).
+    m : int
+        How many poles the denominator has at z = 1 (0: none).
+    rest : ndarray
+        den / (z - 1)^m, descending powers of z.
     """
-    if isinstance(tf_or_den, control.TransferFunction):
-        den = coefficients(tf_or_den)[1]
-    else:
-        den = np.asarray(tf_or_den, float)
-    poles = np.roots(den) if den.size > 1 else np.zeros(0, complex)
+    den = _den(tf_or_den)
+    scale = float(np.sum(np.abs(den)))
+    m, rest = 0, den
+    while rest.size > 1:
+        q = np.zeros(rest.size - 1)
+        acc = 0.0
+        for i, c in enumerate(rest[:-1]):   # Horner at z = 1: q holds the quotient, acc the running value
+            acc = acc + c
+            q[i] = acc
+        if abs(acc + rest[-1]) > INTEGRATOR_TOL * scale:
+            break
+        m, rest = m + 1, q
+    return m, rest
+
+
+def _classify(poles: np.ndarray) -> tuple[str, np.ndarray]:
+    """The poles' classification without integrators set apart (:func:`stability`)."""
     mags = np.abs(poles)
     outside = poles[mags > 1.0 + UNSTABLE_POLE_TOL]
     on_circle = poles[np.abs(mags - 1.0) <= CIRCLE_TOL]
@@ -227,6 +258,41 @@ def stability(tf_or_den: control.TransferFunction | Sequence[float]) -> tuple[st
     return "stable", np.zeros(0, complex)
 
 
+def stability(tf_or_den: control.TransferFunction | Sequence[float]) -> tuple[str, np.ndarray]:
+    """Classify the poles of a discrete model.
+
+    A pole at z = 1 of multiplicity up to :data:`MAX_INTEGRATORS` (found on the coefficients,
+    :func:`integrators`) is an integrator and counts as marginal: a motion axis's plant from force to position
+    is a double integrator 1/(m s^2), whose ZOH has a double pole at z = 1, and a stabilising controller closes
+    the loop around it (the closed loop is checked on its own).  Elsewhere on the circle only simple poles are
+    marginal: a repeated pole at z = -1 or a repeated complex pair grows like k (-1)^k or k cos(w k) under no
+    input, and the ZOH of no rigid body puts one there.
+
+    Returns
+    -------
+    kind : {"stable", "marginal", "unstable"}
+        ``unstable``: a pole with |p| > 1 + UNSTABLE_POLE_TOL, a repeated pole on the unit circle (within
+        CIRCLE_TOL) other than z = 1, or more than MAX_INTEGRATORS poles at z = 1 (a triple integrator).
+        ``marginal``: simple poles on the circle and up to a double pole at z = 1 (integrators, as in the
+        paper's plant (36) or a double integrator).  ``stable``: all |p| < 1.
+    culprits : ndarray
+        The poles that decided the classification (empty for ``stable``; a pole at z = 1 as 1.0 exactly).
+    """
+    m, rest = integrators(tf_or_den)
+    poles = np.roots(rest) if rest.size > 1 else np.zeros(0, complex)
+    if m == 0:
+        return _classify(poles)
+    kind, culprits = _classify(poles)
+    # a pole of the rest within REPEATED_POLE_TOL of 1 is one more integrator, split off by rounding
+    near_one = poles[np.abs(poles - 1.0) < REPEATED_POLE_TOL]
+    ones = np.ones(m, complex)
+    if m + near_one.size > MAX_INTEGRATORS:
+        return "unstable", np.concatenate([ones, near_one, culprits if kind == "unstable" else []])
+    if kind == "unstable":
+        return kind, culprits
+    return "marginal", np.concatenate([ones, culprits])
+
+
 def _fmt_poles(poles: np.ndarray) -> str:
     return ", ".join(f"{p.real:.6g}{p.imag:+.6g}j" if abs(p.imag) > 0 else f"{p.real:.16g}" for p in poles)
 
@@ -235,14 +301,18 @@ def check_stable(tf: control.TransferFunction, name: str, allow_unstable: bool =
                  allow_marginal: bool = True, hint: str = "") -> str:
     """Raise :class:`UnstableModelError` unless the model's poles are acceptable.
 
-    Simple poles on the unit circle pass when ``allow_marginal``; anything unstable
-    passes only with ``allow_unstable``.  Returns the classification.
+    Simple poles on the unit circle and up to a double pole at z = 1 (integrators, :func:`stability`) pass
+    when ``allow_marginal``; anything unstable passes only with ``allow_unstable``.  Returns the
+    classification.
     """
     kind, culprits = stability(tf)
     if kind == "unstable" and not allow_unstable:
+        m = int(np.sum(np.abs(culprits - 1.0) < REPEATED_POLE_TOL))
+        why = (f"{m} poles at z = 1, more than the {MAX_INTEGRATORS} of a double integrator" if m > MAX_INTEGRATORS
+               else "|p| > 1 or repeated on the unit circle away from z = 1")
         raise UnstableModelError(
-            f"{name}: unstable model, poles {_fmt_poles(culprits)} (|p| > 1 or repeated on the unit circle); "
-            f"expected poles inside the unit circle or simple poles on it{hint}"
+            f"{name}: unstable model, poles {_fmt_poles(culprits)} ({why}); expected poles inside the unit "
+            f"circle, simple poles on it, or up to a double pole at z = 1 (a double integrator){hint}"
         )
     if kind == "marginal" and not allow_marginal:
         raise UnstableModelError(
