@@ -31,6 +31,7 @@ __all__ = [
     "CacheError",
     "CacheSettingError",
     "StabilityWarning",
+    "IdentificationWarning",
 ]
 
 
@@ -125,6 +126,11 @@ class CacheSettingError(ToolboxError, ValueError):
 
 class StabilityWarning(UserWarning):
     """A frozen-theta closed loop is unstable somewhere inside the theta bounds."""
+
+
+class IdentificationWarning(UserWarning):
+    """The identification of theta can drift without bound on this plant (an open-loop QS on a double
+    integrator: :func:`toolbox.assembly.validate.check_identification`)."""
 
 
 def check_table_keys(table, where: str, known: tuple[str, ...], required: tuple[str, ...] = (),

@@ -11,7 +11,9 @@ constructor raised when it did this work:
   check_plant_models`), stable unless ``allow_unstable``;
 * the multi-parameter model of ``[mvpm]``, where the table is set;
 * the nominal loop is stable (:func:`check_loop_stability`), with a warning where it is not somewhere in the
-  bounds.
+  bounds;
+* for each method, an estimator in the loop whose QS runs a double integrator open loop gets a warning
+  (:func:`check_identification`).
 
 :func:`toolbox.load_scenario`, ``simulate``, the CLI, the sweeps' checks before their runs and the design specs
 call it.  Each result is kept on the scenario (``scenario.memo``), and the costly checks are cached by the values
@@ -29,14 +31,15 @@ from pathlib import Path
 import numpy as np
 
 from ..core.registry import feedforward_kind
-from ..core.systems import check_stable, coefficients, stability
-from ..errors import StabilityWarning, UnstableModelError
+from ..core.systems import check_stable, coefficients, integrators, stability
+from ..errors import IdentificationWarning, StabilityWarning, UnstableModelError
 from ..parts.mvpm import MVPMSettings, model_of
 from ..parts.plant import check_plant_models
 from ..scenario import Scenario, read_scenario
 from .methods import ILC, Method, parse_method, scenario_method_name
 
-__all__ = ["THETA_GRID_POINTS", "check_loop_stability", "load_scenario", "theta_grid", "validate"]
+__all__ = ["THETA_GRID_POINTS", "check_identification", "check_loop_stability", "load_scenario", "theta_grid",
+           "validate"]
 
 #: How far up the stack the loop-stability warning points (the caller of load_scenario, simulate, ...).
 _STACKLEVEL = 5
@@ -60,6 +63,7 @@ def validate(scenario: Scenario, methods: Iterable[str | Method] = ()) -> Scenar
         if mm.name not in done:
             if mm.feedforward != ILC and mm.kind.check_scenario is not None:
                 mm.kind.check_scenario(scenario)
+            check_identification(scenario, mm)
             done.add(mm.name)
     return scenario
 
@@ -133,9 +137,44 @@ def _loop_roots(pn: tuple, pd: tuple, cn: tuple, cd: tuple, thetas: tuple):
     def char(theta):
         return np.polyadd(np.polymul(pd, cd), theta * np.polymul(pn, cn))
 
-    nominal = stability(char(1.0))
+    # one pole at z = 1 at most: a plant may be a double integrator, a loop that keeps one has not stabilised it
+    nominal = stability(char(1.0), max_integrators=1)
     for theta in thetas:
-        kind, poles = stability(char(theta))
+        kind, poles = stability(char(theta), max_integrators=1)
         if kind == "unstable":
             return nominal, (theta, poles[np.argmax(np.abs(poles))])
     return nominal, None
+
+
+def check_identification(scenario: Scenario, method: Method) -> bool:
+    """Warn (IdentificationWarning, naming the method and what to use instead) when ``method`` feeds on a theta
+    estimate whose QS runs a double integrator open loop; returns whether it warned.  Part of :func:`validate`.
+
+    QS drives its model P with the measured input (``qs_input = "u"``, or ``"u_minus_ud"`` without a DOB, where
+    it is u), so phi = P[u] misses P[d] of any unmeasured input force d.  On the paper's single integrator that
+    gap grows like d t; on a double integrator (the model of a motion axis, 1/(m s^2)) like d t^2 / 2.
+    Measured on fig5b with P = ZOH of 1/s^2 and its PD, d = 0.01 constant, vpm:zpetc+dob, every estimator:
+    max |y / theta - phi| = 0.5 after 10 s, 8 after 40 s, 128 after 160 s, theta_hat at a bound 87 % of the
+    time, RMS theta error 0.21 (the paper's plant: 0.047, 0.197; 20 %; 0.16).  A warning, not a refusal: with
+    no such force and theta on the output, phi = y / theta exactly (gap 2e-16, RMS theta error 1e-5 by the
+    closed form over 40 s).  Bounded instead: ``parallel_loop`` (gap 0.094 over 160 s; RMS theta error 0.13
+    without the DOB, 0.39 with it: the DOB leaves theta weakly identifiable), ``u_minus_ud`` with the DOB
+    (0.29; 0.26), and ``identification = "bias"`` with its ``force`` term, which fits P[d] (RMS theta error
+    0.083, never at a bound), so these do not warn.
+    """
+    cfg = scenario.method
+    qs = cfg.qs_input
+    open_loop = qs == "u" or (qs == "u_minus_ud" and not method.dob)
+    fits_force = cfg.identification == "bias" and "force" in cfg.bias_terms
+    if not (method.kind.needs_estimator and open_loop and not fits_force):
+        return False
+    if integrators(scenario.model_tf)[0] < 2:
+        return False
+    as_u = " (without the DOB it is u)" if qs == "u_minus_ud" else ""
+    warnings.warn(
+        f"{scenario.name}: {method.name} identifies theta with qs_input = {qs!r}{as_u} on a double integrator "
+        "(a double pole at z = 1): QS runs it open loop, so phi = P[u] misses P[d] of any unmeasured input force, "
+        "which grows as d t^2 / 2 and drives theta_hat to a bound (d = 0.01 on 1/s^2: |y/theta - phi| = 8 after "
+        "40 s); exact only while no such force acts. Use qs_input = 'parallel_loop', or 'u_minus_ud' with the "
+        "DOB, or identification = 'bias' with the 'force' term", IdentificationWarning, stacklevel=_STACKLEVEL)
+    return True

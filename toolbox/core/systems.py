@@ -258,7 +258,8 @@ def _classify(poles: np.ndarray) -> tuple[str, np.ndarray]:
     return "stable", np.zeros(0, complex)
 
 
-def stability(tf_or_den: control.TransferFunction | Sequence[float]) -> tuple[str, np.ndarray]:
+def stability(tf_or_den: control.TransferFunction | Sequence[float],
+              max_integrators: int = MAX_INTEGRATORS) -> tuple[str, np.ndarray]:
     """Classify the poles of a discrete model.
 
     A pole at z = 1 of multiplicity up to :data:`MAX_INTEGRATORS` (found on the coefficients,
@@ -268,11 +269,19 @@ def stability(tf_or_den: control.TransferFunction | Sequence[float]) -> tuple[st
     marginal: a repeated pole at z = -1 or a repeated complex pair grows like k (-1)^k or k cos(w k) under no
     input, and the ZOH of no rigid body puts one there.
 
+    Parameters
+    ----------
+    tf_or_den : control.TransferFunction or sequence of float
+        The model, or its denominator in descending powers of z.
+    max_integrators : int
+        Poles at z = 1 that count as marginal (a closed loop's check passes 1: a closed loop that keeps a
+        double integrator does not stabilise the plant).
+
     Returns
     -------
     kind : {"stable", "marginal", "unstable"}
         ``unstable``: a pole with |p| > 1 + UNSTABLE_POLE_TOL, a repeated pole on the unit circle (within
-        CIRCLE_TOL) other than z = 1, or more than MAX_INTEGRATORS poles at z = 1 (a triple integrator).
+        CIRCLE_TOL) other than z = 1, or more than ``max_integrators`` poles at z = 1 (a triple integrator).
         ``marginal``: simple poles on the circle and up to a double pole at z = 1 (integrators, as in the
         paper's plant (36) or a double integrator).  ``stable``: all |p| < 1.
     culprits : ndarray
@@ -286,7 +295,7 @@ def stability(tf_or_den: control.TransferFunction | Sequence[float]) -> tuple[st
     # a pole of the rest within REPEATED_POLE_TOL of 1 is one more integrator, split off by rounding
     near_one = poles[np.abs(poles - 1.0) < REPEATED_POLE_TOL]
     ones = np.ones(m, complex)
-    if m + near_one.size > MAX_INTEGRATORS:
+    if m + near_one.size > max_integrators:
         return "unstable", np.concatenate([ones, near_one, culprits if kind == "unstable" else []])
     if kind == "unstable":
         return kind, culprits

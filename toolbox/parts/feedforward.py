@@ -78,9 +78,14 @@ def exact_inverse(model: control.TransferFunction, name: str = "model",
     if unc.size:
         zs = ", ".join(f"{z:.6g}" for z in unc)
         where = "on or outside the unit circle" if radius == 1.0 else f"at |z| >= zero_radius = {radius}"
+        # ZMETC refuses a zero on the circle (approximate_inverse), so it is offered only where it can run; the
+        # ZOH of a double integrator (a motion axis) puts its zero at z = -1 exactly
+        on_circle = bool(np.any(np.abs(np.abs(unc) - 1.0) <= ZMETC_CIRCLE_TOL))
+        use = ("inverse = 'zpetc' or 'npz_ignore' (zmetc cannot mirror a zero on the unit circle, such as the "
+               "z = -1 of a double integrator's ZOH)" if on_circle else "inverse = 'zpetc', 'zmetc' or 'npz_ignore'")
         raise UnstableModelError(
             f"{name}: zeros {zs} lie {where}, so the exact inverse z^-d P^-1 would be unstable or ring; "
-            "expected cancelable zeros only (use an approximate inverse: inverse = 'zpetc', 'zmetc' or 'npz_ignore')"
+            f"expected cancelable zeros only (use an approximate inverse: {use})"
         )
     d = relative_degree(model)
     F = control.tf(den, np.concatenate([num, np.zeros(d)]), model.dt)

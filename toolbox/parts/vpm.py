@@ -36,6 +36,10 @@ Measured (``python -m toolbox study paper``; seek, ``vpm+dob`` loop, 40 s):
   weakly identifiable (Fig. 4(b): 0.14).  It gives the lowest tracking errors, but with
   the DOB doing the work.
 
+On a double integrator (a motion axis, 1/(m s^2)) the gap of ``u`` grows as d t^2 / 2 instead (d = 0.01:
+8 after 40 s, 128 after 160 s; theta_hat at a bound 87 % of the time), and a theta estimate in the loop gets
+an IdentificationWarning (:func:`toolbox.assembly.validate.check_identification`, with the measurements).
+
 No choice removes the bias while theta varies.  Over 10^6 samples with (43)
 (``python -m toolbox study long_run``) the gap |y / theta - phi| of ``u`` grows without bound
 (1.95 in the first 10^5 samples, 19.5 in the last), while ``u_minus_ud`` (0.030) and

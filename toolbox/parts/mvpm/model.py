@@ -92,7 +92,8 @@ class MultiParameterModel:
                   zero_radius=float(settings.zero_radius), basis=settings.basis)
         if zero_radius_of(out, np.clip(np.ones(len(names)), lo, hi)) >= 1.0:
             raise ModelError("mvpm: the model's zeros at theta = clip(1) lie on or outside the unit circle; the "
-                             "time-varying inverse needs a minimum-phase model")
+                             "time-varying inverse needs a minimum-phase model (a double integrator's ZOH has its "
+                             "zero at z = -1); use vpm with an approximate inverse, e.g. vpm:zpetc+dob")
         return out
 
     @property
