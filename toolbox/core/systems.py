@@ -1,9 +1,10 @@
 """Discrete LTI helpers: validation, structure, and the exact CasADi realisation.
 
-Models enter the toolbox as a ``control.TransferFunction`` (discrete time, SISO)
+Models enter the toolbox as a ``control.TransferFunction`` or ``control.StateSpace`` (discrete time, SISO)
 or as a tuple ``(num, den, dt)`` with coefficients in descending powers of z, as
 python-control and scipy.signal use them.  :func:`as_tf` validates either form
 and returns a ``control.TransferFunction``; every other function here takes one.
+A scenario's model table (:class:`LTISpec`) also takes a continuous-time one, discretised at the scenario's Ts.
 
 The realisation used inside the rolled loop is the *direct form I* difference
 equation
@@ -50,7 +51,10 @@ __all__ = [
     "INTEGRATOR_TOL",
     "MAX_INTEGRATORS",
     "DISCRETIZE_METHODS",
+    "LTI_TYPES",
     "as_tf",
+    "siso_tf",
+    "is_continuous",
     "coefficients",
     "check_dt",
     "relative_degree",
@@ -137,13 +141,38 @@ def check_dt(dt: Any, name: str, expected: float | None = None) -> float:
     return val
 
 
+#: The python-control models accepted wherever a model is (a StateSpace through python-control's ss2tf).
+LTI_TYPES = (control.TransferFunction, control.StateSpace)
+
+
+def siso_tf(model: control.TransferFunction | control.StateSpace, name: str) -> control.TransferFunction:
+    """A SISO ``TransferFunction`` or ``StateSpace`` as a ``TransferFunction`` (python-control's ss2tf), its dt kept.
+
+    Raises
+    ------
+    ModelError
+        Not a python-control LTI model, or not SISO (named with its outputs x inputs).
+    """
+    if not isinstance(model, LTI_TYPES):
+        raise ModelError(f"{name}: expected a control.TransferFunction or StateSpace, got {type(model).__name__}")
+    if model.ninputs != 1 or model.noutputs != 1:
+        raise ModelError(f"{name}: expected a SISO model, got a {type(model).__name__} with {model.noutputs} "
+                         f"outputs x {model.ninputs} inputs")
+    return control.ss2tf(model) if isinstance(model, control.StateSpace) else model
+
+
+def is_continuous(model: Any) -> bool:
+    """Whether ``model`` is a continuous-time python-control model (dt = 0)."""
+    return isinstance(model, LTI_TYPES) and bool(control.isctime(model, strict=True))
+
+
 def as_tf(model: Any, name: str = "model", dt: float | None = None) -> control.TransferFunction:
     """Validate a discrete SISO model and return it as a ``control.TransferFunction``.
 
     Parameters
     ----------
-    model : control.TransferFunction or tuple
-        A discrete-time SISO transfer function, or ``(num, den, dt)``, or
+    model : control.TransferFunction, control.StateSpace or tuple
+        A discrete-time SISO model, or ``(num, den, dt)``, or
         ``(num, den)`` when ``dt`` is given.  Coefficients in descending powers of z.
     name : str
         What the model is (``"plant"``, ``"controller"``...), used in error messages.
@@ -160,18 +189,13 @@ def as_tf(model: Any, name: str = "model", dt: float | None = None) -> control.T
     ------
     ModelError, ImproperModelError, SamplingTimeError
     """
-    if isinstance(model, control.StateSpace):
-        model = control.ss2tf(model)
-    if isinstance(model, control.TransferFunction):
-        if model.ninputs != 1 or model.noutputs != 1:
-            raise ModelError(
-                f"{name}: expected a SISO model, got {model.noutputs} outputs x {model.ninputs} inputs"
-            )
-        if control.isctime(model, strict=True):
+    if isinstance(model, LTI_TYPES):
+        model = siso_tf(model, name)
+        if is_continuous(model):
             raise SamplingTimeError(
-                f"{name}: continuous-time model (dt=0); expected a discrete-time model. "
-                "Discretise it first (toolbox.core.systems.discretize) or give it as "
-                "[plant] continuous = {num, den} with discretize = 'zoh'"
+                f"{name}: continuous-time model (dt=0); expected a discrete-time model here. In a scenario give it "
+                "as it is, with the scenario's Ts (it is discretised at Ts: zoh for plants and models, tustin for "
+                "controllers, or the table's discretize = ...), or discretise it first (toolbox.core.systems.discretize)"
             )
         num, den, mdt = model.num[0][0], model.den[0][0], model.dt
     elif isinstance(model, (tuple, list)) and len(model) in (2, 3):
@@ -457,7 +481,8 @@ def casadi_step(tf: control.TransferFunction, name: str = "lti") -> ca.Function:
 
 # ---------------------------------------------------------------------------- a model as a table
 #: The keys of a model table: ``num``/``den`` (descending powers of z), or ``continuous = {num, den}`` with
-#: ``discretize``, or (in Python) ``tf``, a ``control.TransferFunction``.
+#: ``discretize``, or (in Python) ``tf``, a ``control.TransferFunction`` or ``StateSpace`` (a continuous one with
+#: ``discretize`` too).
 LTI_KEYS = ("num", "den", "continuous", "discretize", "tf")
 
 
@@ -499,8 +524,14 @@ class LTISpec:
         return cls(tuple(float(v) for v in num), tuple(float(v) for v in den))
 
     @classmethod
-    def read(cls, table: Mapping[str, Any], where: str, Ts: float) -> LTISpec:
-        """Read the model keys of ``table`` (num/den, continuous/discretize, or tf)."""
+    def read(cls, table: Mapping[str, Any], where: str, Ts: float, default_discretize: str = "zoh") -> LTISpec:
+        """Read the model keys of ``table`` (num/den, continuous/discretize, or tf).
+
+        A continuous-time ``tf`` (TransferFunction or SISO StateSpace) is read as ``continuous = {num, den}`` with
+        its coefficients (a StateSpace's by python-control's ss2tf): discretised at ``Ts`` by ``discretize``
+        (default ``default_discretize``: zoh for plants and models, tustin for controllers), and remembered so,
+        so the scenario writes it back as a file would give it.
+        """
         given = [k for k in ("num", "continuous", "tf") if k in table]
         if len(given) != 1:
             if not given:
@@ -508,9 +539,11 @@ class LTISpec:
                     f"{where}: missing required key 'num' and 'den' (or continuous = {{num, den}})"
                 )
             raise ScenarioKeyError(f"{where}: give one of num/den, continuous, tf; got {', '.join(given)}")
-        if "discretize" in table and "continuous" not in table:
-            raise ScenarioKeyError(f"{where}.discretize: only valid together with {where}.continuous")
-        if "tf" in table:
+        sampled = "continuous" in table or is_continuous(table.get("tf"))
+        if "discretize" in table and not sampled:
+            raise ScenarioKeyError(f"{where}.discretize: only valid together with {where}.continuous or a "
+                                   f"continuous-time {where}.tf")
+        if "tf" in table and not sampled:
             return cls.from_tf(as_tf(table["tf"], where, Ts))
         if "num" in table:
             if "den" not in table:
@@ -518,21 +551,26 @@ class LTISpec:
             num, den = _coeffs(table["num"], f"{where}.num"), _coeffs(table["den"], f"{where}.den")
             return cls.from_tf(as_tf((num, den, Ts), where))
         if "den" in table:
-            raise ScenarioKeyError(f"{where}: unknown key 'den' beside continuous")
-        cont = check_table(table["continuous"], f"{where}.continuous")
-        check_table(cont, f"{where}.continuous", ("num", "den"))
-        for k in ("num", "den"):
-            if k not in cont:
-                raise ScenarioKeyError(f"{where}.continuous: missing required key {k!r}")
-        cnum, cden = _coeffs(cont["num"], f"{where}.continuous.num"), _coeffs(cont["den"], f"{where}.continuous.den")
-        method = check_string(table.get("discretize", "zoh"), f"{where}.discretize", DISCRETIZE_METHODS)
+            raise ScenarioKeyError(f"{where}: unknown key 'den' beside {given[0]}")
+        if "tf" in table:
+            cnum, cden = (tuple(float(v) for v in c) for c in coefficients(siso_tf(table["tf"], where)))
+        else:
+            cont = check_table(table["continuous"], f"{where}.continuous")
+            check_table(cont, f"{where}.continuous", ("num", "den"))
+            for k in ("num", "den"):
+                if k not in cont:
+                    raise ScenarioKeyError(f"{where}.continuous: missing required key {k!r}")
+            cnum = _coeffs(cont["num"], f"{where}.continuous.num")
+            cden = _coeffs(cont["den"], f"{where}.continuous.den")
+        method = check_string(table.get("discretize", default_discretize), f"{where}.discretize", DISCRETIZE_METHODS)
         spec = cls.from_tf(discretize(cnum, cden, Ts, method, where))
         return cls(spec.num, spec.den, (cnum, cden), method)
 
     @classmethod
-    def key_rows(cls) -> list:
-        """The keys of a model table, for the schema reference."""
+    def key_rows(cls, default_discretize: str = "zoh") -> list:
+        """The keys of a model table, for the schema reference (``default_discretize``: as :meth:`read`)."""
         return [KeyRow("num", "list of float", "required", "numerator, descending powers of z"),
                 KeyRow("den", "list of float", "required", "denominator, descending powers of z"),
                 KeyRow("continuous", "{num, den}", "none", "instead of num/den: a continuous model in s"),
-                KeyRow("discretize", "str", "'zoh'", f"how continuous is sampled: {', '.join(DISCRETIZE_METHODS)}")]
+                KeyRow("discretize", "str", repr(default_discretize), "how continuous (or, in Python, a "
+                       f"continuous-time tf) is sampled at Ts: {', '.join(DISCRETIZE_METHODS)}")]
