@@ -1,9 +1,10 @@
 """Discrete LTI helpers: validation, structure, and the exact CasADi realisation.
 
-Models enter the toolbox as a ``control.TransferFunction`` (discrete time, SISO)
+Models enter the toolbox as a ``control.TransferFunction`` or ``control.StateSpace`` (discrete time, SISO)
 or as a tuple ``(num, den, dt)`` with coefficients in descending powers of z, as
 python-control and scipy.signal use them.  :func:`as_tf` validates either form
 and returns a ``control.TransferFunction``; every other function here takes one.
+A scenario's model table (:class:`LTISpec`) also takes a continuous-time one, discretised at the scenario's Ts.
 
 The realisation used inside the rolled loop is the *direct form I* difference
 equation
@@ -47,11 +48,17 @@ __all__ = [
     "UNSTABLE_POLE_TOL",
     "CIRCLE_TOL",
     "REPEATED_POLE_TOL",
+    "INTEGRATOR_TOL",
+    "MAX_INTEGRATORS",
     "DISCRETIZE_METHODS",
+    "LTI_TYPES",
     "as_tf",
+    "siso_tf",
+    "is_continuous",
     "coefficients",
     "check_dt",
     "relative_degree",
+    "integrators",
     "stability",
     "check_stable",
     "split_zeros",
@@ -74,6 +81,15 @@ CIRCLE_TOL = 1e-6
 #: numpy's roots of a double root split by ~sqrt(machine eps) ~ 1.5e-8 (times the
 #: coefficient scale), so 1e-5 catches them with room to spare.
 REPEATED_POLE_TOL = 1e-5
+#: The denominator has a pole at z = 1 of multiplicity m when its first m Taylor coefficients about z = 1
+#: (den(z) = sum_j c_j (z - 1)^j, c_j = den^(j)(1) / j!) satisfy |c_j| <= INTEGRATOR_TOL * sum|den|.  Decided on
+#: the coefficients, not on the roots: numpy splits a double root at 1 into 1 +- ~1e-8..1e-6 (a root of
+#: (z - 1)^2 (z + 1) lands at 1 + 5e-9, past UNSTABLE_POLE_TOL), while c_0 and c_1 come out of exact synthetic
+#: division below 1e-16 for every ZOH of 1/s^2 (times a lag or a resonance) measured.
+INTEGRATOR_TOL = 1e-9
+#: Poles at z = 1 accepted as integrators without ``allow_unstable``: a motion axis from force to position is
+#: the double integrator 1/(m s^2), whose ZOH has a double pole at z = 1.
+MAX_INTEGRATORS = 2
 
 #: Continuous-to-discrete methods accepted by :func:`discretize` (python-control names).
 DISCRETIZE_METHODS = ("zoh", "foh", "tustin", "bilinear", "matched", "impulse", "euler", "backward_diff")
@@ -125,13 +141,38 @@ def check_dt(dt: Any, name: str, expected: float | None = None) -> float:
     return val
 
 
+#: The python-control models accepted wherever a model is (a StateSpace through python-control's ss2tf).
+LTI_TYPES = (control.TransferFunction, control.StateSpace)
+
+
+def siso_tf(model: control.TransferFunction | control.StateSpace, name: str) -> control.TransferFunction:
+    """A SISO ``TransferFunction`` or ``StateSpace`` as a ``TransferFunction`` (python-control's ss2tf), its dt kept.
+
+    Raises
+    ------
+    ModelError
+        Not a python-control LTI model, or not SISO (named with its outputs x inputs).
+    """
+    if not isinstance(model, LTI_TYPES):
+        raise ModelError(f"{name}: expected a control.TransferFunction or StateSpace, got {type(model).__name__}")
+    if model.ninputs != 1 or model.noutputs != 1:
+        raise ModelError(f"{name}: expected a SISO model, got a {type(model).__name__} with {model.noutputs} "
+                         f"outputs x {model.ninputs} inputs")
+    return control.ss2tf(model) if isinstance(model, control.StateSpace) else model
+
+
+def is_continuous(model: Any) -> bool:
+    """Whether ``model`` is a continuous-time python-control model (dt = 0)."""
+    return isinstance(model, LTI_TYPES) and bool(control.isctime(model, strict=True))
+
+
 def as_tf(model: Any, name: str = "model", dt: float | None = None) -> control.TransferFunction:
     """Validate a discrete SISO model and return it as a ``control.TransferFunction``.
 
     Parameters
     ----------
-    model : control.TransferFunction or tuple
-        A discrete-time SISO transfer function, or ``(num, den, dt)``, or
+    model : control.TransferFunction, control.StateSpace or tuple
+        A discrete-time SISO model, or ``(num, den, dt)``, or
         ``(num, den)`` when ``dt`` is given.  Coefficients in descending powers of z.
     name : str
         What the model is (``"plant"``, ``"controller"``...), used in error messages.
@@ -148,18 +189,13 @@ def as_tf(model: Any, name: str = "model", dt: float | None = None) -> control.T
     ------
     ModelError, ImproperModelError, SamplingTimeError
     """
-    if isinstance(model, control.StateSpace):
-        model = control.ss2tf(model)
-    if isinstance(model, control.TransferFunction):
-        if model.ninputs != 1 or model.noutputs != 1:
-            raise ModelError(
-                f"{name}: expected a SISO model, got {model.noutputs} outputs x {model.ninputs} inputs"
-            )
-        if control.isctime(model, strict=True):
+    if isinstance(model, LTI_TYPES):
+        model = siso_tf(model, name)
+        if is_continuous(model):
             raise SamplingTimeError(
-                f"{name}: continuous-time model (dt=0); expected a discrete-time model. "
-                "Discretise it first (toolbox.core.systems.discretize) or give it as "
-                "[plant] continuous = {num, den} with discretize = 'zoh'"
+                f"{name}: continuous-time model (dt=0); expected a discrete-time model here. In a scenario give it "
+                "as it is, with the scenario's Ts (it is discretised at Ts: zoh for plants and models, tustin for "
+                "controllers, or the table's discretize = ...), or discretise it first (toolbox.core.systems.discretize)"
             )
         num, den, mdt = model.num[0][0], model.den[0][0], model.dt
     elif isinstance(model, (tuple, list)) and len(model) in (2, 3):
@@ -198,23 +234,42 @@ def relative_degree(tf: control.TransferFunction) -> int:
     return den.size - num.size
 
 
-def stability(tf_or_den: control.TransferFunction | Sequence[float]) -> tuple[str, np.ndarray]:
-    """Classify the poles of a discrete model.
+def _den(tf_or_den: control.TransferFunction | Sequence[float]) -> np.ndarray:
+    if isinstance(tf_or_den, control.TransferFunction):
+        return coefficients(tf_or_den)[1]
+    return np.asarray(tf_or_den, float)
+
+
+def integrators(tf_or_den: control.TransferFunction | Sequence[float]) -> tuple[int, np.ndarray]:
+    """The multiplicity of the pole at z = 1 and the denominator with it divided out.
+
+    Synthetic division by (z - 1), repeated while its remainder (the next Taylor coefficient of den about
+    z = 1) is below :data:`INTEGRATOR_TOL` times sum|den|.
 
     Returns
     -------
-    kind : {"stable", "marginal", "unstable"}
-        ``unstable``: a pole with |p| > 1 + UNSTABLE_POLE_TOL, or a repeated pole on
-        the unit circle (within CIRCLE_TOL).  ``marginal``: simple poles on the circle
-        only (integrators, as in the paper's plant (36)).  ``stable``: all |p| < 1.
-    culprits : ndarray
-        The poles that decided the classification (empty for ``stable``).
+    m : int
+        How many poles the denominator has at z = 1 (0: none).
+    rest : ndarray
+        den / (z - 1)^m, descending powers of z.
     """
-    if isinstance(tf_or_den, control.TransferFunction):
-        den = coefficients(tf_or_den)[1]
-    else:
-        den = np.asarray(tf_or_den, float)
-    poles = np.roots(den) if den.size > 1 else np.zeros(0, complex)
+    den = _den(tf_or_den)
+    scale = float(np.sum(np.abs(den)))
+    m, rest = 0, den
+    while rest.size > 1:
+        q = np.zeros(rest.size - 1)
+        acc = 0.0
+        for i, c in enumerate(rest[:-1]):   # Horner at z = 1: q holds the quotient, acc the running value
+            acc = acc + c
+            q[i] = acc
+        if abs(acc + rest[-1]) > INTEGRATOR_TOL * scale:
+            break
+        m, rest = m + 1, q
+    return m, rest
+
+
+def _classify(poles: np.ndarray) -> tuple[str, np.ndarray]:
+    """The poles' classification without integrators set apart (:func:`stability`)."""
     mags = np.abs(poles)
     outside = poles[mags > 1.0 + UNSTABLE_POLE_TOL]
     on_circle = poles[np.abs(mags - 1.0) <= CIRCLE_TOL]
@@ -227,6 +282,50 @@ def stability(tf_or_den: control.TransferFunction | Sequence[float]) -> tuple[st
     return "stable", np.zeros(0, complex)
 
 
+def stability(tf_or_den: control.TransferFunction | Sequence[float],
+              max_integrators: int = MAX_INTEGRATORS) -> tuple[str, np.ndarray]:
+    """Classify the poles of a discrete model.
+
+    A pole at z = 1 of multiplicity up to :data:`MAX_INTEGRATORS` (found on the coefficients,
+    :func:`integrators`) is an integrator and counts as marginal: a motion axis's plant from force to position
+    is a double integrator 1/(m s^2), whose ZOH has a double pole at z = 1, and a stabilising controller closes
+    the loop around it (the closed loop is checked on its own).  Elsewhere on the circle only simple poles are
+    marginal: a repeated pole at z = -1 or a repeated complex pair grows like k (-1)^k or k cos(w k) under no
+    input, and the ZOH of no rigid body puts one there.
+
+    Parameters
+    ----------
+    tf_or_den : control.TransferFunction or sequence of float
+        The model, or its denominator in descending powers of z.
+    max_integrators : int
+        Poles at z = 1 that count as marginal (a closed loop's check passes 1: a closed loop that keeps a
+        double integrator does not stabilise the plant).
+
+    Returns
+    -------
+    kind : {"stable", "marginal", "unstable"}
+        ``unstable``: a pole with |p| > 1 + UNSTABLE_POLE_TOL, a repeated pole on the unit circle (within
+        CIRCLE_TOL) other than z = 1, or more than ``max_integrators`` poles at z = 1 (a triple integrator).
+        ``marginal``: simple poles on the circle and up to a double pole at z = 1 (integrators, as in the
+        paper's plant (36) or a double integrator).  ``stable``: all |p| < 1.
+    culprits : ndarray
+        The poles that decided the classification (empty for ``stable``; a pole at z = 1 as 1.0 exactly).
+    """
+    m, rest = integrators(tf_or_den)
+    poles = np.roots(rest) if rest.size > 1 else np.zeros(0, complex)
+    if m == 0:
+        return _classify(poles)
+    kind, culprits = _classify(poles)
+    # a pole of the rest within REPEATED_POLE_TOL of 1 is one more integrator, split off by rounding
+    near_one = poles[np.abs(poles - 1.0) < REPEATED_POLE_TOL]
+    ones = np.ones(m, complex)
+    if m + near_one.size > max_integrators:
+        return "unstable", np.concatenate([ones, near_one, culprits if kind == "unstable" else []])
+    if kind == "unstable":
+        return kind, culprits
+    return "marginal", np.concatenate([ones, culprits])
+
+
 def _fmt_poles(poles: np.ndarray) -> str:
     return ", ".join(f"{p.real:.6g}{p.imag:+.6g}j" if abs(p.imag) > 0 else f"{p.real:.16g}" for p in poles)
 
@@ -235,14 +334,18 @@ def check_stable(tf: control.TransferFunction, name: str, allow_unstable: bool =
                  allow_marginal: bool = True, hint: str = "") -> str:
     """Raise :class:`UnstableModelError` unless the model's poles are acceptable.
 
-    Simple poles on the unit circle pass when ``allow_marginal``; anything unstable
-    passes only with ``allow_unstable``.  Returns the classification.
+    Simple poles on the unit circle and up to a double pole at z = 1 (integrators, :func:`stability`) pass
+    when ``allow_marginal``; anything unstable passes only with ``allow_unstable``.  Returns the
+    classification.
     """
     kind, culprits = stability(tf)
     if kind == "unstable" and not allow_unstable:
+        m = int(np.sum(np.abs(culprits - 1.0) < REPEATED_POLE_TOL))
+        why = (f"{m} poles at z = 1, more than the {MAX_INTEGRATORS} of a double integrator" if m > MAX_INTEGRATORS
+               else "|p| > 1 or repeated on the unit circle away from z = 1")
         raise UnstableModelError(
-            f"{name}: unstable model, poles {_fmt_poles(culprits)} (|p| > 1 or repeated on the unit circle); "
-            f"expected poles inside the unit circle or simple poles on it{hint}"
+            f"{name}: unstable model, poles {_fmt_poles(culprits)} ({why}); expected poles inside the unit "
+            f"circle, simple poles on it, or up to a double pole at z = 1 (a double integrator){hint}"
         )
     if kind == "marginal" and not allow_marginal:
         raise UnstableModelError(
@@ -378,7 +481,8 @@ def casadi_step(tf: control.TransferFunction, name: str = "lti") -> ca.Function:
 
 # ---------------------------------------------------------------------------- a model as a table
 #: The keys of a model table: ``num``/``den`` (descending powers of z), or ``continuous = {num, den}`` with
-#: ``discretize``, or (in Python) ``tf``, a ``control.TransferFunction``.
+#: ``discretize``, or (in Python) ``tf``, a ``control.TransferFunction`` or ``StateSpace`` (a continuous one with
+#: ``discretize`` too).
 LTI_KEYS = ("num", "den", "continuous", "discretize", "tf")
 
 
@@ -420,8 +524,14 @@ class LTISpec:
         return cls(tuple(float(v) for v in num), tuple(float(v) for v in den))
 
     @classmethod
-    def read(cls, table: Mapping[str, Any], where: str, Ts: float) -> LTISpec:
-        """Read the model keys of ``table`` (num/den, continuous/discretize, or tf)."""
+    def read(cls, table: Mapping[str, Any], where: str, Ts: float, default_discretize: str = "zoh") -> LTISpec:
+        """Read the model keys of ``table`` (num/den, continuous/discretize, or tf).
+
+        A continuous-time ``tf`` (TransferFunction or SISO StateSpace) is read as ``continuous = {num, den}`` with
+        its coefficients (a StateSpace's by python-control's ss2tf): discretised at ``Ts`` by ``discretize``
+        (default ``default_discretize``: zoh for plants and models, tustin for controllers), and remembered so,
+        so the scenario writes it back as a file would give it.
+        """
         given = [k for k in ("num", "continuous", "tf") if k in table]
         if len(given) != 1:
             if not given:
@@ -429,9 +539,11 @@ class LTISpec:
                     f"{where}: missing required key 'num' and 'den' (or continuous = {{num, den}})"
                 )
             raise ScenarioKeyError(f"{where}: give one of num/den, continuous, tf; got {', '.join(given)}")
-        if "discretize" in table and "continuous" not in table:
-            raise ScenarioKeyError(f"{where}.discretize: only valid together with {where}.continuous")
-        if "tf" in table:
+        sampled = "continuous" in table or is_continuous(table.get("tf"))
+        if "discretize" in table and not sampled:
+            raise ScenarioKeyError(f"{where}.discretize: only valid together with {where}.continuous or a "
+                                   f"continuous-time {where}.tf")
+        if "tf" in table and not sampled:
             return cls.from_tf(as_tf(table["tf"], where, Ts))
         if "num" in table:
             if "den" not in table:
@@ -439,21 +551,26 @@ class LTISpec:
             num, den = _coeffs(table["num"], f"{where}.num"), _coeffs(table["den"], f"{where}.den")
             return cls.from_tf(as_tf((num, den, Ts), where))
         if "den" in table:
-            raise ScenarioKeyError(f"{where}: unknown key 'den' beside continuous")
-        cont = check_table(table["continuous"], f"{where}.continuous")
-        check_table(cont, f"{where}.continuous", ("num", "den"))
-        for k in ("num", "den"):
-            if k not in cont:
-                raise ScenarioKeyError(f"{where}.continuous: missing required key {k!r}")
-        cnum, cden = _coeffs(cont["num"], f"{where}.continuous.num"), _coeffs(cont["den"], f"{where}.continuous.den")
-        method = check_string(table.get("discretize", "zoh"), f"{where}.discretize", DISCRETIZE_METHODS)
+            raise ScenarioKeyError(f"{where}: unknown key 'den' beside {given[0]}")
+        if "tf" in table:
+            cnum, cden = (tuple(float(v) for v in c) for c in coefficients(siso_tf(table["tf"], where)))
+        else:
+            cont = check_table(table["continuous"], f"{where}.continuous")
+            check_table(cont, f"{where}.continuous", ("num", "den"))
+            for k in ("num", "den"):
+                if k not in cont:
+                    raise ScenarioKeyError(f"{where}.continuous: missing required key {k!r}")
+            cnum = _coeffs(cont["num"], f"{where}.continuous.num")
+            cden = _coeffs(cont["den"], f"{where}.continuous.den")
+        method = check_string(table.get("discretize", default_discretize), f"{where}.discretize", DISCRETIZE_METHODS)
         spec = cls.from_tf(discretize(cnum, cden, Ts, method, where))
         return cls(spec.num, spec.den, (cnum, cden), method)
 
     @classmethod
-    def key_rows(cls) -> list:
-        """The keys of a model table, for the schema reference."""
+    def key_rows(cls, default_discretize: str = "zoh") -> list:
+        """The keys of a model table, for the schema reference (``default_discretize``: as :meth:`read`)."""
         return [KeyRow("num", "list of float", "required", "numerator, descending powers of z"),
                 KeyRow("den", "list of float", "required", "denominator, descending powers of z"),
                 KeyRow("continuous", "{num, den}", "none", "instead of num/den: a continuous model in s"),
-                KeyRow("discretize", "str", "'zoh'", f"how continuous is sampled: {', '.join(DISCRETIZE_METHODS)}")]
+                KeyRow("discretize", "str", repr(default_discretize), "how continuous (or, in Python, a "
+                       f"continuous-time tf) is sampled at Ts: {', '.join(DISCRETIZE_METHODS)}")]
