@@ -91,9 +91,15 @@ from .core.registry import plant_kind
 from .core.schema import check_number, check_string, check_table
 from .core.sections import TOP_LEVEL, ReadContext, WriteContext, sections
 from .core.signals import disturbance_signal, theta_signal
-from .core.systems import check_dt
+from .core.systems import LTI_TYPES, check_dt, is_continuous
 from .core.trust import check_path, fragment
-from .errors import ScenarioError, ScenarioFileNotFoundError, ScenarioKeyError, ScenarioTypeError
+from .errors import (
+    SamplingTimeError,
+    ScenarioError,
+    ScenarioFileNotFoundError,
+    ScenarioKeyError,
+    ScenarioTypeError,
+)
 
 __all__ = ["GRID_TOL", "MAX_SAMPLES", "MAX_TOML_BYTES", "Scenario", "read_scenario", "read_toml",
            "register_builtin_scenarios", "builtin_scenario_names"]
@@ -294,9 +300,12 @@ class Scenario:
         plant = data["plant"]
         if "Ts" in data:
             Ts = check_number(data["Ts"], "Ts", positive=True)
-        elif isinstance(plant, control.TransferFunction) or (isinstance(plant, Mapping) and "tf" in plant):
-            Ts = check_dt(getattr(plant, "dt", None) if not isinstance(plant, Mapping) else
-                          getattr(plant["tf"], "dt", None), "plant")
+        elif isinstance(plant, LTI_TYPES) or (isinstance(plant, Mapping) and "tf" in plant):
+            model = plant["tf"] if isinstance(plant, Mapping) else plant
+            if is_continuous(model):
+                raise SamplingTimeError("scenario: missing required key 'Ts': the plant is a continuous-time model "
+                                        "(dt = 0), discretised at the scenario's Ts; give Ts (or a discrete plant)")
+            Ts = check_dt(getattr(model, "dt", None), "plant")
         else:
             raise ScenarioKeyError("scenario: missing required key 'Ts'")
         ctx = ReadContext(Ts, Path(base_dir).resolve() if base_dir is not None else None)

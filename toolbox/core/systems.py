@@ -195,7 +195,8 @@ def as_tf(model: Any, name: str = "model", dt: float | None = None) -> control.T
             raise SamplingTimeError(
                 f"{name}: continuous-time model (dt=0); expected a discrete-time model here. In a scenario give it "
                 "as it is, with the scenario's Ts (it is discretised at Ts: zoh for plants and models, tustin for "
-                "controllers, or the table's discretize = ...), or discretise it first (toolbox.core.systems.discretize)"
+                "controllers, or the table's discretize = ...), or discretise it first "
+                "(toolbox.core.systems.discretize)"
             )
         num, den, mdt = model.num[0][0], model.den[0][0], model.dt
     elif isinstance(model, (tuple, list)) and len(model) in (2, 3):

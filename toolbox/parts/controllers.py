@@ -34,10 +34,17 @@ from ..core.blocks import Designable, LTIBlock
 from ..core.registry import ControllerKind, controller_kind, controller_names, register_controller
 from ..core.schema import check_bool, check_number, check_table
 from ..core.sections import KeyRow, ReadContext, Section, key, key_rows, register_section
-from ..core.systems import LTI_KEYS, LTISpec
+from ..core.systems import LTI_KEYS, LTI_TYPES, LTISpec
 from ..errors import ModelError, ScenarioKeyError
 
-__all__ = ["Cascade", "ControllerSettings", "PD", "PDController", "TF", "TwoDOF", "pd_numerator", "read_controller"]
+__all__ = ["CONTROLLER_DISCRETIZE", "Cascade", "ControllerSettings", "PD", "PDController", "TF", "TwoDOF",
+           "pd_numerator", "read_controller"]
+
+#: How a continuous-time controller (a ``continuous = {num, den}`` table or, in Python, a continuous
+#: ``control.TransferFunction``/``StateSpace``) is sampled unless its table says ``discretize``: Tustin, which keeps
+#: a controller's stability and its frequency response near crossover; plants and models default to ZOH, the
+#: exact sample of a plant behind a DAC's hold.
+CONTROLLER_DISCRETIZE = "tustin"
 
 _ALLOW_DOC = "simulate even if the nominal closed loop (theta = 1) is unstable"
 
@@ -127,7 +134,7 @@ class TF(ControllerSettings):
         check_table(table, where, ("kind", *LTI_KEYS, "allow_unstable_loop"))
         allow = check_bool(table.get("allow_unstable_loop", False), f"{where}.allow_unstable_loop")
         spec = {k: v for k, v in table.items() if k not in ("kind", "allow_unstable_loop")}
-        return cls(allow_unstable_loop=allow, model=LTISpec.read(spec, where, Ts))
+        return cls(allow_unstable_loop=allow, model=LTISpec.read(spec, where, Ts, CONTROLLER_DISCRETIZE))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -174,7 +181,8 @@ class TwoDOF(ControllerSettings):
 
     @classmethod
     def _read(cls, table, where, Ts):
-        return {k: LTISpec.read(check_table(table[k], f"{where}.{k}"), f"{where}.{k}", Ts) for k in cls.KEYS}
+        return {k: LTISpec.read(check_table(table[k], f"{where}.{k}"), f"{where}.{k}", Ts, CONTROLLER_DISCRETIZE)
+                for k in cls.KEYS}
 
 
 def pd_numerator(kp: Any, kd: Any, Ts: float) -> Any:
@@ -239,7 +247,7 @@ for _cls, _summary in ((TF, "any proper C(z) on e"),
 def read_controller(table: Any, ctx: ReadContext) -> ControllerSettings:
     """The ``[controller]`` table: a ``control.TransferFunction`` (Python) is kind ``tf``."""
     where = "controller"
-    if isinstance(table, control.TransferFunction):
+    if isinstance(table, LTI_TYPES):
         table = {"kind": "tf", "tf": table}
     t = check_table(table, where)
     if "kind" not in t:
@@ -252,7 +260,7 @@ def _kinds() -> dict[str, tuple[str, list[KeyRow]]]:
     out = {}
     for name in controller_names():
         k = controller_kind(name)
-        rows = key_rows(k.settings) if not issubclass(k.settings, TF) else LTISpec.key_rows() + \
+        rows = key_rows(k.settings) if not issubclass(k.settings, TF) else LTISpec.key_rows(CONTROLLER_DISCRETIZE) + \
             [r for r in key_rows(k.settings) if r.name == "allow_unstable_loop"]
         out[name] = (k.summary, rows)
     return out

@@ -12,13 +12,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import control
-
 from ..core.filters import PAPER_Q, FilterSpec
 from ..core.registry import ILC_FEEDFORWARD, estimator_names, feedforward_names
 from ..core.schema import check_bool, check_number, check_string, check_table
 from ..core.sections import KeyRow, ReadContext, Section, register_section
-from ..core.systems import LTI_KEYS, LTISpec
+from ..core.systems import LTI_KEYS, LTI_TYPES, LTISpec
 from ..errors import ScenarioKeyError, ScenarioTypeError
 from .estimators import Bounds, identifications
 from .feedforward import (
@@ -178,7 +176,7 @@ def read_model(table: Any, ctx: ReadContext) -> LTISpec | None:
     """``[model]``: the model the feedforward inverts (default: the nominal plant P)."""
     if table is None:
         return None
-    m = {"tf": table} if isinstance(table, control.TransferFunction) else check_table(table, "model")
+    m = {"tf": table} if isinstance(table, LTI_TYPES) else check_table(table, "model")
     check_table(m, "model", LTI_KEYS)
     return LTISpec.read(m, "model", ctx.Ts)
 

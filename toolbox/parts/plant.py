@@ -39,7 +39,7 @@ from ..core.registry import plant_kind, plant_names
 from ..core.schema import check_bool, check_number, check_string, check_table
 from ..core.sections import KeyRow, ReadContext, Section, WriteContext, register_section
 from ..core.signals import THETA_KINDS, Rule, kind_rows, rule_table
-from ..core.systems import LTI_KEYS, DirectForm, LTISpec, relative_degree, shift_window
+from ..core.systems import LTI_KEYS, LTI_TYPES, DirectForm, LTISpec, relative_degree, shift_window
 from ..errors import AlgebraicLoopError, ModelError, ScenarioKeyError, ScenarioTypeError
 
 __all__ = ["THETA_ACTS_ON", "SWITCH_FORMS", "VariableGainPlant", "Actuator", "check_plant_models", "gain_plant_lti",
@@ -303,7 +303,7 @@ _PLANT_KEYS = (*LTI_KEYS, "theta_acts_on", "allow_unstable", "theta", "switch", 
 
 
 def _read_switch(sw: Any, Ts: float) -> SwitchSpec:
-    if isinstance(sw, control.TransferFunction):
+    if isinstance(sw, LTI_TYPES):
         raise ScenarioTypeError("plant.switch: expected a table with 'at' and the model P'")
     sw = check_table(sw, "plant.switch")
     check_table(sw, "plant.switch", ("at", "form", *LTI_KEYS))
@@ -318,7 +318,7 @@ def read_plant(table: Any, ctx: ReadContext) -> PlantSpec:
     """The ``[plant]`` table (a ``control.TransferFunction`` in Python is its model); the kind's parameters are
     prepared and checked by the kind (:class:`toolbox.core.registry.PlantKind`), which may also give the model
     where the table states none."""
-    t = check_table({"tf": table} if isinstance(table, control.TransferFunction) else table, "plant")
+    t = check_table({"tf": table} if isinstance(table, LTI_TYPES) else table, "plant")
     check_table(t, "plant", _PLANT_KEYS)
     name = check_string(t.get("kind", PlantSpec.kind), "plant.kind")
     params = dict(check_table(t.get("params", {}), "plant.params"))
