@@ -8,6 +8,8 @@
     python -m toolbox plot-sweep DIR [--metric rms_e] [--x AXIS] [--y AXIS]
     python -m toolbox codegen SCENARIO --out DIR [--method vpm+dob]
     python -m toolbox design SPEC.toml --out DIR
+    python -m toolbox experiment SCENARIO --out DIR [--signal multisine|chirp] [--band F1,F2] [--period P]
+        [--periods M] [--amplitude A] [--inject input|reference] [--seed S] [--velocity V] [--method M]
     python -m toolbox identify LOG.csv --out DIR [--order NB,NA] [--delay D] [--method frf|oe] [--period P]
     python -m toolbox schema [--format md|json]   (every scenario table and key, from the declarations)
     python -m toolbox cache info|prune|clear [--max-mb MB]   (the compiled-loop cache on disk)
@@ -159,6 +161,32 @@ def _cmd_design(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_experiment(args: argparse.Namespace) -> int:
+    from .sysid.experiment import experiment
+    from .sysid.identify import parse_count, parse_floats
+
+    band = parse_floats(args.band, "--band", 2)
+    velocity = parse_floats(args.velocity, "--velocity", 1)
+    signal = {"signal": args.signal, "band": tuple(band) if band else None, "seed": parse_count(args.seed, "--seed")
+              or 0, "period": parse_count(args.period, "--period") or 2048,
+              "periods": parse_count(args.periods, "--periods") or 8,
+              "amplitude": parse_floats(args.amplitude, "--amplitude", 1)[0] if args.amplitude else 1.0}
+    if args.keep_reference and velocity:
+        raise ToolboxError("--keep-reference and --velocity: give one (the scenario's reference, or r = V t)")
+    ride = None if args.keep_reference else (velocity[0] if velocity else 0.0)
+    lg, paths = experiment(args.scenario, args.out, inject=args.inject, velocity=ride, method=args.method, **signal)
+    m = lg.meta
+    band_txt = f"{m['band'][0]:.4g} .. {m['band'][1]:.4g} Hz" if m.get("band") else ""
+    what = (f"multisine of {m['periods'] if 'periods' in m else signal['periods']} x {m['period']} samples, "
+            f"{len(m['lines'])} lines" if m["signal"] == "multisine" else "log chirp")
+    rms = {c: float((lg.column(c) ** 2).mean() ** 0.5) for c in ("u", "y", "w")}
+    ref = "the scenario's reference" if ride is None else ("standstill" if ride == 0 else f"r = {ride:g} t")
+    print(f"experiment on {m['scenario']}: {what} {band_txt}, injected at the {m['inject']}, on {ref}, {lg.N} "
+          f"samples (Ts = {lg.Ts} s), RMS w {rms['w']:.4g}, u {rms['u']:.4g}, y {rms['y']:.4g}; wrote {paths[0]}, "
+          f"{paths[1]}")
+    return 0
+
+
 def _cmd_identify(args: argparse.Namespace) -> int:
     import warnings
 
@@ -269,6 +297,23 @@ def _parser() -> argparse.ArgumentParser:
     de.add_argument("spec")
     de.add_argument("--out", required=True)
     de.set_defaults(func=_cmd_design)
+    ex = sub.add_parser("experiment", help="a closed-loop identification experiment on a scenario's plant "
+                                           "(toolbox.sysid): log.csv, log.json")
+    ex.add_argument("scenario")
+    ex.add_argument("--out", required=True, help="output directory (log.csv, log.json)")
+    ex.add_argument("--signal", choices=("multisine", "chirp"), default="multisine")
+    ex.add_argument("--band", default=None, help="F1,F2 [Hz] (default: 1 / (P Ts) .. 0.25 / Ts)")
+    ex.add_argument("--period", default=None, help="P: samples a period (default 2048)")
+    ex.add_argument("--periods", default=None, help="M: periods (default 8; the chirp lasts M P samples)")
+    ex.add_argument("--amplitude", default=None, help="A: the multisine's RMS, the chirp's peak (default 1)")
+    ex.add_argument("--inject", choices=("input", "reference"), default="input",
+                    help="where w enters: the plant input (u = C[e] + u_ff + w, default) or the reference")
+    ex.add_argument("--seed", default=None, help="the multisine's phases (default 0)")
+    ex.add_argument("--velocity", default=None, help="V: ride on a constant-velocity move r = V t (default 0: "
+                                                     "standstill, r = 0)")
+    ex.add_argument("--keep-reference", action="store_true", help="ride on the scenario's own reference instead")
+    ex.add_argument("--method", default="none", help="the method the loop runs (default none: the controller)")
+    ex.set_defaults(func=_cmd_experiment)
     idf = sub.add_parser("identify", help="a plant model from an experiment's log (toolbox.sysid): FRF, fit, "
                                           "model.toml, report")
     idf.add_argument("log", help="log.csv (t, u, y; r, u_ff, w where present; log.json beside it read)")

@@ -64,7 +64,7 @@ from ..parts.nonlinear import (
     prepare_ode_params,
 )
 from ..parts.plant import Actuator, VariableGainPlant
-from ..parts.vpm import EstimatorBlock, IdentificationSystem
+from ..parts.vpm import EstimatorBlock, IdentificationSystem, check_qs_input
 from .methods import Method, parse_method
 
 __all__ = ["RECORDED", "ESTIMATOR_RECORDED", "Parts", "Context", "bf_theta", "reference_basis", "resolve_method",
@@ -503,9 +503,7 @@ def build_loop(scenario, method: str | Method | None = None, estimator: str | No
     ident: tuple = ()
     if est is not None and kind.observes:
         cfg = scenario.method
-        if cfg.qs_input == "parallel_loop" and scenario.controller_parts[1] is not None:
-            raise ScenarioKeyError(f"method.qs_input = 'parallel_loop' copies a one-degree-of-freedom controller; "
-                                   f"the scenario's is {scenario.controller.kind!r}: use 'u' or 'u_minus_ud'")
+        check_qs_input(cfg.qs_input, scenario.controller.kind, scenario.controller_parts[1] is not None)
         c = scenario.controller
         ident = (
             IdentificationSystem(model=scenario.model_tf, qs_input=cfg.qs_input, controller=scenario.controller_tf,

@@ -6,6 +6,8 @@ constructor raised when it did this work:
 
 * the scenario's own method is one this version can run (the method grammar, :mod:`toolbox.assembly.methods`),
   and its feedforward kind's own check (``FeedforwardKind.check_scenario``: mvpm builds its model);
+* for each method that inverts the model exactly (feedforward or DOB), the model's zeros
+  (:func:`check_exact_inverse`);
 * the Q filters are proper, stable and of unit DC gain at Ts;
 * P and P' are proper, of one order, their switch ``form`` possible (:func:`toolbox.parts.plant.
   check_plant_models`), stable unless ``allow_unstable``;
@@ -33,13 +35,15 @@ import numpy as np
 from ..core.registry import feedforward_kind
 from ..core.systems import check_stable, coefficients, integrators, stability
 from ..errors import IdentificationWarning, StabilityWarning, UnstableModelError
+from ..parts.feedforward import exact_inverse
 from ..parts.mvpm import MVPMSettings, model_of
 from ..parts.plant import check_plant_models
+from ..parts.vpm import check_qs_input
 from ..scenario import Scenario, read_scenario
 from .methods import ILC, Method, parse_method, scenario_method_name
 
-__all__ = ["THETA_GRID_POINTS", "check_identification", "check_loop_stability", "load_scenario", "theta_grid",
-           "validate"]
+__all__ = ["THETA_GRID_POINTS", "check_exact_inverse", "check_identification", "check_loop_stability", "load_scenario",
+           "theta_grid", "validate"]
 
 #: How far up the stack the loop-stability warning points (the caller of load_scenario, simulate, ...).
 _STACKLEVEL = 5
@@ -63,6 +67,12 @@ def validate(scenario: Scenario, methods: Iterable[str | Method] = ()) -> Scenar
         if mm.name not in done:
             if mm.feedforward != ILC and mm.kind.check_scenario is not None:
                 mm.kind.check_scenario(scenario)
+            if mm.feedforward != ILC and (mm.kind.takes_inverse or mm.dob):
+                check_exact_inverse(scenario, mm)
+            # an estimator observes or drives the loop: the scenario's (or the method needs one: the build names it)
+            if mm.feedforward != ILC and mm.kind.observes and (mm.kind.needs_estimator or scenario.method.estimator):
+                check_qs_input(scenario.method.qs_input, scenario.controller.kind,
+                               scenario.controller_parts[1] is not None)
             check_identification(scenario, mm)
             done.add(mm.name)
     return scenario
@@ -82,6 +92,14 @@ def _check_models(sc: Scenario) -> None:
     if sc.plant.switch is not None:
         check_stable(sc.switch_tf, "plant.switch", sc.plant.allow_unstable, hint=hint)
     check_loop_stability(sc)
+
+
+def check_exact_inverse(sc: Scenario, m: Method) -> None:
+    """A method that inverts the model exactly (its feedforward or its DOB, ``inverse = "exact"``) needs the
+    model's zeros inside ``zero_radius``: refused here, before any run, as the loop's build would refuse it
+    (:func:`toolbox.parts.feedforward.exact_inverse`, cached there, so the build does not repeat the work)."""
+    if (m.inverse or sc.method.inverse) == "exact":
+        exact_inverse(sc.model_tf, "model" if sc.model else "plant (as the model)", sc.method.zero_radius)
 
 
 def load_scenario(spec: str | Path | Scenario, base_dir: str | Path | None = None, where: str = "scenario"

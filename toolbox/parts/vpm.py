@@ -63,7 +63,7 @@ from ..core.blocks import Block, Designable
 from ..core.metrics import theta_metrics
 from ..core.registry import estimator_kind
 from ..core.systems import DirectForm, relative_degree
-from ..errors import AlgebraicLoopError, ModelError
+from ..errors import AlgebraicLoopError, ModelError, ScenarioKeyError
 from .controllers import PDController, pd_numerator
 from .estimators import (
     CASADI,
@@ -76,9 +76,17 @@ from .estimators import (
 )
 
 __all__ = ["QS_INPUTS", "MEASURED_QS_INPUTS", "qs_drive", "DEFAULT_QS_INPUT", "VariableParameterModel",
-           "IdentificationSystem", "EstimatorBlock", "IDENTIFICATIONS", "BIAS_TERMS"]
+           "IdentificationSystem", "EstimatorBlock", "IDENTIFICATIONS", "BIAS_TERMS", "check_qs_input"]
 
 QS_INPUTS = ("u", "u_minus_ud", "parallel_loop")
+
+
+def check_qs_input(qs_input: str, controller_kind: str, two_dof: bool) -> None:
+    """``parallel_loop`` copies the controller as one C(z) on e: refused (ScenarioKeyError) for a controller
+    with a second path on y (cascade, two_dof).  Checked by validation before any run and by the loop's build."""
+    if qs_input == "parallel_loop" and two_dof:
+        raise ScenarioKeyError(f"method.qs_input = 'parallel_loop' copies a one-degree-of-freedom controller; "
+                               f"the scenario's is {controller_kind!r}: use 'u' or 'u_minus_ud'")
 #: The QS inputs made of measured signals (the multi-parameter VPM's QS takes these too).
 MEASURED_QS_INPUTS = ("u", "u_minus_ud")
 

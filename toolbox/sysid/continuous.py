@@ -81,7 +81,10 @@ def _fit_one(frf: FRFEstimate, t: Target, nb: int, na: int, delay: int, ni: int)
     n = na - ni
 
     def res(th):
-        e = sw * (_response(th[:nb + 1], th[nb + 1:], ni, delay, z) - frf.response)
+        try:   # a step of LM to coefficients too large to sample (inf in the state matrix) is a bad step, not a fault
+            e = sw * (_response(th[:nb + 1], th[nb + 1:], ni, delay, z) - frf.response)
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError):
+            return np.full(2 * len(z), 1e100)
         out = np.concatenate([e.real, e.imag])
         return np.where(np.isfinite(out), out, 1e100)
 

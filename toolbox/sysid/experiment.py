@@ -31,14 +31,16 @@ import numpy as np
 from ..assembly.assemble import build_loop, resolve_estimator
 from ..assembly.methods import parse_method
 from ..assembly.validate import load_scenario
+from ..core.schema import check_int, check_string
 from ..core.signals import reference_signal
 from ..errors import ScenarioTypeError
 from ..run.output import scenario_hash
 from ..run.simulate import simulate
 from ..scenario import Scenario
-from .log import Log
+from .excitation import Chirp, Multisine, log_chirp, multisine
+from .log import Log, write_log
 
-__all__ = ["INJECTIONS", "run_experiment"]
+__all__ = ["INJECTIONS", "SIGNALS", "excite", "experiment", "run_experiment"]
 
 #: Where the injection enters the loop (module docstring).
 INJECTIONS = ("input", "reference")
@@ -109,3 +111,45 @@ def _reference_run(sc: Scenario, m, w: np.ndarray, workdir):
         run_sc = Scenario.from_dict({**sc.to_dict(), "reference": {"kind": "table", "file": "reference.csv"}},
                                     base_dir=folder)
         return simulate(run_sc, m)
+
+
+#: The excitations of :func:`excite` (``--signal``).
+SIGNALS = ("multisine", "chirp")
+#: Defaults of :func:`excite`: a period of 2,048 samples (lines 1 / (2048 Ts) apart), 8 periods (the first is the
+#: loop's switch-on transient, dropped by the FRF), 1 RMS unit of the plant input.
+DEFAULT_PERIOD, DEFAULT_PERIODS, DEFAULT_AMPLITUDE = 2048, 8, 1.0
+
+
+def excite(Ts: float, *, signal: str = "multisine", band: tuple[float, float] | None = None,
+           period: int = DEFAULT_PERIOD, periods: int = DEFAULT_PERIODS, amplitude: float = DEFAULT_AMPLITUDE,
+           seed: int = 0) -> Multisine | Chirp:
+    """The injection of ``python -m toolbox experiment``: a multisine of ``periods`` periods of ``period``
+    samples, or a log chirp of the same length, over ``band`` [Hz].
+
+    ``band`` defaults to the first line 1 / (period Ts) up to a quarter of the sampling rate, 0.25 / Ts (half of
+    Nyquist: above it a ZOH plant's response is mostly its hold).  ``amplitude`` is the multisine's RMS and the
+    chirp's peak, in the units of the injection point (the plant input, or the reference).
+    """
+    signal = check_string(signal, "signal", SIGNALS)
+    period = check_int(period, "period", minimum=4)
+    periods = check_int(periods, "periods", minimum=1)
+    if band is None:
+        band = (1.0 / (period * Ts), 0.25 / Ts)
+    if signal == "multisine":
+        return multisine(period, Ts=Ts, band=band, amplitude=amplitude, periods=periods, seed=seed)
+    return log_chirp(band[0], band[1], period * periods * Ts, Ts, amplitude)
+
+
+def experiment(scenario: Scenario | str, out: str | Path, *, inject: str = "input", velocity: float | None = None,
+               method: str = "none", **signal: Any) -> tuple[Log, tuple[Path, Path]]:
+    """``python -m toolbox experiment``: :func:`excite` at the scenario's Ts (``signal``: its keywords), the
+    experiment (:func:`run_experiment`), and ``out/log.csv`` with ``out/log.json`` (:func:`toolbox.sysid.write_log`).
+
+    Returns the log and the two paths.
+    """
+    sc = load_scenario(scenario)
+    w = excite(sc.Ts, **signal)
+    meta = {**w.meta, "seed": signal.get("seed", 0)}
+    lg = run_experiment(sc, w.signal, inject=inject, velocity=velocity, method=method, meta=meta,
+                        workdir=Path(out) if inject == "reference" else None)
+    return lg, write_log(out, lg)

@@ -30,7 +30,7 @@ from .frf import FRFEstimate, estimate_frf
 from .log import COLUMNS, Log, read_log
 from .model import FitResult, write_model
 
-__all__ = ["Identified", "identify", "parse_count", "parse_order"]
+__all__ = ["Identified", "identify", "parse_count", "parse_floats", "parse_order"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,6 +55,20 @@ def parse_order(text: str | None) -> tuple[int, int] | None:
     if nb is None:
         raise ScenarioTypeError(f"--order = {text!r}: expected NB,NA (two integers, the degrees in z, NB < NA)")
     return nb, na
+
+
+def parse_floats(text: str | None, name: str, count: int) -> list[float] | None:
+    """An option's ``count`` comma-separated finite numbers (``--band F1,F2``), None when not given."""
+    if text is None:
+        return None
+    try:
+        vals = [float(p) for p in str(text).split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) != count or not all(np.isfinite(vals)):
+        raise ScenarioTypeError(f"{name} = {text!r}: expected {count} finite number(s)" +
+                                (" separated by a comma" if count > 1 else ""))
+    return vals
 
 
 def parse_count(text: str | None, name: str) -> int | None:
