@@ -74,3 +74,52 @@ def test_bad_experiments_are_refused_by_name(kwargs, match):
     args = {"w": _w(N=64), **kwargs}
     with pytest.raises(ScenarioTypeError, match=match):
         run_experiment(paper.scenario("fig5b"), **args)
+
+
+# ------------------------------------------------------------------------------------------ the experiment CLI
+def test_the_experiment_command_writes_a_log_that_identify_reads(tmp_path, capsys):
+    """``python -m toolbox experiment`` at standstill: the log has every column, log.json the signal; identify
+    fits the paper's plant from it (model within 1e-3 of P over the band: noise-free, 3 periods of 500; measured
+    2.2e-4: what of the switch-on transient outlasts the dropped first period)."""
+    from toolbox.cli import main
+    from toolbox.sysid import estimate_frf, read_model
+
+    out = tmp_path / "exp"
+    scenario = tmp_path / "paper_plant.toml"   # fig5b with theta held at 1: the LTI plant P
+    scenario.write_text(paper.scenario("fig5b").with_values({"plant.theta": {"kind": "constant", "value": 1.0}})
+                        .to_toml())
+    rc = main(["experiment", str(scenario), "--out", str(out), "--period", "500", "--periods", "3", "--band", "0.5,50",
+               "--amplitude", "2", "--seed", "4"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "multisine of 3 x 500 samples" in text and "on standstill" in text
+    lg = read_log(out / "log.csv")
+    assert lg.N == 1500 and lg.meta["period"] == 500 and lg.meta["seed"] == 4 and lg.meta["inject"] == "input"
+    assert lg.meta["band"] == [0.5, 50.0] and np.all(lg.r == 0.0)
+    assert abs(np.sqrt(np.mean(lg.w ** 2)) - 2.0) < 1e-9
+    assert main(["identify", str(out / "log.csv"), "--out", str(tmp_path / "id"), "--order", "1,2"]) == 0
+    model = read_model(tmp_path / "id" / "model.toml")
+    P = paper.scenario("fig5b").plant_tf
+    assert model.dt == P.dt
+    f = estimate_frf(lg).f_hz
+    z = np.exp(2j * np.pi * f * P.dt)
+    H = np.polyval(coefficients(P)[0], z) / np.polyval(coefficients(P)[1], z)
+    Hm = np.polyval(coefficients(model)[0], z) / np.polyval(coefficients(model)[1], z)
+    assert np.median(np.abs(Hm / H - 1)) < 1e-3
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--band", "1"], r"--band = '1': expected 2 finite number\(s\) separated by a comma"),
+    (["--band", "5,1"], r"band"),
+    (["--period", "x"], r"--period = 'x': expected an integer"),
+    (["--amplitude", "-1"], r"amplitude"),
+    (["--velocity", "0.1", "--keep-reference"], r"--keep-reference and --velocity: give one"),
+])
+def test_a_bad_experiment_option_is_one_error_line(tmp_path, capsys, args, match):
+    from toolbox.cli import main
+
+    assert main(["experiment", "fig5b", "--out", str(tmp_path / "x"), "--period", "64", "--periods", "2",
+                 *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1
+    assert __import__("re").search(match, err)
