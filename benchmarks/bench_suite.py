@@ -28,6 +28,10 @@ few repeats, and ratios are taken between figures measured side by side in this 
    Fig. 5(b) over 4 s (N = 1000), each including its convergence check; and the memory each learning
    operator holds (the lifted N x N matrix against J Psi, N x n), also at N = 10,000.
 
+8. ``identify``: ``python -m toolbox identify --method frf`` on 16,384 samples of a periodic closed-loop log
+   (``benchmarks/bench_identify.py``: in this process through the CLI, order given and order by MDL, against
+   numpy's FFT of the columns and ``read_log`` alone; issue 28's goal: at most 2 s).
+
 ``--only a,b`` runs those sections alone and merges them into an existing ``OUT/suite.json`` (each section
 then carries the time it was measured, ``created``; ratios stay within a section).
 
@@ -351,7 +355,17 @@ def ilc_bf(tmp: Path, tiny: bool, rep: int) -> dict:
             "lifted_matrix_MB_at_10000": 1e4 ** 2 * 8 / 1e6, "jpsi_MB_at_10000": 1e4 * n * 8 / 1e6}
 
 
-SECTIONS = ("main_job", "single_run", "sweep", "controller_step", "compile_level", "nonlinear", "ilc_bf")
+def identify(tmp: Path, tiny: bool, rep: int) -> dict:
+    """``identify --method frf`` on a periodic log (module docstring, 8)."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import bench_identify
+
+    d = tmp / "identify"
+    d.mkdir(parents=True, exist_ok=True)
+    return bench_identify.run(d, samples=1024 if tiny else 16384, repeat=rep)
+
+
+SECTIONS = ("main_job", "single_run", "sweep", "controller_step", "compile_level", "nonlinear", "ilc_bf", "identify")
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -384,7 +398,8 @@ def main(argv: list[str] | None = None) -> dict:
                "controller_step": lambda: controller_step(tmp, args.tiny),
                "compile_level": lambda: compile_level(tmp, args.tiny, rep),
                "nonlinear": lambda: nonlinear(tmp, args.tiny, rep),
-               "ilc_bf": lambda: ilc_bf(tmp, args.tiny, rep)}
+               "ilc_bf": lambda: ilc_bf(tmp, args.tiny, rep),
+               "identify": lambda: identify(tmp, args.tiny, rep)}
     try:
         for name in only:
             t0 = time.perf_counter()

@@ -189,6 +189,11 @@ def perf_rows(suite: dict) -> list[dict[str, str]]:
             f"{_ms(ib['ms_per_trial_fixed+ilc:inverse'])} (lifted {ib['ratio_norm_optimal_to_bf']:.1f}x basis "
             f"functions); operator memory at N = 10,000: {ib['lifted_matrix_MB_at_10000']:.0f} MB lifted, "
             f"{ib['jpsi_MB_at_10000']:.2f} MB J Psi")
+    idf = s.get("identify", {})
+    if "order_selected_s" in idf:
+        add(f"`identify --method frf`, {idf['samples']:,} periodic samples (read, FRF, fit, five files, figure), "
+            "order given / selected by MDL", "", f"{idf['order_given_s']:.2f} s / {idf['order_selected_s']:.2f} s "
+            f"({idf['ratio_order_selected_to_read_log']:.0f}x reading the log alone)", "<= 2 s", idf["met"])
     return rows
 
 

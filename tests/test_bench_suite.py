@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-SECTIONS = ("main_job", "single_run", "sweep", "controller_step", "compile_level", "nonlinear", "ilc_bf")
+SECTIONS = ("main_job", "single_run", "sweep", "controller_step", "compile_level", "nonlinear", "ilc_bf", "identify")
 
 
 @pytest.fixture(scope="module")
@@ -36,6 +36,7 @@ def test_suite_runs_at_a_tiny_size_and_writes_every_section(suite):
     assert suite["sections"]["sweep"]["marginal_ms_1_worker"] > 0
     assert suite["sections"]["nonlinear"]["nlsys_max_rel_diff_y"] <= 1e-9
     assert suite["sections"]["ilc_bf"]["lifted_matrix_MB_at_10000"] == 800.0
+    assert suite["sections"]["identify"]["samples"] == 1024 and suite["sections"]["identify"]["order_given_s"] > 0
 
 
 def test_readme_performance_table_comes_from_a_full_suite_run(suite, tmp_path):

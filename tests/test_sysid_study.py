@@ -19,7 +19,7 @@ from toolbox.studies import sysid
 #: Issue 28: M within 2 %, F_v within 5 % (measured over seeds 0-2: 0.05 %, 1.5 %).
 M_RTOL, FV_RTOL = 0.02, 0.05
 #: Issue 28: RMS e with the identified [model] at most 10 % worse than with the true linear model (measured at
-#: seed 0: fig5b 1.000 / 1.002, emps 1.001 / 1.076 for fixed+dob / vpm+dob).
+#: seed 0: fig5b 1.000 / 0.999, emps 0.996 / 0.980 for fixed+dob / vpm+dob; worst of seeds 0-2: 1.076).
 CONTROL_RATIO = 1.10
 
 
