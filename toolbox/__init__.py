@@ -22,6 +22,7 @@ from .assembly.methods import Method, parse_method  # noqa: E402
 from .assembly.validate import load_scenario, validate  # noqa: E402
 from .core import registry, systems  # noqa: E402
 from .core.registry import load_plugins  # noqa: E402
+from .learning import Learned, learn, run_machine  # noqa: E402
 from .parts import ilc as _ilc  # noqa: E402
 from .run import trials  # noqa: E402
 from .run.simulate import (  # noqa: E402
@@ -52,7 +53,10 @@ except PackageNotFoundError:  # running from a checkout without installing
     __version__ = "0.0.0+unknown"
 
 __all__ = [
+    "Learned",
     "Method",
+    "learn",
+    "run_machine",
     "assemble",
     "config",
     "Result",

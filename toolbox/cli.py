@@ -11,6 +11,8 @@
     python -m toolbox experiment SCENARIO --out DIR [--signal multisine|chirp] [--band F1,F2] [--period P]
         [--periods M] [--amplitude A] [--inject input|reference] [--seed S] [--velocity V] [--method M]
     python -m toolbox identify LOG.csv --out DIR [--order NB,NA] [--delay D] [--method frf|oe] [--period P]
+    python -m toolbox learn SCENARIO --log LOG.csv --out DIR [--law LAW] [--state DIR]   (one offline ILC step)
+    python -m toolbox machine SCENARIO [--ff u_ff.csv] --log OUT.csv [--seed S] [--dob]   (a machine's trial)
     python -m toolbox schema [--format md|json]   (every scenario table and key, from the declarations)
     python -m toolbox cache info|prune|clear [--max-mb MB]   (the compiled-loop cache on disk)
     python -m toolbox --compiled ...   (the rolled loop as generated C)
@@ -207,6 +209,31 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_learn(args: argparse.Namespace) -> int:
+    from .learning.files import learn_to_dir
+
+    got, paths = learn_to_dir(args.scenario, args.log, args.out, law=args.law, state=args.state)
+    gains = "" if got.theta_ff is None else "; theta_ff " + ", ".join(f"{k} = {v:.6g}" for k, v in
+                                                                     got.theta_ff.items())
+    print(f"learn ({got.law}) trial {got.state.trial}: RMS e {got.rms_e:.4g}, max |e| {got.max_abs_e:.4g}; "
+          f"predicted next RMS e {got.predicted_rms_e:.4g} (on the model){gains}; wrote "
+          f"{', '.join(str(p) for p in paths.values())}")
+    return 0
+
+
+def _cmd_machine(args: argparse.Namespace) -> int:
+    from .learning.files import machine_to_log
+    from .sysid.identify import parse_count
+
+    lg, paths = machine_to_log(args.scenario, args.log, ff=args.ff, seed=parse_count(args.seed, "--seed"),
+                               dob=args.dob)
+    rms = float(((lg.r - lg.y) ** 2).mean() ** 0.5)
+    print(f"machine {lg.meta['machine']}: {lg.N} samples, u_ff from {args.ff or 'none (0)'}"
+          f"{', with the DOB' if args.dob else ''}, seed {lg.meta['seed']}: RMS e {rms:.4g} (as measured); wrote "
+          f"{paths[0]}, {paths[1]}")
+    return 0
+
+
 def _cmd_schema(args: argparse.Namespace) -> int:
     from .core.sections import schema, schema_markdown
 
@@ -328,6 +355,21 @@ def _parser() -> argparse.ArgumentParser:
     idf.add_argument("--continuous", action="store_true", help="fit a continuous model sampled by ZOH (--order in "
                                                                "s)")
     idf.set_defaults(func=_cmd_identify)
+    le = sub.add_parser("learn", help="one offline ILC step from a trial's log: the next u_ff (toolbox.learn)")
+    le.add_argument("scenario", help="the learner's scenario (model, controller, [ilc]; no [reference] needed)")
+    le.add_argument("--log", required=True, help="the trial's log.csv (t, r, y, u_ff; log format)")
+    le.add_argument("--out", required=True, help="output directory (u_ff.csv, report.md, state/, manifest.json)")
+    le.add_argument("--law", default=None, help="inverse, ptype, norm_optimal or bf (default: the scenario's "
+                                                "[ilc] law, else inverse)")
+    le.add_argument("--state", default=None, help="the previous call's DIR/state (none: the first trial)")
+    le.set_defaults(func=_cmd_learn)
+    ma = sub.add_parser("machine", help="one trial of the scenario's true plant in its own process; a log")
+    ma.add_argument("scenario")
+    ma.add_argument("--ff", default=None, help="u_ff.csv: the feedforward to apply (default none: u_ff = 0)")
+    ma.add_argument("--log", required=True, help="the log to write: OUT.csv (and OUT.json)")
+    ma.add_argument("--seed", default=None, help="the noise's seed this trial (default: the scenario's)")
+    ma.add_argument("--dob", action="store_true", help="with the DOB: u = C[e] + u_ff + u_d")
+    ma.set_defaults(func=_cmd_machine)
     sc = sub.add_parser("schema", help="every table and key of a scenario file, with type, default and doc")
     sc.add_argument("--format", choices=("md", "json"), default="md")
     sc.set_defaults(func=_cmd_schema)

@@ -44,7 +44,15 @@ from ..core.trust import import_function
 from ..errors import ModelError, ScenarioKeyError, SimulationError
 from ..parts.basis import AdaptiveBasisFeedforward, BasisFeedforward, basis_matrix, fit_theta
 from ..parts.dob import DisturbanceObserver
-from ..parts.feedforward import FixedFeedforward, ThetaModel, VPMFeedforward, ZeroFeedforward, approximate_inverse
+from ..parts.feedforward import (
+    FixedFeedforward,
+    TableFeedforward,
+    ThetaModel,
+    VPMFeedforward,
+    ZeroFeedforward,
+    approximate_inverse,
+    feedforward_values,
+)
 from ..parts.mvpm import (
     MVPM_METRIC_KEYS,
     MVPMDisturbanceObserver,
@@ -150,6 +158,13 @@ class Context:
 def _build_none(ctx: Context) -> Parts:
     front = ctx.unit_gain()
     return Parts(ZeroFeedforward(), front, ctx.dob(), ("theta_m",) if front else ())
+
+
+def _build_table(ctx: Context) -> Parts:
+    """u_ff from ``[feedforward] file`` (a learned feedforward replayed, :func:`toolbox.learn`)."""
+    front = ctx.unit_gain()
+    return Parts(TableFeedforward(feedforward_values(ctx.scenario)), front, ctx.dob(),
+                 ("theta_m",) if front else ())
 
 
 def _build_fixed(ctx: Context) -> Parts:
@@ -300,6 +315,9 @@ def _build_mvpm(ctx: Context) -> Parts:
 for _kind in (
     FeedforwardKind("none", _build_none, "no feedforward (the 'without compensation' curves of Fig. 5)",
                     takes_inverse=False),
+    FeedforwardKind("table", _build_table, "u_ff from [feedforward] file, one value a sample: a learned "
+                    "feedforward replayed (toolbox.learn; with a 2-DOF controller no C_y[r] is added)",
+                    takes_inverse=False, check_scenario=feedforward_values),
     FeedforwardKind("fixed", _build_fixed, "the traditional fixed-model inverse z^-d M^-1 (Fig. 1)"),
     FeedforwardKind("invdyn", _build_invdyn, "model-based nonlinear feedforward: the axis library's inverse "
                     "dynamics with friction and offset, (M r'' + F_v r' + F_c s(r') + offset) / g",
@@ -453,7 +471,7 @@ def _controller_blocks(scenario, feedforward: Block) -> tuple[tuple, tuple]:
         return (LTIBlock("controller", ce, "e_meas", "u_fb"),), ()
     blocks = (LTIBlock("controller", ce, "e_meas", "u_fb_e"), LTIBlock("controller_y", cy, "y_meas", "u_fb_y"),
               Sum("controller_sum", "u_fb", ((1.0, "u_fb_e"), (-1.0, "u_fb_y"))))
-    if isinstance(feedforward, ZeroFeedforward):
+    if isinstance(feedforward, (ZeroFeedforward, TableFeedforward)):   # a table is the whole feedforward already
         return blocks, ()
     return blocks + (LTIBlock("feedforward_cy", cy, "r", "u_ff_cy"),), ((1.0, "u_ff_cy"),)
 

@@ -81,7 +81,8 @@ from ..core.sections import Section, key_rows, register_section
 from ..errors import ModelError, ScenarioTypeError, SimulationError, ToolboxError
 
 __all__ = ["ILC_LAWS", "ILCSettings", "ILCConvergenceWarning", "ILCConvergenceError", "BasisConditionError",
-           "ILCResult", "NormOptimalUpdate", "process_sensitivity", "learning_operator", "convergence_bound"]
+           "ILCResult", "NormOptimalUpdate", "process_sensitivity", "learning_operator", "convergence_bound",
+           "signal_update"]
 
 ILC_LAWS = ("inverse", "ptype", "norm_optimal", "bf")
 #: Laws that learn the parameters of a feedforward kind rather than an input signal: law -> the kind.
@@ -267,6 +268,19 @@ def convergence_bound(scenario, settings: ILCSettings, n: int = 3000) -> dict[st
     val = Q * np.abs(1.0 - learning_operator(scenario, settings)[1](w) * T)
     i = int(np.argmax(val))
     return {"sup": float(val[i]), "w_at_sup": float(w[i]), "holds": bool(val[i] < 1.0)}
+
+
+def signal_update(scenario, settings: ILCSettings, e: np.ndarray, u: np.ndarray,
+                  solver: NormOptimalUpdate | None = None) -> np.ndarray:
+    """The next trial's learned input of a signal law from the last trial's error ``e`` and input ``u`` (the
+    module docstring's update): ``norm_optimal`` by ``solver`` (a :class:`NormOptimalUpdate` of the trial's
+    length), the others Q[u + L[e]].  One function for :func:`toolbox.run.trials.run_trials` and
+    :func:`toolbox.learn`, so that a trial learned from a log is the trial learned in the simulation."""
+    if settings.law == "norm_optimal":
+        if solver is None:
+            raise ModelError("ilc: the norm_optimal update needs its NormOptimalUpdate (the lifted QP)")
+        return solver(e, u)
+    return apply_q(settings, scenario.Ts, u + learning_operator(scenario, settings)[0](e))
 
 
 class NormOptimalUpdate:

@@ -25,14 +25,13 @@ from ..parts.ilc import (
     ILCResult,
     ILCSettings,
     NormOptimalUpdate,
-    apply_q,
     convergence_bound,
-    learning_operator,
+    signal_update,
 )
 from .basis_ilc import basis_convergence, basis_learning
 from .single import simulate_single
 
-__all__ = ["run_trials"]
+__all__ = ["convergence_violation", "run_trials"]
 
 
 def run_trials(scenario, method, trials: int | None = None, trial_values: Sequence[Mapping[str, Any]] | None = None,
@@ -62,8 +61,8 @@ def run_trials(scenario, method, trials: int | None = None, trial_values: Sequen
         return _run_basis_trials(sc, m, s, n_trials, values)
     bound = convergence_bound(sc, s)
     if not bound["holds"]:
-        _violation(s, f"ILC {m.name}: sup |Q (1 - L T)| = {bound['sup']:.4g} >= 1 (at {bound['w_at_sup']:.4g} "
-                   "rad/s): monotonic convergence is not guaranteed")
+        convergence_violation(s, f"ILC {m.name}: sup |Q (1 - L T)| = {bound['sup']:.4g} >= 1 (at "
+                              f"{bound['w_at_sup']:.4g} rad/s): monotonic convergence is not guaranteed")
     base = m.without_ilc()
     u = np.zeros(sc.N)
     results, metrics = [], []
@@ -77,16 +76,14 @@ def run_trials(scenario, method, trials: int | None = None, trial_values: Sequen
         if _diverging(m, s, metrics):
             diverged = True
             break
-        e = res.e_meas
         if s.law == "norm_optimal":
             solver = solver or NormOptimalUpdate(sc, s, sc.N)
-            u = solver(e, u)
-        else:
-            u = apply_q(s, sc.Ts, u + learning_operator(sc_j, s)[0](e))
+        u = signal_update(sc_j, s, res.e_meas, u, solver)
     return ILCResult(method=m.name, trials=results, metrics=metrics, bound=bound, diverged=diverged, u_ilc=u)
 
 
-def _violation(s: ILCSettings, msg: str) -> None:
+def convergence_violation(s: ILCSettings, msg: str) -> None:
+    """A failed convergence condition, as ``[ilc] on_violation`` says: an error, a warning, or nothing."""
     if s.on_violation == "error":
         raise ILCConvergenceError(msg)
     if s.on_violation == "warn":
@@ -139,9 +136,10 @@ def _run_basis_trials(sc, m: Method, s: ILCSettings, n_trials: int, values: list
     worst = max(checks, key=lambda t: checks[t]["sup"])
     bound = {**checks[worst], "trial_at_sup": worst, "trials": {t: c["sup"] for t, c in checks.items()}}
     if not bound["holds"]:
-        _violation(s, f"ILC {m.name}: the basis-function update's rate rho(I - gamma (A + W_d)^-1 B_theta) = "
-                   f"{bound['sup']:.4g} >= 1 at theta = {bound['theta_at_sup']:.4g}"
-                   + (f" on trial {worst}'s reference" if len(checks) > 1 else "") + ": theta_ff diverges there")
+        convergence_violation(s, f"ILC {m.name}: the basis-function update's rate rho(I - gamma (A + W_d)^-1 "
+                              f"B_theta) = {bound['sup']:.4g} >= 1 at theta = {bound['theta_at_sup']:.4g}"
+                              + (f" on trial {worst}'s reference" if len(checks) > 1 else "")
+                              + ": theta_ff diverges there")
     theta = bf_theta(scenarios[0])
     thetas = [theta]
     results, metrics = [], []

@@ -175,12 +175,17 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
 
 def write_log(directory: str | Path, log: Log | Mapping[str, Any], meta: Mapping[str, Any] | None = None
               ) -> tuple[Path, Path]:
-    """``directory/log.csv`` (17 significant digits: it reads back bit for bit) and ``directory/log.json``."""
+    """``directory/log.csv`` (17 significant digits: it reads back bit for bit) and ``directory/log.json``; a
+    ``directory`` ending in ``.csv`` is the CSV's own path (``OUT.csv`` and ``OUT.json`` beside it)."""
     lg = read_log(log, meta) if not isinstance(log, Log) else log
     out = Path(directory)
+    if out.suffix == ".csv":
+        csv_path, json_path = out, out.with_suffix(".json")
+        out = out.parent
+    else:
+        csv_path, json_path = out / "log.csv", out / "log.json"
     out.mkdir(parents=True, exist_ok=True)
     cols = [c for c in COLUMNS if lg.column(c) is not None]
-    csv_path, json_path = out / "log.csv", out / "log.json"
     np.savetxt(csv_path, np.column_stack([lg.column(c) for c in cols]), delimiter=",", header=",".join(cols),
                comments="", fmt="%.17g")
     json_path.write_text(json.dumps({"Ts": lg.Ts, **{k: v for k, v in lg.meta.items() if k != "Ts"}}, indent=2,
