@@ -50,8 +50,9 @@ class LearnState:
     def check(self, scenario_hash: str, law: str, settings: dict[str, Any], N: int, Ts: float, dob: bool,
               where: str = "state") -> None:
         """Refuse (StateError) a state of another learning, naming the first field that differs."""
-        mine = {"scenario": self.scenario_hash, "law": self.law, "settings": self.settings, "N": self.N,
-                "Ts": self.Ts, "dob": self.dob}
+        # the hash covers the duration (the log's), so the length is named before it
+        mine = {"law": self.law, "N": self.N, "Ts": self.Ts, "dob": self.dob, "settings": self.settings,
+                "scenario": self.scenario_hash}
         theirs = {"scenario": scenario_hash, "law": law, "settings": settings, "N": N, "Ts": Ts, "dob": dob}
         for k, v in mine.items():
             if _jsonable(v) != _jsonable(theirs[k]):
