@@ -11,7 +11,7 @@ cascade controller, u = C[e] + u_ff, and a log.  Trial 0 runs with u_ff = 0, as 
 on this machine by a closed-loop multisine riding at 0.02 m/s (``model = "identified"``: the continuous fit of
 :mod:`toolbox.sysid`, as ``python -m toolbox experiment`` + ``identify`` give it).  Laws: ``inverse`` with its
 learning filter Q a 2nd-order Butterworth at 100 Hz (the learner's ``[ilc]``; its default law) and at the
-``[ilc]`` default of 10 Hz, ``ptype``, ``bf`` with the default terms (acc, vel) and with the terms the physics
+``[ilc]`` default of 10 Hz, at 100 Hz with the DOB in the machine's loop (and the learner's), ``ptype``, ``bf`` with the default terms (acc, vel) and with the terms the physics
 has (acc, vel, coulomb, const), and ``norm_optimal``, refused at N = 10,000 > ``[ilc] max_samples`` (its row
 says so).  The loop runs in this process with the logs in memory; ``tests/test_learning.py`` shows that the
 same steps through files and a machine process give the same numbers.
@@ -56,6 +56,7 @@ LAWS: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("ptype", "ptype", {}),
     ("bf (acc, vel)", "bf", {"bf.terms": ["acc", "vel"]}),
     ("bf (acc, vel, coulomb, const)", "bf", {"bf.terms": ["acc", "vel", "coulomb", "const"]}),
+    ("inverse, Q 100 Hz, machine and learner with the DOB", "inverse", {"method.dob": True}),
     ("norm_optimal", "norm_optimal", {}),
 )
 MODELS = ("published", "identified")
@@ -108,10 +109,11 @@ def _rms(lg) -> float:
 
 
 def learn_on_machine(machine: Scenario, learner: Scenario, law: str, trials: int) -> dict[str, Any]:
-    """Trial 0 with u_ff = 0, then learn -> replay, ``trials`` logs; their RMS e, the predictions, theta_ff."""
+    """Trial 0 with u_ff = 0, then learn -> replay, ``trials`` logs; their RMS e, the predictions, theta_ff.  The
+    machine runs its DOB where the learner's scenario says the loop has one."""
     ff, state, rms, predicted, bound = None, None, [], [], None
     for j in range(trials):
-        lg = run_machine(machine, ff, seed=j)
+        lg = run_machine(machine, ff, seed=j, dob=bool(learner.method.dob))
         rms.append(_rms(lg))
         got = learn(learner, lg, law=law, state=state)
         ff, state = got.u_ff, got.state
