@@ -44,15 +44,7 @@ from ..core.trust import import_function
 from ..errors import ModelError, ScenarioKeyError, SimulationError
 from ..parts.basis import AdaptiveBasisFeedforward, BasisFeedforward, basis_matrix, fit_theta
 from ..parts.dob import DisturbanceObserver
-from ..parts.feedforward import (
-    FixedFeedforward,
-    TableFeedforward,
-    ThetaModel,
-    VPMFeedforward,
-    ZeroFeedforward,
-    approximate_inverse,
-    feedforward_values,
-)
+from ..parts.feedforward import FixedFeedforward, ThetaModel, VPMFeedforward, ZeroFeedforward, approximate_inverse
 from ..parts.mvpm import (
     MVPM_METRIC_KEYS,
     MVPMDisturbanceObserver,
@@ -72,6 +64,7 @@ from ..parts.nonlinear import (
     prepare_ode_params,
 )
 from ..parts.plant import Actuator, VariableGainPlant
+from ..parts.table_feedforward import TableFeedforward, feedforward_values
 from ..parts.vpm import EstimatorBlock, IdentificationSystem, check_qs_input
 from .methods import Method, parse_method
 

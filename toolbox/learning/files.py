@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from ..core.log import write_log
 from ..run.output import manifest
-from ..sysid.log import write_log
 from .learn import Learned, learn
 from .machine import run_machine
 from .state import write_state

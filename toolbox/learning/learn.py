@@ -39,6 +39,7 @@ import control
 import numpy as np
 
 from ..assembly.validate import validate
+from ..core.log import Log, read_log
 from ..core.signals import REFERENCE_KINDS
 from ..errors import ModelError, ScenarioError, TableFileError
 from ..parts.basis import BF_TERMS, basis_matrix
@@ -55,7 +56,6 @@ from ..run.basis_ilc import basis_convergence, basis_learning, feedforward_loop
 from ..run.output import scenario_hash
 from ..run.trials import convergence_violation
 from ..scenario import Scenario, read_scenario, read_toml
-from ..sysid.log import Log, read_log
 from .state import LearnState, read_state
 
 __all__ = ["Learned", "learn", "learner_scenario"]

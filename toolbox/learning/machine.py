@@ -23,10 +23,10 @@ from typing import Any
 import numpy as np
 
 from ..assembly.validate import load_scenario
+from ..core.log import Log
 from ..core.signals import read_table
 from ..run.output import scenario_hash
 from ..run.simulate import simulate
-from ..sysid.log import Log
 
 __all__ = ["run_machine"]
 

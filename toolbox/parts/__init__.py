@@ -8,7 +8,8 @@
   estimators (Algorithm 1, the bounded closed form, the exact QP, RLS);
 * :mod:`~toolbox.parts.dob`: the disturbance observer of Fig. 3, eqs. (26)-(27);
 * :mod:`~toolbox.parts.ilc`: the ILC laws and their settings;
-* :mod:`~toolbox.parts.mvpm`: the multi-parameter VPM.
+* :mod:`~toolbox.parts.mvpm`: the multi-parameter VPM;
+* :mod:`~toolbox.parts.table_feedforward`: a feedforward from a file (a learned one replayed).
 
 They import :mod:`toolbox.core` only.
 """
@@ -23,4 +24,5 @@ from . import (  # noqa: F401  (each registers its tables: toolbox.core.sections
     mvpm,
     nonlinear,
     plant,
+    table_feedforward,
 )

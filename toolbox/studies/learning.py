@@ -11,7 +11,8 @@ cascade controller, u = C[e] + u_ff, and a log.  Trial 0 runs with u_ff = 0, as 
 on this machine by a closed-loop multisine riding at 0.02 m/s (``model = "identified"``: the continuous fit of
 :mod:`toolbox.sysid`, as ``python -m toolbox experiment`` + ``identify`` give it).  Laws: ``inverse`` with its
 learning filter Q a 2nd-order Butterworth at 100 Hz (the learner's ``[ilc]``; its default law) and at the
-``[ilc]`` default of 10 Hz, at 100 Hz with the DOB in the machine's loop (and the learner's), ``ptype``, ``bf`` with the default terms (acc, vel) and with the terms the physics
+``[ilc]`` default of 10 Hz, at 100 Hz with the DOB in the machine's loop (and the learner's), ``ptype``,
+``bf`` with the default terms (acc, vel) and with the terms the physics
 has (acc, vel, coulomb, const), and ``norm_optimal``, refused at N = 10,000 > ``[ilc] max_samples`` (its row
 says so).  The loop runs in this process with the logs in memory; ``tests/test_learning.py`` shows that the
 same steps through files and a machine process give the same numbers.
