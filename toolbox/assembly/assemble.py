@@ -308,9 +308,6 @@ def _build_mvpm(ctx: Context) -> Parts:
 for _kind in (
     FeedforwardKind("none", _build_none, "no feedforward (the 'without compensation' curves of Fig. 5)",
                     takes_inverse=False),
-    FeedforwardKind("table", _build_table, "u_ff from [feedforward] file, one value a sample: a learned "
-                    "feedforward replayed (toolbox.learn; with a 2-DOF controller no C_y[r] is added)",
-                    takes_inverse=False, check_scenario=feedforward_values),
     FeedforwardKind("fixed", _build_fixed, "the traditional fixed-model inverse z^-d M^-1 (Fig. 1)"),
     FeedforwardKind("invdyn", _build_invdyn, "model-based nonlinear feedforward: the axis library's inverse "
                     "dynamics with friction and offset, (M r'' + F_v r' + F_c s(r') + offset) / g",
@@ -331,6 +328,9 @@ for _kind in (
     FeedforwardKind("oracle_raw", _oracle_builder(clipped=False),
                     "reference: F(z, theta) with the raw true theta (no bounds, no Q)",
                     model_gain="theta", reads_true_theta=True),
+    FeedforwardKind("table", _build_table, "u_ff from [feedforward] file, one value a sample: a learned "
+                    "feedforward replayed (toolbox.learn; with a 2-DOF controller no C_y[r] is added)",
+                    takes_inverse=False, check_scenario=feedforward_values),
 ):
     register_feedforward(_kind)
 
