@@ -332,6 +332,28 @@ def nonlinear(tmp: Path, tiny: bool, rep: int) -> dict:
 
 
 # ---------------------------------------------------------------------------- 7. ILC with basis functions
+def _lifted_update(sc, rep: int) -> dict:
+    """The lifted norm-optimal update alone (no simulation): setup and one solve, the direct solver against the
+    cvxpy law, unbounded and with |u| <= 5 (about a tenth of the samples at the bound on fig5b), on one trial's e."""
+    from toolbox.parts.ilc import ILCSettings, NormOptimalUpdate
+
+    e = toolbox.simulate(sc, "none").e_meas
+    out = {}
+    for tag, u_max in (("unbounded", None), ("bounded", 5.0)):
+        s = ILCSettings(law="norm_optimal", u_max=u_max)
+        for backend in ("direct", "cvxpy"):
+            t0 = time.perf_counter()
+            f = NormOptimalUpdate(sc, s, sc.N, backend=backend)
+            setup = time.perf_counter() - t0
+            u1 = f(e, np.zeros(sc.N))   # the first trial's solve (cold), then warm ones
+            solve = best(lambda: f(0.5 * e, u1), rep)
+            out[f"norm_optimal_{tag}_{backend}_setup_s"] = setup
+            out[f"norm_optimal_{tag}_{backend}_solve_ms"] = solve * 1e3
+        out[f"ratio_norm_optimal_{tag}_cvxpy_to_direct_solve"] = (out[f"norm_optimal_{tag}_cvxpy_solve_ms"]
+                                                                  / out[f"norm_optimal_{tag}_direct_solve_ms"])
+    return out
+
+
 def ilc_bf(tmp: Path, tiny: bool, rep: int) -> dict:
     """Trials of the three ILC laws side by side (module docstring, 7)."""
     import warnings
@@ -347,7 +369,8 @@ def ilc_bf(tmp: Path, tiny: bool, rep: int) -> dict:
             run_trials(sc, m, trials=1)
         t = {m: best(lambda m=m: run_trials(sc, m, trials=trials), rep) for m in methods}
     n = len(sc.bf.terms)
-    return {"case": "fig5b", "samples": sc.N, "trials": trials, "terms": n,
+    lifted = _lifted_update(sc, rep)
+    return {"case": "fig5b", "samples": sc.N, "trials": trials, "terms": n, **lifted,
             **{f"ms_per_trial_{m}": t[m] / trials * 1e3 for m in methods},
             "ratio_norm_optimal_to_bf": t["fixed+ilc:norm_optimal"] / t["bf+ilc:bf"],
             "ratio_inverse_to_bf": t["fixed+ilc:inverse"] / t["bf+ilc:bf"],

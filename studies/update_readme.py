@@ -189,6 +189,14 @@ def perf_rows(suite: dict) -> list[dict[str, str]]:
             f"{_ms(ib['ms_per_trial_fixed+ilc:inverse'])} (lifted {ib['ratio_norm_optimal_to_bf']:.1f}x basis "
             f"functions); operator memory at N = 10,000: {ib['lifted_matrix_MB_at_10000']:.0f} MB lifted, "
             f"{ib['jpsi_MB_at_10000']:.2f} MB J Psi")
+    if "norm_optimal_bounded_direct_solve_ms" in ib:
+        add(f"lifted norm-optimal update at N = {ib['samples']}, setup / one warm solve, unbounded and |u| <= 5: "
+            "direct (Cholesky; exact active set) / the cvxpy law", "",
+            " and ".join(f"{ib[f'norm_optimal_{t}_direct_setup_s']:.2f} s / "
+                         f"{_ms(ib[f'norm_optimal_{t}_direct_solve_ms'])}" for t in ("unbounded", "bounded"))
+            + f" ({ib['ratio_norm_optimal_bounded_cvxpy_to_direct_solve']:.0f}x faster than cvxpy bounded)",
+            "setup <= 2 s, <= 0.2 s a trial", ib["norm_optimal_bounded_direct_setup_s"] <= 2.0
+            and ib["norm_optimal_bounded_direct_solve_ms"] <= 200.0)
     idf = s.get("identify", {})
     if "order_selected_s" in idf:
         add(f"`identify --method frf`, {idf['samples']:,} periodic samples (read, FRF, fit, five files, figure), "

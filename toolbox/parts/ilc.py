@@ -52,7 +52,9 @@ Q filter diverged at the last sample, by 10x per trial, measured).
     u_{j+1} = argmin w_e ||e_{j+1}||^2 + s^2 (w_du ||u_{j+1} - u_j||^2 + w_u ||u_{j+1}||^2),
     s = ||T_lift||_2,
     s.t. |u| <= u_max, with e_{j+1} = e_j - T_lift (u_{j+1} - u_j) on the lifted (Toeplitz) system:
-    a QP, built once in cvxpy with Parameters and solved with OSQP, for short trials.
+    a QP (:class:`NormOptimalUpdate`): its Hessian factored once per trial length, each trial two triangular
+    solves, or with ``u_max`` an exact active-set solve warm-started from the last trial (OSQP where that does
+    not settle); the cvxpy problem as written is kept as ``backend="cvxpy"`` to check it against.
 
 Before running, the sufficient condition for monotonic convergence in the 2-norm,
 ``sup_w |Q (1 - L T)| < 1``, is evaluated with python-control on a frequency grid; when it fails
@@ -82,7 +84,7 @@ from ..errors import ModelError, ScenarioTypeError, SimulationError, ToolboxErro
 
 __all__ = ["ILC_LAWS", "ILCSettings", "ILCConvergenceWarning", "ILCConvergenceError", "BasisConditionError",
            "ILCResult", "NormOptimalUpdate", "process_sensitivity", "learning_operator", "convergence_bound",
-           "signal_update"]
+           "signal_update", "NORM_OPTIMAL_BACKENDS"]
 
 ILC_LAWS = ("inverse", "ptype", "norm_optimal", "bf")
 #: Laws that learn the parameters of a feedforward kind rather than an input signal: law -> the kind.
@@ -283,9 +285,30 @@ def signal_update(scenario, settings: ILCSettings, e: np.ndarray, u: np.ndarray,
     return apply_q(settings, scenario.Ts, u + learning_operator(scenario, settings)[0](e))
 
 
+#: The lifted norm-optimal QP's solvers (:class:`NormOptimalUpdate`): ``direct`` (the default: the cost's
+#: Hessian factored once; OSQP called directly where ``u_max`` bounds u) and ``cvxpy`` (the problem as written,
+#: solved by cvxpy with OSQP: the reference the direct solver is checked against).
+NORM_OPTIMAL_BACKENDS = ("direct", "cvxpy")
+#: OSQP's tolerances for the bounded lifted QP where the active-set solve does not settle (its fallback).
+NORM_OPTIMAL_EPS = 1e-10
+#: Pivoting steps of the bounded lifted QP's exact active-set solve before OSQP takes over.
+BOX_QP_ITERATIONS = 50
+
+
 class NormOptimalUpdate:
-    """The lifted norm-optimal update (law ``norm_optimal``) as a cvxpy DPP problem, built once per trial
-    length; :func:`toolbox.run.trials.run_trials` calls it after each trial.
+    """The lifted norm-optimal update (law ``norm_optimal``), built once per trial length;
+    :func:`toolbox.run.trials.run_trials` and :func:`toolbox.learn` call it after each trial.
+
+    With T the lifted (lower-triangular Toeplitz) process sensitivity and s = ||T||_2^2, the cost of the module
+    docstring is u^T H u - 2 g^T u + const with
+
+        H = w_e T^T T + s (w_du + w_u) I,     g = w_e T^T (e_j + T u_j) + s w_du u_j,
+
+    so without ``u_max`` the update is u_{j+1} = H^-1 g: H (symmetric positive definite when w_du + w_u > 0, or
+    when T is invertible) is Cholesky-factored once and each trial is two triangular solves.  With ``u_max`` it
+    is the box-constrained QP min u^T H u - 2 g^T u, |u| <= u_max, solved exactly by block principal pivoting
+    from the last trial's active set (a Cholesky of the free block a step), with OSQP (set up once, P = 2 H,
+    A = I, only q updated) where that does not settle.
 
     Parameters
     ----------
@@ -295,20 +318,21 @@ class NormOptimalUpdate:
         The weights and ``u_max``; ``max_samples`` bounds N.
     N : int
         Samples of a trial.
+    backend : {"direct", "cvxpy"}
+        :data:`NORM_OPTIMAL_BACKENDS`.
 
     Raises
     ------
     ModelError
-        N exceeds ``settings.max_samples``.
+        N exceeds ``settings.max_samples``; a singular H (w_du = w_u = 0 with a strictly proper T).
 
     Notes
     -----
     Called with the last trial's error and input, ``(e, u)``, it returns the next trial's input.
     """
 
-    def __init__(self, scenario, settings: ILCSettings, N: int):
-        import cvxpy as cp
-
+    def __init__(self, scenario, settings: ILCSettings, N: int, backend: str = "direct"):
+        check_string(backend, "norm_optimal backend", NORM_OPTIMAL_BACKENDS)
         if N > settings.max_samples:
             raise ModelError(f"ilc: norm_optimal lifts the trial into an N x N problem; N = {N} exceeds "
                              f"ilc.max_samples = {settings.max_samples} (shorten the trial or raise it)")
@@ -321,25 +345,99 @@ class NormOptimalUpdate:
         self.T = scipy.linalg.toeplitz(h, np.zeros(N))
         # input weights are relative to ||T||^2, so that they mean the same on any plant scale
         scale = float(np.linalg.norm(self.T, 2)) ** 2
+        s = settings
+        self.backend, self.u_max = backend, s.u_max
+        self.w_e, self.w_du, self.w_u = float(s.weight_e), float(s.weight_du) * scale, float(s.weight_u) * scale
+        if backend == "cvxpy":
+            self._build_cvxpy(N)
+            return
+        H = self.w_e * (self.T.T @ self.T)
+        H[np.diag_indices(N)] += self.w_du + self.w_u
+        if self.u_max is None:
+            try:
+                self._chol = scipy.linalg.cho_factor(H, check_finite=False)
+            except np.linalg.LinAlgError:
+                raise ModelError("ilc: norm_optimal's Hessian w_e T^T T + s (w_du + w_u) I is singular (T is "
+                                 "strictly proper); expected weight_du or weight_u > 0") from None
+            return
+        self._H = H
+        self._active = np.zeros(N)          # the last trial's active set: the warm start of the next
+        self._osqp = None                   # the fallback, set up on first need
+
+    def _build_cvxpy(self, N: int) -> None:
+        import cvxpy as cp
+
         self.u = cp.Variable(N)
         self.e_prev, self.u_prev = cp.Parameter(N), cp.Parameter(N)
-        s = settings
         e_next = self.e_prev - self.T @ (self.u - self.u_prev)
-        cost = s.weight_e * cp.sum_squares(e_next) + s.weight_du * scale * cp.sum_squares(self.u - self.u_prev)
-        if s.weight_u:
-            cost += s.weight_u * scale * cp.sum_squares(self.u)
-        cons = [cp.abs(self.u) <= s.u_max] if s.u_max is not None else []
+        cost = self.w_e * cp.sum_squares(e_next) + self.w_du * cp.sum_squares(self.u - self.u_prev)
+        if self.w_u:
+            cost += self.w_u * cp.sum_squares(self.u)
+        cons = [cp.abs(self.u) <= self.u_max] if self.u_max is not None else []
         self.problem = cp.Problem(cp.Minimize(cost), cons)
 
     def __call__(self, e: np.ndarray, u: np.ndarray) -> np.ndarray:
-        import cvxpy as cp
+        e, u = np.asarray(e, float), np.asarray(u, float)
+        if self.backend == "cvxpy":
+            import cvxpy as cp
 
-        self.e_prev.value, self.u_prev.value = e, u
-        self.problem.solve(solver=cp.OSQP, eps_abs=1e-9, eps_rel=1e-9, max_iter=200_000, warm_start=True)
-        if self.u.value is None:
-            raise SimulationError(f"ilc: the norm-optimal QP failed ({self.problem.status})")
-        return np.asarray(self.u.value)
+            self.e_prev.value, self.u_prev.value = e, u
+            self.problem.solve(solver=cp.OSQP, eps_abs=1e-9, eps_rel=1e-9, max_iter=200_000, warm_start=True)
+            if self.u.value is None:
+                raise SimulationError(f"ilc: the norm-optimal QP failed ({self.problem.status})")
+            return np.asarray(self.u.value)
+        g = self.w_e * (self.T.T @ (e + self.T @ u)) + self.w_du * u
+        if self.u_max is None:
+            return scipy.linalg.cho_solve(self._chol, g, check_finite=False)
+        x = self._box_qp(g)
+        return x if x is not None else self._osqp_solve(g)
 
+    def _box_qp(self, g: np.ndarray) -> np.ndarray | None:
+        """min x^T H x - 2 g^T x, |x| <= u_max, by block principal pivoting (Judice & Pires 1994) from the last
+        trial's active set: on a guess of the samples at a bound, the free ones solve H_ff x_f = g_f - H_fa x_a
+        exactly (Cholesky); free ones past a bound join it, bound ones whose multiplier has the wrong sign leave
+        it, until the KKT conditions hold.  None when it does not settle in :data:`BOX_QP_ITERATIONS` (then OSQP
+        solves it)."""
+        H, b = self._H, float(self.u_max)
+        at = self._active.copy()
+        for _ in range(BOX_QP_ITERATIONS):
+            free = at == 0.0
+            x = at * b
+            if free.any():
+                try:
+                    c = scipy.linalg.cho_factor(H[np.ix_(free, free)], check_finite=False)
+                except np.linalg.LinAlgError:
+                    return None
+                x[free] = scipy.linalg.cho_solve(c, g[free] - H[np.ix_(free, ~free)] @ x[~free], check_finite=False)
+            out = free & (np.abs(x) > b)
+            lam = -2.0 * (H @ x - g) * at              # the multipliers of the active bounds (>= 0 at the optimum)
+            back = ~free & (lam < 0.0)
+            if not out.any() and not back.any():
+                self._active = at
+                return x
+            at[out] = np.sign(x[out])
+            at[back] = 0.0
+        return None
+
+    def _osqp_solve(self, g: np.ndarray) -> np.ndarray:
+        """The bounded QP by OSQP (set up once: P = 2 H, A = I; only q changes), to :data:`NORM_OPTIMAL_EPS`."""
+        import osqp
+        import scipy.sparse as sps
+
+        N, b = g.size, float(self.u_max)
+        if self._osqp is None:
+            self._osqp = osqp.OSQP()
+            self._osqp.setup(P=sps.csc_matrix(np.triu(2.0 * self._H)), q=-2.0 * g, A=sps.identity(N, format="csc"),
+                             l=np.full(N, -b), u=np.full(N, b), eps_abs=NORM_OPTIMAL_EPS, eps_rel=NORM_OPTIMAL_EPS,
+                             max_iter=200_000, polish=False, warm_starting=True, verbose=False)
+        else:
+            self._osqp.update(q=-2.0 * g)
+        res = self._osqp.solve()
+        if res.info.status_val not in (1, 2):   # solved, solved inaccurate
+            raise SimulationError(f"ilc: the norm-optimal QP failed (OSQP: {res.info.status})")
+        x = np.clip(np.asarray(res.x, float), -b, b)
+        self._active = np.where(x >= b * (1 - 1e-9), 1.0, np.where(x <= -b * (1 - 1e-9), -1.0, 0.0))
+        return x
 
 @dataclass(frozen=True)
 class ILCResult:
@@ -381,7 +479,8 @@ ILC_KEY_DOCS: dict[str, str] = {
 LAWS: dict[str, tuple[str, tuple[str, ...]]] = {
     "inverse": ("u_{j+1} = Q[u_j + gamma z^-d P^-1 e_j]: the model-inverse law", ("gamma", "q_filter")),
     "ptype": ("u_{j+1} = Q[u_j + gamma e_j(k + lead)]: P-type with lead", ("gamma", "lead", "q_filter")),
-    "norm_optimal": ("the lifted N x N norm-optimal QP (cvxpy/OSQP), optionally |u| <= u_max",
+    "norm_optimal": ("the lifted N x N norm-optimal QP (Cholesky once; an exact active set with u_max), "
+                     "optionally |u| <= u_max",
                      ("weight_e", "weight_du", "weight_u", "u_max", "max_samples")),
     "bf": ("the basis-function feedforward's theta_ff learned by a norm-optimal step (toolbox.run.basis_ilc)",
            ("gamma", "weight_e", "weight_dtheta", "max_condition")),

@@ -7,6 +7,8 @@ a trial is a single-run method, run by :mod:`toolbox.run.single` below both.
 
 from __future__ import annotations
 
+import sys
+import time
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
@@ -31,16 +33,20 @@ from ..parts.ilc import (
 from .basis_ilc import basis_convergence, basis_learning
 from .single import simulate_single
 
-__all__ = ["convergence_violation", "run_trials"]
+__all__ = ["PROGRESS_AFTER_S", "convergence_violation", "run_trials"]
+
+#: Trials that have run this long show their progress on stderr (``run_trials(progress=None)``).
+PROGRESS_AFTER_S = 3.0
 
 
 def run_trials(scenario, method, trials: int | None = None, trial_values: Sequence[Mapping[str, Any]] | None = None,
-               settings: ILCSettings | None = None) -> ILCResult:
+               settings: ILCSettings | None = None, progress: bool | None = None) -> ILCResult:
     """Run ILC ``method`` (``ilc:LAW`` or ``FF[...]+ilc[:LAW]``) over trials.
 
     ``trial_values[j]`` are scenario values (dotted keys) for trial j (non-repetitive tasks);
     ``settings`` overrides the scenario's ``[ilc]`` table (``law`` is taken from the method
-    name when it names one).
+    name when it names one).  ``progress``: a line on stderr after each trial (None: once the trials have taken
+    :data:`PROGRESS_AFTER_S` seconds; False: never).
     """
     sc = load_scenario(scenario)
     m = method if isinstance(method, Method) else parse_method(method)
@@ -58,7 +64,7 @@ def run_trials(scenario, method, trials: int | None = None, trial_values: Sequen
         if m.feedforward != PARAMETER_LAWS[s.law]:
             raise ModelError(f"method {m.name!r}: [ilc] law = {s.law!r} learns the parameters of the "
                              f"{PARAMETER_LAWS[s.law]!r} feedforward; name a signal law (inverse, ptype, norm_optimal)")
-        return _run_basis_trials(sc, m, s, n_trials, values)
+        return _run_basis_trials(sc, m, s, n_trials, values, _Progress(m.name, n_trials, progress))
     bound = convergence_bound(sc, s)
     if not bound["holds"]:
         convergence_violation(s, f"ILC {m.name}: sup |Q (1 - L T)| = {bound['sup']:.4g} >= 1 (at "
@@ -68,11 +74,13 @@ def run_trials(scenario, method, trials: int | None = None, trial_values: Sequen
     results, metrics = [], []
     solver = None
     diverged = False
+    show = _Progress(m.name, n_trials, progress)
     for j in range(n_trials):
         sc_j = _trial_scenario(sc, values, j)
         res = simulate_single(sc_j, base, u_ilc=u)
         results.append(res)
         metrics.append(_trial_metrics(res, j))
+        show(j, metrics[-1])
         if _diverging(m, s, metrics):
             diverged = True
             break
@@ -110,7 +118,20 @@ def _diverging(m: Method, s: ILCSettings, metrics: list) -> bool:
     return False
 
 
-def _run_basis_trials(sc, m: Method, s: ILCSettings, n_trials: int, values: list) -> ILCResult:
+class _Progress:
+    """A line on stderr per trial once the trials have run :data:`PROGRESS_AFTER_S` (or always, or never)."""
+
+    def __init__(self, name: str, n: int, mode: bool | None):
+        self.name, self.n, self.mode, self.t0 = name, n, mode, time.perf_counter()
+
+    def __call__(self, j: int, metrics: Mapping[str, Any]) -> None:
+        elapsed = time.perf_counter() - self.t0
+        if self.mode or (self.mode is None and elapsed >= PROGRESS_AFTER_S):
+            print(f"ILC {self.name}: trial {j + 1}/{self.n}, RMS e {metrics['rms_e']:.4g}, {elapsed:.1f} s",
+                  file=sys.stderr, flush=True)
+
+
+def _run_basis_trials(sc, m: Method, s: ILCSettings, n_trials: int, values: list, show: _Progress) -> ILCResult:
     """Law ``bf`` (:mod:`toolbox.parts.ilc`): theta_ff learned from trial to trial, each trial the ``bf`` loop with
     that theta_ff.  Trial 1 starts from :func:`toolbox.assembly.assemble.bf_theta` of its scenario (``[bf] theta`` or
     the fit to the model's inverse).  The operator is built for each trial whose reference (hence Psi) differs from the
@@ -148,6 +169,7 @@ def _run_basis_trials(sc, m: Method, s: ILCSettings, n_trials: int, values: list
         res = simulate_single(sc_j.with_values({"bf.theta": [float(v) for v in theta]}), base)
         results.append(res)
         metrics.append(_trial_metrics(res, j))
+        show(j, metrics[-1])
         if _diverging(m, s, metrics):
             diverged = True
             break
