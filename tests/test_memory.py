@@ -103,24 +103,29 @@ def test_the_run_estimate_bounds_the_measured_peak(case, method, compiled):
     assert peak <= need <= MAX_OVERESTIMATE * peak, (peak, need)
 
 
-def test_the_lifted_ilc_estimate_bounds_the_measured_peak():
-    """toolbox.core.memory.lifted_bytes bounds the peak of building and solving the lifted norm-optimal QP once."""
+@pytest.mark.parametrize("backend, u_max", [("direct", None), ("direct", 5.0), ("cvxpy", None), ("cvxpy", 5.0)])
+def test_the_lifted_ilc_estimate_bounds_the_measured_peak(backend, u_max):
+    """toolbox.core.memory.lifted_bytes bounds the peak of building and solving the lifted norm-optimal QP (two
+    trials: a cold and a warm solve), by solver, with and without a bound on u that acts."""
     import tracemalloc
 
     import numpy as np
 
-    from toolbox import memory, paper
+    from toolbox import memory, paper, simulate
     from toolbox.parts.ilc import ILCSettings, NormOptimalUpdate
 
-    sc = paper.scenario("fig5b").with_values({"duration": 2.4})
+    sc = paper.scenario("fig5b").with_values({"duration": 2.4, "method.estimator": None})
+    e = simulate(sc, "none").e_meas
     tracemalloc.start()
     try:
-        solver = NormOptimalUpdate(sc, ILCSettings(law="norm_optimal"), sc.N)
-        solver(np.full(sc.N, 1e-3), np.zeros(sc.N))
+        solver = NormOptimalUpdate(sc, ILCSettings(law="norm_optimal", u_max=u_max), sc.N, backend=backend)
+        u = solver(e, np.zeros(sc.N))
+        solver(0.5 * e, u)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    need, _ = memory.lifted_bytes(sc.N)
+    assert u_max is None or np.max(np.abs(u)) == pytest.approx(u_max)   # the bound acts
+    need, _ = memory.lifted_bytes(sc.N, backend, u_max is not None)
     assert peak <= need <= MAX_OVERESTIMATE * peak, (peak, need)
 
 

@@ -17,7 +17,8 @@ upper bounds of what the code allocates, checked against ``tracemalloc`` peaks i
   the outputs, and :data:`SCENARIO_ARRAYS` + :data:`WORK_ARRAYS` arrays of N (the scenario's signals, the metrics'
   temporaries);
 * ``"stream"``: the blocks' inputs and the scenario's arrays for N, and one chunk of W, X and OUT;
-* :func:`lifted_bytes`: the N x N lifted ILC problem, :data:`LIFTED_COPIES` dense N x N float64 matrices;
+* :func:`lifted_bytes`: the N x N lifted ILC problem, :data:`LIFTED_COPIES` dense N x N float64 matrices (by
+  solver);
 * :func:`table_bytes`: a table file parsed streamed into one float64 array of its rows.
 """
 
@@ -38,10 +39,13 @@ SCENARIO_ARRAYS = 4
 #: Further arrays of N the run makes beside its buffers (the metrics' temporaries, a noise draw, copies of a
 #: signal): an allowance, checked by the tracemalloc test.
 WORK_ARRAYS = 12
-#: Dense N x N float64 matrices the lifted norm-optimal ILC holds at its peak (the Toeplitz T and cvxpy's
-#: canonicalised copies of it, dense and sparse): tracemalloc's peak of building and solving it once was 18.0 of
-#: them at N = 600 and 15.5 at N = 1200 (fig5b); the allowance leaves a third above that.
-LIFTED_COPIES = 24
+#: Dense N x N float64 matrices the lifted norm-optimal ILC holds at its peak, by solver
+#: (:class:`toolbox.parts.ilc.NormOptimalUpdate`): ``cvxpy`` (T and cvxpy's canonicalised copies of it, dense and
+#: sparse: tracemalloc's peak of building and solving it once was 18.0 of them at N = 600 and 15.5 at N = 1200,
+#: fig5b); ``direct`` unbounded (T, T^T T, H and its Cholesky factor: 3.0 measured); ``direct`` with ``u_max``
+#: (the free block and its factor besides: 4.8; its OSQP fallback 6.4 in Python plus a KKT factor of up to 2
+#: more in C, which tracemalloc does not see).  Each allowance leaves room above the measured peak.
+LIFTED_COPIES = {"cvxpy": 24, "direct": 4, "direct_bounded": 9}
 _FLOAT = 8
 
 
@@ -137,9 +141,12 @@ def run_bytes(loop, N: int, how: str = "simulate", chunk: int = 100_000, runs: i
     return per_run * runs, detail
 
 
-def lifted_bytes(N: int) -> tuple[int, str]:
-    """The peak bytes of the lifted N x N ILC problem (module docstring), and the terms in words."""
-    return LIFTED_COPIES * _FLOAT * N * N, f"{LIFTED_COPIES} dense {N} x {N} float64 matrices"
+def lifted_bytes(N: int, backend: str = "cvxpy", bounded: bool = False) -> tuple[int, str]:
+    """The peak bytes of the lifted N x N ILC problem (module docstring) solved by ``backend`` (with bounds on u
+    or not), and the terms in words."""
+    key = "direct_bounded" if backend == "direct" and bounded else backend
+    n = LIFTED_COPIES[key]
+    return n * _FLOAT * N * N, f"{n} dense {N} x {N} float64 matrices"
 
 
 def table_bytes(rows: int) -> tuple[int, str]:

@@ -336,7 +336,7 @@ class NormOptimalUpdate:
         if N > settings.max_samples:
             raise ModelError(f"ilc: norm_optimal lifts the trial into an N x N problem; N = {N} exceeds "
                              f"ilc.max_samples = {settings.max_samples} (shorten the trial or raise it)")
-        need, detail = memory.lifted_bytes(N)
+        need, detail = memory.lifted_bytes(N, backend, settings.u_max is not None)
         memory.check(need, f"ilc: the lifted norm-optimal problem of N = {N} samples", detail)
         # the unit-pulse response (python-control's discrete impulse_response scales the pulse by 1/dt)
         pulse = np.zeros(N)
