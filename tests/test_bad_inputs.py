@@ -135,6 +135,21 @@ SCENARIO_ROWS = [  # (id, scenario dict, exception, regex); also written to a TO
     ("ilc max_condition zero", _sc(ilc={"max_condition": 0.0}), ScenarioTypeError, r"ilc.max_condition = 0.0"),
     ("ilc bf without error weight", _sc(ilc={"law": "bf", "weight_e": 0.0}), ScenarioTypeError,
      r"ilc.weight_e = 0 with law 'bf'"),
+    # a feedforward from a file (issue 29)
+    ("table feedforward without its table", _sc(**{"method.feedforward": "table"}), ScenarioKeyError,
+     r"method feedforward = 'table' replays \[feedforward\] file"),
+    ("feedforward file and values", _sc(**{"method.feedforward": "table"}, feedforward={"file": "u.csv",
+                                                                                        "values": [1.0]}),
+     ScenarioKeyError, r"feedforward: expected one of 'file'"),
+    ("feedforward values short", _sc(**{"method.feedforward": "table"}, feedforward={"values": [0.0] * 5}),
+     ScenarioTypeError, r"feedforward.values: 5 values; expected 10000"),
+    ("feedforward values not numbers", _sc(**{"method.feedforward": "table"}, feedforward={"values": ["a", "b"]}),
+     ScenarioTypeError, r"feedforward.values: expected a list of finite numbers"),
+    ("feedforward sha256 with values", _sc(**{"method.feedforward": "table"},
+                                           feedforward={"values": [0.0], "sha256": "0" * 64}),
+     ScenarioKeyError, r"feedforward.sha256: only valid with feedforward.file"),
+    ("feedforward file missing", _sc(**{"method.feedforward": "table"}, feedforward={"file": "nope.csv"}),
+     ScenarioFileNotFoundError, r"feedforward: table file '.*nope.csv' not found"),
 ]
 
 TABLE_ROWS = [  # (id, table file content, exception, regex): theta tables of a 1 s run (250 rows)
