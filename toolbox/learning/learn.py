@@ -53,6 +53,7 @@ from ..parts.ilc import (
     signal_update,
 )
 from ..run.basis_ilc import basis_convergence, basis_learning, feedforward_loop
+from ..run.nlp_ilc import NLPUpdate
 from ..run.output import scenario_hash
 from ..run.trials import convergence_violation
 from ..scenario import Scenario, read_scenario, read_toml
@@ -222,6 +223,8 @@ def learn(scenario: Any, log: Any, law: str | None = None, state: LearnState | s
         e_step = e if np.array_equal(u_theta, u_log) else e - _response(J, u_theta - u_log)
         theta_next = theta + op.step(e_step)
         u_next = _basis_feedforward(psi, theta_next, c)
+    elif s.law == "nlp":
+        u_next, warm, pred_e = _nlp(sc, s, lg, st)
     else:
         if st is None:
             bound = convergence_bound(sc, s)
@@ -230,14 +233,28 @@ def learn(scenario: Any, log: Any, law: str | None = None, state: LearnState | s
                                          f"{bound['w_at_sup']:.4g} rad/s): monotonic convergence is not guaranteed")
         solver = NormOptimalUpdate(sc, s, lg.N) if s.law == "norm_optimal" else None
         u_next = signal_update(sc, s, e, u_log, solver)
-    predicted = e - _response(J, u_next - u_log)
+    predicted = pred_e if s.law == "nlp" else e - _response(J, u_next - u_log)
     new = LearnState(**key, trial=(st.trial if st is not None else 0) + 1, u_ff=u_next, e=e, theta_ff=theta_next,
-                     terms=terms)
+                     terms=terms, **(warm if s.law == "nlp" else {}))
     rms, peak = float(np.sqrt(np.mean(e ** 2))), float(np.max(np.abs(e)))
     pred = float(np.sqrt(np.mean(predicted ** 2)))
     out = Learned(u_ff=u_next, predicted_rms_e=pred, state=new, report="", rms_e=rms, max_abs_e=peak, law=s.law,
                   bound=bound)
     return replace(out, report=report_markdown(out, sc, lg))
+
+
+def _nlp(sc: Scenario, s: ILCSettings, lg: Log, st: LearnState | None):
+    """The law nlp from the log (its U is the whole feedforward): the next u_ff, the warm start for the state, and
+    the model's error at the solution (the prediction)."""
+    if sc.method.dob:
+        raise ModelError("learn: the law 'nlp' does not model the DOB inside its NLP; the learner's scenario has "
+                         "[method] dob = true")
+    solver = NLPUpdate(sc, s, lg.N)
+    if st is not None and st.nlp_x is not None:
+        solver.warm_start({"x": st.nlp_x, "lam_g": st.nlp_lam_g, "lam_x": st.nlp_lam_x})
+    u_next = solver.update(lg.r, lg.y, lg.u, lg.u_ff)
+    last = solver.last
+    return u_next, {"nlp_x": last["x"], "nlp_lam_g": last["lam_g"], "nlp_lam_x": last["lam_x"]}, last["e"]
 
 
 def report_markdown(learned: Learned, sc: Scenario, lg: Log) -> str:

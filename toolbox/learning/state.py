@@ -4,9 +4,10 @@ A folder of plain files, no pickle: ``state.json`` (the format's version, the sc
 ``[ilc]`` settings, N and Ts, the DOB flag, the trial count, and each array's SHA-256) and one ``.npy`` per
 array (``numpy.save`` / ``numpy.load`` with ``allow_pickle=False``): ``u_ff.npy`` (the feedforward learned for
 the next trial, the warm start of a solver), ``e.npy`` (the last trial's error), and for law ``bf``
-``theta_ff.npy``.  A state is refused (:class:`StateError`, naming what differs) when it belongs to another
-scenario, law, setting, length or Ts, when a file is missing, or when an array's bytes do not hash to what
-``state.json`` recorded.
+``theta_ff.npy``, for law ``nlp`` IPOPT's last primal point and multipliers (``nlp_x``, ``nlp_lam_g``,
+``nlp_lam_x``: the warm start of the next solve).  A state is refused (:class:`StateError`, naming what
+differs) when it belongs to another scenario, law, setting, length or Ts, when a file is missing, or when an
+array's bytes do not hash to what ``state.json`` recorded.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from ..errors import ScenarioError
 __all__ = ["STATE_VERSION", "LearnState", "StateError", "read_state", "write_state"]
 
 STATE_VERSION = 1
-_ARRAYS = ("u_ff", "e", "theta_ff")
+_ARRAYS = ("u_ff", "e", "theta_ff", "nlp_x", "nlp_lam_g", "nlp_lam_x")
 
 
 class StateError(ScenarioError):
@@ -46,6 +47,9 @@ class LearnState:
     e: np.ndarray | None = field(default=None, repr=False)
     theta_ff: np.ndarray | None = field(default=None, repr=False)
     terms: tuple[str, ...] = ()                              # law bf: the names of theta_ff's gains
+    nlp_x: np.ndarray | None = field(default=None, repr=False)       # law nlp: IPOPT's last primal point
+    nlp_lam_g: np.ndarray | None = field(default=None, repr=False)   # ... and its multipliers (the warm start)
+    nlp_lam_x: np.ndarray | None = field(default=None, repr=False)
 
     def check(self, scenario_hash: str, law: str, settings: dict[str, Any], N: int, Ts: float, dob: bool,
               where: str = "state") -> None:

@@ -68,6 +68,7 @@ change theta, the reference or the plant through per-trial scenario values.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -86,7 +87,7 @@ __all__ = ["ILC_LAWS", "ILCSettings", "ILCConvergenceWarning", "ILCConvergenceEr
            "ILCResult", "NormOptimalUpdate", "process_sensitivity", "learning_operator", "convergence_bound",
            "signal_update", "NORM_OPTIMAL_BACKENDS"]
 
-ILC_LAWS = ("inverse", "ptype", "norm_optimal", "bf")
+ILC_LAWS = ("inverse", "ptype", "norm_optimal", "bf", "nlp")
 #: Laws that learn the parameters of a feedforward kind rather than an input signal: law -> the kind.
 PARAMETER_LAWS = {"bf": "bf"}
 ON_VIOLATION = ("warn", "error", "ignore")
@@ -102,6 +103,56 @@ class ILCConvergenceError(ToolboxError, ValueError):
 
 class BasisConditionError(ModelError):
     """ILC with basis functions: Psi^T J^T W_e J Psi is too ill-conditioned to learn all the terms."""
+
+
+#: How the nlp law corrects its nominal model from the measured trial (:class:`NLPSettings`).
+NLP_CORRECTIONS = ("output", "none")
+
+
+@dataclass(frozen=True)
+class NLPSettings:
+    """``[ilc.nlp]``: the optimisation-based law ``nlp`` (:mod:`toolbox.run.nlp_ilc` states the two problems).
+
+    ``weight_dt`` and ``weight_s`` are relative to s = max_w |T(e^jw)|^2 of the model's process sensitivity (the
+    lifted law's ||T_lift||^2 for long trials), so that they mean the same on any plant scale; ``relative =
+    false`` takes them as they are."""
+
+    weight_e: float = 1.0           # W_e on r - y_model
+    weight_dt: float = 1e-3         # the trial-to-trial step ||u_ff - u_ff,prev||^2
+    weight_s: float = 0.0           # the smoothness ||D u_ff||^2, D the first difference
+    relative: bool = True
+    correction: str = "output"      # alpha added to the model's measured output; "none": the nominal model alone
+    regularization: float = 0.0     # lambda of ||D alpha||^2 in the correction's least squares
+    tol: float = 1e-8               # IPOPT's tol
+    max_iter: int = 200
+    jit: bool = False               # IPOPT's functions as generated C (a compile of ~30 s at N = 10^4, then ~2x)
+
+    KEY_DOCS = {"weight_e": "W_e on r - y_model", "weight_dt": "weight of ||u_ff - u_ff,prev||^2 (relative to "
+                "max |T|^2 unless relative = false)", "weight_s": "weight of ||D u_ff||^2 (relative likewise)",
+                "relative": "weight_dt and weight_s relative to max_w |T|^2 of the model",
+                "correction": f"the model correction: {', '.join(NLP_CORRECTIONS)}",
+                "regularization": "lambda of ||D alpha||^2 in the correction's least squares, >= 0",
+                "tol": "IPOPT's tol, > 0", "max_iter": "IPOPT's max_iter, >= 1",
+                "jit": "IPOPT's functions compiled as C (slow build, faster solves)"}
+
+    def __post_init__(self) -> None:
+        for name in ("weight_e", "weight_dt", "weight_s", "regularization"):
+            check_number(getattr(self, name), f"ilc.nlp.{name}", nonnegative=True)
+        check_number(self.tol, "ilc.nlp.tol", positive=True)
+        check_int(self.max_iter, "ilc.nlp.max_iter", minimum=1)
+        check_string(self.correction, "ilc.nlp.correction", NLP_CORRECTIONS)
+        for name in ("relative", "jit"):
+            if not isinstance(getattr(self, name), bool):
+                raise ScenarioTypeError(f"ilc.nlp.{name} = {getattr(self, name)!r}: expected true or false")
+        if self.weight_e == 0:
+            raise ScenarioTypeError("ilc.nlp.weight_e = 0: the law would ignore the error; expected a number > 0")
+
+    @classmethod
+    def from_table(cls, table: Any) -> NLPSettings:
+        return cls(**dict(check_table(table, "ilc.nlp", tuple(f for f in cls.__dataclass_fields__))))
+
+    def to_table(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
 @dataclass(frozen=True)
@@ -122,6 +173,7 @@ class ILCSettings:
     max_samples: int = 1500         # the lifted QP is N x N
     weight_dtheta: float = 0.0      # bf: W_d relative to diag(Psi^T J^T W_e J Psi)
     max_condition: float = 1e8      # bf: refuse a basis whose equilibrated A is worse conditioned
+    nlp: NLPSettings = NLPSettings()   # [ilc.nlp]: the law nlp
 
     def __post_init__(self) -> None:
         check_string(self.law, "ilc.law", ILC_LAWS)
@@ -153,6 +205,8 @@ class ILCSettings:
         if "q_filter" in vals:
             q = vals["q_filter"]
             vals["q_filter"] = None if q == "none" else FilterSpec.from_table(q, "ilc.q_filter")
+        if "nlp" in vals:
+            vals["nlp"] = NLPSettings.from_table(vals["nlp"])
         return cls(**vals)
 
     def to_table(self) -> dict[str, Any]:
@@ -161,6 +215,9 @@ class ILCSettings:
             v = getattr(self, k)
             if k == "q_filter":
                 out[k] = "none" if v is None else v.to_table()
+            elif k == "nlp":
+                if v != NLPSettings():   # written where set (older files keep their hashes)
+                    out[k] = v.to_table()
             elif v is not None:
                 out[k] = v
         return out
@@ -254,12 +311,12 @@ def learning_operator(scenario, settings: ILCSettings):
 def convergence_bound(scenario, settings: ILCSettings, n: int = 3000) -> dict[str, Any]:
     """sup_w |Q(w) (1 - L(w) T(w))| on a log grid to Nyquist (python-control frequency responses).
 
-    For ``norm_optimal`` the lifted update is monotone by construction (its cost includes
+    For ``norm_optimal`` (and ``nlp``) the update is monotone on the model by construction (its cost includes
     ||e_{j+1}||^2 and the previous input is feasible), so the bound is reported as 0.
     T is P/(1 + P C), the loop without the DOB: for ``FF+dob+ilc`` the DOB reshapes T below Q_d's
     bandwidth and this bound is that of the loop without it (not re-derived for the DOB).
     """
-    if settings.law == "norm_optimal":
+    if settings.law in ("norm_optimal", "nlp"):
         return {"sup": 0.0, "w_at_sup": float("nan"), "holds": True}
     Ts = scenario.Ts
     w = np.logspace(-3, np.log10(np.pi / Ts), n)
@@ -473,6 +530,7 @@ ILC_KEY_DOCS: dict[str, str] = {
     "max_samples": "norm-optimal: the lifted QP is N x N; N above this is refused",
     "weight_dtheta": "bf: W_d relative to diag(Psi^T J^T W_e J Psi)",
     "max_condition": "bf: refuse a basis whose equilibrated A is worse conditioned",
+    "nlp": "nlp: the sub-table [ilc.nlp] (its keys below)",
 }
 #: The ILC laws (``[ilc] law``, or ``FF+ilc:LAW``): one line each and the keys of ``[ilc]`` each reads besides
 #: ``law``, ``trials``, ``on_violation`` and ``divergence_factor``, which every law reads.
@@ -484,14 +542,18 @@ LAWS: dict[str, tuple[str, tuple[str, ...]]] = {
                      ("weight_e", "weight_du", "weight_u", "u_max", "max_samples")),
     "bf": ("the basis-function feedforward's theta_ff learned by a norm-optimal step (toolbox.run.basis_ilc)",
            ("gamma", "weight_e", "weight_dtheta", "max_condition")),
+    "nlp": ("norm-optimal ILC on the nominal (nonlinear) model as a CasADi NLP, a model correction and the "
+            "actuator's limit (toolbox.run.nlp_ilc); its settings in [ilc.nlp]", ("nlp",)),
 }
 assert tuple(LAWS) == ILC_LAWS   # one list of laws
 
 
 def _law_rows() -> dict:
     rows = {r.name: r for r in key_rows(ILCSettings, docs=ILC_KEY_DOCS)}
+    rows["nlp"] = [dataclasses.replace(r, name=f"nlp.{r.name}") for r in key_rows(NLPSettings)]
     common = ("law", "trials", "on_violation", "divergence_factor")
-    return {f'[ilc] law = "{law}"': (summary, [rows[k] for k in (*common, *keys)])
+    return {f'[ilc] law = "{law}"': (summary, [r for k in (*common, *keys) for r in
+                                               (rows[k] if isinstance(rows[k], list) else [rows[k]])])
             for law, (summary, keys) in LAWS.items()}
 
 

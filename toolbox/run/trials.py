@@ -31,6 +31,7 @@ from ..parts.ilc import (
     signal_update,
 )
 from .basis_ilc import basis_convergence, basis_learning
+from .nlp_ilc import NLPUpdate
 from .single import simulate_single
 
 __all__ = ["PROGRESS_AFTER_S", "convergence_violation", "run_trials"]
@@ -69,6 +70,9 @@ def run_trials(scenario, method, trials: int | None = None, trial_values: Sequen
     if not bound["holds"]:
         convergence_violation(s, f"ILC {m.name}: sup |Q (1 - L T)| = {bound['sup']:.4g} >= 1 (at "
                               f"{bound['w_at_sup']:.4g} rad/s): monotonic convergence is not guaranteed")
+    if s.law == "nlp" and m.dob:
+        raise ModelError(f"method {m.name!r}: the law 'nlp' does not model the DOB inside its NLP; use it without "
+                         "+dob")
     base = m.without_ilc()
     u = np.zeros(sc.N)
     results, metrics = [], []
@@ -84,6 +88,10 @@ def run_trials(scenario, method, trials: int | None = None, trial_values: Sequen
         if _diverging(m, s, metrics):
             diverged = True
             break
+        if s.law == "nlp":
+            solver = solver or NLPUpdate(sc, s, sc.N)
+            u = _nlp_step(solver, res, u)
+            continue
         if s.law == "norm_optimal":
             solver = solver or NormOptimalUpdate(sc, s, sc.N)
         u = signal_update(sc_j, s, res.e_meas, u, solver)
@@ -116,6 +124,14 @@ def _diverging(m: Method, s: ILCSettings, metrics: list) -> bool:
                       f"{mt['trial']}: diverging, stopped", ILCConvergenceWarning, stacklevel=3)
         return True
     return False
+
+
+def _nlp_step(solver: NLPUpdate, res, u_ilc: np.ndarray) -> np.ndarray:
+    """The law nlp after one trial: its U is the whole feedforward (the base method's and the learned input, all
+    that u adds to u_fb before the actuator), so the learned input is U less the base method's part."""
+    sig = res.signals
+    whole = np.asarray(sig["u_cmd"] if "u_cmd" in sig else sig["u"], float) - np.asarray(sig["u_fb"], float)
+    return u_ilc + solver.update(res.r, res.y_meas, res.u, whole) - whole
 
 
 class _Progress:
