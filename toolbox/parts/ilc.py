@@ -124,7 +124,7 @@ class NLPSettings:
     correction: str = "output"      # alpha added to the model's measured output; "none": the nominal model alone
     regularization: float = 0.0     # lambda of ||D alpha||^2 in the correction's least squares
     tol: float = 1e-8               # IPOPT's tol
-    max_iter: int = 200
+    max_iter: int = 1000             # the first trial of a saturating EMPS move took 211
     jit: bool = False               # IPOPT's functions as generated C (a compile of ~30 s at N = 10^4, then ~2x)
 
     KEY_DOCS = {"weight_e": "W_e on r - y_model", "weight_dt": "weight of ||u_ff - u_ff,prev||^2 (relative to "
