@@ -190,7 +190,8 @@ def perf_rows(suite: dict) -> list[dict[str, str]]:
             f"functions); operator memory at N = 10,000: {ib['lifted_matrix_MB_at_10000']:.0f} MB lifted, "
             f"{ib['jpsi_MB_at_10000']:.2f} MB J Psi")
     if "norm_optimal_bounded_direct_solve_ms" in ib:
-        add(f"lifted norm-optimal update at N = {ib['samples']}, setup / one warm solve, unbounded and |u| <= 5: "
+        add(f"lifted norm-optimal update at N = {ib['samples']}, setup / one warm solve, unbounded and bounded "
+            "(abs(u) <= 5): "
             "direct (Cholesky; exact active set) / the cvxpy law", "",
             " and ".join(f"{ib[f'norm_optimal_{t}_direct_setup_s']:.2f} s / "
                          f"{_ms(ib[f'norm_optimal_{t}_direct_solve_ms'])}" for t in ("unbounded", "bounded"))
