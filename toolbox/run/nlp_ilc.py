@@ -201,11 +201,14 @@ class NLPUpdate:
         return scipy.linalg.solveh_banded(np.vstack([off, diag]), resid)
 
     # -- step 2: the control ---------------------------------------------------------------------------------
-    def update(self, r: np.ndarray, y_meas: np.ndarray, u_applied: np.ndarray, u_ff: np.ndarray) -> np.ndarray:
-        """The next trial's whole feedforward U from the trial's r, measured y, applied u and feedforward u_ff."""
+    def update(self, r: np.ndarray, y_meas: np.ndarray, u_applied: np.ndarray, u_ff: np.ndarray,
+               r_next: np.ndarray | None = None) -> np.ndarray:
+        """The next trial's whole feedforward U from the trial's r, measured y, applied u and feedforward u_ff;
+        ``r_next`` the next trial's reference where it differs (a non-repetitive task), else r."""
         r, y_meas, u_ff = (np.asarray(v, float) for v in (r, y_meas, u_ff))
         alpha = self.correction(y_meas, u_applied)
         e_j = r - y_meas
+        r = r if r_next is None else np.asarray(r_next, float)
         c = 1.0 / max(float(e_j @ e_j), 1e-300)
         pv = np.concatenate([np.vstack([u_ff, alpha, r]).ravel(order="F"), [c]])
         if "x" in self.last:

@@ -17,8 +17,9 @@ from typing import Any
 import numpy as np
 
 from ..assembly.assemble import bf_theta, reference_basis
-from ..assembly.methods import Method, parse_method
+from ..assembly.methods import ILC, Method, parse_method
 from ..assembly.validate import load_scenario
+from ..core.signals import reference_signal
 from ..errors import ModelError
 from ..parts.ilc import (
     PARAMETER_LAWS,
@@ -90,7 +91,10 @@ def run_trials(scenario, method, trials: int | None = None, trial_values: Sequen
             break
         if s.law == "nlp":
             solver = solver or NLPUpdate(sc, s, sc.N)
-            u = _nlp_step(solver, res, u)
+            # ilc:nlp's U is all the feedforward: it plans for the next trial's reference; with a base feedforward
+            # (FF+ilc:nlp) the next trial's base part is not known before it runs, so it learns on this one's
+            plan = _trial_scenario(sc, values, j + 1) if j + 1 < n_trials and m.feedforward == ILC else sc_j
+            u = _nlp_step(solver, res, u, plan)
             continue
         if s.law == "norm_optimal":
             solver = solver or NormOptimalUpdate(sc, s, sc.N)
@@ -126,12 +130,15 @@ def _diverging(m: Method, s: ILCSettings, metrics: list) -> bool:
     return False
 
 
-def _nlp_step(solver: NLPUpdate, res, u_ilc: np.ndarray) -> np.ndarray:
+def _nlp_step(solver: NLPUpdate, res, u_ilc: np.ndarray, next_sc) -> np.ndarray:
     """The law nlp after one trial: its U is the whole feedforward (the base method's and the learned input, all
-    that u adds to u_fb before the actuator), so the learned input is U less the base method's part."""
+    that u adds to u_fb before the actuator), so the learned input is U less the base method's part.  The model
+    is corrected from this trial and the control step plans for ``next_sc``'s reference (run_trials: the next
+    trial's for ilc:nlp on a non-repetitive task, else this trial's)."""
     sig = res.signals
     whole = np.asarray(sig["u_cmd"] if "u_cmd" in sig else sig["u"], float) - np.asarray(sig["u_fb"], float)
-    return u_ilc + solver.update(res.r, res.y_meas, res.u, whole) - whole
+    r_next = reference_signal(next_sc.reference, next_sc.N, 0, next_sc.Ts)
+    return u_ilc + solver.update(res.r, res.y_meas, res.u, whole, r_next=r_next) - whole
 
 
 class _Progress:

@@ -56,14 +56,15 @@ SUMMARY = ("basis-function feedforward (model fit, ILC with basis functions, onl
 
 PLANTS = ("paper", "emps")
 TASKS = ("repetitive", "non-repetitive")
-METHODS = ("fixed", "fixed+dob", "vpm+dob", "fixed+ilc:norm_optimal", "fixed+ilc:inverse", "bf", "bf+ilc:bf",
-           "bf+dob+ilc:bf", "bf[adapt=rls]", "bf+dob[adapt=rls]")
+METHODS = ("fixed", "fixed+dob", "vpm+dob", "fixed+ilc:norm_optimal", "fixed+ilc:inverse", "fixed+ilc:nlp", "bf",
+           "bf+ilc:bf", "bf+dob+ilc:bf", "bf[adapt=rls]", "bf+dob[adapt=rls]")
 COLUMNS = ("plant", "task", "trial", "reference", "method", "rms_e", "max_abs_e", "max_abs_u", "rms_e_after_1s",
            "theta_ff", "status")
 TERMS = {"paper": ("acc", "vel"), "emps": ("acc", "vel", "coulomb", "const")}
 #: The families of the README's comparison: method -> family.
 FAMILIES = {"fixed": "model inverse", "fixed+dob": "DOB", "vpm+dob": "VPM", "fixed+ilc:norm_optimal": "lifted ILC",
-            "fixed+ilc:inverse": "lifted ILC", "bf": "basis functions (model)", "bf+ilc:bf": "basis-function ILC",
+            "fixed+ilc:inverse": "lifted ILC", "fixed+ilc:nlp": "optimisation-based ILC (NLP)",
+            "bf": "basis functions (model)", "bf+ilc:bf": "basis-function ILC",
             "bf+dob+ilc:bf": "basis-function ILC", "bf[adapt=rls]": "adaptive feedforward",
             "bf+dob[adapt=rls]": "adaptive feedforward"}
 

@@ -9,7 +9,8 @@ Methods: none, fixed, fixed+dob; on the EMPS the model-based nonlinear feedforwa
 ``invdyn+dob``; vpm+dob under each theta identification (``[method] identification``: level, differenced,
 bias) with RLS at the forgetting ``Config.forgetting``, the bias mode also by the QP's exact bounded least
 squares with the same memory, and with the scenario's own closed form at level; ILC (``fixed+ilc:inverse``
-and ``fixed+dob+ilc:inverse``, the last of the scenario's trials, the same reference each trial).
+and ``fixed+dob+ilc:inverse``, and the optimisation-based ``fixed+ilc:nlp`` on the nominal model within the drive's
+limit (:mod:`toolbox.run.nlp_ilc`), the last of the scenario's trials, the same reference each trial).
 
 Reports per case and method: rms_e, max |e|, max |u|, the time the drive spends saturated (|u_cmd| at the
 ``[actuator] limit``), the fraction of samples theta_hat sits at a bound and its RMS error.  Writes
@@ -85,7 +86,7 @@ def _runs(case: str, sc: Scenario, config: Config) -> list[tuple[dict[str, Any],
     if config.ilc:
         plain = sc.with_values({"method.estimator": None})
         out += [({"method": m, "estimator": "", "identification": ""}, Run(plain, m))
-                for m in ("fixed+ilc:inverse", "fixed+dob+ilc:inverse")]
+                for m in ("fixed+ilc:inverse", "fixed+dob+ilc:inverse", "fixed+ilc:nlp")]
     return out
 
 
