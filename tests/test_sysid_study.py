@@ -91,3 +91,20 @@ def test_validation_refuses_a_parallel_loop_qs_with_a_cascade_before_any_run():
     with pytest.raises(ScenarioKeyError, match=r"parallel_loop' copies a one-degree-of-freedom controller; the "
                                                r"scenario's is 'cascade'"):
         validate(sc, ["fixed+dob"])   # the scenario's estimator observes: its QS would be built
+
+
+def test_a_manifest_records_the_checkouts_commit():
+    """Every study's manifest.json names the commit it ran at (it named none after the run/ subpackage moved the
+    module one folder down)."""
+    import subprocess
+    from pathlib import Path
+
+    import toolbox
+    from toolbox.run.output import manifest
+
+    root = Path(__file__).resolve().parent.parent
+    if not (root / ".git").exists() or Path(toolbox.__file__).resolve().parents[1] != root:
+        pytest.skip("the toolbox imported is not this checkout's")
+    head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                          check=True).stdout.strip()
+    assert manifest([])["git_commit"].removesuffix("-dirty") == head

@@ -68,7 +68,7 @@ def scenario_entry(scenario: Scenario) -> dict[str, Any]:
 
 
 def _git_commit() -> str | None:
-    here = Path(__file__).resolve().parent.parent
+    here = Path(__file__).resolve().parents[2]   # the checkout: toolbox/run/output.py -> the repository
     if not (here / ".git").exists():
         return None
     try:
