@@ -3,7 +3,9 @@
 Cases: ``emps`` and ``emps_payload`` (the EMPS drive, :mod:`toolbox.machines`: sign friction, an offset, the
 cascade controller, the +-10 V drive), and ``integrating_switch``, our own: the ZOH of 10 / (s (0.05 s + 1))
 at Ts = 4 ms whose numerator is scaled by 1.2 at 6 s (the difference-equation switch leaves a persistent
-plant offset that no gain describes), theta = 1, over 20 s.
+plant offset that no gain describes), theta = 1, over 20 s; and ``emps_payload_fast``, the payload case on a
+move fast enough that its feedforward exceeds the drive's limit (:data:`FAST_MOVE`), over 6 trials, with
+``bf+ilc:bf`` (acc, vel, coulomb, const) beside the other learning laws.
 
 Methods: none, fixed, fixed+dob; on the EMPS the model-based nonlinear feedforward ``invdyn`` and
 ``invdyn+dob``; vpm+dob under each theta identification (``[method] identification``: level, differenced,
@@ -37,7 +39,11 @@ from ._main import study_main
 SUMMARY = ("machines beyond theta P: the EMPS drive (friction, offset, cascade) and an integrating servo whose "
            "numerator switches")
 
-CASES = ("emps", "emps_payload", "integrating_switch")
+CASES = ("emps", "emps_payload", "integrating_switch", "emps_payload_fast")
+#: ``emps_payload_fast``: the payload case on a move fast enough that the feedforward the true plant needs
+#: (M(t) r'' + F_v r' + F_c sign r' + offset) / g exceeds the drive's 10 V on 4.4 % of its samples (max 11.6 V),
+#: over 6 trials (issue 30's saturating case).
+FAST_MOVE = {"kind": "scurve", "distance": 0.2, "v_max": 0.4, "a_max": 2.5, "j_max": 100.0, "dwell": 0.5}
 IDENTIFICATIONS = ("level", "differenced", "bias")
 COLUMNS = ("case", "method", "estimator", "identification", "rms_e", "max_abs_e", "max_abs_u", "saturated_fraction",
            "at_bound_fraction", "rms_theta_error")
@@ -65,6 +71,11 @@ def integrating_switch() -> Scenario:
 
 
 def case_scenario(case: str, config: Config) -> Scenario:
+    if case == "emps_payload_fast":
+        sc = machines.scenario("emps_payload").with_values({
+            "name": case, "reference": FAST_MOVE, "ilc.trials": 6, "bf.terms": ["acc", "vel", "coulomb", "const"],
+            "description": "emps_payload on a move whose feedforward exceeds the 10 V limit on 4.4 % of samples"})
+        return sc.with_values({"duration": config.duration}) if config.duration is not None else sc
     sc = integrating_switch() if case == "integrating_switch" else machines.scenario(case)
     return sc.with_values({"duration": config.duration}) if config.duration is not None else sc
 
@@ -86,7 +97,8 @@ def _runs(case: str, sc: Scenario, config: Config) -> list[tuple[dict[str, Any],
     if config.ilc:
         plain = sc.with_values({"method.estimator": None})
         out += [({"method": m, "estimator": "", "identification": ""}, Run(plain, m))
-                for m in ("fixed+ilc:inverse", "fixed+dob+ilc:inverse", "fixed+ilc:nlp")]
+                for m in ("fixed+ilc:inverse", "fixed+dob+ilc:inverse", "fixed+ilc:nlp",
+                          *(("bf+ilc:bf",) if case == "emps_payload_fast" else ()))]
     return out
 
 
