@@ -42,7 +42,7 @@ import numpy as np
 from .schema import check_number
 from .systems import DirectForm
 
-__all__ = ["Designable", "Block", "LTIBlock", "Sum", "Reference", "ILCInput"]
+__all__ = ["Designable", "Block", "LTIBlock", "Sum", "Reference", "ExogenousInput", "ILCInput"]
 
 Sym = Any  # casadi.SX
 
@@ -253,20 +253,31 @@ class Reference(Block):
 
 
 @dataclass(frozen=True)
-class ILCInput(Block):
-    """A learned feedforward input u_ilc(k), added to the plant input (toolbox.parts.ilc)."""
+class ExogenousInput(Block):
+    """One given signal, one value a sample: the exogenous input ``signal`` (``values[:N]``), passed on as the
+    loop signal ``output`` (or read under its own name where ``output`` is None)."""
 
     values: np.ndarray = field(repr=False)
-    name: str = "ilc"
+    signal: str = "w"
+    output_name: str | None = None
+    name: str = "exogenous"
 
     def exogenous(self) -> dict[str, int]:
-        return {"u_ilc": 1}
+        return {self.signal: 1}
 
     def signals(self, N: int) -> dict[str, np.ndarray]:
-        return {"u_ilc": np.asarray(self.values[:N], float)[None, :]}
+        return {self.signal: np.asarray(self.values[:N], float)[None, :]}
 
     def output(self, x, s, p):
-        return {}
+        return {self.output_name: s[self.signal]} if self.output_name is not None else {}
+
+
+@dataclass(frozen=True)
+class ILCInput(ExogenousInput):
+    """A learned feedforward input u_ilc(k), added to the plant input (toolbox.parts.ilc)."""
+
+    signal: str = "u_ilc"
+    name: str = "ilc"
 
     def lti(self, op):
         return []

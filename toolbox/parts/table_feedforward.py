@@ -7,12 +7,12 @@ command applies.  The values are the *whole* feedforward added to C[e], one a sa
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..core.blocks import Block
+from ..core.blocks import ExogenousInput
 from ..core.schema import check_table
 from ..core.sections import KeyRow, Section, register_section
 from ..core.signals import REQUIRED, Rule, rule_table
@@ -22,23 +22,15 @@ __all__ = ["FEEDFORWARD_FILE_KINDS", "TableFeedforward", "feedforward_values"]
 
 
 @dataclass(frozen=True)
-class TableFeedforward(Block):
+class TableFeedforward(ExogenousInput):
     """u_ff(k) from a file, one value a sample (``[method] feedforward = "table"``, ``[feedforward] file``): a
     learned feedforward (``toolbox.learn``) replayed.  The values are the whole feedforward added to C[e]: with a
     two-degree-of-freedom controller no C_y[r] is added to them (the other kinds add it, toolbox.assembly)."""
 
-    values: np.ndarray = field(repr=False)
+    signal: str = "u_ff_table"
+    output_name: str | None = "u_ff"
     name: str = "feedforward"
     preview: int = 0
-
-    def exogenous(self) -> dict[str, int]:
-        return {"u_ff_table": 1}
-
-    def signals(self, N: int) -> dict[str, np.ndarray]:
-        return {"u_ff_table": np.asarray(self.values[:N], float)[None, :]}
-
-    def output(self, x, s, p):
-        return {"u_ff": s["u_ff_table"]}
 
 
 #: ``[feedforward]``: its one kind, a table file of one value a sample (with the file's SHA-256, optional).

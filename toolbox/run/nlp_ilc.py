@@ -36,7 +36,6 @@ constant: the minimiser is the same, and IPOPT sees a cost of order one).  ``+do
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
@@ -44,7 +43,7 @@ import numpy as np
 import scipy.linalg
 
 from ..assembly.assemble import build_loop, plant_block
-from ..core.blocks import Block
+from ..core.blocks import ExogenousInput
 from ..core.loop import Loop
 from ..errors import ModelError, SimulationError
 from ..parts.ilc import ILCSettings, process_sensitivity
@@ -79,23 +78,6 @@ def model_scenario(scenario: Scenario, N: int) -> Scenario:
     d["method"] = {k: v for k, v in d.get("method", {}).items() if k not in ("estimator", "dob", "feedforward")}
     d["method"]["feedforward"] = "table"
     return Scenario.from_dict(d, base_dir=scenario.base_dir)
-
-
-@dataclass(frozen=True)
-class _Input(Block):
-    """The applied input u(k) as an exogenous signal (the open-loop run of the correction step)."""
-
-    values: np.ndarray = field(repr=False)
-    name: str = "applied_input"
-
-    def exogenous(self) -> dict[str, int]:
-        return {"u_applied": 1}
-
-    def signals(self, N: int) -> dict[str, np.ndarray]:
-        return {"u_applied": np.asarray(self.values[:N], float)[None, :]}
-
-    def output(self, x, s, p):
-        return {"u": s["u_applied"]}
 
 
 class NLPUpdate:
@@ -189,7 +171,8 @@ class NLPUpdate:
         """alpha of the module docstring from the trial's measured y and applied u."""
         if self.settings.correction == "none":
             return np.zeros(self.N)
-        plant = Loop((_Input(np.asarray(u_applied, float)), plant_block(self.model)), ("y",))
+        applied = ExogenousInput(np.asarray(u_applied, float), "u_applied", "u", "applied_input")
+        plant = Loop((applied, plant_block(self.model)), ("y",))
         y_open = np.asarray(plant.run(self.N, compiled=False).signals["y"], float)
         resid = np.asarray(y_meas, float) - y_open
         lam = self.settings.regularization
