@@ -134,8 +134,8 @@ def test_the_nlp_table_reads_and_writes_and_names_a_bad_key():
     d["ilc"]["nlp"] = {"weight_dz": 1.0}
     with pytest.raises(ScenarioError, match=r"ilc.nlp: unknown key 'weight_dz'"):
         Scenario.from_dict(d)
-    d["ilc"]["nlp"] = {"correction": "input"}
-    with pytest.raises(ScenarioError, match=r"ilc.nlp.correction = 'input'"):
+    d["ilc"]["nlp"] = {"correction": "state"}
+    with pytest.raises(ScenarioError, match=r"ilc.nlp.correction = 'state'"):
         Scenario.from_dict(d)
 
 
@@ -163,3 +163,88 @@ def test_nlp_runs_through_learn_with_its_warm_start_kept_in_the_state(tmp_path):
     np.testing.assert_allclose(got0.u_ff, u0, rtol=0, atol=1e-12 * np.max(np.abs(u0)))
     np.testing.assert_allclose(got1.u_ff, u1, rtol=0, atol=1e-9 * np.max(np.abs(u1)))
     assert np.max(np.abs(nl.last["u"])) <= 3.0 + LIMIT_ATOL and got1.predicted_rms_e < got0.predicted_rms_e * 1.5
+
+
+# ---------------------------------------------------------------------------- the input correction, gILC's tutorial
+#: ||e|| of gILC's tutorial (meco-group/gilc python/examples/b_tutorial1.py, run as it is with CasADi 3.8.2 beside
+#: benchmarks/bench_gilc.py, which measured the toolbox's trials equal to these to 5 digits): an independent
+#: implementation of the same two NLPs, so a change of either problem or of the Euler model shows here.
+GILC_NORM_E = (159.73, 24.524, 3.0069, 0.14027, 0.0040917)
+
+
+def _pendulum(tmp_path, trials=5):
+    from toolbox import config
+    np.savetxt(tmp_path / "reference.csv", machines.pendulum_reference(), fmt="%.17g")
+    with config.use(allow_imports=["toolbox.machines"]):
+        return Scenario.from_dict(machines.pendulum_scenario_dict("reference.csv", trials=trials), base_dir=tmp_path)
+
+
+def test_pendulum_euler_model_is_gilcs_discrete_map(tmp_path):
+    """integrator = "euler", substeps = 1: the plant is x(k+1) = x(k) + Ts f(x(k), u(k)), y(k) = x1(k), stepped
+    here by hand in numpy (gILC's invpen.f)."""
+    from toolbox import config
+    sc = _pendulum(tmp_path)
+    t = np.arange(sc.N) * sc.Ts
+    u_ff = 0.5 * np.sin(2 * t) + 0.2
+    with config.use(allow_imports=["toolbox.machines"]):
+        res = simulate(sc.with_values({"method.feedforward": "table", "feedforward": {"values": list(u_ff)}}), "table")
+    P = machines.PENDULUM
+    J, x = P["I"] + P["m"] * P["L"] ** 2, np.zeros(2)
+    y = np.empty(sc.N)
+    for k in range(sc.N):
+        y[k] = x[0]
+        x = np.array([x[0] + sc.Ts * x[1],
+                      x[1] + sc.Ts / J * (-P["c"] * x[1] - 9.81 * P["m"] * P["L"] * np.sin(x[0]) + u_ff[k])])
+    assert np.max(np.abs(res.y - y)) < 1e-12 * np.max(np.abs(y))
+
+
+def test_the_input_correction_recovers_a_known_additive_input_disturbance(tmp_path):
+    """Noise-free, gILC's pendulum: the model run open loop on u plus a known input disturbance alpha gives y; the
+    input correction from (y, u) alone is alpha, on the samples that reach y within the trial (all but the last
+    two, the relative degree: no data determines those).  (Not fig5b: its zero at -0.997 makes the deconvolution
+    ill-conditioned, module docstring of toolbox.run.nlp_ilc.)"""
+    from toolbox import config
+    sc = _pendulum(tmp_path)
+    with config.use(allow_imports=["toolbox.machines"]):
+        nl = NLPUpdate(sc, replace_nlp(sc.ilc, tol=1e-12), sc.N)
+        t = np.arange(sc.N) * sc.Ts
+        alpha = 0.05 * np.sin(3 * t) + 0.02 * (t > 0.5)
+        u = 0.3 * np.sin(5 * t)
+        y = nl._open_loop(u, alpha)
+        got = nl.correction(y, u)
+    assert np.linalg.norm(got[:-2] - alpha[:-2]) / np.linalg.norm(alpha) < CORRECTION_RTOL
+
+
+def replace_nlp(s: ILCSettings, **changes) -> ILCSettings:
+    import dataclasses
+    return dataclasses.replace(s, nlp=dataclasses.replace(s.nlp, **changes))
+
+
+def test_gilc_tutorial_two_nlps_reproduce_gilcs_trials(tmp_path):
+    """gILC's tutorial posed to ilc:nlp (toolbox.machines.pendulum_scenario_dict: its model with the 1 % wrong
+    mass and 5 % wrong damping as model_params, the input correction, no input weights, the first trial the plan
+    on the model): ||e|| of the 5 trials equals gILC's own run (GILC_NORM_E) to 1e-4 relative."""
+    from toolbox import config
+    sc = _pendulum(tmp_path)
+    with config.use(allow_imports=["toolbox.machines"]):
+        res = run_trials(sc, "ilc:nlp", progress=False)
+    got = [m["norm_e"] for m in res.metrics]
+    np.testing.assert_allclose(got, GILC_NORM_E, rtol=1e-4)
+
+
+def test_nlp_settings_refuse_what_they_cannot_do(tmp_path):
+    with pytest.raises(ModelError, match=r"only an ODE plant has \[plant.params\]"):
+        NLPUpdate(_fig5b(), ILCSettings(law="nlp", nlp=NLPSettings.from_table({"model_params": {"mass": 2.0}})), 100)
+    d = _fig5b().to_dict()
+    d["ilc"] = {"law": "nlp", "nlp": {"first": "plan"}}
+    with pytest.raises(ModelError, match=r"first = 'plan' plans the whole feedforward"):
+        run_trials(Scenario.from_dict(d), "fixed+ilc:nlp", trials=2, progress=False)
+    d["ilc"]["nlp"] = {"first": "later"}
+    with pytest.raises(ScenarioError, match=r"ilc.nlp.first = 'later'"):
+        Scenario.from_dict(d)
+    d["ilc"]["nlp"] = {"model_params": 3}
+    with pytest.raises(ScenarioError, match=r"ilc.nlp.model_params = 3: expected a table"):
+        Scenario.from_dict(d)
+    d["ilc"]["nlp"] = {"first": "plan", "model_params": {"parameters": {"m": 0.4}}}
+    sc = Scenario.from_dict(d)
+    assert Scenario.from_dict(sc.to_dict()).ilc == sc.ilc and sc.ilc.nlp.model_table == {"parameters": {"m": 0.4}}

@@ -30,6 +30,17 @@ one sample to the next on r = 0.2 m asks for about 500 V; the drive saturates an
 
 ``emps_payload`` is ``emps`` with the mass stepping up by 30 % at 5 s (``[plant.theta]`` a step from 1 to
 1 / 1.3 on ``theta_parameter = "mass"``: theta = M0 / M).
+
+**gILC's pendulum** (Volckaert et al. 2013, the tutorial ``b_tutorial1`` of meco-group/gilc): a pendulum driven
+by a torque, open loop, stated as a discrete-time model by forward Euler at 500 Hz::
+
+    x1(k+1) = x1(k) + Ts x2(k),
+    x2(k+1) = x2(k) + Ts / (I + m L^2) (-c x2(k) - 9.81 m L sin x1(k) + u(k) + d(k)),    y(k) = x1(k),
+
+(:func:`pendulum_ode` with ``integrator = "euler"``, ``substeps = 1``), I = 0.006, L = 0.3, the plant m = 0.5,
+c = 0.1 and gILC's model m = 0.495, c = 0.105; the reference swings it to 180 degrees and back over N = 2000
+samples (:func:`pendulum_reference`, gILC's ``a_create_reference``).  :func:`pendulum_scenario_dict` poses that
+problem to the law ``nlp`` (no controller: kp = kd = 0).
 """
 
 from __future__ import annotations
@@ -37,10 +48,14 @@ from __future__ import annotations
 import copy
 from typing import Any
 
+import casadi as ca
+import numpy as np
+
 from .parts.nonlinear import axis_linear_part
 from .scenario import Scenario, register_builtin_scenarios
 
-__all__ = ["EMPS", "SCENARIOS", "scenario", "scenario_dict"]
+__all__ = ["EMPS", "PENDULUM", "SCENARIOS", "pendulum_ode", "pendulum_reference", "pendulum_scenario_dict",
+           "scenario", "scenario_dict"]
 
 #: The published EMPS reference model and controller (module docstring).
 EMPS: dict[str, float] = {"mass": 95.1089, "gain": 35.15, "viscous": 203.5034, "coulomb": 20.3935,
@@ -75,6 +90,58 @@ def _emps_payload() -> dict[str, Any]:
     d["description"] = f"EMPS with the mass stepping up by {PAYLOAD_STEP - 1:.0%} at {PAYLOAD_AT:g} s (theta = M0 / M)"
     d["plant"]["theta"] = {"kind": "step", "at": PAYLOAD_AT, "before": 1.0, "after": 1.0 / PAYLOAD_STEP}
     return d
+
+
+#: gILC's pendulum (module docstring): the plant's parameters, and the model's that differ.
+PENDULUM: dict[str, Any] = {"I": 0.006, "m": 0.5, "L": 0.3, "c": 0.1, "Ts": 1 / 500.0,
+                            "model": {"m": 0.495, "c": 0.105}}
+
+
+def pendulum_ode(x, u, p, d):
+    """x' of gILC's pendulum (module docstring): ``p`` holds I, m, L, c; u and d torques."""
+    J = p["I"] + p["m"] * p["L"] ** 2
+    return [x[1], (-p["c"] * x[1] - 9.81 * p["m"] * p["L"] * ca.sin(x[0]) + u + d) / J]
+
+
+def pendulum_reference(newpos_deg: float = 180.0) -> np.ndarray:
+    """gILC's reference (``a_create_reference.py``, N = 2000): a trapezoidal velocity out to ``newpos_deg``,
+    a hold, and back; its float slice indices ported to integers, the one change it needs on today's numpy."""
+    twait, tac, tvel, thold = 190, 30, 500, 500
+    N = 2 * twait + 4 * tac + 2 * tvel + thold
+    v = np.zeros(N)
+    v[twait:twait + tac] = np.linspace(0, tac, tac)
+    v[twait + tac:twait + tac + tvel] = tac
+    v[twait + tac + tvel:twait + 2 * tac + tvel] = np.linspace(tac, 0, tac)
+    v[twait + 2 * tac + tvel + thold:twait + 3 * tac + tvel + thold] = np.linspace(0, -tac, tac)
+    v[twait + 3 * tac + tvel + thold:twait + 3 * tac + 2 * tvel + thold] = -tac
+    v[twait + 3 * tac + 2 * tvel + thold:twait + 4 * tac + 2 * tvel + thold] = np.linspace(-tac, 0, tac)
+    ref = np.cumsum(v)
+    return newpos_deg * (np.pi / 180) * ref / np.amax(ref)
+
+
+def pendulum_scenario_dict(reference_file: str, trials: int = 5) -> dict[str, Any]:
+    """gILC's tutorial posed to ``ilc:nlp`` (module docstring): the reference from ``reference_file`` (one value a
+    sample, :func:`pendulum_reference` written out), the model's parameters in ``[ilc.nlp.model_params]``, an
+    input correction without regularisation and no input weights, as gILC's; first = "plan" (gILC's first trial
+    is its plan on the model).  The ODE is named ``toolbox.machines:pendulum_ode``: trust ``toolbox.machines``
+    (``--allow-import toolbox.machines``) to run it."""
+    P = PENDULUM
+    J = P["I"] + P["m"] * P["L"] ** 2
+    params = {"ode": "toolbox.machines:pendulum_ode", "states": 2, "integrator": "euler", "substeps": 1,
+              "parameters": {k: P[k] for k in ("I", "m", "L", "c")}}
+    return {
+        "name": "gilc_pendulum", "Ts": P["Ts"], "duration": 2000 * P["Ts"],
+        "description": "gILC's tutorial pendulum (Volckaert et al. 2013): open loop, forward Euler at 500 Hz",
+        "plant": {"kind": "ode", "params": params,
+                  "continuous": {"num": [1.0], "den": [J, P["c"], 9.81 * P["m"] * P["L"]]},
+                  "discretize": "zoh", "theta": {"kind": "constant", "value": 1.0}},
+        "controller": {"kind": "pd", "kp": 0.0, "kd": 0.0},
+        "reference": {"kind": "table", "file": reference_file},
+        "method": {"feedforward": "none"},
+        "ilc": {"law": "nlp", "trials": trials, "nlp": {
+            "correction": "input", "regularization": 0.0, "weight_dt": 0.0, "weight_s": 0.0, "first": "plan",
+            "tol": 1e-10, "model_params": {"parameters": dict(P["model"])}}},
+    }
 
 
 _SCENARIOS = {"emps": _emps, "emps_payload": _emps_payload}

@@ -82,6 +82,7 @@ from ..core.filters import FilterSpec
 from ..core.schema import check_int, check_number, check_string, check_table
 from ..core.sections import Section, key_rows, register_section
 from ..errors import ModelError, ScenarioTypeError, SimulationError, ToolboxError
+from .nlp_settings import NLP_CORRECTIONS, NLP_FIRST, NLPSettings  # noqa: F401  (the [ilc] table holds [ilc.nlp])
 
 __all__ = ["ILC_LAWS", "ILCSettings", "ILCConvergenceWarning", "ILCConvergenceError", "BasisConditionError",
            "ILCResult", "NormOptimalUpdate", "process_sensitivity", "learning_operator", "convergence_bound",
@@ -103,56 +104,6 @@ class ILCConvergenceError(ToolboxError, ValueError):
 
 class BasisConditionError(ModelError):
     """ILC with basis functions: Psi^T J^T W_e J Psi is too ill-conditioned to learn all the terms."""
-
-
-#: How the nlp law corrects its nominal model from the measured trial (:class:`NLPSettings`).
-NLP_CORRECTIONS = ("output", "none")
-
-
-@dataclass(frozen=True)
-class NLPSettings:
-    """``[ilc.nlp]``: the optimisation-based law ``nlp`` (:mod:`toolbox.run.nlp_ilc` states the two problems).
-
-    ``weight_dt`` and ``weight_s`` are relative to s = max_w |T(e^jw)|^2 of the model's process sensitivity (the
-    lifted law's ||T_lift||^2 for long trials), so that they mean the same on any plant scale; ``relative =
-    false`` takes them as they are."""
-
-    weight_e: float = 1.0           # W_e on r - y_model
-    weight_dt: float = 1e-3         # the trial-to-trial step ||u_ff - u_ff,prev||^2
-    weight_s: float = 0.0           # the smoothness ||D u_ff||^2, D the first difference
-    relative: bool = True
-    correction: str = "output"      # alpha added to the model's measured output; "none": the nominal model alone
-    regularization: float = 0.0     # lambda of ||D alpha||^2 in the correction's least squares
-    tol: float = 1e-8               # IPOPT's tol
-    max_iter: int = 1000             # the first trial of a saturating EMPS move took 211
-    jit: bool = False               # IPOPT's functions as generated C (a compile of ~30 s at N = 10^4, then ~2x)
-
-    KEY_DOCS = {"weight_e": "W_e on r - y_model", "weight_dt": "weight of ||u_ff - u_ff,prev||^2 (relative to "
-                "max |T|^2 unless relative = false)", "weight_s": "weight of ||D u_ff||^2 (relative likewise)",
-                "relative": "weight_dt and weight_s relative to max_w |T|^2 of the model",
-                "correction": f"the model correction: {', '.join(NLP_CORRECTIONS)}",
-                "regularization": "lambda of ||D alpha||^2 in the correction's least squares, >= 0",
-                "tol": "IPOPT's tol, > 0", "max_iter": "IPOPT's max_iter, >= 1",
-                "jit": "IPOPT's functions compiled as C (slow build, faster solves)"}
-
-    def __post_init__(self) -> None:
-        for name in ("weight_e", "weight_dt", "weight_s", "regularization"):
-            check_number(getattr(self, name), f"ilc.nlp.{name}", nonnegative=True)
-        check_number(self.tol, "ilc.nlp.tol", positive=True)
-        check_int(self.max_iter, "ilc.nlp.max_iter", minimum=1)
-        check_string(self.correction, "ilc.nlp.correction", NLP_CORRECTIONS)
-        for name in ("relative", "jit"):
-            if not isinstance(getattr(self, name), bool):
-                raise ScenarioTypeError(f"ilc.nlp.{name} = {getattr(self, name)!r}: expected true or false")
-        if self.weight_e == 0:
-            raise ScenarioTypeError("ilc.nlp.weight_e = 0: the law would ignore the error; expected a number > 0")
-
-    @classmethod
-    def from_table(cls, table: Any) -> NLPSettings:
-        return cls(**dict(check_table(table, "ilc.nlp", tuple(f for f in cls.__dataclass_fields__))))
-
-    def to_table(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
 @dataclass(frozen=True)

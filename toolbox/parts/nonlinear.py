@@ -2,8 +2,10 @@
 
 ``[plant] kind = "ode"`` runs :class:`ODEPlant` in the same rolled (and compiled) loop as the LTI plants.
 The plant is x' = f(x, u, p, d), y = h(x), integrated over each sample period by ``substeps`` fixed RK4
-steps (default 10) under a zero-order hold: u(k) and d(k) are held over [k Ts, (k + 1) Ts).  y(k) = h(x(k))
-is read before u(k) is applied (the plant is strictly proper, as the LTI plants are).
+steps (default 10; ``integrator = "euler"`` takes forward Euler steps instead, so that ``substeps = 1`` states a
+discrete-time model x(k+1) = x(k) + Ts f(x(k), u(k)) exactly) under a zero-order hold: u(k) and d(k) are held
+over [k Ts, (k + 1) Ts).  y(k) = h(x(k)) is read before u(k) is applied (the plant is strictly proper, as the
+LTI plants are).
 
 Two ways to give f:
 
@@ -60,18 +62,22 @@ from ..errors import ModelError, ScenarioKeyError, ScenarioTypeError
 from .plant import gain_plant_lti
 
 __all__ = ["AXIS_KEYS", "FRICTION_KINDS", "FUNCTION_KEYS", "InverseDynamicsFeedforward", "ODEPlant", "axis_linear_part",
-           "axis_dynamics", "check_ode_params", "function_path", "import_function", "rk4_step"]
+           "axis_dynamics", "check_ode_params", "INTEGRATORS", "function_path", "import_function", "rk4_step"]
 
 FRICTION_KINDS = ("sign", "tanh")
 #: ``[plant.params]`` keys of the axis library, with their defaults (None: required).
 AXIS_KEYS: dict[str, Any] = {"mass": None, "gain": None, "viscous": 0.0, "coulomb": 0.0, "friction": "sign",
                              "velocity_scale": 1e-3, "stribeck": 0.0, "stribeck_velocity": 1e-2, "offset": 0.0,
-                             "saturation": None, "quantization": 0.0, "substeps": 10, "theta_parameter": "mass"}
+                             "saturation": None, "quantization": 0.0, "substeps": 10, "integrator": "rk4",
+                             "theta_parameter": "mass"}
 #: ``[plant.params]`` keys of a user ODE that name code (``"package.module:function"``: :mod:`toolbox.core.trust`).
 FUNCTION_KEYS = ("ode", "output")
 #: ``[plant.params]`` keys of a user ODE.
 ODE_KEYS = ("ode", "states", "output", "parameters", "theta_parameter", "theta_scaling", "saturation",
-            "quantization", "substeps")
+            "quantization", "substeps", "integrator")
+#: The one-step rules between samples: classical RK4, or forward Euler (a discrete-time model x(k+1) = x(k) +
+#: Ts f(x(k), u(k)) with ``substeps = 1``, as gILC's examples state theirs).
+INTEGRATORS = ("rk4", "euler")
 #: One line per ``[plant.params]`` key (the schema reference).
 PARAM_DOCS: dict[str, str] = {
     "mass": "moving mass M (axis library), > 0", "gain": "drive gain g (force per unit u), > 0",
@@ -80,7 +86,8 @@ PARAM_DOCS: dict[str, str] = {
     "velocity_scale": "v_s of the tanh friction, > 0", "stribeck": "Stribeck term F_s, >= 0",
     "stribeck_velocity": "v_st of the Stribeck term, > 0", "offset": "constant force the model subtracts",
     "saturation": "|u| <= saturation inside the plant (unseen by the controller)",
-    "quantization": "encoder step q of the measured y (0: none)", "substeps": "RK4 steps a sample, >= 1",
+    "quantization": "encoder step q of the measured y (0: none)", "substeps": "integrator steps a sample, >= 1",
+    "integrator": "the step between samples: rk4, or euler (x + h f(x); with substeps = 1 a discrete-time map)",
     "theta_parameter": "the parameter theta scales: mass (M0 / theta) or gain (g0 theta); your ODE: a name of "
                        "parameters",
     "ode": "your ODE as 'package.module:function' (trusted modules only: docs/trust.md)",
@@ -160,6 +167,9 @@ def check_ode_params(params: Mapping[str, Any], where: str) -> None:
     s = params.get("substeps", 10)
     if isinstance(s, bool) or not isinstance(s, int) or s < MIN_SUBSTEPS:
         raise ScenarioTypeError(f"{where}.substeps = {s!r}: expected an integer >= {MIN_SUBSTEPS} (RK4 steps a sample)")
+    if params.get("integrator", "rk4") not in INTEGRATORS:
+        raise ScenarioKeyError(f"{where}.integrator = {params['integrator']!r}: expected one of "
+                               f"{', '.join(INTEGRATORS)}")
 
 
 def axis_linear_part(params: Mapping[str, Any]) -> tuple[list[float], list[float]]:
@@ -184,8 +194,12 @@ def axis_dynamics(x, u, p: Mapping[str, Any], d, friction: str = "sign", stribec
     return ca.vertcat(v, force / p["mass"])
 
 
-def rk4_step(f: Callable, x, h, substeps: int):
-    """``substeps`` classical RK4 steps of x' = f(x) of length h each (the input held)."""
+def rk4_step(f: Callable, x, h, substeps: int, integrator: str = "rk4"):
+    """``substeps`` classical RK4 (or forward Euler) steps of x' = f(x) of length h each (the input held)."""
+    if integrator == "euler":
+        for _ in range(substeps):
+            x = x + h * f(x)
+        return x
     for _ in range(substeps):
         k1 = f(x)
         k2 = f(x + (h / 2) * k1)
@@ -322,7 +336,8 @@ class ODEPlant(Block):
             def f(xx):
                 return axis_dynamics(xx, u, phys, d, friction, stribeck)
 
-        return {"x": rk4_step(f, x["x"], p["rk4_h"], int(t.get("substeps", 10))), "y_prev": s["y"]}
+        return {"x": rk4_step(f, x["x"], p["rk4_h"], int(t.get("substeps", 10)), t.get("integrator", "rk4")),
+                "y_prev": s["y"]}
 
     def lti_key(self):
         num, den = control.tfdata(self.model)
@@ -339,7 +354,8 @@ class ODEPlant(Block):
                  t.get("theta_parameter"), t.get("theta_scaling", "gain")) if self.user else \
             ("axis", t.get("friction", "sign"), float(t.get("stribeck", 0.0)) > 0, t.get("theta_parameter", "mass"))
         return ("ODEPlant", self.name, *shape, t.get("saturation") is not None,
-                float(t.get("quantization", 0.0)) > 0, int(t.get("substeps", 10)))
+                float(t.get("quantization", 0.0)) > 0, int(t.get("substeps", 10)),
+                *((t["integrator"],) if t.get("integrator", "rk4") != "rk4" else ()))
 
 
 @dataclass(frozen=True)

@@ -9,16 +9,33 @@ For an ODE plant the sign friction is replaced by its ``tanh`` form (``velocity_
 quantisation and the plant's own saturation are left out: the NLP needs derivatives.  For an LTI plant the
 scenario's ``[model]`` is the model where one is given.  The law never sees the true plant.
 
-**1. Model correction.**  alpha is an *additive output* signal: y_model = y_nom(u) + alpha, fed back as the
-sensor's reading (the plant block's noise channel).  From the trial (its applied u and measured y), with
-y_nom[u] the nominal model run open loop on the applied u,
+**1. Model correction.**  ``correction = "output"`` (the default): alpha is an *additive output* signal, y_model
+= y_nom(u) + alpha, fed back as the sensor's reading (the plant block's noise channel).  From the trial (its
+applied u and measured y), with y_nom[u] the nominal model run open loop on the applied u,
 
     alpha = argmin ||y_meas - y_nom[u] - alpha||^2 + lambda ||D alpha||^2
 
 (D the first difference): a linear regularised least squares, solved exactly; with lambda = 0, alpha is the
-residual itself and the corrected model reproduces the trial.  Output, not input, because it needs no inverse
+residual itself and the corrected model reproduces the trial.  Output by default, because it needs no inverse
 of the model (an input correction is a deconvolution through it) and it absorbs what no input explains
 (sensor offsets, noise); for a linear model the step is then exactly the lifted norm-optimal one.
+
+``correction = "input"`` (gILC's tutorials): alpha is an *additive input* signal, added where the input
+disturbance d enters the plant (after the drive; in the units of u), y_model = y_nom(u + alpha).  Then
+
+    alpha = argmin ||y_meas - y_nom[u + alpha]||^2 + lambda ||D alpha||^2
+
+is itself an NLP through the nominal model, run open loop on the applied u (multiple shooting over the plant's
+sample Function, IPOPT, warm-started from the last trial's alpha).  It explains a wrong mass or friction
+where it acts, so the control step sees the correction move with the input.  But it is a deconvolution: the
+last samples of alpha, those that reach y only after the trial (the plant's relative degree), are not
+determined by the data (lambda > 0 fixes them; lambda = 0 leaves them to IPOPT's regularisation, as gILC
+does), and where the model has a zero near -1 (the ZOH of a double integrator: fig5b, the EMPS) alpha's content
+near the Nyquist frequency barely reaches y: noise-free, fig5b's alpha came back 3e-3 off (relative) at tol
+1e-12, against 1e-12 for the output correction and for gILC's pendulum, which has no zero.
+
+``model_params`` (``[ilc.nlp.model_params]``) replaces entries of the model's ``[plant.params]``: a model whose
+parameters are not the plant's (an identified model, or gILC's tutorial with its 1 % wrong mass).
 
 **2. Control.**  With e_model(U) = r - y_model(U; alpha) through the model's closed loop,
 
@@ -29,9 +46,11 @@ U the whole feedforward of the next trial, solved by IPOPT through CasADi with e
 ``bound_relax_factor = 0`` (the limit holds on the model to IPOPT's tolerance), by multiple shooting: the states
 X (nx x N) are variables and the sample Function is mapped over the N samples (``Function.map``), never
 unrolled.  The NLP is built once per scenario and trial length with (U_prev, alpha, r) as parameters, and each
-trial is warm-started from the previous solution.  The objective is divided by ||e_j||^2 of the trial (a
-constant: the minimiser is the same, and IPOPT sees a cost of order one).  ``+dob`` with ``nlp`` is refused
-(the DOB is not modelled inside the NLP).
+trial is warm-started from the previous solution.  The objective is multiplied by c = 50 / (w_e max|e_j|) (a
+constant: the minimiser is the same): its gradient then peaks at IPOPT's scaling ceiling of 100, so that
+``tol`` means the same on any plant, error size and N (dividing by ||e_j||^2 instead loosened the stop with N:
+on gILC's pendulum its inputs ended 1.1 off the exact inverse at tol = 1e-10, against 4e-3 now, gILC's own).
+``+dob`` with ``nlp`` is refused (the DOB is not modelled inside the NLP).
 """
 
 from __future__ import annotations
@@ -55,10 +74,23 @@ __all__ = ["NLPUpdate", "model_scenario"]
 _SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
-def model_scenario(scenario: Scenario, N: int) -> Scenario:
-    """The nominal model's scenario of the module docstring, N samples long, its feedforward a table."""
+def _merged(params: dict, changes: dict) -> dict:
+    out = dict(params)
+    for k, v in changes.items():
+        out[k] = _merged(out.get(k, {}), v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def model_scenario(scenario: Scenario, N: int, model_params: dict | None = None) -> Scenario:
+    """The nominal model's scenario of the module docstring, N samples long, its feedforward a table;
+    ``model_params`` replaces entries of an ODE plant's ``[plant.params]``."""
     d = scenario.to_dict()
     plant = dict(d["plant"])
+    if model_params:
+        if plant.get("kind") != "ode":
+            raise ModelError(f"ilc.nlp.model_params = {model_params!r}: only an ODE plant has [plant.params]; the "
+                             "model of an LTI plant is the scenario's [model]")
+        plant["params"] = _merged(dict(plant.get("params", {})), model_params)
     plant["theta"] = {"kind": "constant", "value": 1.0}
     plant.pop("switch", None)
     if plant.get("kind") == "ode":
@@ -92,7 +124,7 @@ class NLPUpdate:
 
     def __init__(self, scenario: Scenario, settings: ILCSettings, N: int):
         self.settings, self.N = settings.nlp, int(N)
-        self.model = model_scenario(scenario, N)
+        self.model = model_scenario(scenario, N, settings.nlp.model_table)
         self.loop = build_loop(self.model, "table", observe=False)
         loop, s = self.loop, settings.nlp
         rec = loop.record
@@ -103,6 +135,10 @@ class NLPUpdate:
                 raise ModelError(f"ilc law 'nlp': the model loop has no exogenous {k!r} (plant kind "
                                  f"{self.model.plant.kind!r}); expected the built-in plant blocks")
         self._W0 = loop.pack_signals(N)
+        self._alpha_at = "d_ext" if s.correction == "input" else "noise"
+        if self._alpha_at not in exo:
+            raise ModelError(f"ilc law 'nlp': correction = {s.correction!r} needs the plant's exogenous "
+                             f"{self._alpha_at!r} (plant kind {self.model.plant.kind!r})")
         self._p0, self._x0 = loop.pack_params(), loop.pack_x0()
         act = scenario.actuator
         self.limit = act.limit if act is not None else None
@@ -122,13 +158,13 @@ class NLPUpdate:
         exo = loop.exo_index
         U, X = ca.MX.sym("U", 1, N), ca.MX.sym("X", nx, N)
         P = ca.MX.sym("P", 3, N)           # U_prev, alpha, r
-        c = ca.MX.sym("c")                 # 1 / ||e_j||^2
+        c = ca.MX.sym("c")                 # the objective's scale (_scale)
         rows = []
         W0 = ca.DM(self._W0)
         for name, sl in sorted(exo.items(), key=lambda kv: kv[1].start):
             if name == "u_ff_table":
                 rows.append(U)
-            elif name == "noise":
+            elif name == self._alpha_at:
                 rows.append(P[1, :])
             elif name == "r_window":   # r(k) and its preview r(k + i), held at the end
                 n = sl.stop - sl.start
@@ -171,10 +207,9 @@ class NLPUpdate:
         """alpha of the module docstring from the trial's measured y and applied u."""
         if self.settings.correction == "none":
             return np.zeros(self.N)
-        applied = ExogenousInput(np.asarray(u_applied, float), "u_applied", "u", "applied_input")
-        plant = Loop((applied, plant_block(self.model)), ("y",))
-        y_open = np.asarray(plant.run(self.N, compiled=False).signals["y"], float)
-        resid = np.asarray(y_meas, float) - y_open
+        if self.settings.correction == "input":
+            return self._input_correction(np.asarray(y_meas, float), np.asarray(u_applied, float))
+        resid = np.asarray(y_meas, float) - self._open_loop(u_applied)
         lam = self.settings.regularization
         if lam == 0:
             return resid
@@ -182,6 +217,60 @@ class NLPUpdate:
         diag = 1.0 + lam * np.r_[1.0, np.full(self.N - 2, 2.0), 1.0]
         off = np.r_[0.0, np.full(self.N - 1, -lam)]
         return scipy.linalg.solveh_banded(np.vstack([off, diag]), resid)
+
+    def _plant_loop(self, u_applied: np.ndarray) -> Loop:
+        applied = ExogenousInput(np.asarray(u_applied, float), "u_applied", "u", "applied_input")
+        return Loop((applied, plant_block(self.model)), ("y",))
+
+    def _open_loop(self, u_applied: np.ndarray, alpha: np.ndarray | None = None) -> np.ndarray:
+        """y_nom[u_applied (+ alpha)]: the nominal model run open loop (alpha at its input disturbance)."""
+        plant = self._plant_loop(u_applied)
+        W = plant.pack_signals(self.N)
+        if alpha is not None:
+            W[plant.exo_index["d_ext"], :] = alpha
+        _, Y = plant.rolled(self.N)(plant.pack_x0(), W, plant.pack_params())
+        return np.asarray(Y, float)[plant.record.index("y"), :]
+
+    def _input_correction(self, y_meas: np.ndarray, u_applied: np.ndarray) -> np.ndarray:
+        """The input correction's NLP (module docstring), built at its first use and warm-started after."""
+        N = self.N
+        if getattr(self, "_est", None) is None:
+            plant = self._plant_loop(np.zeros(N))
+            F, exo, nx = plant.step(), plant.exo_index, plant.nx
+            A, X, Pm, c = ca.MX.sym("A", 1, N), ca.MX.sym("X", nx, N), ca.MX.sym("Pm", 2, N), ca.MX.sym("c")
+            W0 = ca.DM(plant.pack_signals(N))
+            rows = [Pm[0, :] if name == "u_applied" else A if name == "d_ext" else W0[sl, :]
+                    for name, sl in sorted(exo.items(), key=lambda kv: kv[1].start)]
+            x0, p0 = ca.DM(plant.pack_x0()), ca.DM(plant.pack_params())
+            Xn, OUT = F.map(N, "thread", 2)(ca.horzcat(x0, X[:, :-1]), ca.vertcat(*rows), ca.repmat(p0, 1, N))
+            y = OUT[plant.record.index("y"), :]
+            lam = self.settings.regularization
+            f = c * (ca.sumsqr(Pm[1, :] - y) + lam * ca.sumsqr(A[1:] - A[:-1]))
+            nlp = {"x": ca.vertcat(ca.vec(A), ca.vec(X)), "p": ca.vertcat(ca.vec(Pm), c), "f": f,
+                   "g": ca.vec(Xn - X)}
+            opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": self.settings.tol,
+                    "ipopt.max_iter": self.settings.max_iter, "ipopt.mu_strategy": "adaptive"}
+            self._est = (ca.nlpsol("ilc_nlp_correction", "ipopt", nlp, opts), plant)
+        solver, plant = self._est
+        alpha0 = self.last.get("alpha")
+        alpha0 = np.zeros(N) if alpha0 is None or np.shape(alpha0) != (N,) else np.asarray(alpha0, float)
+        # the initial states: the model's own open-loop run with the last alpha (the gaps closed)
+        W = plant.pack_signals(N)
+        W[plant.exo_index["u_applied"], :] = u_applied
+        W[plant.exo_index["d_ext"], :] = alpha0
+        Xg, Yg = plant.rolled(N)(plant.pack_x0(), W, plant.pack_params())
+        resid = y_meas - np.asarray(Yg, float)[plant.record.index("y"), :]
+        peak = float(np.max(np.abs(resid)))
+        c = 50.0 / peak if peak > 1e-12 * (float(np.max(np.abs(y_meas))) + 1e-300) else 1.0   # as _scale
+        pv = np.concatenate([np.vstack([u_applied, y_meas]).ravel(order="F"), [c]])
+        x0 = np.concatenate([alpha0, np.asarray(Xg, float).ravel(order="F")])
+        sol = solver(x0=x0, p=pv, lbg=0.0, ubg=0.0)
+        stats = solver.stats()
+        if stats["return_status"] not in _SOLVED:
+            raise SimulationError(f"ilc law 'nlp': the input correction's IPOPT returned {stats['return_status']!r} "
+                                  f"after {stats['iter_count']} iterations (ilc.nlp.tol, max_iter, regularization)")
+        self.last_correction = {"status": stats["return_status"], "iterations": int(stats["iter_count"])}
+        return np.asarray(sol["x"], float).ravel()[:N].copy()
 
     # -- step 2: the control ---------------------------------------------------------------------------------
     def update(self, r: np.ndarray, y_meas: np.ndarray, u_applied: np.ndarray, u_ff: np.ndarray,
@@ -192,7 +281,22 @@ class NLPUpdate:
         alpha = self.correction(y_meas, u_applied)
         e_j = r - y_meas
         r = r if r_next is None else np.asarray(r_next, float)
-        c = 1.0 / max(float(e_j @ e_j), 1e-300)
+        return self._control(u_ff, alpha, r, self._scale(e_j))
+
+    def plan(self, r: np.ndarray) -> np.ndarray:
+        """The first trial's U of ``first = "plan"``: the control step on the uncorrected model (alpha = 0, U_prev
+        = 0), its objective divided by ||r||^2 (the error of u_ff = 0 on the model, to first order)."""
+        r = np.asarray(r, float)
+        return self._control(np.zeros(self.N), np.zeros(self.N), r, self._scale(r))
+
+    def _scale(self, e: np.ndarray) -> float:
+        """c of the objective: the gradient 2 c w_e e of its error term peaks at 100 where the trial's error does
+        (IPOPT's ``nlp_scaling_max_gradient``: its gradient-based scaling then leaves the problem as it is, and
+        ``tol`` means the same whatever the error's size or N; gILC's fixed 1e8 ends on the same scaled problem)."""
+        peak = float(np.max(np.abs(e))) if e.size else 0.0
+        return 50.0 / (self.w_e * peak) if peak > 0 else 1.0
+
+    def _control(self, u_ff: np.ndarray, alpha: np.ndarray, r: np.ndarray, c: float) -> np.ndarray:
         pv = np.concatenate([np.vstack([u_ff, alpha, r]).ravel(order="F"), [c]])
         if "x" in self.last:
             solver, x0 = self.warm_solver, self.last["x"]
@@ -216,7 +320,7 @@ class NLPUpdate:
         W = self._W0.copy()
         exo = self.loop.exo_index
         W[exo["u_ff_table"], :] = u_ff
-        W[exo["noise"], :] = alpha
+        W[exo[self._alpha_at], :] = alpha
         sl = exo["r_window"]
         for i in range(sl.stop - sl.start):
             W[sl.start + i, :] = np.r_[r[i:], np.full(i, r[-1])]

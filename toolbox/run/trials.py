@@ -80,6 +80,13 @@ def run_trials(scenario, method, trials: int | None = None, trial_values: Sequen
     solver = None
     diverged = False
     show = _Progress(m.name, n_trials, progress)
+    if s.law == "nlp" and s.nlp.first == "plan":
+        if m.feedforward != ILC:
+            raise ModelError(f"method {m.name!r}: [ilc.nlp] first = 'plan' plans the whole feedforward; with a base "
+                             "feedforward use first = 'zero' (or the method ilc:nlp)")
+        solver = NLPUpdate(sc, s, sc.N)
+        sc_0 = _trial_scenario(sc, values, 0)
+        u = solver.plan(reference_signal(sc_0.reference, sc_0.N, 0, sc_0.Ts))
     for j in range(n_trials):
         sc_j = _trial_scenario(sc, values, j)
         res = simulate_single(sc_j, base, u_ilc=u)
