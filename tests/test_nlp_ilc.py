@@ -242,6 +242,9 @@ def test_nlp_settings_refuse_what_they_cannot_do(tmp_path):
     d["ilc"]["nlp"] = {"first": "later"}
     with pytest.raises(ScenarioError, match=r"ilc.nlp.first = 'later'"):
         Scenario.from_dict(d)
+    d["ilc"]["nlp"] = {"scaling": "unit"}
+    with pytest.raises(ScenarioError, match=r"ilc.nlp.scaling = 'unit'"):
+        Scenario.from_dict(d)
     d["ilc"]["nlp"] = {"model_params": 3}
     with pytest.raises(ScenarioError, match=r"ilc.nlp.model_params = 3: expected a table"):
         Scenario.from_dict(d)

@@ -123,7 +123,8 @@ def pendulum_scenario_dict(reference_file: str, trials: int = 5) -> dict[str, An
     """gILC's tutorial posed to ``ilc:nlp`` (module docstring): the reference from ``reference_file`` (one value a
     sample, :func:`pendulum_reference` written out), the model's parameters in ``[ilc.nlp.model_params]``, an
     input correction without regularisation and no input weights, as gILC's; first = "plan" (gILC's first trial
-    is its plan on the model).  The ODE is named ``toolbox.machines:pendulum_ode``: trust ``toolbox.machines``
+    is its plan on the model); IPOPT's tol 1e-10 as gILC's, with ``scaling = "gradient"`` (its stop then means
+    what gILC's means).  The ODE is named ``toolbox.machines:pendulum_ode``: trust ``toolbox.machines``
     (``--allow-import toolbox.machines``) to run it."""
     P = PENDULUM
     J = P["I"] + P["m"] * P["L"] ** 2
@@ -140,7 +141,7 @@ def pendulum_scenario_dict(reference_file: str, trials: int = 5) -> dict[str, An
         "method": {"feedforward": "none"},
         "ilc": {"law": "nlp", "trials": trials, "nlp": {
             "correction": "input", "regularization": 0.0, "weight_dt": 0.0, "weight_s": 0.0, "first": "plan",
-            "tol": 1e-10, "model_params": {"parameters": dict(P["model"])}}},
+            "tol": 1e-10, "scaling": "gradient", "model_params": {"parameters": dict(P["model"])}}},
     }
 
 

@@ -8,13 +8,15 @@ from typing import Any
 from ..core.schema import check_int, check_number, check_string, check_table
 from ..errors import ScenarioTypeError
 
-__all__ = ["NLPSettings", "NLP_CORRECTIONS", "NLP_FIRST"]
+__all__ = ["NLPSettings", "NLP_CORRECTIONS", "NLP_FIRST", "NLP_SCALINGS"]
 
 #: How the nlp law corrects its nominal model from the measured trial (:class:`NLPSettings`).
 NLP_CORRECTIONS = ("output", "input", "none")
 #: What the law nlp applies in the first trial: nothing (u_ff = 0, as the other laws), or its plan on the nominal
 #: model (the control step with no correction; gILC's first trial).
 NLP_FIRST = ("zero", "plan")
+#: How the law nlp scales its objective (:mod:`toolbox.run.nlp_ilc`, "the objective's scale").
+NLP_SCALINGS = ("error_norm", "gradient")
 
 
 def _freeze(table: Any) -> tuple:
@@ -42,6 +44,7 @@ class NLPSettings:
     regularization: float = 0.0     # lambda of ||D alpha||^2 in the correction's least squares
     first: str = "zero"             # the first trial's input: zero, or "plan" (the control step on the model)
     model_params: tuple = ()        # [ilc.nlp.model_params]: the model's [plant.params] entries that differ
+    scaling: str = "error_norm"     # the objective times 1 / ||e_j||^2, or "gradient": 50 / (w_e max|e_j|)
     tol: float = 1e-8               # IPOPT's tol
     max_iter: int = 1000             # the first trial of a saturating EMPS move took 211
     jit: bool = False               # IPOPT's functions as generated C (a compile of ~30 s at N = 10^4, then ~2x)
@@ -53,6 +56,8 @@ class NLPSettings:
                 "or input)",
                 "first": f"the first trial's input: {', '.join(NLP_FIRST)} (plan: the control step on the uncorrected "
                 "model; ilc:nlp only)",
+                "scaling": "the objective's scale: error_norm (1 / ||e_j||^2) or gradient (its gradient peaks at "
+                "IPOPT's 100: tol means the same at any N; slower on saturating moves)",
                 "model_params": "a table of the model's [plant.params] entries that differ from the plant's (an ODE "
                 "plant; nested tables such as parameters merge key by key)",
                 "regularization": "lambda of ||D alpha||^2 in the correction's least squares, >= 0",
@@ -66,6 +71,7 @@ class NLPSettings:
         check_int(self.max_iter, "ilc.nlp.max_iter", minimum=1)
         check_string(self.correction, "ilc.nlp.correction", NLP_CORRECTIONS)
         check_string(self.first, "ilc.nlp.first", NLP_FIRST)
+        check_string(self.scaling, "ilc.nlp.scaling", NLP_SCALINGS)
         if not isinstance(self.model_params, tuple):
             raise ScenarioTypeError(f"ilc.nlp.model_params = {self.model_params!r}: expected a table")
         for name in ("relative", "jit"):
@@ -92,7 +98,7 @@ class NLPSettings:
     def to_table(self) -> dict[str, Any]:
         out = {k: getattr(self, k) for k in self.__dataclass_fields__}
         # the keys added after the first release are written where set (older files keep their hashes)
-        for k, default in (("first", "zero"), ("model_params", ())):
+        for k, default in (("first", "zero"), ("model_params", ()), ("scaling", "error_norm")):
             if out[k] == default:
                 del out[k]
         if "model_params" in out:

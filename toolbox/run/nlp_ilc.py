@@ -46,10 +46,14 @@ U the whole feedforward of the next trial, solved by IPOPT through CasADi with e
 ``bound_relax_factor = 0`` (the limit holds on the model to IPOPT's tolerance), by multiple shooting: the states
 X (nx x N) are variables and the sample Function is mapped over the N samples (``Function.map``), never
 unrolled.  The NLP is built once per scenario and trial length with (U_prev, alpha, r) as parameters, and each
-trial is warm-started from the previous solution.  The objective is multiplied by c = 50 / (w_e max|e_j|) (a
-constant: the minimiser is the same): its gradient then peaks at IPOPT's scaling ceiling of 100, so that
-``tol`` means the same on any plant, error size and N (dividing by ||e_j||^2 instead loosened the stop with N:
-on gILC's pendulum its inputs ended 1.1 off the exact inverse at tol = 1e-10, against 4e-3 now, gILC's own).
+trial is warm-started from the previous solution.  **The objective's scale** c (a constant: the minimiser is
+the same) is a choice, ``scaling``: ``"error_norm"`` (the default) divides by ||e_j||^2, a cost of order one;
+``"gradient"`` multiplies by 50 / (w_e max|e_j|), so that its gradient peaks at IPOPT's scaling ceiling of 100
+and ``tol`` means the same on any plant, error size and N.  IPOPT stops on the gradient, so with "error_norm"
+the stop loosens as N grows: on gILC's pendulum (N = 2000, tol 1e-10) the plan ended 1.1 off the exact model
+inverse, against 4e-3 with "gradient" (gILC's own; its inputs then equal gILC's to 1.5e-12); but on the EMPS's
+saturating move "gradient" made the warm solves several times slower (measured, trial 3: 183 s against
+15-20 s), so the default stays.
 ``+dob`` with ``nlp`` is refused (the DOB is not modelled inside the NLP).
 """
 
@@ -260,8 +264,11 @@ class NLPUpdate:
         W[plant.exo_index["d_ext"], :] = alpha0
         Xg, Yg = plant.rolled(N)(plant.pack_x0(), W, plant.pack_params())
         resid = y_meas - np.asarray(Yg, float)[plant.record.index("y"), :]
-        peak = float(np.max(np.abs(resid)))
-        c = 50.0 / peak if peak > 1e-12 * (float(np.max(np.abs(y_meas))) + 1e-300) else 1.0   # as _scale
+        if self.settings.scaling == "error_norm":
+            c = 1.0 / max(float(resid @ resid), 1e-20 * (float(y_meas @ y_meas) + 1.0))
+        else:
+            peak = float(np.max(np.abs(resid)))
+            c = 50.0 / peak if peak > 1e-12 * (float(np.max(np.abs(y_meas))) + 1e-300) else 1.0
         pv = np.concatenate([np.vstack([u_applied, y_meas]).ravel(order="F"), [c]])
         x0 = np.concatenate([alpha0, np.asarray(Xg, float).ravel(order="F")])
         sol = solver(x0=x0, p=pv, lbg=0.0, ubg=0.0)
@@ -290,9 +297,9 @@ class NLPUpdate:
         return self._control(np.zeros(self.N), np.zeros(self.N), r, self._scale(r))
 
     def _scale(self, e: np.ndarray) -> float:
-        """c of the objective: the gradient 2 c w_e e of its error term peaks at 100 where the trial's error does
-        (IPOPT's ``nlp_scaling_max_gradient``: its gradient-based scaling then leaves the problem as it is, and
-        ``tol`` means the same whatever the error's size or N; gILC's fixed 1e8 ends on the same scaled problem)."""
+        """c of the objective (module docstring): 1 / ||e||^2, or with ``scaling = "gradient"`` 50 / (w_e max|e|)."""
+        if self.settings.scaling == "error_norm":
+            return 1.0 / max(float(e @ e), 1e-300)
         peak = float(np.max(np.abs(e))) if e.size else 0.0
         return 50.0 / (self.w_e * peak) if peak > 0 else 1.0
 
