@@ -101,7 +101,7 @@ from .errors import (
     ScenarioTypeError,
 )
 
-__all__ = ["GRID_TOL", "MAX_SAMPLES", "MAX_TOML_BYTES", "Scenario", "read_scenario", "read_toml",
+__all__ = ["GRID_TOL", "MAX_SAMPLES", "MAX_TOML_BYTES", "Scenario", "check_theta", "read_scenario", "read_toml",
            "register_builtin_scenarios", "builtin_scenario_names"]
 
 #: duration / Ts must be within GRID_TOL of an integer.
@@ -114,6 +114,17 @@ MAX_SAMPLES = 10 ** 8
 def _readonly(a: np.ndarray) -> np.ndarray:
     a.flags.writeable = False
     return a
+
+
+def check_theta(theta: np.ndarray, Ts: float) -> None:
+    """Refuse a theta(k) that is not positive throughout the run (the scenario's own check, also made where a
+    batch sets the theta rule without building a scenario: :mod:`toolbox.run.batch`)."""
+    if np.any(theta <= 0):
+        k = int(np.flatnonzero(theta <= 0)[0])
+        raise ScenarioError(
+            f"plant.theta = {theta[k]:.6g} at t = {k * Ts:.6g} s (sample {k}); expected theta > 0 "
+            "throughout the run (theta is the plant's gain: at 0 the plant vanishes, below it the loop's sign "
+            "flips)")
 
 
 @dataclass(frozen=True)
@@ -158,13 +169,7 @@ class Scenario:
         memory.check(memory.SCENARIO_ARRAYS * 8 * self.N, f"scenario {self.name!r}",
                      f"{memory.SCENARIO_ARRAYS} signals of N = {self.N} samples")
         # tables are read (and their lengths checked) now, not half-way through a batch
-        theta = self.theta()
-        if np.any(theta <= 0):
-            k = int(np.flatnonzero(theta <= 0)[0])
-            raise ScenarioError(
-                f"plant.theta = {theta[k]:.6g} at t = {k * self.Ts:.6g} s (sample {k}); expected theta > 0 "
-                "throughout the run (theta is the plant's gain: at 0 the plant vanishes, below it the loop's sign "
-                "flips)")
+        check_theta(self.theta(), self.Ts)
         self.disturbance_exogenous()
 
     def __getattr__(self, name: str) -> Any:

@@ -124,6 +124,12 @@ class Block:
         estimator reports its identification metrics, the multi-parameter VPM its diagnostics."""
         return {}
 
+    def metrics_batch(self, signals: Mapping[str, np.ndarray], scenario: Any) -> list[dict[str, float]]:
+        """:meth:`metrics` of R runs of this block at once: ``signals`` name -> (R, N); one dict per run, each equal
+        to what :meth:`metrics` gives for that run (override it to reduce the batch in numpy: the estimator's)."""
+        R = next(iter(signals.values())).shape[0] if signals else 0
+        return [self.metrics({k: v[r] for k, v in signals.items()}, scenario) for r in range(R)]
+
     #: The design names instances of the class can offer, with what each is (the documented set of toolbox.design);
     #: ``designables()`` says which one instance offers and with which value.
     design_names: ClassVar[Mapping[str, str]] = {}

@@ -51,8 +51,8 @@ from .compiled import (
 )
 
 __all__ = ["Loop", "RawRun", "clear_cache", "cache_info", "compile_function", "compile_loops", "run_loops",
-           "CompiledLoop", "CompilerWarning", "CacheWarning", "cache_dir", "CHUNK", "BATCH_BYTES", "CFLAGS",
-           "DRIVER_CFLAGS", "DRIVER_ABI"]
+           "run_packed", "CompiledLoop", "CompilerWarning", "CacheWarning", "cache_dir", "CHUNK", "BATCH_BYTES",
+           "CFLAGS", "DRIVER_CFLAGS", "DRIVER_ABI"]
 
 # structure key -> {"step": Function, N: rolled Function, ("compiled", N): compiled rolled Function}, least
 # recently used first; at most config.defaults["loop_cache_size"] structures
@@ -128,6 +128,46 @@ def run_loops(loops: Sequence[Loop], N: int | Sequence[int], x0s: Sequence[Mappi
             for i, raw in zip(part, _run_compiled(drv, [loops[i] for i in part], n, [x0s[i] for i in part])):
                 out[i] = raw
     return out  # type: ignore[return-value]
+
+
+def run_packed(loop: Loop, W: np.ndarray, p: np.ndarray, x0: np.ndarray, compiled: bool | None = None, *,
+               X: np.ndarray | None = None, OUT: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """R runs of one structure from inputs already packed: ``W`` (R, N, nw), ``p`` (R, np), ``x0`` (R, nx), all
+    float64; returns the states (R, N + 1, nx), row 0 of each run its x(0), and the recorded signals (R, N, nrec)
+    in ``loop.record``'s order (into ``X`` and ``OUT`` where given: C-contiguous float64 of those shapes).
+
+    What :func:`run_loops` does once each run's blocks have packed their numbers, for a caller that packs them
+    itself (:mod:`toolbox.run.batch`: runs that differ only in numbers).  The compiled driver runs them in one
+    call (at most :data:`BATCH_BYTES` of inputs and outputs a call); on the VM (no compiler, or ``compiled =
+    False``) each runs as :meth:`Loop.run` would.  The numbers equal :meth:`Loop.run`'s on the same inputs, bit
+    for bit, either way.
+    """
+    R, N = W.shape[0], W.shape[1]
+    nrec = len(loop.record)
+    use_c = config.compiled_default() if compiled is None else compiled
+    drv = compile_loops([loop])[0] if use_c else None
+    X = np.empty((R, N + 1, loop.nx)) if X is None else X
+    OUT = np.empty((R, N, nrec)) if OUT is None else OUT
+    if X.shape != (R, N + 1, loop.nx) or OUT.shape != (R, N, nrec):
+        raise ValueError(f"run_packed: X {X.shape} and OUT {OUT.shape}; expected {(R, N + 1, loop.nx)} and "
+                         f"{(R, N, nrec)}")
+    X[:, 0] = x0
+    if drv is None:
+        for r in range(R):
+            OUT[r], _ = loop._vm_chunk(N, X[r, 0], np.ascontiguousarray(W[r]), np.ascontiguousarray(p[r]), X[r, 1:])
+        return X, OUT
+    W = np.ascontiguousarray(W, dtype=float)
+    p = np.ascontiguousarray(p, dtype=float)
+    step = max(1, BATCH_BYTES // max(1, 8 * N * (drv.nw + drv.nx + drv.nrec)))
+    for start in range(0, R, step):
+        sl = slice(start, min(R, start + step))
+        if start == 0 and sl.stop == R:
+            drv(W, p, X, OUT)
+        else:
+            Xs, Os = np.ascontiguousarray(X[sl]), np.empty((sl.stop - sl.start, N, nrec))
+            drv(np.ascontiguousarray(W[sl]), np.ascontiguousarray(p[sl]), Xs, Os)
+            X[sl], OUT[sl] = Xs, Os
+    return X, OUT
 
 
 _SCRATCH = threading.local()

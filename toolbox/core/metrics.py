@@ -10,7 +10,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-__all__ = ["METRIC_KEYS", "THETA_METRIC_KEYS", "AT_BOUND_TOL", "at_bound", "tracking_metrics", "theta_metrics"]
+__all__ = ["METRIC_KEYS", "THETA_METRIC_KEYS", "AT_BOUND_TOL", "at_bound", "tracking_metrics", "tracking_metrics_batch",
+           "theta_metrics", "theta_metrics_batch"]
 
 METRIC_KEYS = ("rms_e", "max_abs_e", "rms_e_after_1s", "max_abs_e_after_1s", "max_abs_u", "rms_u", "max_abs_u_ff",
                "rms_u_after_1s", "max_abs_u_ff_after_1s")
@@ -52,6 +53,35 @@ def tracking_metrics(signals: Mapping[str, np.ndarray], Ts: float) -> dict[str, 
     }
 
 
+def _rms_rows(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(np.square(x), axis=1)) if x.shape[1] else np.full(x.shape[0], np.nan)
+
+
+def _max_abs_rows(x: np.ndarray) -> np.ndarray:
+    return np.max(np.abs(x), axis=1) if x.shape[1] else np.full(x.shape[0], np.nan)
+
+
+def tracking_metrics_batch(e: np.ndarray, u: np.ndarray, u_ff: np.ndarray, Ts: float) -> list[dict[str, float]]:
+    """:func:`tracking_metrics` of R runs at once: ``e``, ``u`` and ``u_ff`` of shape (R, N) (views are fine).
+
+    Each row is reduced as :func:`tracking_metrics` reduces one run (numpy's pairwise sum over the row, which
+    ``np.square`` makes contiguous), so every entry equals the per-run metric bit for bit (tests/test_batch.py)."""
+    e, u, u_ff = (np.asarray(x) for x in (e, u, u_ff))
+    k0 = min(e.shape[1], round(1.0 / Ts) + 1)   # the samples k > round(1 / Ts), as tracking_metrics' mask
+    cols = {
+        "rms_e": _rms_rows(e),
+        "max_abs_e": _max_abs_rows(e),
+        "rms_e_after_1s": _rms_rows(e[:, k0:]),
+        "max_abs_e_after_1s": _max_abs_rows(e[:, k0:]),
+        "max_abs_u": _max_abs_rows(u),
+        "rms_u": _rms_rows(u),
+        "max_abs_u_ff": _max_abs_rows(u_ff),
+        "rms_u_after_1s": _rms_rows(u[:, k0:]),
+        "max_abs_u_ff_after_1s": _max_abs_rows(u_ff[:, k0:]),
+    }
+    return [{k: float(v[r]) for k, v in cols.items()} for r in range(e.shape[0])]
+
+
 def theta_metrics(theta_hat: np.ndarray, theta_true: np.ndarray, bounds, steps: np.ndarray | None = None
                   ) -> dict[str, float]:
     """Identification metrics: RMS of theta_hat - theta_true, and against clip(theta_true, lo, hi)
@@ -69,3 +99,18 @@ def theta_metrics(theta_hat: np.ndarray, theta_true: np.ndarray, bounds, steps: 
     if steps is not None:
         out["mean_estimator_steps"] = float(np.mean(steps))
     return out
+
+
+def theta_metrics_batch(theta_hat: np.ndarray, theta_true: np.ndarray, bounds, steps: np.ndarray | None = None
+                        ) -> list[dict[str, float]]:
+    """:func:`theta_metrics` of R runs at once (arrays (R, N)), equal to the per-run metrics bit for bit."""
+    th, tt = np.asarray(theta_hat), np.asarray(theta_true)
+    at = at_bound(th, bounds.lo, bounds.hi)
+    cols = {
+        "rms_theta_error": _rms_rows(th - tt),
+        "rms_theta_error_vs_clipped": _rms_rows(th - np.clip(tt, bounds.lo, bounds.hi)),
+        "at_bound_fraction": np.mean(at, axis=1) if at.shape[1] else np.full(at.shape[0], np.nan),
+    }
+    if steps is not None:
+        cols["mean_estimator_steps"] = np.mean(steps, axis=1) if at.shape[1] else np.full(at.shape[0], np.nan)
+    return [{k: float(v[r]) for k, v in cols.items()} for r in range(th.shape[0])]

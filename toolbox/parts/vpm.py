@@ -60,7 +60,7 @@ import control
 import numpy as np
 
 from ..core.blocks import Block, Designable
-from ..core.metrics import theta_metrics
+from ..core.metrics import theta_metrics, theta_metrics_batch
 from ..core.registry import estimator_kind
 from ..core.systems import DirectForm, relative_degree
 from ..errors import AlgebraicLoopError, ModelError, ScenarioKeyError
@@ -368,6 +368,10 @@ class EstimatorBlock(Block):
 
     def metrics(self, signals, scenario):
         return theta_metrics(signals["theta_hat"], signals["theta_true"], self.bounds, signals["estimator_steps"])
+
+    def metrics_batch(self, signals, scenario):
+        return theta_metrics_batch(signals["theta_hat"], signals["theta_true"], self.bounds,
+                                   signals["estimator_steps"])
 
     def designables(self):
         """The kind's ``designable`` settings (the qp estimator's rho), each a parameter of the sample Function as

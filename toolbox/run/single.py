@@ -145,7 +145,8 @@ def check_finite(signals: Mapping[str, np.ndarray], Ts: float) -> None:
 
 
 def prepare_run(sc: Scenario, m: Method, estimator: str | None, u_ilc: np.ndarray | None = None,
-                how: str = "simulate", chunk: int = 100_000) -> tuple[Scenario, Method, str | None, Loop]:
+                how: str = "simulate", chunk: int = 100_000, check_dob: bool = True
+                ) -> tuple[Scenario, Method, str | None, Loop]:
     """What a run does before it rolls: the estimator resolved, the loop built, its memory and its DOB checked.
 
     The run's memory is estimated here, for the way it will run (``how``: simulate or stream), and a run over the
@@ -163,6 +164,11 @@ def prepare_run(sc: Scenario, m: Method, estimator: str | None, u_ilc: np.ndarra
     how : {"simulate", "stream"}
     chunk : int
         Samples per chunk of a streamed run (its memory estimate).
+    check_dob : bool
+        Warn when the loop with the DOB is unstable at a frozen (theta, theta_m) in the bounds
+        (:func:`toolbox.analysis.frequency.check_dob_stability`: a warning, no number depends on it).  False
+        skips it: it costs ~40 ms a method (12 frozen loops through python-control), which a Monte Carlo
+        over the plant cannot pay per draw.
 
     Returns
     -------
@@ -181,7 +187,7 @@ def prepare_run(sc: Scenario, m: Method, estimator: str | None, u_ilc: np.ndarra
     need, detail = memory.run_bytes(loop, sc.N, how, chunk)
     memory.check(need, f"scenario {sc.name!r}, method {m.name!r}" + (" (streamed)" if how == "stream" else ""),
                  detail)
-    if m.dob:
+    if m.dob and check_dob:
         check_dob_stability(sc, m, loop)
     return sc, m, est, loop
 

@@ -36,8 +36,8 @@ from ...core.trust import apply as apply_trust
 from ...core.trust import settings as trust_settings
 from ...errors import ScenarioError
 from ...scenario import Scenario
+from ..batch import batch_metrics
 from ..output import manifest
-from ..simulate import Run, simulate_many
 from .lock import SweepLock
 from .results import (
     RESULTS_FILE,
@@ -101,51 +101,56 @@ def run_points(base: dict, base_dir: str | None, points: Sequence[tuple[int, dic
     A top-level function, so that local process pools and Dask workers can run it.  ``settings`` are the
     worker's keyword settings (:func:`_worker_setup`: ``plugins``, the plugin modules imported first, since a
     worker process starts with the built-in kinds only: :func:`toolbox.core.registry.load_plugins`).  The base
-    scenario is validated once per call and the runs go through :func:`toolbox.simulate_many`, so the runs of
-    one loop structure (every point of a method: the axes change data) share driver calls.  A point the scenario
+    scenario is read once per worker process and the runs go through :func:`toolbox.run.batch.batch_metrics`:
+    each distinct model value is built and validated once, and the runs of one loop structure share driver
+    calls, their metrics reduced over the batch (equal to the per-run path bit for bit).  A point the scenario
     refuses (a combination of values: an unstable loop), a run that raises, and a run reporting a metric its kinds
     do not declare (:func:`toolbox.assembly.assemble.declared_metrics`) are failed rows saying why."""
     _worker_setup(**settings)
-    sc0 = Scenario.from_dict(base, base_dir=base_dir)
-    runs, keys, rows = [], [], []
+    sc0 = _base_scenario(base, base_dir)
+    values, rows, kept = [], [], []
     for index, point in points:
-        try:   # a point the scenario refuses (an unstable loop, a bad value) is a failed row, and the sweep goes on
-            sc = sc0.with_values(scenario_values(point))
-            planned = []
-            for name in methods:
-                m = parse_method(name)
-                estimates = m.kind.needs_estimator
-                s = sc if estimates else sc.with_values({"method.estimator": None})
-                est = (estimator if estimator is not None else s.method.estimator) if estimates else None
-                planned.append((Run(s, m, estimator if estimates else None),
-                                (index, name, point, declared_metrics(m, est, s.plant.kind))))
+        try:   # a point whose derived axis refuses its value is a failed row, and the sweep goes on
+            values.append(scenario_values(point))
+            kept.append((index, point))
         except Exception as exc:  # noqa: BLE001  (recorded with its type and message)
             rows += _failed_rows([(index, point)], methods, f"{type(exc).__name__}: {exc}")
-            continue
-        runs += [r for r, _ in planned]
-        keys += [k for _, k in planned]
-    try:
-        results = simulate_many(runs, reduce=_metrics)
-    except Exception:  # noqa: BLE001  (one run broke the batch: run them one by one, each failure recorded)
-        results = []
-        for r in runs:
-            try:
-                results.append(simulate_many([r], reduce=_metrics)[0])
-            except Exception as exc:  # noqa: BLE001
-                results.append(exc)
-    for (index, name, point, declared), metrics in zip(keys, results):
-        if isinstance(metrics, Exception):
-            rows += _failed_rows([(index, point)], [name], f"{type(metrics).__name__}: {metrics}")
-        elif not set(metrics) <= set(declared):
-            rows += _failed_rows([(index, point)], [name], _undeclared_error(sorted(set(metrics) - set(declared))))
-        else:
-            rows.append({"point": index, "method": name, **point, **metrics, "status": "ok", "error": ""})
+    results = batch_metrics(sc0, values, methods, estimator)
+    for (index, point), vals, per_method in zip(kept, values, results):
+        for name, metrics in zip(methods, per_method):
+            if isinstance(metrics, Exception):
+                rows += _failed_rows([(index, point)], [name], f"{type(metrics).__name__}: {metrics}")
+                continue
+            declared = _declared(name, vals, sc0, estimator)
+            if not set(metrics) <= set(declared):
+                rows += _failed_rows([(index, point)], [name], _undeclared_error(sorted(set(metrics) - set(declared))))
+            else:
+                rows.append({"point": index, "method": name, **point, **metrics, "status": "ok", "error": ""})
     order = {m: j for j, m in enumerate(methods)}
     return sorted(rows, key=lambda r: (r["point"], order[r["method"]]))
 
 
-def _metrics(res) -> dict[str, float]:
-    return res.metrics
+_BASES: dict[tuple[str, str | None], Scenario] = {}
+
+
+def _base_scenario(base: dict, base_dir: str | None) -> Scenario:
+    """The sweep's base scenario, read once per worker process (the tasks of one sweep share it; a few kept)."""
+    key = (json.dumps(base, default=repr), base_dir)
+    if key not in _BASES:
+        if len(_BASES) >= 8:
+            _BASES.pop(next(iter(_BASES)))
+        _BASES[key] = Scenario.from_dict(base, base_dir=base_dir)
+    return _BASES[key]
+
+
+def _declared(method: str, values: Mapping[str, Any], sc0: Scenario, estimator: str | None) -> tuple[str, ...]:
+    """The metrics a point's run may report (:func:`toolbox.assembly.assemble.declared_metrics`), with the
+    estimator and plant kind the point's values give."""
+    m = parse_method(method)
+    est = None
+    if m.kind.needs_estimator:
+        est = estimator if estimator is not None else values.get("method.estimator", sc0.method.estimator)
+    return declared_metrics(m, est, values.get("plant.kind", sc0.plant.kind))
 
 
 def _undeclared_error(names: Sequence[str]) -> str:
@@ -307,6 +312,18 @@ def _run_dask(address: str, tasks: Iterator, call: Callable, settings: Mapping[s
                 queue.add(nxt)
 
 
+def _kill_workers(pool: ProcessPoolExecutor) -> None:
+    """End the surviving workers of a broken pool.  A worker SIGKILLed while it held the pool's call-queue lock
+    (a worker takes it to read its next task) leaves the others blocked on that lock for ever, and the broken
+    pool's manager thread, which waits for them, then holds up the end of the sweep (seen once tasks got short,
+    a few ms each).  The pool keeps its processes in ``_processes`` (no public handle)."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        try:
+            proc.kill()
+        except (OSError, ValueError, AttributeError):   # gone already, or closed
+            pass
+
+
 def _run_pool(tasks: Iterator, n_workers: int, emit: Callable[[list], None], call: Callable,
               settings: Mapping[str, Any]) -> None:
     """The tasks on a local process pool that survives dead workers, and whose workers end with this process.
@@ -343,6 +360,7 @@ def _run_pool(tasks: Iterator, n_workers: int, emit: Callable[[list], None], cal
             charge(in_flight.pop(fut))
         print("sweep: a worker process died (killed or out of memory); its tasks run again on a new pool "
               f"(at most {MAX_RETRIES} times each)", file=sys.stderr)
+        _kill_workers(pool)
         pool.shutdown(wait=False, cancel_futures=True)
         return ProcessPoolExecutor(max_workers=n_workers, initializer=initializer)
 
