@@ -16,7 +16,6 @@ import pytest
 
 import toolbox
 from toolbox.core.axes import scenario_values
-from toolbox.core.blocks import Block
 from toolbox.core.metrics import theta_metrics, theta_metrics_batch, tracking_metrics, tracking_metrics_batch
 from toolbox.run.batch import SIGNAL_TABLES, batch_metrics, split_values
 
@@ -38,12 +37,12 @@ POINTS = [
 ]
 
 
-def _per_run(base, point, method, compiled):
+def _per_run(base, point, method, compiled, estimator=None):
     try:
         sc = base.with_values(scenario_values(point))
         if not toolbox.parse_method(method).kind.needs_estimator:
             sc = sc.with_values({"method.estimator": None})
-        return dict(toolbox.simulate(sc, method, compiled=compiled).metrics)
+        return dict(toolbox.simulate(sc, method, compiled=compiled, estimator=estimator).metrics)
     except Exception as exc:  # noqa: BLE001
         return exc
 
@@ -91,9 +90,6 @@ def test_split_values_declares_signal_tables_only():
     assert set(SIGNAL_TABLES) == {"plant.theta", "noise"}
 
 
-class _FilteredPlantGuard(Block):
-    pass
-
 
 def test_guard_runs_points_the_plain_way_when_a_column_is_not_the_declared_signal(monkeypatch):
     """A plant that packs theta_true otherwise than theta(k) (here: the declared signal is wrong) must not get
@@ -109,3 +105,48 @@ def test_guard_runs_points_the_plain_way_when_a_column_is_not_the_declared_signa
     got = batch_metrics(base, points, ("vpm+dob",), compiled=False)
     assert _same(got[0][0], _per_run(base, points[0], "vpm+dob", False))
     B._CACHE.clear()
+
+
+def _sweep_spec():
+    return {"base": "fig5b", "methods": ["vpm+dob", "fixed+dob"], "estimator": "closed_form",
+            "axes": {"duration": [2.0], "plant.theta.amplitude": [0.0, 0.3],
+                     "plant.theta.omega": {"random": "loguniform", "low": 0.1, "high": 10.0, "n": 2, "seed": 1},
+                     "controller.kp": [4.0, 7.0], "noise.sigma": [0.0, 1e-4]}}
+
+
+def _rows_equal_per_run(out):
+    from toolbox.run.sweep import read_results
+
+    rows = read_results(out)
+    assert len(rows) == 16 * 2
+    base = toolbox.load_scenario("fig5b")
+    axes = ("duration", "plant.theta.amplitude", "plant.theta.omega", "controller.kp", "noise.sigma")
+    for row in rows:
+        point = {k: row[k] for k in axes}
+        want = _per_run(base, point, row["method"], None, "closed_form" if row["method"] == "vpm+dob" else None)
+        got = {k: row[k] for k in want}
+        assert json.dumps(got) == json.dumps(want), (point, row["method"])
+    return rows
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_sweep_rows_equal_the_per_run_path(tmp_path, workers):
+    """A sweep over signal and model axes, on 1 and 2 local workers: every metric of results.csv equals
+    simulate(base.with_values(point)) bit for bit (through the CSV: floats are written by repr)."""
+    from toolbox.run.sweep import Sweep, run_sweep
+
+    sw = Sweep.from_dict(_sweep_spec())
+    run_sweep(sw, tmp_path / "out", workers=workers, progress=False)
+    _rows_equal_per_run(tmp_path / "out")
+
+
+def test_sweep_on_dask_equals_the_per_run_path(tmp_path):
+    from dask.distributed import LocalCluster
+
+    from toolbox.run.sweep import Sweep, run_sweep
+
+    sw = Sweep.from_dict(_sweep_spec())
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        run_sweep(sw, tmp_path / "dask", dask=cluster.scheduler_address, progress=False)
+    _rows_equal_per_run(tmp_path / "dask")

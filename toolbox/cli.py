@@ -50,7 +50,7 @@ from .core.registry import (
 )
 from .core.trust import untrusted
 from .design import run_spec
-from .errors import ToolboxError
+from .errors import ScenarioError, ToolboxError
 from .run.output import write_run
 from .run.simulate import simulate
 from .run.sweep import BUILTIN_SWEEPS, load_sweep, plot_sweep, run_sweep
@@ -111,10 +111,20 @@ def _cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Options of ``study`` that a study takes when its module lists them in ``OPTIONS`` (the robustness study's).
+STUDY_OPTIONS = ("draws", "seed", "workers", "dask", "estimator", "cases")
+
+
 def _cmd_study(args: argparse.Namespace) -> int:
     mod = get_study(args.name)
     out = Path(args.out) if args.out else Path("results") / args.name
-    mod.main(out)
+    options = {k: getattr(args, k) for k in STUDY_OPTIONS if getattr(args, k) is not None}
+    allowed = getattr(mod, "OPTIONS", ())
+    bad = [k for k in options if k not in allowed]
+    if bad:
+        raise ScenarioError(f"study {args.name}: --{bad[0]} is not one of its options; expected "
+                            f"{', '.join('--' + k for k in allowed) or 'none (this study takes --out only)'}")
+    mod.main(out, **options)
     return 0
 
 
@@ -306,6 +316,12 @@ def _parser() -> argparse.ArgumentParser:
     st = sub.add_parser("study", help="run a study (see list)")
     st.add_argument("name")
     st.add_argument("--out", help="output directory (default results/NAME)")
+    st.add_argument("--draws", type=int, help="robustness: draws per case (default 100000)")
+    st.add_argument("--seed", type=int, help="robustness: the seed of the draws (default 0)")
+    st.add_argument("--workers", type=int, help="robustness: local processes (default: all cores)")
+    st.add_argument("--dask", help="robustness: a dask.distributed scheduler address instead")
+    st.add_argument("--estimator", help="robustness: the VPM's estimator (default seek)")
+    st.add_argument("--cases", help="robustness: comma-separated cases (default fig5a,...,fig5e)")
     st.set_defaults(func=_cmd_study)
     sw = sub.add_parser("sweep", help="run a sweep (built-in name or .toml) into a resumable table")
     sw.add_argument("sweep")

@@ -66,9 +66,10 @@ from ..run.output import markdown_table
 from ..scenario import Scenario
 from .paper_verdict import LOST_TRACKING_RMS_E
 
-__all__ = ["CASES", "COLUMNS", "DRAWN", "Config", "draws", "draw_values", "main", "page", "run", "summarize",
+__all__ = ["SUMMARY", "CASES", "COLUMNS", "DRAWN", "Config", "draws", "draw_values", "main", "page", "run", "summarize",
            "wilson"]
 
+SUMMARY = "Monte Carlo over the plant's difference from the model: P(vpm+dob beats fixed+dob) per Fig. 5 case"
 CASES = ("fig5a", "fig5b", "fig5c", "fig5d", "fig5e")
 METHODS = ("vpm+dob", "fixed+dob")
 #: Draws per task: enough to amortise a task's start, few enough that a stopped run loses little.
