@@ -31,6 +31,9 @@ few repeats, and ratios are taken between figures measured side by side in this 
 8. ``identify``: ``python -m toolbox identify --method frf`` on 16,384 samples of a periodic closed-loop log
    (``benchmarks/bench_identify.py``: in this process through the CLI, order given and order by MDL, against
    numpy's FFT of the columns and ``read_log`` alone; issue 28's goal: at most 2 s).
+9. ``batch``: issue 31's figures side by side: the hand-written C loop, the marginal run of a one-worker sweep
+   (now :mod:`toolbox.run.batch`), 10^5 runs on 2 workers and a 10^6-point sweep's first row (fresh CLI
+   processes), the peak RSS at 2 x 10^4 and 10^5 runs.
 
 ``--only a,b`` runs those sections alone and merges them into an existing ``OUT/suite.json`` (each section
 then carries the time it was measured, ``created``; ratios stay within a section).
@@ -120,20 +123,22 @@ def main_job(tmp: Path, tiny: bool, baseline: str | None) -> dict:
     same = (tmp / "paper_cold" / "table.csv").read_bytes() == (tmp / "paper_warm" / "table.csv").read_bytes()
     out = {"cold_cache_s": cold, "warm_cache_s": warm, "table_csv_identical_cold_warm": same,
            "goal": "cold_cache_s <= 8 (issue 17, goal 1)"}
-    if baseline:
-        tree = tmp / "baseline"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), baseline], check=True,
+    for rev in [b.strip() for b in (baseline or "").split(",") if b.strip()]:
+        tree = tmp / f"baseline_{rev}"
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), rev], check=True,
                        capture_output=True)
         try:
-            benv = {**os.environ, "PYTHONPATH": str(tree), "VPMFF_CACHE_DIR": str(tmp / "cache_base")}
+            benv = {**os.environ, "PYTHONPATH": str(tree), "VPMFF_CACHE_DIR": str(tmp / f"cache_base_{rev}")}
             t0 = time.perf_counter()
-            subprocess.run(_study_command(tiny, tmp / "paper_base"), env=benv, check=True, cwd=tree,
+            subprocess.run(_study_command(tiny, tmp / f"paper_base_{rev}"), env=benv, check=True, cwd=tree,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             base = time.perf_counter() - t0
-            out.update({"baseline": baseline, "baseline_s": base, "speedup_cold": base / cold,
-                        "speedup_warm": base / warm,
-                        "table_csv_identical_to_baseline": (tmp / "paper_base" / "table.csv").read_bytes()
-                        == (tmp / "paper_cold" / "table.csv").read_bytes()})
+            out.setdefault("baselines", {})[rev] = {
+                "baseline_s": base, "speedup_cold": base / cold, "speedup_warm": base / warm,
+                "table_csv_identical_to_baseline": (tmp / f"paper_base_{rev}" / "table.csv").read_bytes()
+                == (tmp / "paper_cold" / "table.csv").read_bytes()}
+            if "baseline" not in out:   # the first, under the names the README's table has read
+                out.update({"baseline": rev, **out["baselines"][rev]})
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
     return out
@@ -241,6 +246,94 @@ def sweep(tmp: Path, tiny: bool) -> dict:
         out[f"marginal_ms_{w}_worker"] = (t[n2] - t[n1]) / (n2 - n1) * 1e3
     out["ratio_2_workers_to_1"] = out["marginal_ms_1_worker"] / out["marginal_ms_2_worker"]
     out["goal"] = "marginal run <= 2 ms on the default path (all cores), 2 workers >= 1.8x one (issue 17, goal 3)"
+    return out
+
+
+# ---------------------------------------------------------------------------- 9. batched runs (issue 31)
+def _batch_spec(n_amp: int, n_omega: int) -> dict:
+    return {"name": "bench_batch", "base": "fig5b", "methods": ["vpm+dob"], "estimator": "closed_form",
+            "axes": {"plant.theta.amplitude": [0.3 * i / max(1, n_amp - 1) for i in range(n_amp)],
+                     "plant.theta.omega": {"random": "loguniform", "low": 0.1, "high": 10.0, "n": n_omega,
+                                           "seed": 0}}}
+
+
+def _cli_sweep(tmp: Path, name: str, spec: dict, env: dict, first_row_only: bool = False) -> dict:
+    """The sweep ``spec`` through the CLI in a fresh process (2 workers): its wall time, or the time to its first
+    row (then it is stopped), and the peak RSS of it and its workers (ru_maxrss of the children waited for)."""
+    import signal
+
+    import tomli_w
+
+    path, out = tmp / f"{name}.toml", tmp / f"{name}_out"
+    path.write_text(tomli_w.dumps(spec))
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "toolbox", "sweep", str(path), "--out", str(out), "--workers", "2"],
+                            env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    res: dict = {}
+    if first_row_only:
+        csv_path = out / "results.csv"
+        while proc.poll() is None:
+            if csv_path.is_file() and csv_path.read_bytes().count(b"\n") >= 2:
+                res["first_row_s"] = time.perf_counter() - t0
+                break
+            time.sleep(0.01)
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        return res
+    proc.wait()
+    res["seconds"] = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise AssertionError(f"the sweep {name} failed (exit {proc.returncode})")
+    # the peak RSS of the sweep and its workers alone: the same sweep again under a fresh parent, whose
+    # RUSAGE_CHILDREN then holds only its descendants (ru_maxrss: the largest of them, KiB on Linux)
+    wrap = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, stdout=subprocess.DEVNULL, "
+            "stderr=subprocess.DEVNULL); print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+    again = subprocess.run([sys.executable, "-c", wrap, sys.executable, "-m", "toolbox", "sweep", str(path), "--out",
+                            str(out) + "_rss", "--workers", "2"], env=env, cwd=ROOT, capture_output=True, text=True,
+                           check=True)
+    res["peak_rss_mb"] = int(again.stdout.split()[-1]) / 1024.0
+    return res
+
+
+def batch(tmp: Path, tiny: bool, rep: int) -> dict:
+    """Issue 31's figures in one sitting: the hand-written C loop of fig5b vpm+dob (closed form), the marginal
+    run of a one-worker sweep of the same (in this process), 10^5 runs on 2 workers and a 10^6-point sweep's
+    first row (each a fresh CLI process), and the peak RSS at two sweep lengths (memory bounded with reduce)."""
+    from toolbox.run.sweep import Sweep, run_sweep
+
+    sc = paper.scenario("fig5b").with_values({"duration": 2.0} if tiny else {})
+    out: dict = {"case": "fig5b", "method": "vpm+dob", "estimator": "closed_form", "samples": sc.N}
+    lib = _limit_library(tmp)
+    if lib is not None:
+        call, _ = limit_loop(lib, sc)
+        out["hand_c_ms"] = best(call, rep * 3) * 1e3
+    n1, n2 = (20, 60) if tiny else (400, 2400)
+    env = {**os.environ, "VPMFF_CACHE_DIR": os.environ["VPMFF_CACHE_DIR"]}
+    t = {}
+    for n in (n1, n2):
+        sp = _batch_spec(10, n // 10)
+        if tiny:
+            sp["axes"]["duration"] = [2.0]
+        t[n] = min(run_sweep(Sweep.from_dict(sp), tmp / f"batch_w1_{n}_{i}", workers=1, progress=False)["seconds"]
+                   for i in range(1 if tiny else 2))
+    out["marginal_ms_1_worker"] = (t[n2] - t[n1]) / (n2 - n1) * 1e3
+    if "hand_c_ms" in out:
+        out["ratio_marginal_to_hand_c"] = out["marginal_ms_1_worker"] / out["hand_c_ms"]
+    big, small = (200, 50) if tiny else (100_000, 20_000)
+    for n, key in ((small, "small"), (big, "big")):
+        sp = _batch_spec(10, n // 10)
+        if tiny:
+            sp["axes"]["duration"] = [2.0]
+        got = _cli_sweep(tmp, f"runs_{n}", sp, env)
+        out[f"runs_{key}"] = n
+        out[f"runs_{key}_seconds_2_workers"] = got["seconds"]
+        out[f"runs_{key}_peak_rss_mb"] = got["peak_rss_mb"]
+    huge = _batch_spec(1000, 1000) if not tiny else _batch_spec(100, 100)
+    out["first_row_points"] = 1000 * 1000 if not tiny else 100 * 100
+    out["first_row_s"] = _cli_sweep(tmp, "first_row", huge, env, first_row_only=True).get("first_row_s")
+    out["goal"] = ("marginal run <= 3x the hand-written C loop (stretch 1.5x); 10^5 runs <= 120 s on 2 cores; a "
+                   "10^6-point sweep's first row <= 10 s; peak RSS about the same at 2x10^4 and 10^5 runs (issue 31)")
     return out
 
 
@@ -388,13 +481,15 @@ def identify(tmp: Path, tiny: bool, rep: int) -> dict:
     return bench_identify.run(d, samples=1024 if tiny else 16384, repeat=rep)
 
 
-SECTIONS = ("main_job", "single_run", "sweep", "controller_step", "compile_level", "nonlinear", "ilc_bf", "identify")
+SECTIONS = ("main_job", "single_run", "sweep", "batch", "controller_step", "compile_level", "nonlinear", "ilc_bf",
+            "identify")
 
 
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"), help="where suite.json goes")
-    ap.add_argument("--baseline", help="a commit whose main job to time beside this one (git worktree)")
+    ap.add_argument("--baseline", help="commits (comma-separated) whose main job to time beside this one (git "
+                                       "worktrees)")
     ap.add_argument("--tiny", action="store_true", help="every section at a tiny size (checks the suite runs)")
     ap.add_argument("--only", help="comma-separated sections, merged into an existing OUT/suite.json")
     args = ap.parse_args(argv)
@@ -418,6 +513,7 @@ def main(argv: list[str] | None = None) -> dict:
     runners = {"main_job": lambda: main_job(tmp, args.tiny, args.baseline),
                "single_run": lambda: single_run(tmp, args.tiny, rep),
                "sweep": lambda: sweep(tmp, args.tiny),
+               "batch": lambda: batch(tmp, args.tiny, rep),
                "controller_step": lambda: controller_step(tmp, args.tiny),
                "compile_level": lambda: compile_level(tmp, args.tiny, rep),
                "nonlinear": lambda: nonlinear(tmp, args.tiny, rep),

@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-SECTIONS = ("main_job", "single_run", "sweep", "controller_step", "compile_level", "nonlinear", "ilc_bf", "identify")
+SECTIONS = ("main_job", "single_run", "sweep", "batch", "controller_step", "compile_level", "nonlinear", "ilc_bf",
+            "identify")
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +35,9 @@ def test_suite_runs_at_a_tiny_size_and_writes_every_section(suite):
         assert one["hand_c_max_rel_diff_e"] <= 1e-12
     assert one["plain_python_max_abs_diff_e"] == 0.0
     assert suite["sections"]["sweep"]["marginal_ms_1_worker"] > 0
+    batch = suite["sections"]["batch"]
+    assert batch["marginal_ms_1_worker"] > 0 and batch["runs_big_seconds_2_workers"] > 0
+    assert batch["first_row_s"] is not None and batch["runs_big_peak_rss_mb"] > 0
     assert suite["sections"]["nonlinear"]["nlsys_max_rel_diff_y"] <= 1e-9
     assert suite["sections"]["ilc_bf"]["lifted_matrix_MB_at_10000"] == 800.0
     assert suite["sections"]["identify"]["samples"] == 1024 and suite["sections"]["identify"]["order_given_s"] > 0
