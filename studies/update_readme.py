@@ -198,6 +198,25 @@ def perf_rows(suite: dict) -> list[dict[str, str]]:
             + f" ({ib['ratio_norm_optimal_bounded_cvxpy_to_direct_solve']:.0f}x faster than cvxpy bounded)",
             "setup <= 2 s, <= 0.2 s a trial", ib["norm_optimal_bounded_direct_setup_s"] <= 2.0
             and ib["norm_optimal_bounded_direct_solve_ms"] <= 200.0)
+    bt = s.get("batch", {})
+    if "ratio_marginal_to_hand_c" in bt:
+        add("sweep, marginal run of a one-worker sweep (fig5b vpm+dob, closed form: `toolbox.run.batch`) / the "
+            "hand-written C loop, same sitting", "12-14x (issue 31)",
+            f"{_ms(bt['marginal_ms_1_worker'])} / {_ms(bt['hand_c_ms'])} ({bt['ratio_marginal_to_hand_c']:.2f}x)",
+            "<= 3x (stretch 1.5x)", bt["ratio_marginal_to_hand_c"] <= 3.0)
+    if "runs_big_seconds_2_workers" in bt:
+        secs = bt["runs_big_seconds_2_workers"]
+        add(f"{bt['runs_big']:,} runs of fig5b vpm+dob (closed form): a fresh CLI sweep on 2 workers",
+            "9 min (issue 31, one core)", f"{secs:.1f} s", "<= 120 s", secs <= 120)
+        add(f"peak RSS of that sweep and its workers at {bt['runs_small']:,} / {bt['runs_big']:,} runs", "",
+            f"{bt['runs_small_peak_rss_mb']:.0f} / {bt['runs_big_peak_rss_mb']:.0f} MB", "bounded (at most 1.5x)",
+            bt["runs_big_peak_rss_mb"] <= 1.5 * bt["runs_small_peak_rss_mb"])
+    if bt.get("first_row_s") is not None:
+        add(f"a {bt['first_row_points']:,}-point sweep (a 1000 x 1000 grid), fresh CLI process: its first row",
+            "~15 min (issue 31)", f"{bt['first_row_s']:.2f} s", "<= 10 s", bt["first_row_s"] <= 10.0)
+    for rev, b in (mj.get("baselines") or {}).items():
+        add(f"main job cold: `{rev}` / this commit, in the same sitting", "", f"{b['baseline_s']:.3g} s / "
+            f"{mj['cold_cache_s']:.3g} s ({b['speedup_cold']:.2f}x)", "<= 5 s (issue 31)", mj["cold_cache_s"] <= 5.0)
     idf = s.get("identify", {})
     if "order_selected_s" in idf:
         add(f"`identify --method frf`, {idf['samples']:,} periodic samples (read, FRF, fit, five files, figure), "
@@ -206,7 +225,14 @@ def perf_rows(suite: dict) -> list[dict[str, str]]:
     return rows
 
 
-def bench_block(suite_json: str | Path, readme: Path) -> None:
+#: The rows the README keeps (by the start of "what"); the whole table is on docs/performance.md.
+HEADLINES = ("main job (`study paper`)", "one 10,000-sample run", "sweep, marginal run of a one-worker",
+             "100,000 runs of fig5b", "main job cold:")
+
+
+def bench_block(suite_json: str | Path, readme: Path, page: Path | None = None) -> None:
+    """The perf table: every row on ``page`` (docs/performance.md) when given, and then the README's block holds
+    the :data:`HEADLINES` rows only; without ``page``, the README's block holds every row."""
     suite = json.loads(Path(suite_json).read_text())
     if suite.get("tiny"):
         raise SystemExit(f"{suite_json}: the suite ran --tiny; its timings are not the README's")
@@ -215,7 +241,13 @@ def bench_block(suite_json: str | Path, readme: Path) -> None:
             f"Python {m['python']}, casadi {m['casadi']}, python-control {m['control']}, {m['compiler']}, "
             f"driver flags `{' '.join(m['driver_cflags'])}`); best of a few repeats, side by side in one run; "
             "\"at filing\": the figures of issue 17 when it was filed._\n\n")
-    replace_block(readme, "perf-table", head + markdown_table(perf_rows(suite)))
+    rows = perf_rows(suite)
+    if page is None:
+        replace_block(readme, "perf-table", head + markdown_table(rows))
+        return
+    replace_block(page, "perf-table", head + markdown_table(rows))
+    short = [r for r in rows if r["what"].startswith(HEADLINES)]
+    replace_block(readme, "perf-table", head + markdown_table(short) + f"\nEvery figure: [{page.name}]({page}).\n")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -227,6 +259,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--mvpm", help="output of `study multi_vpm`")
     ap.add_argument("--basis-ff", help="output of `study basis_ff`")
     ap.add_argument("--bench", help="suite.json of benchmarks/bench_suite.py")
+    ap.add_argument("--perf-page", help="the docs page that gets the whole perf table (docs/performance.md); the "
+                    "README then keeps the headline rows")
     ap.add_argument("--only-bench", action="store_true", help="leave the paper's blocks alone (update only the "
                     "blocks named by the other options)")
     ap.add_argument("--readme", default="README.md")
@@ -241,7 +275,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.basis_ff:
         basis_ff_block(args.basis_ff, path)
     if args.bench:
-        bench_block(args.bench, path)
+        bench_block(args.bench, path, Path(args.perf_page) if args.perf_page else None)
     print(f"updated {args.readme} from " + ", ".join(
         d for d in ((None if args.only_bench else args.paper), args.seek, args.mvpm, args.basis_ff, args.bench)
         if d))

@@ -58,3 +58,23 @@ def test_readme_performance_table_comes_from_a_full_suite_run(suite, tmp_path):
     assert rows[0]["what"].startswith("main job") and rows[0]["goal"] == "<= 8 s"
     text = (ROOT / "README.md").read_text()
     assert "<!-- perf-table:start -->" in text and "benchmarks/bench_suite.py" in text
+
+
+def test_the_whole_perf_table_goes_to_its_docs_page_and_the_readme_keeps_the_headlines(suite, tmp_path):
+    """update_readme.py --bench ... --perf-page docs/performance.md: every row on the page (issue 31's batch rows
+    among them), the README's block the headline rows and a link (a copy of the tiny suite, marked full)."""
+    sys.path.insert(0, str(ROOT / "studies"))
+    import update_readme
+
+    path = tmp_path / "suite.json"
+    path.write_text(json.dumps({**suite, "tiny": False}))
+    readme, page = tmp_path / "README.md", tmp_path / "performance.md"
+    for f in (readme, page):
+        f.write_text("<!-- perf-table:start -->\n<!-- perf-table:end -->\n")
+    update_readme.bench_block(path, readme, page)
+    rows = update_readme.perf_rows(suite)
+    assert any(r["what"].startswith("sweep, marginal run of a one-worker") for r in rows)
+    assert all(r["what"] in page.read_text() for r in rows)
+    short = readme.read_text()
+    assert "performance.md" in short and sum(r["what"] in short for r in rows) < len(rows)
+    assert "<!-- perf-table:start -->" in (ROOT / "docs" / "performance.md").read_text()
