@@ -18,6 +18,8 @@ Replaces the blocks between the markers ``<!-- NAME:start -->`` and ``<!-- NAME:
     the chosen seek against the first round's, from ``results/seek_tuning/choice.json``;
 ``mvpm-table``
     rms_e after the switch per case and method, from ``results/multi_vpm/table.csv``;
+``robustness-table`` (in ``docs/robustness.md``)
+    the robustness study's probability and conditional tables, from ``results/robustness/summary.json``;
 ``perf-table``
     the benchmark suite's figures and ratios against issue 17's figures at filing and its goals, from
     ``suite.json`` (refused if the suite ran ``--tiny``).
@@ -225,6 +227,18 @@ def perf_rows(suite: dict) -> list[dict[str, str]]:
     return rows
 
 
+def robustness_block(results_dir: str | Path, page: Path) -> None:
+    """docs/robustness.md's tables from ``results_dir/summary.json`` of ``study robustness``
+    (:func:`toolbox.studies.robustness.page`), with the commit and configuration beside them."""
+    from toolbox.studies import robustness
+
+    data = json.loads((Path(results_dir) / "summary.json").read_text())
+    cfg = robustness.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["config"].items()})
+    man = data.get("manifest", {})
+    head = f"_From `python -m toolbox study robustness` at commit `{man.get('git_commit')}`._\n\n" if man else ""
+    replace_block(page, "robustness-table", head + robustness.page(data["summary"], cfg, data["seconds"]))
+
+
 #: The rows the README keeps (by the start of "what"); the whole table is on docs/performance.md.
 HEADLINES = ("main job (`study paper`)", "one 10,000-sample run", "sweep, marginal run of a one-worker",
              "100,000 runs of fig5b", "main job cold:")
@@ -263,6 +277,7 @@ def main(argv: list[str] | None = None) -> None:
                     "README then keeps the headline rows")
     ap.add_argument("--only-bench", action="store_true", help="leave the paper's blocks alone (update only the "
                     "blocks named by the other options)")
+    ap.add_argument("--robustness", help="output of `study robustness` (its tables go to docs/robustness.md)")
     ap.add_argument("--readme", default="README.md")
     args = ap.parse_args(argv)
     path = Path(args.readme)
@@ -274,10 +289,13 @@ def main(argv: list[str] | None = None) -> None:
         mvpm_block(args.mvpm, path)
     if args.basis_ff:
         basis_ff_block(args.basis_ff, path)
+    if args.robustness:
+        robustness_block(args.robustness, Path(path.parent, "docs", "robustness.md"))
     if args.bench:
         bench_block(args.bench, path, Path(args.perf_page) if args.perf_page else None)
     print(f"updated {args.readme} from " + ", ".join(
-        d for d in ((None if args.only_bench else args.paper), args.seek, args.mvpm, args.basis_ff, args.bench)
+        d for d in ((None if args.only_bench else args.paper), args.seek, args.mvpm, args.basis_ff, args.robustness,
+                    args.bench)
         if d))
 
 

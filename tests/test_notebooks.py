@@ -14,7 +14,7 @@ NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("
 def test_there_is_a_notebook_per_study():
     names = {p.stem.split("_", 1)[1] for p in NOTEBOOKS}
     assert {"paper_reproduction", "estimators", "dob_claim", "unstable_zero", "ilc", "sweeps", "design",
-            "multi_vpm", "seek_tuning", "machines", "basis_ff", "sysid", "learning"} <= names
+            "multi_vpm", "seek_tuning", "machines", "basis_ff", "sysid", "learning", "robustness"} <= names
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])

@@ -86,6 +86,23 @@ def test_a_small_study_rows_and_summary(tmp_path):
             float(np.median([float(r["ratio"]) for r in ok])), rel=1e-12)
     text = (tmp_path / "table.md").read_text()
     assert "P(vpm+dob beats fixed+dob)" in text and "study robustness --draws 6 --seed 1" in text
+    # the docs page's block, generated from this summary.json as from the full run's
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "studies"))
+    import update_readme
+
+    page = tmp_path / "robustness.md"
+    page.write_text("<!-- robustness-table:start -->\n<!-- robustness-table:end -->\n")
+    update_readme.robustness_block(tmp_path, page)
+    body = page.read_text()
+    assert text in body and "at commit" in body
+    for case in cfg.cases:
+        wins, ok = summary[case]["vpm_wins"], summary[case]["ok"]
+        assert f"| {case} | 6 | {ok} |" in body and f"{wins / ok:.4g}" in body
+    docs = (Path(__file__).resolve().parent.parent / "docs" / "robustness.md").read_text()
+    assert "<!-- robustness-table:start -->" in docs and "Wilson" in docs
 
 
 def test_unstable_draws_are_counted_not_dropped(monkeypatch, tmp_path):
