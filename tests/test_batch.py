@@ -150,3 +150,15 @@ def test_sweep_on_dask_equals_the_per_run_path(tmp_path):
                       dashboard_address=None) as cluster:
         run_sweep(sw, tmp_path / "dask", dask=cluster.scheduler_address, progress=False)
     _rows_equal_per_run(tmp_path / "dask")
+
+
+def test_points_in_several_batches_give_the_same_metrics(monkeypatch):
+    import toolbox.run.batch as B
+
+    base = _base()
+    values = [scenario_values(p) for p in POINTS]
+    whole = batch_metrics(base, values, METHODS, compiled=False)
+    monkeypatch.setattr(B, "POINTS_PER_BATCH", 2)
+    B._CACHE.clear()
+    parts = batch_metrics(base, values, METHODS, compiled=False)
+    assert all(_same(a, b) for ra, rb in zip(whole, parts) for a, b in zip(ra, rb))

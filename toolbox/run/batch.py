@@ -61,8 +61,10 @@ from ..parts.plant import read_noise
 from ..scenario import Scenario, check_theta
 from .single import check_finite, prepare_run
 
-__all__ = ["PREPARED_CACHE", "SIGNAL_TABLES", "SignalTable", "batch_metrics", "split_values"]
+__all__ = ["POINTS_PER_BATCH", "PREPARED_CACHE", "SIGNAL_TABLES", "SignalTable", "batch_metrics", "split_values"]
 
+#: Points prepared and run together by :func:`batch_metrics` (their signals are held until their runs end).
+POINTS_PER_BATCH = 256
 #: Prepared model combinations kept per process (each holds its scenario, loop and packed inputs: about
 #: 1 MB at N = 10,000).
 PREPARED_CACHE = 256
@@ -266,11 +268,21 @@ def batch_metrics(base: Scenario, points: Sequence[Mapping[str, Any]], methods: 
     base_key = _base_key(base)
     base_dict = base.to_dict()   # the tables a point's signal values are set in, as with_values sets them
     out: list[list[Any]] = [[None] * len(methods) for _ in points]
+    for start in range(0, len(points), POINTS_PER_BATCH):   # the signals made are held for one batch only
+        _batch(base, base_key, base_dict, points, range(start, min(len(points), start + POINTS_PER_BATCH)),
+               methods, estimator, compiled, check_dob, out)
+    return out
+
+
+def _batch(base: Scenario, base_key: tuple, base_dict: Mapping[str, Any], points: Sequence[Mapping[str, Any]],
+           indices: range, methods: Sequence[str], estimator: str | None, compiled: bool | None, check_dob: bool,
+           out: list[list[Any]]) -> None:
+    """:func:`batch_metrics` of the points ``indices``, into ``out``."""
     groups: dict[tuple, list[tuple[int, int, _Model, dict]]] = {}
     plain: list[tuple[int, int, _Model, dict]] = []
-    signal_cache: dict[tuple, Any] = {}
-    for i, point in enumerate(points):
-        signals, model = split_values(point)
+    made_signals: dict[tuple, Any] = {}
+    for i in indices:
+        signals, model = split_values(points[i])
         for j, name in enumerate(methods):
             prep = _prepare_model(base, base_key, base_dict, model, name, estimator, check_dob)
             if isinstance(prep, Exception):
@@ -280,29 +292,26 @@ def batch_metrics(base: Scenario, points: Sequence[Mapping[str, Any]], methods: 
                 plain.append((i, j, prep, {k: v for s in signals.values() for k, v in s.items()}))
                 continue
             made = {}
-            try:
-                for prefix, vals in signals.items():
-                    skey = (prefix, json.dumps(sorted(vals.items()), default=repr), prep.sc.N, prep.sc.Ts,
-                            str(prep.sc.base_dir))
-                    if skey not in signal_cache:
-                        try:
-                            table = _signal_table(_table(base_dict, prefix), prefix, vals)
-                            sig = SIGNAL_TABLES[prefix].make(table, prep.sc)
-                            signal_cache[skey] = np.zeros(prep.sc.N) if sig is None else sig
-                        except Exception as exc:  # noqa: BLE001
-                            signal_cache[skey] = exc
-                    if isinstance(signal_cache[skey], Exception):
-                        raise signal_cache[skey]
-                    made[prefix] = signal_cache[skey]
-            except Exception as exc:  # noqa: BLE001
-                out[i][j] = exc
+            for prefix, vals in signals.items():
+                key = (prefix, json.dumps(sorted(vals.items()), default=repr), prep.sc.N, prep.sc.Ts,
+                       str(prep.sc.base_dir))
+                if key not in made_signals:
+                    try:
+                        sig = SIGNAL_TABLES[prefix].make(_signal_table(_table(base_dict, prefix), prefix, vals),
+                                                         prep.sc)
+                        made_signals[key] = np.zeros(prep.sc.N) if sig is None else sig
+                    except Exception as exc:  # noqa: BLE001  (the point's failure, as the scenario raises it)
+                        made_signals[key] = exc
+                made[prefix] = made_signals[key]
+            bad = [v for v in made.values() if isinstance(v, Exception)]
+            if bad:
+                out[i][j] = bad[0]
                 continue
             groups.setdefault((prep.loop.key, prep.sc.N), []).append((i, j, prep, made))
     for runs in groups.values():
         _run_group(runs, out, compiled)
     for i, j, prep, vals in plain:
         out[i][j] = _plain(prep, vals, methods[j], compiled)
-    return out
 
 
 def _plain(prep: _Model, values: Mapping[str, Any], method: str, compiled: bool | None) -> Any:
@@ -374,8 +383,7 @@ def _run_group(runs: Sequence[tuple[int, int, _Model, dict]], out: list[list[Any
             if finite[r]:
                 out[i][j] = metrics[r]
                 continue
-            try:
+            try:   # not finite: check_finite raises the error that names the first bad sample and signal
                 check_finite({name: OUT[r, :, k] for name, k in rec.items()}, prep.sc.Ts)
-                out[i][j] = SimulationError("the run was not finite")   # (check_finite names the sample)
             except SimulationError as exc:
                 out[i][j] = exc
