@@ -258,21 +258,22 @@ def _batch_spec(n_amp: int, n_omega: int) -> dict:
 
 
 def _cli_sweep(tmp: Path, name: str, spec: dict, env: dict, first_row_only: bool = False) -> dict:
-    """The sweep ``spec`` through the CLI in a fresh process (2 workers): its wall time, or the time to its first
-    row (then it is stopped), and the peak RSS of it and its workers (ru_maxrss of the children waited for)."""
+    """The sweep ``spec`` through the CLI in a fresh process (2 workers): its wall time and the peak RSS of it and
+    its workers, or the time to its first row (then it is stopped).  The peak RSS: the sweep runs under a fresh
+    parent (30 ms of start-up, in the time) whose RUSAGE_CHILDREN then holds only its descendants (ru_maxrss:
+    the largest of them, KiB on Linux)."""
     import signal
 
     import tomli_w
 
     path, out = tmp / f"{name}.toml", tmp / f"{name}_out"
     path.write_text(tomli_w.dumps(spec))
+    cmd = [sys.executable, "-m", "toolbox", "sweep", str(path), "--out", str(out), "--workers", "2"]
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "toolbox", "sweep", str(path), "--out", str(out), "--workers", "2"],
-                            env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
-    res: dict = {}
     if first_row_only:
-        csv_path = out / "results.csv"
+        proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True)
+        csv_path, res = out / "results.csv", {}
         while proc.poll() is None:
             if csv_path.is_file() and csv_path.read_bytes().count(b"\n") >= 2:
                 res["first_row_s"] = time.perf_counter() - t0
@@ -281,19 +282,13 @@ def _cli_sweep(tmp: Path, name: str, spec: dict, env: dict, first_row_only: bool
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
         return res
-    proc.wait()
-    res["seconds"] = time.perf_counter() - t0
-    if proc.returncode != 0:
-        raise AssertionError(f"the sweep {name} failed (exit {proc.returncode})")
-    # the peak RSS of the sweep and its workers alone: the same sweep again under a fresh parent, whose
-    # RUSAGE_CHILDREN then holds only its descendants (ru_maxrss: the largest of them, KiB on Linux)
     wrap = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, stdout=subprocess.DEVNULL, "
             "stderr=subprocess.DEVNULL); print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
-    again = subprocess.run([sys.executable, "-c", wrap, sys.executable, "-m", "toolbox", "sweep", str(path), "--out",
-                            str(out) + "_rss", "--workers", "2"], env=env, cwd=ROOT, capture_output=True, text=True,
-                           check=True)
-    res["peak_rss_mb"] = int(again.stdout.split()[-1]) / 1024.0
-    return res
+    got = subprocess.run([sys.executable, "-c", wrap, *cmd], env=env, cwd=ROOT, capture_output=True, text=True)
+    seconds = time.perf_counter() - t0
+    if got.returncode != 0:
+        raise AssertionError(f"the sweep {name} failed: {got.stderr.strip()[-300:]}")
+    return {"seconds": seconds, "peak_rss_mb": int(got.stdout.split()[-1]) / 1024.0}
 
 
 def batch(tmp: Path, tiny: bool, rep: int) -> dict:
