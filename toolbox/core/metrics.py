@@ -53,33 +53,40 @@ def tracking_metrics(signals: Mapping[str, np.ndarray], Ts: float) -> dict[str, 
     }
 
 
-def _rms_rows(x: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.mean(np.square(x), axis=1)) if x.shape[1] else np.full(x.shape[0], np.nan)
+def _rms_rows(x: np.ndarray, squared: np.ndarray | None = None) -> np.ndarray:
+    sq = np.square(x) if squared is None else squared
+    return np.sqrt(np.mean(sq, axis=1)) if sq.shape[1] else np.full(sq.shape[0], np.nan)
+
+
+def _max_rows(a: np.ndarray) -> np.ndarray:
+    return np.max(a, axis=1) if a.shape[1] else np.full(a.shape[0], np.nan)
 
 
 def _max_abs_rows(x: np.ndarray) -> np.ndarray:
-    return np.max(np.abs(x), axis=1) if x.shape[1] else np.full(x.shape[0], np.nan)
+    return _max_rows(np.abs(x))
 
 
 def tracking_metrics_batch(e: np.ndarray, u: np.ndarray, u_ff: np.ndarray, Ts: float) -> list[dict[str, float]]:
     """:func:`tracking_metrics` of R runs at once: ``e``, ``u`` and ``u_ff`` of shape (R, N) (views are fine).
 
-    Each row is reduced as :func:`tracking_metrics` reduces one run (numpy's pairwise sum over the row, which
-    ``np.square`` makes contiguous), so every entry equals the per-run metric bit for bit (tests/test_batch.py)."""
+    Each row is reduced as :func:`tracking_metrics` reduces one run: numpy's pairwise sum over the row's
+    squares, contiguous here as there (the window after 1 s a slice of the same squares: the same numbers in the
+    same order), so every entry equals the per-run metric bit for bit (tests/test_batch.py)."""
     e, u, u_ff = (np.asarray(x) for x in (e, u, u_ff))
     k0 = min(e.shape[1], round(1.0 / Ts) + 1)   # the samples k > round(1 / Ts), as tracking_metrics' mask
+    e2, u2, ae, aff = np.square(e), np.square(u), np.abs(e), np.abs(u_ff)
     cols = {
-        "rms_e": _rms_rows(e),
-        "max_abs_e": _max_abs_rows(e),
-        "rms_e_after_1s": _rms_rows(e[:, k0:]),
-        "max_abs_e_after_1s": _max_abs_rows(e[:, k0:]),
+        "rms_e": _rms_rows(e, e2),
+        "max_abs_e": _max_rows(ae),
+        "rms_e_after_1s": _rms_rows(e, e2[:, k0:]),
+        "max_abs_e_after_1s": _max_rows(ae[:, k0:]),
         "max_abs_u": _max_abs_rows(u),
-        "rms_u": _rms_rows(u),
-        "max_abs_u_ff": _max_abs_rows(u_ff),
-        "rms_u_after_1s": _rms_rows(u[:, k0:]),
-        "max_abs_u_ff_after_1s": _max_abs_rows(u_ff[:, k0:]),
+        "rms_u": _rms_rows(u, u2),
+        "max_abs_u_ff": _max_rows(aff),
+        "rms_u_after_1s": _rms_rows(u, u2[:, k0:]),
+        "max_abs_u_ff_after_1s": _max_rows(aff[:, k0:]),
     }
-    return [{k: float(v[r]) for k, v in cols.items()} for r in range(e.shape[0])]
+    return [dict(zip(cols, vals)) for vals in zip(*(v.tolist() for v in cols.values()))]
 
 
 def theta_metrics(theta_hat: np.ndarray, theta_true: np.ndarray, bounds, steps: np.ndarray | None = None
@@ -113,4 +120,4 @@ def theta_metrics_batch(theta_hat: np.ndarray, theta_true: np.ndarray, bounds, s
     }
     if steps is not None:
         cols["mean_estimator_steps"] = np.mean(steps, axis=1) if at.shape[1] else np.full(at.shape[0], np.nan)
-    return [{k: float(v[r]) for k, v in cols.items()} for r in range(th.shape[0])]
+    return [dict(zip(cols, vals)) for vals in zip(*(v.tolist() for v in cols.values()))]
