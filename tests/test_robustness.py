@@ -75,6 +75,10 @@ def test_a_small_study_rows_and_summary(tmp_path):
         assert float(r["rms_e_vpm_dob"]) == v["rms_e"] and float(r["rms_e_fixed_dob"]) == f["rms_e"]
         assert float(r["ratio"]) == v["rms_e"] / f["rms_e"]
     assert all(r["theta_amplitude"] == "nan" for r in rows[:6])   # fig5a's theta is a line: nothing drawn
+    sc = toolbox.load_scenario("fig5b")   # the ratio where the draws start: the paper's own plant
+    v = toolbox.simulate(sc.with_values({"method.estimator": "closed_form"}), "vpm+dob").metrics["rms_e"]
+    f = toolbox.simulate(sc.with_values({"method.estimator": None}), "fixed+dob").metrics["rms_e"]
+    assert res["summary"]["fig5b"]["nominal_ratio"] == v / f
     # the summary recomputed from the rows
     summary = json.loads((tmp_path / "summary.json").read_text())["summary"]
     for case in cfg.cases:

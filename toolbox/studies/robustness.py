@@ -217,6 +217,20 @@ def run_task(case: str, items: Sequence[tuple[int, dict[str, float]]], methods: 
     return rows
 
 
+def nominal_ratios(config: Config) -> dict[str, float]:
+    """Per case, rms_e(vpm+dob) / rms_e(fixed+dob) at the paper's own plant, theta, Q_d and no noise: where the
+    draws start from (the same path as a draw: :func:`toolbox.run.batch.batch_metrics`)."""
+    out = {}
+    for case in config.cases:
+        got = batch_metrics(load_scenario(case), [{}], list(config.methods), config.estimator, check_dob=False)[0]
+        if any(isinstance(g, Exception) for g in got):
+            out[case] = math.nan
+        else:
+            v, f = (float(g["rms_e"]) for g in got)
+            out[case] = v / f if f > 0 else math.nan
+    return out
+
+
 def _tasks(config: Config) -> Iterator[tuple[str, list[tuple[int, dict[str, float]]]]]:
     for case in config.cases:
         table = draws(case, config.draws, config.seed)
@@ -261,7 +275,10 @@ def run(config: Config = Config(), out: str | Path | None = None, progress: bool
         if fh is not None:
             fh.close()
     seconds = time.perf_counter() - t0
-    return {"rows": rows, "summary": summarize(rows, config), "seconds": seconds, "config": config}
+    summary = summarize(rows, config)
+    for case, ratio in nominal_ratios(config).items():
+        summary[case]["nominal_ratio"] = ratio
+    return {"rows": rows, "summary": summary, "seconds": seconds, "config": config}
 
 
 def _run_pool(n: int, tasks: Iterator, args: tuple, settings: Mapping[str, Any], emit) -> None:
@@ -372,7 +389,8 @@ def tables(summary: Mapping[str, Any]) -> tuple[str, str]:
     for case, s in summary.items():
         q = s["ratio_quantiles"]
         rows.append({"case": case, "draws": s["draws"], "ok": s["ok"], "unstable": s["unstable"],
-                     "failed": s["failed"], "P(vpm+dob beats fixed+dob)": _fmt(s["p_vpm_wins"], 4),
+                     "failed": s["failed"], "ratio at the nominal plant": _fmt(s.get("nominal_ratio", math.nan)),
+                     "P(vpm+dob beats fixed+dob)": _fmt(s["p_vpm_wins"], 4),
                      "Wilson 95 %": f"[{_fmt(s['wilson95'][0], 4)}, {_fmt(s['wilson95'][1], 4)}]",
                      "ratio q05": _fmt(q["q05"]), "q25": _fmt(q["q25"]), "median": _fmt(q["q50"]),
                      "q75": _fmt(q["q75"]), "q95": _fmt(q["q95"]), "lost tracking": s["lost_tracking"]})
