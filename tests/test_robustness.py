@@ -88,6 +88,8 @@ def test_a_small_study_rows_and_summary(tmp_path):
         assert summary[case]["wilson95"] == pytest.approx(list(R.wilson(wins, len(ok))), abs=0)
         assert summary[case]["ratio_quantiles"]["q50"] == pytest.approx(
             float(np.median([float(r["ratio"]) for r in ok])), rel=1e-12)
+    again = R.summarize_dir(tmp_path, cfg, res["seconds"])   # the same summary from draws.csv
+    assert json.dumps(again["summary"]) == json.dumps(res["summary"])
     text = (tmp_path / "table.md").read_text()
     assert "P(vpm+dob beats fixed+dob)" in text and "study robustness --draws 6 --seed 1" in text
     # the docs page's block, generated from this summary.json as from the full run's

@@ -66,8 +66,8 @@ from ..run.output import manifest, markdown_table
 from ..scenario import Scenario
 from .paper_verdict import LOST_TRACKING_RMS_E
 
-__all__ = ["SUMMARY", "CASES", "COLUMNS", "DRAWN", "Config", "draws", "draw_values", "main", "page", "run", "summarize",
-           "wilson"]
+__all__ = ["SUMMARY", "CASES", "COLUMNS", "DRAWN", "Config", "draws", "draw_values", "main", "nominal_ratios", "page",
+           "read_draws", "run", "summarize", "summarize_dir", "wilson"]
 
 SUMMARY = "Monte Carlo over the plant's difference from the model: P(vpm+dob beats fixed+dob) per Fig. 5 case"
 CASES = ("fig5a", "fig5b", "fig5c", "fig5d", "fig5e")
@@ -464,6 +464,33 @@ def write(results: Mapping[str, Any], out: Path) -> None:
     text = page(results["summary"], config, results["seconds"])
     (out / "table.md").write_text(text)
     plot(results["rows"], results["summary"], out / "robustness.png")
+
+
+def read_draws(out: str | Path) -> list[dict[str, Any]]:
+    """The rows of ``out/draws.csv`` (numbers as floats, draw as int): a finished run's, or a stopped run's (its
+    finished tasks)."""
+    rows = []
+    with open(Path(out) / "draws.csv", newline="", encoding="utf-8") as fh:
+        for r in csv.DictReader(fh):
+            row: dict[str, Any] = dict(r)
+            row["draw"] = int(r["draw"])
+            for k in COLUMNS:
+                if k not in ("case", "draw", "status", "error"):
+                    row[k] = float(r[k])
+            rows.append(row)
+    return rows
+
+
+def summarize_dir(out: str | Path, config: Config, seconds: float) -> dict[str, Any]:
+    """Summarise ``out/draws.csv`` again and write the study's files from it (:func:`write`): for a run that was
+    stopped, or one written by an earlier version of the summary.  ``config`` and ``seconds`` are the run's."""
+    rows = read_draws(out)
+    summary = summarize(rows, config)
+    for case, ratio in nominal_ratios(config).items():
+        summary[case]["nominal_ratio"] = ratio
+    results = {"rows": rows, "summary": summary, "seconds": seconds, "config": config}
+    write(results, Path(out))
+    return results
 
 
 #: The study's options the CLI passes (``python -m toolbox study robustness --draws N ...``).
