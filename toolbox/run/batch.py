@@ -66,8 +66,8 @@ __all__ = ["POINTS_PER_BATCH", "PREPARED_CACHE", "SIGNAL_TABLES", "SignalTable",
 #: Points prepared and run together by :func:`batch_metrics` (their signals are held until their runs end).
 POINTS_PER_BATCH = 256
 #: Prepared model combinations kept per process (each holds its scenario, loop and packed inputs: about
-#: 1 MB at N = 10,000).
-PREPARED_CACHE = 256
+#: 1 MB at N = 10,000, so 64 MB at most a worker; a Monte Carlo whose every draw is a new model reuses none).
+PREPARED_CACHE = 64
 
 
 @dataclass(frozen=True)
@@ -178,7 +178,6 @@ class _Model:
 
 
 _CACHE: OrderedDict[tuple, _Model | Exception] = OrderedDict()
-_BASES: OrderedDict[tuple, Scenario] = OrderedDict()
 _LOCK = threading.Lock()
 
 
