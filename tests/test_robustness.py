@@ -148,3 +148,15 @@ def test_bad_settings_are_refused_by_name():
         R.Config(cases=("fig9",))
     with pytest.raises(toolbox.errors.ScenarioError, match="option 'bogus'"):
         R.main("/tmp/never", bogus=1)
+
+
+def test_cli_passes_the_study_options_and_refuses_them_elsewhere(tmp_path, capsys):
+    from toolbox.cli import main
+
+    assert main(["study", "paper", "--draws", "3", "--out", str(tmp_path / "p")]) == 2
+    assert "--draws is not one of its options" in capsys.readouterr().err
+    assert main(["study", "robustness", "--out", str(tmp_path / "r"), "--draws", "2", "--cases", "fig5b",
+                 "--estimator", "closed_form", "--workers", "1"]) == 0
+    assert "P(vpm+dob beats fixed+dob)" in (tmp_path / "r" / "table.md").read_text()
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text(), parse_constant=lambda c: 1 / 0)
+    assert summary["config"]["draws"] == 2 and summary["config"]["cases"] == ["fig5b"]
