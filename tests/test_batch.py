@@ -162,3 +162,30 @@ def test_points_in_several_batches_give_the_same_metrics(monkeypatch):
     B._CACHE.clear()
     parts = batch_metrics(base, values, METHODS, compiled=False)
     assert all(_same(a, b) for ra, rb in zip(whole, parts) for a, b in zip(ra, rb))
+
+
+def test_a_batch_that_breaks_runs_its_runs_one_by_one(monkeypatch):
+    """A driver call that raises for one run's inputs does not lose the others: each runs alone and only the
+    bad one is its exception."""
+    import toolbox.run.batch as B
+
+    real = B.run_packed
+
+    base = _base()
+    B._CACHE.clear()
+    points = [{"controller.kp": 4.0}, {"controller.kp": 6.0}, {"controller.kp": 5.0}]
+    bad, ok = (B._prepare_model(base, B._base_key(base), base.to_dict(), {"controller.kp": kp}, "fixed", None, True)
+               for kp in (6.0, 4.0))
+    k = int(np.flatnonzero(bad.p != ok.p)[0])   # a parameter kp sets
+
+    def flaky(loop, W, p, x0, compiled=None, **kw):
+        if W.shape[0] > 1 or p[0, k] == bad.p[k]:
+            raise toolbox.errors.ModelError("driver failed (code 1)")
+        return real(loop, W, p, x0, compiled, **kw)
+
+    monkeypatch.setattr(B, "run_packed", flaky)
+    got = batch_metrics(base, points, ("fixed",), compiled=False)
+    assert isinstance(got[1][0], toolbox.errors.ModelError)
+    assert all(isinstance(got[i][0], dict) and _same(got[i][0], _per_run(base, points[i], "fixed", False))
+               for i in (0, 2))
+    B._CACHE.clear()

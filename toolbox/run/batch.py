@@ -308,7 +308,14 @@ def _batch(base: Scenario, base_key: tuple, base_dict: Mapping[str, Any], points
                 continue
             groups.setdefault((prep.loop.key, prep.sc.N), []).append((i, j, prep, made))
     for runs in groups.values():
-        _run_group(runs, out, compiled)
+        try:
+            _run_group(runs, out, compiled)
+        except Exception:  # noqa: BLE001  (one run broke the batch: each alone, its own failure recorded)
+            for run in runs:
+                try:
+                    _run_group([run], out, compiled)
+                except Exception as exc:  # noqa: BLE001
+                    out[run[0]][run[1]] = exc
     for i, j, prep, vals in plain:
         out[i][j] = _plain(prep, vals, methods[j], compiled)
 

@@ -3,9 +3,10 @@ Dask cluster; the rows streamed to ``results.csv`` as tasks finish (:mod:`toolbo
 progress on stderr, under the output folder's lock (:mod:`toolbox.run.sweep.lock`).
 
 What depends on a combination of axis values (the models and the loop's stability: a
-:class:`~toolbox.errors.ModelError` such as ``UnstableModelError``) is checked with each point: a point that fails
-it is a failed row, and the sweep goes on.  Methods that do not estimate theta run without the scenario's
-estimator (as in the paper study), so their rows carry no identification metrics.
+:class:`~toolbox.errors.ModelError` such as ``UnstableModelError``) is checked once per distinct combination
+(:mod:`toolbox.run.batch`): a point that fails it is a failed row, and the sweep goes on.  Methods that do not
+estimate theta run without the scenario's estimator (as in the paper study), so their rows carry no
+identification metrics.
 """
 
 from __future__ import annotations
