@@ -399,10 +399,12 @@ def tables(summary: Mapping[str, Any]) -> tuple[str, str]:
         ranked = sorted(s["conditional"].items(), key=lambda kv: -(kv[1]["spread"] if kv[1]["spread"] == kv[1]["spread"]
                                                                      else -1))
         for name, c in ranked[:3]:
-            lo, hi = c["bins"][0], c["bins"][-1]
+            full = [b for b in c["bins"] if b["n"]]
+            lo, hi = min(full, key=lambda b: b["p"]), max(full, key=lambda b: b["p"])
             cond.append({"case": case, "column": name, "spread of P over its bins": _fmt(c["spread"]),
-                         "P in lowest bin": f"{_fmt(lo['p'])} ({_fmt(lo['low'])}..{_fmt(lo['high'])})",
-                         "P in highest bin": f"{_fmt(hi['p'])} ({_fmt(hi['low'])}..{_fmt(hi['high'])})"})
+                         "P by bin, lowest to highest value": ", ".join(_fmt(b["p"], 2) for b in c["bins"]),
+                         "least P": f"{_fmt(lo['p'])} at {_fmt(lo['low'], 4)}..{_fmt(lo['high'], 4)}",
+                         "most P": f"{_fmt(hi['p'])} at {_fmt(hi['low'], 4)}..{_fmt(hi['high'], 4)}"})
     return markdown_table(rows), markdown_table(cond)
 
 
