@@ -33,8 +33,10 @@ that declares none reports none beyond the tracking metrics (and an estimator's,
 
 from __future__ import annotations
 
+import functools
 import importlib
 import os
+import sys
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -366,6 +368,15 @@ def loaded_plugins() -> tuple[str, ...]:
     return tuple(_LOADED)
 
 
+@functools.lru_cache(maxsize=4)
+def _entry_point_modules(path: tuple[str, ...]) -> list[str]:
+    """The modules of :data:`ENTRY_POINT_GROUP`'s entry points, looked up once per ``sys.path`` (a scan of every
+    installed distribution's metadata: 6 ms, which a sweep's worker paid at every task)."""
+    from importlib.metadata import entry_points as _eps
+
+    return [ep.value.split(":")[0] for ep in _eps(group=ENTRY_POINT_GROUP)]
+
+
 def load_plugins(modules: Iterable[str] = (), entry_points: bool = True, environment: bool = True
                  ) -> tuple[str, ...]:
     """Import plugin modules (each registers its kinds when imported); returns every module loaded so far.
@@ -383,9 +394,7 @@ def load_plugins(modules: Iterable[str] = (), entry_points: bool = True, environ
     if environment:
         names += [m.strip() for m in os.environ.get("VPMFF_PLUGINS", "").split(",") if m.strip()]
     if entry_points:
-        from importlib.metadata import entry_points as _eps
-
-        names += [ep.value.split(":")[0] for ep in _eps(group=ENTRY_POINT_GROUP)]
+        names += _entry_point_modules(tuple(sys.path))
     for name in names:
         if name in _LOADED:
             continue

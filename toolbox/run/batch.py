@@ -175,6 +175,7 @@ class _Model:
     x0: np.ndarray
     W: np.ndarray                      # (N, nw)
     columns: Mapping[str, slice] | None  # signal prefix -> its column of W; None: the guard failed
+    key: tuple = ()                    # the loop's structure key (Loop.key builds it at every call)
 
 
 _CACHE: OrderedDict[tuple, _Model | Exception] = OrderedDict()
@@ -225,7 +226,7 @@ def _prepare_model(base: Scenario, base_key: tuple, base_dict: Mapping[str, Any]
                 columns = None   # the guard (module docstring): these points run the plain way
                 break
             columns[prefix] = exo[sig.exogenous]
-        out: _Model | Exception = _Model(sc, est, loop, loop.pack_params(), loop.pack_x0(), W, columns)
+        out: _Model | Exception = _Model(sc, est, loop, loop.pack_params(), loop.pack_x0(), W, columns, loop.key)
     except Exception as exc:  # noqa: BLE001  (the point's failure: recorded by the caller with its type)
         out = exc
     return _remember(_CACHE, key, out)
@@ -306,7 +307,7 @@ def _batch(base: Scenario, base_key: tuple, base_dict: Mapping[str, Any], points
             if bad:
                 out[i][j] = bad[0]
                 continue
-            groups.setdefault((prep.loop.key, prep.sc.N), []).append((i, j, prep, made))
+            groups.setdefault((prep.key, prep.sc.N), []).append((i, j, prep, made))
     for runs in groups.values():
         try:
             _run_group(runs, out, compiled)
@@ -345,6 +346,31 @@ def _scratch(name: str, shape: tuple[int, ...]) -> np.ndarray:
     return buf[:need].reshape(shape)
 
 
+class _Columns(Mapping):
+    """The recorded signals of some runs of a batch, name -> (runs, N), each copied out of the batch's
+    (R, N, nrec) output when first read: contiguous, so numpy reduces it at full speed (the same numbers)."""
+
+    def __init__(self, OUT: np.ndarray, rec: Mapping[str, int], rows: np.ndarray, slot: str) -> None:
+        self._out, self._rec, self._rows, self._got, self._slot = OUT, rec, rows, {}, slot
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self._got:   # into a scratch array of its own (a fresh one per task: core.metrics._work)
+            col = self._out[:, :, self._rec[name]]
+            buf = _scratch(f"{self._slot}_{len(self._got)}", (self._rows.size, col.shape[1]))
+            if self._rows.size == col.shape[0]:
+                np.copyto(buf, col)
+            else:
+                np.take(col, self._rows, axis=0, out=buf)
+            self._got[name] = buf
+        return self._got[name]
+
+    def __iter__(self):
+        return iter(self._rec)
+
+    def __len__(self) -> int:
+        return len(self._rec)
+
+
 def _own_metrics(block: Any) -> bool:
     cls = type(block)
     return cls.metrics is not Block.metrics or cls.metrics_batch is not Block.metrics_batch
@@ -369,9 +395,13 @@ def _run_group(runs: Sequence[tuple[int, int, _Model, dict]], out: list[list[Any
             p[r], x0[r] = prep.p, prep.x0
         X, OUT = run_packed(loop, W, p, x0, compiled, X=_scratch("X", (R, N + 1, loop.nx)),
                             OUT=_scratch("OUT", (R, N, nrec)))
-        finite = np.isfinite(OUT).all(axis=(1, 2))
-        metrics = tracking_metrics_batch(OUT[:, :, rec["e"]], OUT[:, :, rec["u"]], OUT[:, :, rec["u_ff"]],
-                                         first.sc.Ts)
+        # a run is finite if its sum is (any NaN or inf makes the sum so; an overflowing sum of finite values is
+        # checked element by element), without a boolean of every sample
+        finite = np.isfinite(np.add.reduce(OUT.reshape(R, -1), axis=1))
+        for r in np.flatnonzero(~finite):
+            finite[r] = bool(np.isfinite(OUT[r]).all())
+        cols = _Columns(OUT, rec, np.arange(R), "all")
+        metrics = tracking_metrics_batch(cols["e"], cols["u"], cols["u_ff"], first.sc.Ts)
         # the blocks' own metrics, reduced over the runs of one prepared model (one set of blocks) at a time
         by_model: dict[int, list[int]] = {}
         for r, (_, _, prep, _) in enumerate(part):
@@ -379,8 +409,7 @@ def _run_group(runs: Sequence[tuple[int, int, _Model, dict]], out: list[list[Any
                 by_model.setdefault(id(prep), []).append(r)
         for rows in by_model.values():
             prep = part[rows[0]][2]
-            sel = np.asarray(rows)
-            signals = {name: OUT[sel, :, k] if len(rows) < R else OUT[:, :, k] for name, k in rec.items()}
+            signals = cols if len(rows) == R else _Columns(OUT, rec, np.asarray(rows), "some")   # one at a time
             for b in prep.loop.blocks:
                 if _own_metrics(b):
                     for r, own in zip(rows, b.metrics_batch(signals, prep.sc)):
