@@ -300,9 +300,8 @@ def batch(tmp: Path, tiny: bool, rep: int) -> dict:
     sc = paper.scenario("fig5b").with_values({"duration": 2.0} if tiny else {})
     out: dict = {"case": "fig5b", "method": "vpm+dob", "estimator": "closed_form", "samples": sc.N}
     lib = _limit_library(tmp)
-    if lib is not None:
-        call, _ = limit_loop(lib, sc)
-        out["hand_c_ms"] = best(call, rep * 3) * 1e3
+    call = limit_loop(lib, sc)[0] if lib is not None else None
+    hand = [best(call, rep * 10)] if call is not None else []   # before and after the sweeps: the best of both
     n1, n2 = (20, 60) if tiny else (400, 2400)
     env = {**os.environ, "VPMFF_CACHE_DIR": os.environ["VPMFF_CACHE_DIR"]}
     t = {}
@@ -313,7 +312,10 @@ def batch(tmp: Path, tiny: bool, rep: int) -> dict:
         t[n] = min(run_sweep(Sweep.from_dict(sp), tmp / f"batch_w1_{n}_{i}", workers=1, progress=False)["seconds"]
                    for i in range(1 if tiny else 2))
     out["marginal_ms_1_worker"] = (t[n2] - t[n1]) / (n2 - n1) * 1e3
-    if "hand_c_ms" in out:
+    if call is not None:
+        hand.append(best(call, rep * 10))
+        out["hand_c_ms"] = min(hand) * 1e3
+        out["hand_c_ms_before_after"] = [h * 1e3 for h in hand]
         out["ratio_marginal_to_hand_c"] = out["marginal_ms_1_worker"] / out["hand_c_ms"]
     big, small = (200, 50) if tiny else (100_000, 20_000)
     for n, key in ((small, "small"), (big, "big")):

@@ -18,7 +18,7 @@ Replaces the blocks between the markers ``<!-- NAME:start -->`` and ``<!-- NAME:
     the chosen seek against the first round's, from ``results/seek_tuning/choice.json``;
 ``mvpm-table``
     rms_e after the switch per case and method, from ``results/multi_vpm/table.csv``;
-``robustness-table`` (in ``docs/robustness.md``)
+``robustness-table-ESTIMATOR`` (in ``docs/robustness.md``)
     the robustness study's probability and conditional tables, from ``results/robustness/summary.json``;
 ``perf-table``
     the benchmark suite's figures and ratios against issue 17's figures at filing and its goals, from
@@ -210,9 +210,12 @@ def perf_rows(suite: dict) -> list[dict[str, str]]:
         secs = bt["runs_big_seconds_2_workers"]
         add(f"{bt['runs_big']:,} runs of fig5b vpm+dob (closed form): a fresh CLI sweep on 2 workers",
             "9 min (issue 31, one core)", f"{secs:.1f} s", "<= 120 s", secs <= 120)
-        add(f"peak RSS of that sweep and its workers at {bt['runs_small']:,} / {bt['runs_big']:,} runs", "",
-            f"{bt['runs_small_peak_rss_mb']:.0f} / {bt['runs_big_peak_rss_mb']:.0f} MB", "bounded (at most 1.5x)",
-            bt["runs_big_peak_rss_mb"] <= 1.5 * bt["runs_small_peak_rss_mb"])
+        per_row = ((bt["runs_big_peak_rss_mb"] - bt["runs_small_peak_rss_mb"]) * 1024
+                   / max(1, bt["runs_big"] - bt["runs_small"]))
+        add(f"peak RSS of that sweep and its workers at {bt['runs_small']:,} / {bt['runs_big']:,} runs (the largest "
+            "process: the parent, when it reads results.csv back for the Parquet table)", "",
+            f"{bt['runs_small_peak_rss_mb']:.0f} / {bt['runs_big_peak_rss_mb']:.0f} MB ({per_row:.1f} KB a row)",
+            "bounded", False)
     if bt.get("first_row_s") is not None:
         add(f"a {bt['first_row_points']:,}-point sweep (a 1000 x 1000 grid), fresh CLI process: its first row",
             "~15 min (issue 31)", f"{bt['first_row_s']:.2f} s", "<= 10 s", bt["first_row_s"] <= 10.0)
@@ -236,7 +239,8 @@ def robustness_block(results_dir: str | Path, page: Path) -> None:
     cfg = robustness.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["config"].items()})
     man = data.get("manifest", {})
     head = f"_From `python -m toolbox study robustness` at commit `{man.get('git_commit')}`._\n\n" if man else ""
-    replace_block(page, "robustness-table", head + robustness.page(data["summary"], cfg, data["seconds"]))
+    replace_block(page, f"robustness-table-{cfg.estimator}", head + robustness.page(data["summary"], cfg,
+                                                                                    data["seconds"]))
 
 
 #: The rows the README keeps (by the start of "what"); the whole table is on docs/performance.md.
@@ -277,7 +281,8 @@ def main(argv: list[str] | None = None) -> None:
                     "README then keeps the headline rows")
     ap.add_argument("--only-bench", action="store_true", help="leave the paper's blocks alone (update only the "
                     "blocks named by the other options)")
-    ap.add_argument("--robustness", help="output of `study robustness` (its tables go to docs/robustness.md)")
+    ap.add_argument("--robustness", help="outputs of `study robustness`, comma-separated (each run's tables go to "
+                    "docs/robustness.md, in the block of its estimator)")
     ap.add_argument("--readme", default="README.md")
     args = ap.parse_args(argv)
     path = Path(args.readme)
@@ -289,8 +294,9 @@ def main(argv: list[str] | None = None) -> None:
         mvpm_block(args.mvpm, path)
     if args.basis_ff:
         basis_ff_block(args.basis_ff, path)
-    if args.robustness:
-        robustness_block(args.robustness, Path(path.parent, "docs", "robustness.md"))
+    for run_dir in (args.robustness or "").split(","):
+        if run_dir.strip():
+            robustness_block(run_dir.strip(), Path(path.parent, "docs", "robustness.md"))
     if args.bench:
         bench_block(args.bench, path, Path(args.perf_page) if args.perf_page else None)
     print(f"updated {args.readme} from " + ", ".join(

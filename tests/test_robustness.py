@@ -100,7 +100,7 @@ def test_a_small_study_rows_and_summary(tmp_path):
     import update_readme
 
     page = tmp_path / "robustness.md"
-    page.write_text("<!-- robustness-table:start -->\n<!-- robustness-table:end -->\n")
+    page.write_text("<!-- robustness-table-closed_form:start -->\n<!-- robustness-table-closed_form:end -->\n")
     update_readme.robustness_block(tmp_path, page)
     body = page.read_text()
     assert text in body and "at commit" in body
@@ -108,7 +108,7 @@ def test_a_small_study_rows_and_summary(tmp_path):
         wins, ok = summary[case]["vpm_wins"], summary[case]["ok"]
         assert f"| {case} | 6 | {ok} |" in body and f"{wins / ok:.4g}" in body
     docs = (Path(__file__).resolve().parent.parent / "docs" / "robustness.md").read_text()
-    assert "<!-- robustness-table:start -->" in docs and "Wilson" in docs
+    assert "<!-- robustness-table-seek:start -->" in docs and "Wilson" in docs
 
 
 def test_unstable_draws_are_counted_not_dropped(monkeypatch, tmp_path):
