@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import subprocess
 import sys
 
@@ -102,3 +103,37 @@ def test_console_script_is_declared():
 
     py = tomllib.loads((Path(__file__).resolve().parent.parent / "pyproject.toml").read_text())
     assert py["project"]["scripts"]["vpmff"] == "toolbox.cli:main"
+
+
+def test_version_names_the_toolbox_casadi_and_python_control():
+    import casadi
+    import control
+
+    p = _cli("--version")
+    assert p.returncode == 0, p.stderr
+    first, second = p.stdout.splitlines()[:2]
+    assert re.fullmatch(r"vpmff-toolbox \S+", first)
+    assert second == f"casadi {casadi.__version__}, python-control {control.__version__}"
+
+
+def test_metrics_json_is_strict_json_on_a_run_shorter_than_one_second(tmp_path):
+    """A 0.5 s run has no sample after 1 s: its *_after_1s metrics are null, not a bare NaN that a strict parser
+    (JavaScript's JSON.parse) rejects."""
+    import tomli_w
+
+    from toolbox import paper
+
+    (tmp_path / "short.toml").write_text(tomli_w.dumps(paper.scenario("fig5b").with_values({"duration": 0.5})
+                                                       .to_dict()))
+    p = _cli("run", str(tmp_path / "short.toml"), "--methods", "none,vpm+dob", "--out", str(tmp_path / "o"),
+             "--no-plot")
+    assert p.returncode == 0, p.stderr
+
+    def reject(name):
+        raise ValueError(f"not strict JSON: {name}")
+
+    for name in ("metrics.json", "manifest.json"):
+        data = json.loads((tmp_path / "o" / name).read_text(), parse_constant=reject)
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text(), parse_constant=reject)["methods"]
+    assert m["none"]["rms_e_after_1s"] is None and m["none"]["rms_e"] > 0
+    assert data["scenarios"][0]["name"] == "fig5b"

@@ -282,8 +282,31 @@ def _cmd_cache(args: argparse.Namespace) -> int:
     return 0
 
 
+def _version_text() -> str:
+    """``vpmff-toolbox X.Y.Z``, then the CasADi and python-control versions on a second line."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    def of(pkg: str) -> str:
+        try:
+            return version(pkg)
+        except PackageNotFoundError:
+            return "not installed"
+
+    return f"vpmff-toolbox {of('vpmff-toolbox')}\ncasadi {of('casadi')}, python-control {of('control')}"
+
+
+class _Version(argparse.Action):
+    """``--version``: :func:`_version_text` as it is (argparse's own action rewraps it onto one line)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(_version_text())
+        parser.exit()
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m toolbox", description=__doc__.split("\n\n")[0])
+    p.add_argument("--version", action=_Version, nargs=0,
+                   help="print the toolbox's version, and CasADi's and python-control's, and exit")
     p.add_argument("--compiled", action="store_true",
                    help="run the rolled loop as generated C (cached; falls back to the VM without a compiler)")
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE",

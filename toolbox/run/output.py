@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import platform
 import subprocess
 import sys
@@ -23,11 +24,27 @@ import numpy as np
 from ..scenario import Scenario
 from .single import Result
 
-__all__ = ["scenario_hash", "manifest", "write_run", "TIMESERIES_SIGNALS", "markdown_table", "write_csv"]
+__all__ = ["scenario_hash", "manifest", "write_run", "TIMESERIES_SIGNALS", "markdown_table", "strict_json",
+           "write_csv"]
 
 #: Per-method columns of timeseries.csv (those that exist for the method).
 TIMESERIES_SIGNALS = ("y", "e", "u", "u_ff", "u_d", "theta_hat")
 _PACKAGES = ("vpmff-toolbox", "casadi", "control", "numpy", "scipy", "cvxpy", "osqp", "matplotlib")
+
+
+def strict_json(x: Any) -> Any:
+    """``x`` with every NaN and infinity as None, so that ``json.dumps(..., allow_nan=False)`` writes strict JSON
+    (null): a bare ``NaN`` is not JSON, and a strict parser (JavaScript's ``JSON.parse``) rejects it.  A metric
+    without samples (``rms_e_after_1s`` of a run shorter than 1 s) is then null."""
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, Mapping):
+        return {k: strict_json(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [strict_json(v) for v in x]
+    if isinstance(x, np.generic):
+        return strict_json(x.item())
+    return x
 
 
 def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
@@ -114,7 +131,7 @@ def manifest(scenarios: Sequence[Scenario], extra: Mapping[str, Any] | None = No
 def write_manifest(out: str | Path, scenarios: Sequence[Scenario], extra: Mapping[str, Any] | None = None) -> Path:
     """``out/manifest.json``: :func:`manifest` beside a study's outputs (tuples written as lists)."""
     path = Path(out) / "manifest.json"
-    path.write_text(json.dumps(manifest(scenarios, extra), indent=2, default=list) + "\n")
+    path.write_text(json.dumps(strict_json(manifest(scenarios, extra)), indent=2, default=list, allow_nan=False) + "\n")
     return path
 
 
@@ -132,7 +149,7 @@ def write_run(out_dir: str | Path, results: Mapping[str, Result], plot: bool = T
                "methods": {name: {**r.metrics, **({"trials": r.trials} if r.trials is not None else {})}
                            for name, r in results.items()}}
     paths["metrics"] = out / "metrics.json"
-    paths["metrics"].write_text(json.dumps(metrics, indent=2) + "\n")
+    paths["metrics"].write_text(json.dumps(strict_json(metrics), indent=2, allow_nan=False) + "\n")
 
     cols, data = ["t", "r", "theta_true"], [first.t, first.r, first.theta_true]
     for name, r in results.items():
@@ -146,7 +163,8 @@ def write_run(out_dir: str | Path, results: Mapping[str, Result], plot: bool = T
     paths["scenario"] = out / "scenario.toml"
     paths["scenario"].write_text(sc.to_toml(file_hashes=True))
     paths["manifest"] = out / "manifest.json"
-    paths["manifest"].write_text(json.dumps(manifest([sc], {"methods": list(results)}), indent=2) + "\n")
+    paths["manifest"].write_text(json.dumps(strict_json(manifest([sc], {"methods": list(results)})), indent=2,
+                                            allow_nan=False) + "\n")
     if plot:
         from .plotting import plot_errors
 

@@ -62,7 +62,7 @@ from ..core.trust import apply as apply_trust
 from ..core.trust import settings as trust_settings
 from ..errors import ScenarioError, UnstableModelError
 from ..run.batch import batch_metrics
-from ..run.output import manifest, markdown_table
+from ..run.output import manifest, markdown_table, strict_json
 from ..scenario import Scenario
 from .paper_verdict import LOST_TRACKING_RMS_E
 
@@ -445,24 +445,13 @@ def plot(rows: Sequence[Mapping[str, Any]], summary: Mapping[str, Any], path: Pa
     plt.close(fig)
 
 
-def _strict(x: Any) -> Any:
-    """NaN and inf as null, so that summary.json is strict JSON."""
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, Mapping):
-        return {k: _strict(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_strict(v) for v in x]
-    return x
-
-
 def write(results: Mapping[str, Any], out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     config = results["config"]
     (out / "summary.json").write_text(json.dumps(
-        {"config": asdict(config), "seconds": results["seconds"], "summary": _strict(results["summary"]),
-         "manifest": manifest([load_scenario(c) for c in config.cases], {"study": "robustness"})}, indent=2,
-        default=list) + "\n")
+        {"config": asdict(config), "seconds": results["seconds"], "summary": strict_json(results["summary"]),
+         "manifest": strict_json(manifest([load_scenario(c) for c in config.cases], {"study": "robustness"}))},
+        indent=2, default=list, allow_nan=False) + "\n")
     text = page(results["summary"], config, results["seconds"])
     (out / "table.md").write_text(text)
     plot(results["rows"], results["summary"], out / "robustness.png")
