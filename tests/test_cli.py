@@ -137,3 +137,23 @@ def test_metrics_json_is_strict_json_on_a_run_shorter_than_one_second(tmp_path):
     m = json.loads((tmp_path / "o" / "metrics.json").read_text(), parse_constant=reject)["methods"]
     assert m["none"]["rms_e_after_1s"] is None and m["none"]["rms_e"] > 0
     assert data["scenarios"][0]["name"] == "fig5b"
+
+
+def test_list_names_every_registered_kind():
+    """`list` has a section per kind: scenarios (the machines' too), feedforwards, estimators, plants,
+    controllers, inverses, ILC laws, identification modes, studies, sweeps; one line each with its doc."""
+    from toolbox.core.registry import controller_names, estimator_names, feedforward_names, plant_names
+    from toolbox.parts.estimators import IDENTIFICATIONS
+    from toolbox.parts.feedforward import INVERSES
+    from toolbox.parts.ilc import ILC_LAWS
+    from toolbox.scenario import builtin_scenario_names
+
+    p = _cli("list")
+    assert p.returncode == 0, p.stderr
+    lines = {ln.split()[0] for ln in p.stdout.splitlines() if ln.startswith("  ") and len(ln.split()) > 1}
+    for names in (builtin_scenario_names(), feedforward_names(), estimator_names(), plant_names(),
+                  controller_names(), INVERSES, ILC_LAWS, IDENTIFICATIONS):
+        assert set(names) <= lines, set(names) - lines
+    assert {"emps", "emps_payload", "robustness"} <= lines
+    for heading in ("inverses", "ILC laws", "identification modes", "studies", "sweeps"):
+        assert heading in p.stdout

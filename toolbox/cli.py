@@ -32,7 +32,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import config, paper
+from . import config
 from .assembly.methods import parse_methods
 from .assembly.validate import load_scenario
 from .codegen import generate
@@ -54,7 +54,7 @@ from .errors import ScenarioError, ToolboxError
 from .run.output import write_run
 from .run.simulate import simulate
 from .run.sweep import BUILTIN_SWEEPS, load_sweep, plot_sweep, run_sweep
-from .scenario import read_toml
+from .scenario import builtin_scenario_names, read_scenario, read_toml
 from .studies import STUDIES, get_study
 
 __all__ = ["main"]
@@ -81,9 +81,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
-    print("built-in scenarios:")
-    for name in paper.SCENARIOS:
-        print(f"  {name:<15} {paper.scenario_dict(name)['description']}")
+    from .parts.estimators import IDENTIFICATION_DOCS
+    from .parts.feedforward import INVERSE_DOCS
+    from .parts.ilc import LAWS
+
+    print("built-in scenarios (the paper's and the machines'):")
+    for name in builtin_scenario_names():
+        print(f"  {name:<15} {read_scenario(name).description}")
     print("studies (python -m toolbox study NAME):")
     for name, mod in STUDIES.items():
         print(f"  {name:<15} {mod.SUMMARY}")
@@ -98,6 +102,12 @@ def _cmd_list(args: argparse.Namespace) -> int:
         print(f"{title}:")
         for name in names:
             print(f"  {name:<15} {get(name).summary}")
+    for title, docs in (("inverses (INVERSE of FF:INVERSE, or [method] inverse)", INVERSE_DOCS),
+                        ("ILC laws (LAW of FF+ilc:LAW, or [ilc] law)", {k: v[0] for k, v in LAWS.items()}),
+                        ("identification modes ([method] identification)", IDENTIFICATION_DOCS)):
+        print(f"{title}:")
+        for name, doc in docs.items():
+            print(f"  {name:<15} {doc}")
     return 0
 
 

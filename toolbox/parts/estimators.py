@@ -294,6 +294,12 @@ def _seek_fractions(s: SeekSettings, N: int) -> np.ndarray | None:
 #: y = theta phi, the paper's (10); ``differenced``: delta y = theta delta phi, the same scalar step on differences;
 #: ``bias``: y = theta phi + c . z with offset terms z, a vector least squares the kind supplies as a :class:`BiasFit`.
 IDENTIFICATIONS = ("level", "differenced", "bias")
+#: One line on each identification mode (``python -m toolbox list``).
+IDENTIFICATION_DOCS = {
+    "level": "y = theta phi, the paper's (10)",
+    "differenced": "delta y = theta delta phi: an offset on y or u drops out",
+    "bias": "y = theta phi + c . z, offset terms fitted beside theta",
+}
 
 
 @dataclass(frozen=True)

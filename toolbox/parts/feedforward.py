@@ -39,12 +39,21 @@ from ..core.schema import check_int, check_number, check_string, check_table
 from ..core.systems import DirectForm, coefficients, relative_degree, split_zeros
 from ..errors import ModelError, UnstableModelError
 
-__all__ = ["INVERSES", "INVERSE_ORDERS", "Q_PLACEMENTS", "DEFAULT_INVERSE_ORDER", "DEFAULT_ZERO_RADIUS",
+__all__ = ["INVERSES", "INVERSE_DOCS", "INVERSE_ORDERS", "Q_PLACEMENTS", "DEFAULT_INVERSE_ORDER", "DEFAULT_ZERO_RADIUS",
            "THETA_SOURCES", "FIRSettings", "exact_inverse", "approximate_inverse", "fir_inverse",
            "FixedFeedforward", "ZeroFeedforward", "ThetaModel", "VPMFeedforward"]
 
 #: Inverse kinds a method may name (``fixed:zpetc``...).
 INVERSES = ("exact", "zpetc", "zmetc", "npz_ignore", "fir")
+#: One line on each inverse (``python -m toolbox list``).
+INVERSE_DOCS = {
+    "exact": "z^-d P^-1, eq. (7): every zero inside zero_radius (refused otherwise)",
+    "zpetc": "zero-phase error tracking, eq. (8): the uncancelable zeros' reversed polynomial, unit DC gain",
+    "zmetc": "zero-magnitude error tracking: each uncancelable zero replaced by its reciprocal",
+    "npz_ignore": "the uncancelable zeros dropped, the DC gain kept",
+    "fir": "an optimal FIR inverse with preview by least squares / QP ([method.fir])",
+}
+assert tuple(INVERSE_DOCS) == INVERSES
 #: Zeros with |z| < radius are cancelable (default 1.0: those strictly inside the unit circle).
 DEFAULT_ZERO_RADIUS = 1.0
 #: An uncancelable zero this close to the unit circle cannot be mirrored by ZMETC.
