@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 
 import control
 import numpy as np
@@ -150,8 +151,12 @@ def test_bad_settings_are_refused_by_name():
         R.main("/tmp/never", bogus=1)
 
 
-def test_cli_passes_the_study_options_and_refuses_them_elsewhere(tmp_path, capsys):
+def test_cli_passes_the_study_options_and_refuses_them_elsewhere(tmp_path, capsys, monkeypatch):
     from toolbox.cli import main
+
+    # cli.main exports the loaded plugins to VPMFF_PLUGINS for its sweep workers: restored after this test, so
+    # that later subprocesses do not load the plugins earlier tests registered here
+    monkeypatch.setenv("VPMFF_PLUGINS", os.environ.get("VPMFF_PLUGINS", ""))
 
     assert main(["study", "paper", "--draws", "3", "--out", str(tmp_path / "p")]) == 2
     assert "--draws is not one of its options" in capsys.readouterr().err

@@ -60,7 +60,8 @@ def test_a_killed_worker_is_replaced_and_the_table_equals_an_uninterrupted_run(t
     and the sweep ends by itself (exit 0) with the same table as an uninterrupted run."""
     import psutil
 
-    spec = _spec(60)
+    # 1,500 points: long enough to be caught running (a batched task of 2 s runs takes a few ms)
+    spec = _spec(60, {"plant.theta.omega": [0.5 + 0.1 * i for i in range(25)]})
     ref = tmp_path / "ref"
     run_sweep(Sweep.from_dict(spec), ref, workers=1, progress=False)
     path = tmp_path / "faults.toml"
@@ -147,7 +148,8 @@ def test_a_dask_worker_lost_mid_sweep(tmp_path):
     dask_cli = Path(sys.executable).with_name("dask")
     if not dask_cli.is_file():
         pytest.skip("the dask command is not installed (pip install 'vpmff-toolbox[dask]')")
-    spec = _spec(60)
+    # 1,500 points: long enough to be caught running (a batched task of 2 s runs takes a few ms)
+    spec = _spec(60, {"plant.theta.omega": [0.5 + 0.1 * i for i in range(25)]})
     ref = tmp_path / "ref"
     run_sweep(Sweep.from_dict(spec), ref, workers=1, progress=False)
     port = _free_port()
