@@ -142,18 +142,19 @@ def test_metrics_json_is_strict_json_on_a_run_shorter_than_one_second(tmp_path):
 def test_list_names_every_registered_kind():
     """`list` has a section per kind: scenarios (the machines' too), feedforwards, estimators, plants,
     controllers, inverses, ILC laws, identification modes, studies, sweeps; one line each with its doc."""
-    from toolbox.core.registry import controller_names, estimator_names, feedforward_names, plant_names
-    from toolbox.parts.estimators import IDENTIFICATIONS
-    from toolbox.parts.feedforward import INVERSES
-    from toolbox.parts.ilc import ILC_LAWS
-    from toolbox.scenario import builtin_scenario_names
-
+    # the registry of a fresh process, as `list` sees it (this one may hold kinds that earlier tests registered)
+    code = ("import json, toolbox; from toolbox.core import registry as r; from toolbox.scenario import "
+            "builtin_scenario_names as s; from toolbox.parts.estimators import IDENTIFICATIONS as i; "
+            "from toolbox.parts.feedforward import INVERSES as v; from toolbox.parts.ilc import ILC_LAWS as l; "
+            "print(json.dumps([s(), r.feedforward_names(), r.estimator_names(), r.plant_names(), "
+            "r.controller_names(), v, l, i]))")
+    expected = json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                         check=True).stdout)
     p = _cli("list")
     assert p.returncode == 0, p.stderr
     lines = {ln.split()[0] for ln in p.stdout.splitlines() if ln.startswith("  ") and len(ln.split()) > 1}
-    for names in (builtin_scenario_names(), feedforward_names(), estimator_names(), plant_names(),
-                  controller_names(), INVERSES, ILC_LAWS, IDENTIFICATIONS):
-        assert set(names) <= lines, set(names) - lines
+    for names in expected:
+        assert names and set(names) <= lines, set(names) - lines
     assert {"emps", "emps_payload", "robustness"} <= lines
     for heading in ("inverses", "ILC laws", "identification modes", "studies", "sweeps"):
         assert heading in p.stdout
