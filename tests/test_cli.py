@@ -158,3 +158,15 @@ def test_list_names_every_registered_kind():
     assert {"emps", "emps_payload", "robustness"} <= lines
     for heading in ("inverses", "ILC laws", "identification modes", "studies", "sweeps"):
         assert heading in p.stdout
+
+
+def test_run_help_gives_the_method_grammar_with_examples_that_parse():
+    from toolbox.assembly.methods import parse_methods
+
+    p = _cli("run", "--help")
+    assert p.returncode == 0, p.stderr
+    assert "FF[:INVERSE][+dob][+ilc[:LAW]]" in p.stdout and "norm_optimal" in p.stdout and "zpetc" in p.stdout
+    examples = re.findall(r"^  python -m toolbox run \S+ --methods (\S+)", p.stdout, flags=re.M)
+    assert len(examples) >= 3
+    for text in examples:
+        assert parse_methods(text)   # each example is a method list the CLI accepts

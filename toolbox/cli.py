@@ -305,6 +305,25 @@ def _version_text() -> str:
     return f"vpmff-toolbox {of('vpmff-toolbox')}\ncasadi {of('casadi')}, python-control {of('control')}"
 
 
+def _run_epilog() -> str:
+    """The method grammar, with the registered names and examples (``run --help``)."""
+    from .parts.feedforward import INVERSES
+    from .parts.ilc import ILC_LAWS
+
+    return (
+        "method grammar: FF[:INVERSE][+dob][+ilc[:LAW]]\n"
+        f"  FF       a feedforward kind: {', '.join(feedforward_names())}\n"
+        f"  INVERSE  the model inverse it uses: {', '.join(INVERSES)} (default: the scenario's [method] inverse)\n"
+        "  +dob     with the disturbance observer (26)-(27) on the same model\n"
+        f"  +ilc     learned over trials ([ilc] trials), LAW one of {', '.join(ILC_LAWS)} (default: [ilc] law);\n"
+        "           ilc[:LAW] alone learns on no feedforward\n"
+        "examples:\n"
+        "  python -m toolbox run fig5b --methods none,fixed,fixed+dob,vpm+dob\n"
+        "  python -m toolbox run fig5b --methods vpm+dob --estimator closed_form\n"
+        "  python -m toolbox run fig5b --methods fixed:zpetc+dob,fixed+ilc:norm_optimal\n"
+        "  python -m toolbox list     (every kind, estimator, inverse and law with one line each)")
+
+
 class _Version(argparse.Action):
     """``--version``: :func:`_version_text` as it is (argparse's own action rewraps it onto one line)."""
 
@@ -333,10 +352,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="refuse a run estimated to need more than MB MiB (default: the memory available; also "
                         "VPMFF_MAX_MEMORY_MB)")
     sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="simulate a scenario with one or more methods")
+    r = sub.add_parser("run", help="simulate a scenario with one or more methods", epilog=_run_epilog(),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("scenario", help="built-in scenario name or .toml file")
     r.add_argument("--out", help="output directory (default results/NAME)")
-    r.add_argument("--methods", help="comma-separated FF[:INVERSE][+dob] names (default: the scenario's [method])")
+    r.add_argument("--methods", help="comma-separated FF[:INVERSE][+dob][+ilc[:LAW]] names (default: the "
+                                     "scenario's [method]; the grammar below)")
     r.add_argument("--estimator", help="seek | closed_form | qp | rls or a plugin's (default: the scenario's [method] "
                                        "estimator)")
     r.add_argument("--no-plot", action="store_true", help="skip the PNG")
