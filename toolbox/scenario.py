@@ -77,7 +77,7 @@ import functools
 import math
 import re
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -101,8 +101,8 @@ from .errors import (
     ScenarioTypeError,
 )
 
-__all__ = ["GRID_TOL", "MAX_SAMPLES", "MAX_TOML_BYTES", "Scenario", "check_theta", "read_scenario", "read_toml",
-           "register_builtin_scenarios", "builtin_scenario_names"]
+__all__ = ["GRID_TOL", "MAX_SAMPLES", "MAX_TOML_BYTES", "Scenario", "check_theta", "read_scenario", "set_dotted",
+           "read_toml", "register_builtin_scenarios", "builtin_scenario_names"]
 
 #: duration / Ts must be within GRID_TOL of an integer.
 GRID_TOL = 1e-9
@@ -114,6 +114,23 @@ MAX_SAMPLES = 10 ** 8
 def _readonly(a: np.ndarray) -> np.ndarray:
     a.flags.writeable = False
     return a
+
+
+def set_dotted(table: dict, keys: Sequence[str], value: Any, where: str) -> None:
+    """Set ``table[keys[0]][keys[1]]... = value``, making the tables on the way (what :meth:`Scenario.with_values`
+    and a batch's signal tables do with a dotted key); ``where`` is the key as written, for the error.
+
+    Raises
+    ------
+    ScenarioKeyError
+        A part on the way is a value, not a table."""
+    node = table
+    for part in keys[:-1]:
+        nxt = node.setdefault(part, {})
+        if not isinstance(nxt, dict):
+            raise ScenarioKeyError(f"{where}: {part!r} is a value, not a table")
+        node = nxt
+    node[keys[-1]] = value
 
 
 def check_theta(theta: np.ndarray, Ts: float) -> None:
@@ -323,14 +340,7 @@ class Scenario:
         """A copy with dotted keys set, e.g. ``{"plant.theta.amplitude": 0.2}``; read again."""
         d = self.to_dict()
         for dotted, val in values.items():
-            parts_ = str(dotted).split(".")
-            node = d
-            for part in parts_[:-1]:
-                nxt = node.setdefault(part, {})
-                if not isinstance(nxt, dict):
-                    raise ScenarioKeyError(f"{dotted}: {part!r} is a value, not a table")
-                node = nxt
-            node[parts_[-1]] = val
+            set_dotted(d, str(dotted).split("."), val, str(dotted))
         return Scenario.from_dict(d, base_dir=self.base_dir)
 
 

@@ -58,7 +58,7 @@ from ..core.signals import THETA_KINDS, Rule, theta_signal
 from ..core.trust import settings as trust_settings
 from ..errors import MethodError, SimulationError
 from ..parts.plant import read_noise
-from ..scenario import Scenario, check_theta
+from ..scenario import Scenario, check_theta, set_dotted
 from .single import check_finite, prepare_run
 
 __all__ = ["POINTS_PER_BATCH", "PREPARED_CACHE", "SIGNAL_TABLES", "SignalTable", "batch_metrics", "split_values"]
@@ -140,18 +140,6 @@ def _table(d: Mapping[str, Any], dotted: str) -> Any:
     return node
 
 
-def _set(table: dict, rel: Sequence[str], value: Any, where: str) -> None:
-    node = table
-    for part in rel[:-1]:
-        nxt = node.setdefault(part, {})
-        if not isinstance(nxt, dict):
-            from ..errors import ScenarioKeyError
-
-            raise ScenarioKeyError(f"{where}: {part!r} is a value, not a table")
-        node = nxt
-    node[rel[-1]] = value
-
-
 def _signal_table(base_table: Any, prefix: str, values: Mapping[str, Any]) -> Any:
     """The table ``prefix`` of a point: the base's with the point's keys set (as ``with_values`` sets them)."""
     if prefix in values:
@@ -160,7 +148,7 @@ def _signal_table(base_table: Any, prefix: str, values: Mapping[str, Any]) -> An
         table = copy.deepcopy(dict(base_table)) if isinstance(base_table, Mapping) else {}
     for k, v in values.items():
         if k != prefix:
-            _set(table, k[len(prefix) + 1:].split("."), v, k)
+            set_dotted(table, k[len(prefix) + 1:].split("."), v, k)
     return table
 
 
