@@ -147,6 +147,10 @@ def test_bad_settings_are_refused_by_name():
         R.Config(draws=0)
     with pytest.raises(toolbox.errors.ScenarioError, match="case 'fig9'"):
         R.Config(cases=("fig9",))
+    with pytest.raises(toolbox.errors.ToolboxError, match="magic"):
+        R.Config(estimator="magic")
+    with pytest.raises(toolbox.errors.ScenarioError, match="workers = 0"):
+        R.Config(workers=0)
     with pytest.raises(toolbox.errors.ScenarioError, match="option 'bogus'"):
         R.main("/tmp/never", bogus=1)
 

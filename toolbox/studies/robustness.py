@@ -57,7 +57,7 @@ from .. import config as toolbox_config
 from ..assembly.validate import load_scenario
 from ..core.axes import scenario_values
 from ..core.procs import die_with_parent
-from ..core.registry import load_plugins, loaded_plugins
+from ..core.registry import estimator_kind, load_plugins, loaded_plugins
 from ..core.trust import apply as apply_trust
 from ..core.trust import settings as trust_settings
 from ..errors import ScenarioError, UnstableModelError
@@ -124,6 +124,10 @@ class Config:
         bad = [c for c in self.cases if c not in CASES]
         if bad:
             raise ScenarioError(f"robustness: case {bad[0]!r}; expected some of {', '.join(CASES)}")
+        estimator_kind(self.estimator, "robustness.estimator")   # refused by name here, not in every draw's row
+        if self.workers is not None and (isinstance(self.workers, bool) or not isinstance(self.workers, int)
+                                         or self.workers < 1):
+            raise ScenarioError(f"robustness: workers = {self.workers!r}; expected an integer >= 1")
 
 
 def _stream(seed: int, case: str, column: int) -> np.random.Generator:
