@@ -112,8 +112,8 @@ def test_table_files_relative_to_toml(tmp_path):
         np.testing.assert_allclose(sc.theta(), 1.0 + 0.001 * np.arange(N))
         res = simulate(sc, "fixed")  # reference table: N + 1 rows (preview d = 1)
         assert res.r[5] == pytest.approx(np.sin(0.02))
-        with pytest.raises(TableFileError, match=r"r.csv has 251 rows; expected 250 .*p = 0"):
-            simulate(sc, "none")
+        # one file of N + max(p) rows serves every method: the rows past N + p are ignored (issue 32, item 6)
+        np.testing.assert_array_equal(simulate(sc, "none").r, res.r)
         # the TOML written beside results names each file as written, with its SHA-256, and reloads in its folder
         recorded = sc.to_dict(file_hashes=True)
         assert recorded["reference"]["file"] == "r.csv" and len(recorded["reference"]["sha256"]) == 64
@@ -124,6 +124,32 @@ def test_table_files_relative_to_toml(tmp_path):
         (sub / "d.csv").write_text("\n".join("0.02" for _ in range(N)))
         with pytest.raises(TableFileError, match=r"d.csv has SHA-256 [0-9a-f]{64}; the scenario records"):
             Scenario.from_toml(g)
+
+
+def test_reference_table_needs_at_least_n_plus_p_rows(tmp_path):
+    """The one length rule (issue 32, item 6): a reference table needs at least N + p rows (p the method's
+    preview) and the rows past them are ignored; theta and disturbance tables stay at exactly N. A short file's
+    message states the rule with N and p."""
+    N = 250
+    (tmp_path / "r.csv").write_text("\n".join(str(np.sin(0.004 * k)) for k in range(N + 40)))
+    (tmp_path / "short.csv").write_text("\n".join("0.0" for _ in range(N)))
+    (tmp_path / "theta.csv").write_text("\n".join("1.0" for _ in range(N + 1)))
+    d = _base()
+    d.update(duration=1.0, reference={"kind": "table", "file": "r.csv"})
+    sc = Scenario.from_dict(d, base_dir=tmp_path)
+    runs = {m: simulate(sc, m) for m in ("none", "fixed", "vpm+dob")}
+    sine = Scenario.from_dict({**d, "reference": {"kind": "sine", "amplitude": 1.0, "omega": 1.0}})
+    for m, res in runs.items():
+        np.testing.assert_array_equal(res.r, np.sin(0.004 * np.arange(N)))
+        assert res.r.size == N and simulate(sine, m).r.size == N
+    d["reference"] = {"kind": "table", "file": "short.csv"}
+    with pytest.raises(TableFileError, match=r"short.csv has 250 rows; expected at least 251 \(N \+ p with "
+                                             r"N = duration/Ts = 250 and p = 1.*rows past N \+ p are ignored"):
+        simulate(Scenario.from_dict(d, base_dir=tmp_path), "fixed")
+    simulate(Scenario.from_dict(d, base_dir=tmp_path), "none")   # p = 0: exactly N will do
+    d["plant"]["theta"] = {"kind": "table", "file": "theta.csv"}
+    with pytest.raises(TableFileError, match=r"theta.csv has 251 rows; expected 250 \(one per sample"):
+        Scenario.from_dict(d, base_dir=tmp_path)
 
 
 def test_continuous_plant_is_discretised_with_python_control():

@@ -82,16 +82,21 @@ REFERENCE_KINDS: dict[str, dict[str, Any]] = {
 KIND_SUMMARIES: dict[str, dict[str, str]] = {
     "theta": {"constant": "theta = value", "line": "theta = offset + slope t, eq. (40)",
               "sine": "theta = offset + amplitude sin(omega t + phase), eqs. (41), (42)",
-              "step": "theta = before, then after from t = at", "table": "one value a sample, from a file"},
+              "step": "theta = before, then after from t = at",
+              "table": "one value a sample from a file: exactly N = duration/Ts rows"},
     "disturbance": {"none": "no input disturbance", "constant": "d = value",
                     "sine": "d = amplitude sin(omega t + phase)",
                     "output_cosine": "d(k) = amplitude cos(gain y(k-1)), eq. (43) (evaluated inside the loop)",
-                    "table": "one value a sample, from a file"},
+                    "table": "one value a sample from a file: exactly N = duration/Ts rows"},
     "reference": {"sine": "r = amplitude sin(omega t + phase), eq. (38)",
                   "multisine": "r = sum of amplitudes_i sin(omegas_i t + phases_i)",
-                  "scurve": "out-and-back jerk-limited moves of distance with dwell between (toolbox.core.signals)",
+                  "scurve": "a repeating out-and-back move from rest at 0: out by distance (the jerk-limited "
+                            "7-segment profile within v_max, a_max, j_max), rest dwell seconds, back to 0, rest "
+                            "dwell, and again until the run ends",
                   "ramp": "r = offset + velocity t: a constant-velocity move (an identification rides on it)",
-                  "table": "one value a sample (N + the inverse's preview), from a file"},
+                  "table": "one value a sample from a file: at least N + p rows, p the preview of the method's "
+                           "inverse; rows past N + p are ignored, so one file of N + the largest p serves every "
+                           "method of a run"},
 }
 #: One line per key, for the schema reference.
 KEY_DOCS: dict[str, str] = {
@@ -154,8 +159,12 @@ def _table_cell(raw: bytes, lineno: int, where: str, path: Path) -> tuple[str | 
 
 
 def read_table(path: Path, where: str, expected_rows: int | None = None, hint: str = "",
-               sha256: str | None = None) -> np.ndarray:
+               sha256: str | None = None, at_least: bool = False) -> np.ndarray:
     """Read a table file: one numeric column, an optional header line, blank lines and ``#`` comments ignored.
+
+    With ``at_least`` the file needs at least ``expected_rows`` rows and the rows past them are ignored (a
+    reference table: one file of N + max(p) rows serves every method of a run, whatever preview p its inverse
+    reads); otherwise exactly ``expected_rows`` (theta, disturbance and feedforward tables: one per sample).
 
     The file is parsed streamed, line by line, into one preallocated float64 array, after its size (at most
     :data:`TABLE_BYTES_PER_ROW` a row) and that array's memory (:mod:`toolbox.core.memory`) are checked, so a file
@@ -169,7 +178,7 @@ def read_table(path: Path, where: str, expected_rows: int | None = None, hint: s
         The file does not exist.
     TableFileError
         Too big, empty, more than one column, not UTF-8, a non-numeric or non-finite entry, not ``expected_rows``
-        rows, or a SHA-256 other than ``sha256``.
+        rows (fewer, with ``at_least``), or a SHA-256 other than ``sha256``.
     RunTooLargeError
         Its values would not fit in the memory bound.
     """
@@ -179,7 +188,7 @@ def read_table(path: Path, where: str, expected_rows: int | None = None, hint: s
         raise ScenarioFileNotFoundError(f"{where}: table file {str(path)!r} not found")
     stat = path.stat()
     size = stat.st_size
-    rows_max = expected_rows if expected_rows is not None else MAX_TABLE_ROWS
+    rows_max = expected_rows if expected_rows is not None and not at_least else MAX_TABLE_ROWS
     limit = TABLE_BYTES_PER_ROW * rows_max + TABLE_SLACK_BYTES
     if size > limit:   # refused before reading: a table is one number a row
         raise TableFileError(f"{where}: table file {path.name} is {size} bytes; expected at most {limit} "
@@ -213,9 +222,13 @@ def read_table(path: Path, where: str, expected_rows: int | None = None, hint: s
             header_seen = True
     if n == 0:
         raise TableFileError(f"{where}: table file {path.name} is empty (expected one number per sample)")
-    if expected_rows is not None and n != expected_rows:
+    if at_least and expected_rows is not None:
+        if n < expected_rows:
+            raise TableFileError(f"{where}: table file {path.name} has {n} rows; expected at least "
+                                 f"{expected_rows}{hint}")
+    elif expected_rows is not None and n != expected_rows:
         raise TableFileError(f"{where}: table file {path.name} has {n} rows; expected {expected_rows}{hint}")
-    if n > capacity:
+    elif n > capacity:
         raise TableFileError(f"{where}: table file {path.name} has {n} rows; expected at most {capacity}")
     hexdigest = digest.hexdigest()
     if sha256 is not None and hexdigest != sha256:
@@ -327,9 +340,10 @@ class Rule:
             return (Path.cwd() / name).resolve()
         return check_path(name, self.base_dir, f"{where or self.family}.file")
 
-    def read(self, where: str, expected_rows: int, hint: str = "") -> np.ndarray:
+    def read(self, where: str, expected_rows: int, hint: str = "", at_least: bool = False) -> np.ndarray:
         """The table's values (:func:`read_table`, checking the recorded ``sha256`` where there is one)."""
-        return read_table(self.table_path(where), where, expected_rows, hint, self.as_dict().get("sha256"))
+        return read_table(self.table_path(where), where, expected_rows, hint, self.as_dict().get("sha256"),
+                          at_least)
 
     def file_record(self, where: str | None = None) -> dict[str, str] | None:
         """What an output records of this rule's file: its path relative to the data file's folder (as written)
@@ -374,7 +388,10 @@ def disturbance_signal(rule: Rule, N: int, Ts: float, where: str = "disturbance"
 
 
 def reference_signal(rule: Rule, N: int, preview: int, Ts: float, where: str = "reference") -> np.ndarray:
-    """r(k) for k = 0..N+preview-1: the run plus the preview window the inverse needs."""
+    """r(k) for k = 0..N+preview-1: the run plus the preview window the inverse needs.
+
+    A table reference needs at least N + preview rows; the rows past them are ignored, so one file of
+    N + max(p) rows serves every method of a run (the preview p differs with the method's inverse)."""
     s, t = rule.as_dict(), _grid(N + preview, Ts)
     if rule.kind == "sine":
         return s["amplitude"] * np.sin(s["omega"] * t + s["phase"])
@@ -388,7 +405,9 @@ def reference_signal(rule: Rule, N: int, preview: int, Ts: float, where: str = "
         return s["offset"] + s["velocity"] * t
     if rule.kind == "table":
         return rule.read(where, N + preview,
-                         f" (N + p with N = duration/Ts = {N} and p = {preview}, the preview the chosen inverse needs)")
+                         f" (N + p with N = duration/Ts = {N} and p = {preview}, the preview the chosen inverse "
+                         f"needs; rows past N + p are ignored, so one file of N + the largest p serves every method)",
+                         at_least=True)
     raise AssertionError(rule.kind)
 
 
