@@ -457,8 +457,24 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as one line on stderr, ``warning: Category: message`` (not Python's file:line and source)."""
+    print(f"warning: {category.__name__}: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    import warnings
+
     args = _parser().parse_args(argv)
+    shown = warnings.showwarning
+    warnings.showwarning = _show_warning
+    try:
+        return _main(args)
+    finally:   # main() also runs in-process (tests, notebooks): Python's own format back
+        warnings.showwarning = shown
+
+
+def _main(args: argparse.Namespace) -> int:
     try:
         plugins = load_plugins(args.plugin)
     except ImportError as exc:

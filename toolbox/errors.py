@@ -32,6 +32,10 @@ __all__ = [
     "CacheSettingError",
     "StabilityWarning",
     "IdentificationWarning",
+    "RunWarning",
+    "BoundWarning",
+    "RingingWarning",
+    "TrackingLossWarning",
 ]
 
 
@@ -131,6 +135,31 @@ class StabilityWarning(UserWarning):
 class IdentificationWarning(UserWarning):
     """The identification of theta can drift without bound on this plant (an open-loop QS on a double
     integrator: :func:`toolbox.assembly.validate.check_identification`)."""
+
+
+class RunWarning(UserWarning):
+    """A finished run's metrics say something is wrong with it (:mod:`toolbox.run.diagnostics`).  ``code`` is what
+    ``metrics.json`` (``"warnings"``) and a sweep's ``warnings`` column record; filter the class to silence it."""
+
+    code: str = ""
+
+
+class BoundWarning(RunWarning):
+    """theta_hat sat at a bound for more than :data:`toolbox.run.diagnostics.BOUND_SHARE` of the run."""
+
+    code = "theta_at_bound"
+
+
+class RingingWarning(RunWarning):
+    """|u_ff| after the inverse's start-up far above what the inverse asks at theta = 1: a ringing inverse."""
+
+    code = "u_ff_ringing"
+
+
+class TrackingLossWarning(RunWarning):
+    """RMS e is a large share of the reference's own RMS: the loop lost the reference."""
+
+    code = "tracking_lost"
 
 
 def check_table_keys(table, where: str, known: tuple[str, ...], required: tuple[str, ...] = (),

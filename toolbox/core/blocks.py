@@ -144,6 +144,12 @@ class Block:
         parameter that depends on them, with as many entries as ``params()`` gives it."""
         return {}
 
+    def nominal_feedforward(self) -> tuple[Any, int] | None:
+        """(F, p) if this block is a feedforward u_ff = F[r(k + p)] scaled by theta at most (fixed, VPM, oracle):
+        the filter whose start-up and level the ringing check reads (:mod:`toolbox.run.diagnostics`); None
+        otherwise."""
+        return None
+
     def lti_key(self) -> tuple | None:
         """What this block's ``lti`` reads (its structure and coefficients), or None if it has no LTI form:
         the frequency-domain checks are cached by the keys of a loop's blocks."""

@@ -351,6 +351,9 @@ class FixedFeedforward(LTIBlock):
     def preview(self) -> int:
         return self.index
 
+    def nominal_feedforward(self):
+        return self.tf, self.index
+
 
 @dataclass(frozen=True)
 class ZeroFeedforward(Block):
@@ -505,6 +508,9 @@ class VPMFeedforward(Block):
 
     def _dfs(self):
         return DirectForm.from_tf(self.F), (DirectForm.from_tf(self.q_uff) if self.q_uff is not None else None)
+
+    def nominal_feedforward(self):
+        return (self.F * self.q_uff if self.q_uff is not None else self.F), self.preview
 
     def state_layout(self):
         dF, dq = self._dfs()

@@ -39,8 +39,10 @@ tasks of a sweep that one worker runs share them.
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import threading
+import warnings as _warnings
 from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -56,9 +58,10 @@ from ..core.metrics import tracking_metrics_batch
 from ..core.registry import loaded_plugins
 from ..core.signals import THETA_KINDS, Rule, theta_signal
 from ..core.trust import settings as trust_settings
-from ..errors import MethodError, SimulationError
+from ..errors import MethodError, RunWarning, SimulationError
 from ..parts.plant import read_noise
 from ..scenario import Scenario, check_theta, set_dotted
+from .diagnostics import codes_text, diagnose, run_context, startup_peaks
 from .single import check_finite, prepare_run
 
 __all__ = ["POINTS_PER_BATCH", "PREPARED_CACHE", "SIGNAL_TABLES", "SignalTable", "batch_metrics", "split_values"]
@@ -164,6 +167,12 @@ class _Model:
     W: np.ndarray                      # (N, nw)
     columns: Mapping[str, slice] | None  # signal prefix -> its column of W; None: the guard failed
     key: tuple = ()                    # the loop's structure key (Loop.key builds it at every call)
+    method: Any = None                 # the parsed Method
+
+    @functools.cached_property
+    def context(self):
+        """What the warnings of its runs read (:func:`toolbox.run.diagnostics.run_context`), once per model."""
+        return run_context(self.sc, self.method, self.loop)
 
 
 _CACHE: OrderedDict[tuple, _Model | Exception] = OrderedDict()
@@ -214,7 +223,7 @@ def _prepare_model(base: Scenario, base_key: tuple, base_dict: Mapping[str, Any]
                 columns = None   # the guard (module docstring): these points run the plain way
                 break
             columns[prefix] = exo[sig.exogenous]
-        out: _Model | Exception = _Model(sc, est, loop, loop.pack_params(), loop.pack_x0(), W, columns, loop.key)
+        out: _Model | Exception = _Model(sc, est, loop, loop.pack_params(), loop.pack_x0(), W, columns, loop.key, m)
     except Exception as exc:  # noqa: BLE001  (the point's failure: recorded by the caller with its type)
         out = exc
     return _remember(_CACHE, key, out)
@@ -226,8 +235,8 @@ def _base_key(base: Scenario) -> tuple:
 
 
 def batch_metrics(base: Scenario, points: Sequence[Mapping[str, Any]], methods: Sequence[str],
-                  estimator: str | None = None, *, compiled: bool | None = None, check_dob: bool = True
-                  ) -> list[list[Any]]:
+                  estimator: str | None = None, *, compiled: bool | None = None, check_dob: bool = True,
+                  warnings: bool = False) -> list[list[Any]]:
     """The metrics of every point and method, computed once per distinct value (module docstring).
 
     Parameters
@@ -246,6 +255,9 @@ def batch_metrics(base: Scenario, points: Sequence[Mapping[str, Any]], methods: 
         As :func:`toolbox.simulate`.
     check_dob : bool
         The DOB's frozen-point stability warning, once per model (:func:`toolbox.run.single.prepare_run`).
+    warnings : bool
+        Also the run's warning codes (:mod:`toolbox.run.diagnostics`, as ``Result.warnings`` finds them), under
+        the key ``"warnings"`` of each metrics dict: space-separated, '' for none.  Nothing is issued.
 
     Returns
     -------
@@ -258,13 +270,13 @@ def batch_metrics(base: Scenario, points: Sequence[Mapping[str, Any]], methods: 
     out: list[list[Any]] = [[None] * len(methods) for _ in points]
     for start in range(0, len(points), POINTS_PER_BATCH):   # the signals made are held for one batch only
         _batch(base, base_key, base_dict, points, range(start, min(len(points), start + POINTS_PER_BATCH)),
-               methods, estimator, compiled, check_dob, out)
+               methods, estimator, compiled, check_dob, out, warnings)
     return out
 
 
 def _batch(base: Scenario, base_key: tuple, base_dict: Mapping[str, Any], points: Sequence[Mapping[str, Any]],
            indices: range, methods: Sequence[str], estimator: str | None, compiled: bool | None, check_dob: bool,
-           out: list[list[Any]]) -> None:
+           out: list[list[Any]], warn: bool = False) -> None:
     """:func:`batch_metrics` of the points ``indices``, into ``out``."""
     groups: dict[tuple, list[tuple[int, int, _Model, dict]]] = {}
     plain: list[tuple[int, int, _Model, dict]] = []
@@ -298,24 +310,27 @@ def _batch(base: Scenario, base_key: tuple, base_dict: Mapping[str, Any], points
             groups.setdefault((prep.key, prep.sc.N), []).append((i, j, prep, made))
     for runs in groups.values():
         try:
-            _run_group(runs, out, compiled)
+            _run_group(runs, out, compiled, warn)
         except Exception:  # noqa: BLE001  (one run broke the batch: each alone, its own failure recorded)
             for run in runs:
                 try:
-                    _run_group([run], out, compiled)
+                    _run_group([run], out, compiled, warn)
                 except Exception as exc:  # noqa: BLE001
                     out[run[0]][run[1]] = exc
     for i, j, prep, vals in plain:
-        out[i][j] = _plain(prep, vals, methods[j], compiled)
+        out[i][j] = _plain(prep, vals, methods[j], compiled, warn)
 
 
-def _plain(prep: _Model, values: Mapping[str, Any], method: str, compiled: bool | None) -> Any:
+def _plain(prep: _Model, values: Mapping[str, Any], method: str, compiled: bool | None, warn: bool) -> Any:
     """One point the plain way: its own scenario (the guard failed for its model)."""
     from .simulate import simulate  # (simulate sits above this module)
 
     try:
         sc = prep.sc.with_values(dict(values)) if values else prep.sc
-        return dict(simulate(sc, method, estimator=prep.est, compiled=compiled).metrics)
+        with _warnings.catch_warnings():   # recorded as codes (``warn``), not issued from a batch
+            _warnings.simplefilter("ignore", RunWarning)
+            res = simulate(sc, method, estimator=prep.est, compiled=compiled)
+        return {**res.metrics, **({"warnings": codes_text(res.warnings)} if warn else {})}
     except Exception as exc:  # noqa: BLE001
         return exc
 
@@ -364,7 +379,8 @@ def _own_metrics(block: Any) -> bool:
     return cls.metrics is not Block.metrics or cls.metrics_batch is not Block.metrics_batch
 
 
-def _run_group(runs: Sequence[tuple[int, int, _Model, dict]], out: list[list[Any]], compiled: bool | None) -> None:
+def _run_group(runs: Sequence[tuple[int, int, _Model, dict]], out: list[list[Any]], compiled: bool | None,
+               warn: bool = False) -> None:
     """The runs of one structure and length: packed, rolled in as few driver calls as memory allows, reduced."""
     first = runs[0][2]
     loop, N = first.loop, first.sc.N
@@ -402,6 +418,10 @@ def _run_group(runs: Sequence[tuple[int, int, _Model, dict]], out: list[list[Any
                 if _own_metrics(b):
                     for r, own in zip(rows, b.metrics_batch(signals, prep.sc)):
                         metrics[r].update(own)
+            if warn:   # from the metrics and the peak of |u_ff| past the inverse's start-up, per run
+                ctx = prep.context
+                for r, peak in zip(rows, np.atleast_1d(startup_peaks(signals["u_ff"], ctx)).tolist()):
+                    metrics[r]["warnings"] = codes_text(diagnose(metrics[r], ctx, peak))
         for r, (i, j, prep, _) in enumerate(part):
             if finite[r]:
                 out[i][j] = metrics[r]

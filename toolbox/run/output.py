@@ -138,7 +138,9 @@ def write_manifest(out: str | Path, scenarios: Sequence[Scenario], extra: Mappin
 def write_run(out_dir: str | Path, results: Mapping[str, Result], plot: bool = True) -> dict[str, Path]:
     """Write ``metrics.json``, ``timeseries.csv``, ``errors.png``, ``scenario.toml``, ``manifest.json``.
 
-    ``results`` maps method names to runs of one scenario.
+    ``results`` maps method names to runs of one scenario.  ``metrics.json`` is strict JSON (null for a metric
+    without samples); per method its metrics, the ILC trials where there are some, and ``"warnings"``: a list of
+    ``{"code", "message"}`` (``Result.warnings``, :mod:`toolbox.run.diagnostics`), empty for a clean run.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -146,7 +148,8 @@ def write_run(out_dir: str | Path, results: Mapping[str, Result], plot: bool = T
     sc = first.scenario
     paths = {}
     metrics = {"scenario": sc.name,
-               "methods": {name: {**r.metrics, **({"trials": r.trials} if r.trials is not None else {})}
+               "methods": {name: {**r.metrics, **({"trials": r.trials} if r.trials is not None else {}),
+                                  "warnings": [f.as_dict() for f in r.warnings]}
                            for name, r in results.items()}}
     paths["metrics"] = out / "metrics.json"
     paths["metrics"].write_text(json.dumps(strict_json(metrics), indent=2, allow_nan=False) + "\n")

@@ -30,6 +30,7 @@ from ..core.loop import compile_loops, run_loops
 from ..core.metrics import tracking_metrics
 from ..errors import SimulationError
 from ..scenario import Scenario
+from .diagnostics import emit
 from .single import Result, check_finite, make_result, prepare_run
 from .trials import run_trials
 
@@ -63,12 +64,21 @@ def simulate(scenario: Scenario | str, method: str | Method | None = None, *, es
     ------
     SimulationError
         A signal became NaN or infinite (the message names the first sample and signal).
+
+    Warns
+    -----
+    BoundWarning, RingingWarning, TrackingLossWarning
+        What the finished run's metrics say is wrong with it (``Result.warnings``, :mod:`toolbox.run.diagnostics`):
+        theta_hat at a bound, a ringing inverse, a lost reference.
     """
     prepared = _prepare(scenario, method, estimator, u_ilc)
     if isinstance(prepared, Result):
+        emit(prepared.warnings)
         return prepared
     sc, m, est, loop = prepared
-    return make_result(sc, m, est, loop, loop.run(sc.N, x0, compiled))
+    result = make_result(sc, m, est, loop, loop.run(sc.N, x0, compiled))
+    emit(result.warnings)
+    return result
 
 
 def simulate_stream(scenario: Scenario | str, method: str | Method | None = None, directory=None, *,

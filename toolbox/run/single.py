@@ -96,6 +96,16 @@ class Result:
         return frame
 
     @functools.cached_property
+    def warnings(self) -> tuple:
+        """What the run's metrics say is wrong with it (:mod:`toolbox.run.diagnostics`): a tuple of
+        :class:`~toolbox.run.diagnostics.Finding` (code, message), empty for a clean run.  ``simulate`` issues each
+        as a warning of its class (:class:`~toolbox.errors.BoundWarning`, ...); ``metrics.json`` records them."""
+        from .diagnostics import diagnose, run_context, startup_peaks
+
+        ctx = run_context(self.scenario, self.method, self.loop)
+        return diagnose(self.metrics, ctx, startup_peaks(self.signals["u_ff"], ctx), self.signals)
+
+    @functools.cached_property
     def metrics(self) -> dict[str, float]:
         """Tracking metrics, then every block's own (an estimator's identification metrics, the
         multi-parameter VPM's diagnostics); computed once per result."""

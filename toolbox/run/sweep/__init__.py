@@ -27,7 +27,8 @@ scenario's estimator (as in the paper study), so their rows carry no identificat
 
 Output, in ``--out DIR``: ``sweep.json`` (the spec, its hash, the axes, versions) and ``results.csv``, one
 row per run and method: ``point``, ``method``, the axis values, the metrics the methods declare (the union of
-their kinds' ``metrics``: :func:`toolbox.assembly.assemble.declared_metrics`), ``status`` and ``error``.  Rows are
+their kinds' ``metrics``: :func:`toolbox.assembly.assemble.declared_metrics`), ``status``, ``error`` and
+``warnings`` (the run's warning codes, :mod:`toolbox.run.diagnostics`, from the metrics the batch has).  Rows are
 appended and flushed as runs finish.  ``results.csv`` is never truncated in place: it is created, and repaired
 by ``--resume``, as a new file that is fsynced and renamed over the old one (the folder fsynced too), so a
 kill at any instant leaves every finished row.  ``--resume`` keeps a file only if its header is this

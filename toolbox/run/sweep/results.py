@@ -154,7 +154,7 @@ def _parse_row(raw: bytes, layout: _Layout) -> tuple[dict[str, Any] | None, str]
     for k, v in row.items():
         if k == "point":
             out[k] = point
-        elif k in ("method", "status", "error"):
+        elif k in ("method", *STATUS_COLUMNS):
             out[k] = v
         elif metrics is not None and k in metrics:
             if v == "":
@@ -363,7 +363,7 @@ def _typed_frame(pd, rows: list[dict[str, Any]]):
     for col in frame.columns:
         if col == "point":
             frame[col] = frame[col].astype("int64")
-        elif col in ("method", "status", "error"):
+        elif col in ("method", *STATUS_COLUMNS):
             frame[col] = frame[col].astype("string")
         elif all(isinstance(v, float) or v == "" for v in frame[col]):   # read_results made numbers floats
             frame[col] = np.array([np.nan if v == "" else v for v in frame[col]], dtype=np.float64)

@@ -116,17 +116,19 @@ def run_points(base: dict, base_dir: str | None, points: Sequence[tuple[int, dic
             kept.append((index, point))
         except Exception as exc:  # noqa: BLE001  (recorded with its type and message)
             rows += _failed_rows([(index, point)], methods, f"{type(exc).__name__}: {exc}")
-    results = batch_metrics(sc0, values, methods, estimator)
+    results = batch_metrics(sc0, values, methods, estimator, warnings=True)
     for (index, point), vals, per_method in zip(kept, values, results):
         for name, metrics in zip(methods, per_method):
             if isinstance(metrics, Exception):
                 rows += _failed_rows([(index, point)], [name], f"{type(metrics).__name__}: {metrics}")
                 continue
+            codes = metrics.pop("warnings")
             declared = _declared(name, vals, sc0, estimator)
             if not set(metrics) <= set(declared):
                 rows += _failed_rows([(index, point)], [name], _undeclared_error(sorted(set(metrics) - set(declared))))
             else:
-                rows.append({"point": index, "method": name, **point, **metrics, "status": "ok", "error": ""})
+                rows.append({"point": index, "method": name, **point, **metrics, "status": "ok", "error": "",
+                             "warnings": codes})
     order = {m: j for j, m in enumerate(methods)}
     return sorted(rows, key=lambda r: (r["point"], order[r["method"]]))
 

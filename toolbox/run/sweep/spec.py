@@ -52,8 +52,9 @@ _SPEC_KEYS = ("base", "methods", "estimator", "axes", "name", "description")
 BUILTIN_SWEEPS = ("theta_map", "disturbance_bounds_map")
 #: The columns every row starts with: a run is one point and one method.
 KEY_COLUMNS = ("point", "method")
-#: The columns every row ends with: ``status`` ``ok`` | ``failed`` and the ``error`` of a failed run.
-STATUS_COLUMNS = ("status", "error")
+#: The columns every row ends with: ``status`` ``ok`` | ``failed``, the ``error`` of a failed run, and the
+#: ``warnings`` of a finished one (codes of :mod:`toolbox.run.diagnostics`, space-separated; '' for none).
+STATUS_COLUMNS = ("status", "error", "warnings")
 STATUSES = ("ok", "failed")
 #: The most runs (points x methods, the rows of results.csv) one sweep may have.  Why: when the table is read
 #: (the Parquet written at the end of the sweep, :func:`~toolbox.run.sweep.read_sweep`,
