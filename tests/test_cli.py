@@ -26,7 +26,8 @@ def test_run_writes_metrics_timeseries_figure_and_config(tmp_path):
     assert m["scenario"] == "fig5b"
     assert list(m["methods"]) == ["none", "fixed"]
     for meth in m["methods"].values():  # fig5b estimates theta (seek, observing): identification metrics too
-        assert set(meth) == set(METRIC_KEYS) | set(THETA_METRIC_KEYS)
+        assert set(meth) == set(METRIC_KEYS) | set(THETA_METRIC_KEYS) | {"warnings"}
+        assert meth["warnings"] == []   # the paper's case: no warning for none or fixed
     assert m["methods"]["fixed"]["rms_e"] < m["methods"]["none"]["rms_e"]
     with open(out / "timeseries.csv") as fh:
         rows = csv.reader(fh)

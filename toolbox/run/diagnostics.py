@@ -196,9 +196,10 @@ def diagnose(metrics: Mapping[str, float], ctx: RunContext, peak: float = float(
                                f"(t >= {ctx.startup * ctx.Ts:.4g} s, {STARTUP_TIME_CONSTANTS} time constants of its "
                                f"slowest pole) against {ctx.level:.4g}, what the inverse asks at theta = 1 "
                                f"({peak * ctx.gain_floor / ctx.level:.3g}x that over 1/min(1, lo), more than "
-                               f"{RINGING_RATIO:g}x): the inverse rings. A theta estimate that jumps excites it "
-                               "through 1/theta: try [method] inverse_order = 'post', an approximate inverse "
-                               "(inverse = 'zpetc', or a smaller zero_radius), or a slower Q"))
+                               f"{RINGING_RATIO:g}x): the inverse rings. A theta_m that moves from sample to sample "
+                               "reaches the inverse's high-frequency gain through r / theta_m ('pre'): try "
+                               "[method] inverse_order = 'post' (exact with theta on the input), or a slower Q "
+                               "on theta ([method] q_filter)"))
     rms_e = metrics.get("rms_e")
     if rms_e is not None and math.isfinite(rms_e) and ctx.r_scale > 0 and rms_e > TRACKING_LOSS_SHARE * ctx.r_scale:
         out.append(Finding("tracking_lost", f"{ctx.label}: RMS e {rms_e:.4g} is {rms_e / ctx.r_scale:.3g} of the "

@@ -15,7 +15,7 @@ from ..errors import ScenarioKeyError
 __all__ = ["STUDIES", "get_study"]
 
 _NAMES = ("paper", "baselines", "estimators", "dob_claim", "unstable_zero", "ilc", "long_run", "design", "multi_vpm",
-          "seek_tuning", "machines", "basis_ff", "sysid", "learning", "robustness")
+          "seek_tuning", "machines", "basis_ff", "sysid", "learning", "robustness", "own_plant")
 
 
 def _load() -> dict[str, ModuleType]:
