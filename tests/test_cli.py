@@ -7,10 +7,14 @@ import json
 import re
 import subprocess
 import sys
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from toolbox.core.metrics import METRIC_KEYS, THETA_METRIC_KEYS
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def _cli(*args, cwd=None):
@@ -171,3 +175,41 @@ def test_run_help_gives_the_method_grammar_with_examples_that_parse():
     assert len(examples) >= 3
     for text in examples:
         assert parse_methods(text)   # each example is a method list the CLI accepts
+
+
+def test_every_json_file_the_toolbox_writes_is_strict():
+    """Strict JSON everywhere (issue 32, item 5): every ``json.dump``/``json.dumps`` whose text goes to a file
+    (inside ``write_text``, ``write``, ``replace_file``, or ``json.dump`` itself) passes ``allow_nan=False``, as
+    ``toolbox.core.jsonio.dumps`` does; the rest (hash keys, in-memory comparisons) write no file."""
+    import ast
+
+    writers = {"write_text", "write", "replace_file", "write_bytes"}
+    bad = []
+    for path in sorted((ROOT / "toolbox").rglob("*.py")):
+        tree = ast.parse(path.read_text())
+
+        def visit(node, inside_write):
+            if isinstance(node, ast.Call):
+                f = node.func
+                name = f.attr if isinstance(f, ast.Attribute) else f.id if isinstance(f, ast.Name) else ""
+                is_json = (isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id == "json"
+                           and f.attr in ("dump", "dumps"))
+                if is_json and (inside_write or f.attr == "dump"):
+                    strict = any(k.arg == "allow_nan" and isinstance(k.value, ast.Constant) and k.value.value is False
+                                 for k in node.keywords)
+                    if not strict:
+                        bad.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+                inside_write = inside_write or name in writers
+            for child in ast.iter_child_nodes(node):
+                visit(child, inside_write)
+
+        visit(tree, False)
+    assert not bad, "JSON written without allow_nan=False (use toolbox.core.jsonio.dumps): " + ", ".join(bad)
+
+
+def test_jsonio_writes_null_for_nan_and_infinity():
+    from toolbox.core import jsonio
+
+    text = jsonio.dumps({"a": float("nan"), "b": [1.0, float("inf")], "c": np.float64("-inf"), "d": np.array([2.0,
+                                                                                                              np.nan])})
+    assert json.loads(text) == {"a": None, "b": [1.0, None], "c": None, "d": [2.0, None]}

@@ -362,8 +362,8 @@ def _bad_line(kind: str, line: str) -> bytes:
         cells[4] = "xyz"
     elif kind == "unknown method":
         cells[1] = "vpm+magic"
-    elif kind == "status":
-        cells[-2] = "fine"
+    elif kind == "status":   # the columns end status, error, warnings
+        cells[-3] = "fine"
     elif kind == "axis value":
         cells[3] = "0.5"
     buf = __import__("io").StringIO()

@@ -26,7 +26,6 @@ line ``error: ...`` on stderr and exit status 2, never a traceback.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from collections.abc import Sequence
@@ -36,7 +35,7 @@ from . import config
 from .assembly.methods import parse_methods
 from .assembly.validate import load_scenario
 from .codegen import generate
-from .core import memory
+from .core import jsonio, memory
 from .core.registry import (
     controller_kind,
     controller_names,
@@ -172,7 +171,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
            "iterations": r.iterations, "outer": out.get("outer"), "spec": spec}
     d = Path(args.out)
     d.mkdir(parents=True, exist_ok=True)
-    (d / "design.json").write_text(json.dumps(res, indent=2, default=str) + "\n")
+    (d / "design.json").write_text(jsonio.dumps(res, indent=2, default=str) + "\n")
     def fmt(v):
         return "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
 
@@ -257,7 +256,7 @@ def _cmd_machine(args: argparse.Namespace) -> int:
 def _cmd_schema(args: argparse.Namespace) -> int:
     from .core.sections import schema, schema_markdown
 
-    sys.stdout.write(schema_markdown() if args.format == "md" else json.dumps(schema(), indent=2) + "\n")
+    sys.stdout.write(schema_markdown() if args.format == "md" else jsonio.dumps(schema(), indent=2) + "\n")
     return 0
 
 

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ScenarioFileNotFoundError, TableFileError
+from . import jsonio
 from .trust import fragment
 
 __all__ = ["COLUMNS", "MIN_SAMPLES", "REQUIRED", "T_RTOL", "Log", "read_log", "write_log"]
@@ -188,6 +189,6 @@ def write_log(directory: str | Path, log: Log | Mapping[str, Any], meta: Mapping
     cols = [c for c in COLUMNS if lg.column(c) is not None]
     np.savetxt(csv_path, np.column_stack([lg.column(c) for c in cols]), delimiter=",", header=",".join(cols),
                comments="", fmt="%.17g")
-    json_path.write_text(json.dumps({"Ts": lg.Ts, **{k: v for k, v in lg.meta.items() if k != "Ts"}}, indent=2,
+    json_path.write_text(jsonio.dumps({"Ts": lg.Ts, **{k: v for k, v in lg.meta.items() if k != "Ts"}}, indent=2,
                                     default=str) + "\n")
     return csv_path, json_path

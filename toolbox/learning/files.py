@@ -16,12 +16,12 @@ rules (docs/trust.md).
 from __future__ import annotations
 
 import hashlib
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..core import jsonio
 from ..core.log import write_log
 from ..run.output import manifest
 from .learn import Learned, learn
@@ -58,7 +58,7 @@ def learn_to_dir(scenario: Any, log: str | Path, out: str | Path, law: str | Non
              "log": {"path": str(log), "sha256": _sha(log)}, "u_ff": {"sha256": _sha(paths["u_ff"])},
              "rms_e": got.rms_e, "max_abs_e": got.max_abs_e, "predicted_rms_e": got.predicted_rms_e,
              "theta_ff": got.theta_ff, "state_from": str(state) if state is not None else None}
-    paths["manifest"].write_text(json.dumps(manifest([], extra), indent=2, default=str) + "\n")
+    paths["manifest"].write_text(jsonio.dumps(manifest([], extra), indent=2, default=str) + "\n")
     return got, paths
 
 

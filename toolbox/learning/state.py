@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core import jsonio
 from ..errors import ScenarioError
 
 __all__ = ["STATE_VERSION", "LearnState", "StateError", "read_state", "write_state"]
@@ -67,7 +68,7 @@ class LearnState:
 
 
 def _jsonable(v: Any) -> Any:
-    return json.loads(json.dumps(v, sort_keys=True, default=str))
+    return json.loads(jsonio.dumps(v, sort_keys=True, default=str))
 
 
 def _sha(a: np.ndarray) -> str:
@@ -88,7 +89,7 @@ def write_state(directory: str | Path, state: LearnState) -> Path:
     doc = {"version": STATE_VERSION, "scenario_hash": state.scenario_hash, "law": state.law,
            "settings": state.settings, "N": state.N, "Ts": state.Ts, "dob": state.dob, "trial": state.trial,
            "terms": list(state.terms), "arrays": arrays}
-    (d / "state.json").write_text(json.dumps(doc, indent=2, sort_keys=True, default=str) + "\n")
+    (d / "state.json").write_text(jsonio.dumps(doc, indent=2, sort_keys=True, default=str) + "\n")
     return d
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import platform
 import subprocess
 import sys
@@ -21,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core.jsonio import strict_json
 from ..scenario import Scenario
 from .single import Result
 
@@ -30,21 +30,6 @@ __all__ = ["scenario_hash", "manifest", "write_run", "TIMESERIES_SIGNALS", "mark
 #: Per-method columns of timeseries.csv (those that exist for the method).
 TIMESERIES_SIGNALS = ("y", "e", "u", "u_ff", "u_d", "theta_hat")
 _PACKAGES = ("vpmff-toolbox", "casadi", "control", "numpy", "scipy", "cvxpy", "osqp", "matplotlib")
-
-
-def strict_json(x: Any) -> Any:
-    """``x`` with every NaN and infinity as None, so that ``json.dumps(..., allow_nan=False)`` writes strict JSON
-    (null): a bare ``NaN`` is not JSON, and a strict parser (JavaScript's ``JSON.parse``) rejects it.  A metric
-    without samples (``rms_e_after_1s`` of a run shorter than 1 s) is then null."""
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, Mapping):
-        return {k: strict_json(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [strict_json(v) for v in x]
-    if isinstance(x, np.generic):
-        return strict_json(x.item())
-    return x
 
 
 def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:

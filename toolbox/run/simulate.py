@@ -26,6 +26,7 @@ from .. import config
 from ..assembly.assemble import ESTIMATOR_RECORDED, RECORDED, build_loop, resolve_method
 from ..assembly.methods import Method, parse_method
 from ..assembly.validate import load_scenario, validate
+from ..core import jsonio
 from ..core.loop import compile_loops, run_loops
 from ..core.metrics import tracking_metrics
 from ..errors import SimulationError
@@ -94,7 +95,6 @@ def simulate_stream(scenario: Scenario | str, method: str | Method | None = None
     SimulationError
         A signal became NaN or infinite (checked on the written signals).
     """
-    import json
     from pathlib import Path
 
     if directory is None:
@@ -110,7 +110,7 @@ def simulate_stream(scenario: Scenario | str, method: str | Method | None = None
     metrics = tracking_metrics(signals, sc.Ts)
     for b in loop.blocks:
         metrics.update(b.metrics(signals, sc))
-    Path(directory, "run.json").write_text(json.dumps(
+    Path(directory, "run.json").write_text(jsonio.dumps(
         {"scenario": sc.name, "method": m.name, "estimator": est, "N": sc.N, "chunk": chunk, "metrics": metrics,
          "final_state": {k: x_end[sl].tolist() for k, sl in loop.state_index.items()}}, indent=2) + "\n")
     return {"signals": signals, "metrics": metrics, "final_state": x_end, "directory": Path(directory)}

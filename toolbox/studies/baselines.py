@@ -10,7 +10,6 @@ mode, against the decay measured in u_ff) and ``manifest.json``.
 from __future__ import annotations
 
 import csv
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +19,7 @@ import numpy as np
 
 from .. import paper
 from ..analysis.frequency import fit_alternating_decay, pole_info
+from ..core import jsonio
 from ..core.metrics import METRIC_KEYS, THETA_METRIC_KEYS
 from ..parts.feedforward import exact_inverse
 from ..run.output import write_manifest
@@ -92,7 +92,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
         vals = [f"{row[k]:.4g}" if k in row else "" for k in keys]
         lines.append("| " + " | ".join([row["case"], row["method"], *vals]) + " |")
     (out / "table.md").write_text("\n".join(lines) + "\n")
-    (out / "startup.json").write_text(json.dumps(results["startup"], indent=2) + "\n")
+    (out / "startup.json").write_text(jsonio.dumps(results["startup"], indent=2) + "\n")
     cfg = {"cases": list(config.cases), "methods": list(config.methods), "duration": config.duration}
     write_manifest(out, results["scenarios"], {"study": "baselines", "config": cfg})
 

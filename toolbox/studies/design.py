@@ -27,7 +27,6 @@ Writes ``gradient.csv``, ``table.csv`` (RMS before/after per scenario), ``parame
 from __future__ import annotations
 
 import copy
-import json
 import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -40,6 +39,7 @@ from .. import design, paper
 from ..analysis.frequency import closed_loop_poles, theta_grid
 from ..assembly.methods import parse_method
 from ..assembly.validate import load_scenario
+from ..core import jsonio
 from ..core.filters import butterworth_table
 from ..run.output import markdown_table, write_csv, write_manifest
 from ..run.simulate import simulate
@@ -322,7 +322,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
                "\nBest: " + ", ".join(f"{k} = {v}" for k, v in b.items() if k != "mean_rms_e")
                + f" (mean RMS e {b['mean_rms_e']:.4g}).\n"]
     (out / "table.md").write_text("".join(md))
-    (out / "design.json").write_text(json.dumps(_design_json(results), indent=2, default=str) + "\n")
+    (out / "design.json").write_text(jsonio.dumps(_design_json(results), indent=2, default=str) + "\n")
     plot(results, out / "design.png")
     write_manifest(out, results["scenarios"], {"study": "design", "config": asdict(config), "spec": tun["spec"]})
 

@@ -14,7 +14,6 @@ Writes ``gap.csv``, ``stability.csv``, ``table.md``, ``dob_claim.png``, ``startu
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -24,6 +23,7 @@ import numpy as np
 
 from .. import paper
 from ..analysis.frequency import closed_loop_poles, dob_inner_loop_poles, eq28_gap, frequency_grid, stability_margin
+from ..core import jsonio
 from ..run.output import markdown_table, write_csv, write_manifest
 from ._main import study_main
 from .baselines import startup
@@ -103,7 +103,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
           f"amplitude of {s['u_ff_steady_amplitude']:.3g} and stays above it for "
           f"{s['time_until_mode_below_steady_amplitude']:.3g} s.\n"]
     (out / "table.md").write_text("".join(md))
-    (out / "startup.json").write_text(json.dumps(s, indent=2) + "\n")
+    (out / "startup.json").write_text(jsonio.dumps(s, indent=2) + "\n")
     plot(results, out / "dob_claim.png")
     write_manifest(out, results["scenarios"], {"study": "dob_claim", "config": asdict(config)})
 

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from .. import paper
+from ..core import jsonio
 from ..core.metrics import THETA_METRIC_KEYS
 from ..parts.estimators import CvxpyQP, OsqpQP, quiet_c_stdout, run_numpy
 from ..run.output import markdown_table, write_csv, write_manifest
@@ -214,7 +215,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
           "\n# Per-call cost (this machine, one process)\n",
           "```\n" + json.dumps(results["costs"], indent=2) + "\n```\n"]
     (out / "table.md").write_text("".join(md))
-    (out / "costs.json").write_text(json.dumps(results["costs"], indent=2) + "\n")
+    (out / "costs.json").write_text(jsonio.dumps(results["costs"], indent=2) + "\n")
     plot(results["traces"], out / "fig4.png", config.cases)
     write_manifest(out, results["scenarios"], {"study": "estimators", "config": asdict(config)})
 

@@ -12,7 +12,6 @@ Writes ``table.md`` and ``long_run.json``.
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from .. import paper
+from ..core import jsonio
 from ..run.output import manifest
 from ..run.simulate import simulate
 from ._main import study_main
@@ -82,7 +82,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
     (out / "table.md").write_text("\n".join(lines) + "\n")
     payload = {k: v for k, v in results.items() if k != "scenarios"}
     payload["manifest"] = manifest(results["scenarios"], {"study": "long_run", "config": asdict(config)})
-    (out / "long_run.json").write_text(json.dumps(payload, indent=2, default=str) + "\n")
+    (out / "long_run.json").write_text(jsonio.dumps(payload, indent=2, default=str) + "\n")
 
 
 def main(out: str | Path = "results/long_run", config: Config = Config()) -> dict[str, Any]:

@@ -46,7 +46,6 @@ every validation case), ``table.md``, ``tradeoff.png`` (D against T for every se
 
 from __future__ import annotations
 
-import json
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
@@ -56,6 +55,7 @@ from typing import Any
 import numpy as np
 
 from .. import paper
+from ..core import jsonio
 from ..errors import StabilityWarning
 from ..parts.estimators import SeekSettings
 from ..run.output import markdown_table, write_csv, write_manifest
@@ -337,7 +337,7 @@ def write(results: Mapping[str, Any], out: Path, config: Config) -> None:
                             "seeds": list(config.seeds), "stages": {"A": dict(config.stage_a),
                                                                     "B": dict(config.stage_b),
                                                                     "C": dict(config.stage_c)}}}
-    (out / "choice.json").write_text(json.dumps(choice, indent=2, default=list) + "\n")
+    (out / "choice.json").write_text(jsonio.dumps(choice, indent=2, default=list) + "\n")
     grid_cols = ["stage", *[k for k in FIRST_ROUND if k != "seed"], "score_distance", "tracking_ratio",
                  "mean_steps", "delta_stop_share", "xi_stop_share"]
     md = ["# The chosen seek against the first round's\n\n", markdown_table(summary_rows(results)),

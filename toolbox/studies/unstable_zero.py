@@ -21,7 +21,6 @@ Writes ``table.csv``, ``table.md``, ``errors.png``, ``inverse_error.csv``, ``inv
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -30,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from .. import paper
+from ..core import jsonio
 from ..errors import ToolboxError
 from ..parts.feedforward import approximate_inverse
 from ..run.output import markdown_table, write_csv, write_manifest
@@ -167,7 +167,7 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
     zs = ", ".join(f"{z.real:.4g}" + (f"{z.imag:+.4g}j" if abs(z.imag) > 1e-12 else "") for z in results["zeros"])
     head = (f"Plant K/(s(s+2)(tau s+1)), tau = {config.tau} s, ZOH at Ts = {paper.TS} s: zeros {zs}.\n"
             f"Exact inverse: {results['exact_inverse']}.\n\n")
-    (out / "zeros.json").write_text(json.dumps({"zeros": [[z.real, z.imag] for z in results["zeros"]],
+    (out / "zeros.json").write_text(jsonio.dumps({"zeros": [[z.real, z.imag] for z in results["zeros"]],
                                                 "plant": results["plant"]}, indent=2) + "\n")
     plot(results["traces"], out / "errors.png")
     err = results["inverse_error"]

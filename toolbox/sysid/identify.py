@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core import jsonio
 from ..core.schema import check_string
 from ..errors import ScenarioTypeError
 from ..run.output import manifest
@@ -200,5 +201,5 @@ def identify(log: Any, out: str | Path, *, order: tuple[int, int] | None = None,
     extra = {"log": info, "settings": settings, "frf": frf.method, "fit": ft.method, "order": [ft.nb, ft.na],
              "stable": ft.stable, "criterion": {k: v for k, v in ft.criterion.items() if k != "table"},
              "warnings": list(caught), "outputs": [p.name for p in paths.values()]}
-    paths["manifest"].write_text(json.dumps(manifest([], extra), indent=2, default=str) + "\n")
+    paths["manifest"].write_text(jsonio.dumps(manifest([], extra), indent=2, default=str) + "\n")
     return Identified(frf=frf, fit=ft, paths=paths, warnings=caught)

@@ -45,7 +45,7 @@ class SweepLock:
                 self.path.unlink(missing_ok=True)
                 continue
             with os.fdopen(fd, "w") as fh:
-                json.dump(me, fh)
+                json.dump(me, fh, allow_nan=False)
             return self
         raise ScenarioError(f"{self.path}: could not take the lock")
 

@@ -29,7 +29,7 @@ import numpy as np
 from ... import config
 from ...assembly.assemble import declared_metrics
 from ...assembly.methods import parse_method
-from ...core import cache
+from ...core import cache, jsonio
 from ...core.axes import scenario_values
 from ...core.procs import die_with_parent
 from ...core.registry import load_plugins, loaded_plugins
@@ -223,7 +223,7 @@ def _run_sweep(sweep: Sweep, out: Path, workers, dask, resume: bool, progress: b
         first = [Scenario.from_dict(sweep.base, base_dir=sweep.base_dir)]
     meta = {"name": sweep.name, "spec": sweep.spec, "spec_hash": sweep.spec_hash, "axes": sweep.axes,
             "methods": list(sweep.methods), "n_points": len(sweep.points)}
-    replace_file(meta_path, [(json.dumps({**meta, "manifest": manifest(first)}, indent=2, default=str)
+    replace_file(meta_path, [(jsonio.dumps({**meta, "manifest": manifest(first)}, indent=2, default=str)
                                + "\n").encode("utf-8")])
     if resume:
         done = repair_results(res_path, sweep, columns)
