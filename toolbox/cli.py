@@ -335,6 +335,8 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m toolbox", description=__doc__.split("\n\n")[0])
     p.add_argument("--version", action=_Version, nargs=0,
                    help="print the toolbox's version, and CasADi's and python-control's, and exit")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress on stderr (studies, trials, sweeps, identification, nlp; also VPMFF_QUIET=1)")
     p.add_argument("--compiled", action="store_true",
                    help="run the rolled loop as generated C (cached; falls back to the VM without a compiler)")
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
@@ -483,6 +485,8 @@ def _main(args: argparse.Namespace) -> int:
         os.environ["VPMFF_PLUGINS"] = ",".join(plugins)
     if args.compiled:
         os.environ["VPMFF_COMPILED"] = "1"  # sweep worker processes inherit it
+    if args.quiet:
+        os.environ["VPMFF_QUIET"] = "1"   # and so do they this
     # trust and the memory bound through the environment, so that sweep worker processes inherit them
     for name, values, sep in (("VPMFF_ALLOW_IMPORTS", args.allow_import, ","),
                               ("VPMFF_ALLOW_FILES", [str(Path(d).resolve()) for d in args.allow_files], os.pathsep)):

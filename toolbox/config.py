@@ -22,6 +22,10 @@
     The bound on the compiled-loop folder on disk in MB (least recently loaded first out).  ``None``:
     ``VPMFF_CACHE_MAX_MB`` if set, else :data:`toolbox.core.cache.DEFAULT_MAX_MB`.
 
+``defaults["progress"]``
+    Whether work of more than about 2 s shows its progress on stderr (:mod:`toolbox.core.progress`).  ``None``
+    (the default): yes, unless ``VPMFF_QUIET=1`` is in the environment (the CLI's ``--quiet`` sets both).
+
 Change them for a block of code with :func:`use` (``with toolbox.config.use(compiled=True): ...``),
 which is what the CLI's ``--compiled`` does, or set an entry for the session.
 """
@@ -36,7 +40,7 @@ from typing import Any
 __all__ = ["defaults", "use", "compiled_default"]
 
 defaults: dict[str, Any] = {"compiled": None, "loop_cache_size": 512, "allow_imports": (), "allowed_dirs": (),
-                            "max_memory_mb": None, "cache_max_mb": None}
+                            "max_memory_mb": None, "cache_max_mb": None, "progress": None}
 _KNOWN = tuple(defaults)
 
 

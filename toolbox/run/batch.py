@@ -52,6 +52,7 @@ import numpy as np
 
 from ..assembly.assemble import resolve_method
 from ..assembly.validate import validate
+from ..core import progress
 from ..core.blocks import Block
 from ..core.loop import BATCH_BYTES, Loop, run_packed
 from ..core.metrics import tracking_metrics_batch
@@ -422,6 +423,7 @@ def _run_group(runs: Sequence[tuple[int, int, _Model, dict]], out: list[list[Any
                 ctx = prep.context
                 for r, peak in zip(rows, np.atleast_1d(startup_peaks(signals["u_ff"], ctx)).tolist()):
                     metrics[r]["warnings"] = codes_text(diagnose(metrics[r], ctx, peak))
+        progress.tick(R)   # a study's count of runs (toolbox.core.progress.activity)
         for r, (i, j, prep, _) in enumerate(part):
             if finite[r]:
                 out[i][j] = metrics[r]

@@ -19,7 +19,7 @@ from ..analysis.frequency import check_dob_stability
 from ..assembly.assemble import build_loop, resolve_estimator, resolve_method
 from ..assembly.methods import Method
 from ..assembly.validate import load_scenario, validate
-from ..core import memory
+from ..core import memory, progress
 from ..core.loop import Loop, RawRun
 from ..core.metrics import tracking_metrics
 from ..errors import MethodError, SimulationError
@@ -206,6 +206,7 @@ def make_result(sc: Scenario, m: Method, est: str | None, loop: Loop, raw: RawRu
     """The :class:`Result` of a rolled run (:func:`prepare_run`'s loop), its signals checked finite first
     (:func:`check_finite`)."""
     check_finite(raw.signals, sc.Ts)
+    progress.tick()   # a study's count of runs (toolbox.core.progress.activity)
     return Result(scenario=sc, method=m, estimator=est, t=sc.t, signals=raw.signals, loop=loop, states=raw.states)
 
 

@@ -19,6 +19,7 @@ import numpy as np
 from ..assembly.assemble import bf_theta, reference_basis
 from ..assembly.methods import ILC, Method, parse_method
 from ..assembly.validate import load_scenario
+from ..core import progress as progress_module
 from ..core.signals import reference_signal
 from ..errors import ModelError
 from ..parts.ilc import (
@@ -37,8 +38,9 @@ from .single import simulate_single
 
 __all__ = ["PROGRESS_AFTER_S", "convergence_violation", "run_trials"]
 
-#: Trials that have run this long show their progress on stderr (``run_trials(progress=None)``).
-PROGRESS_AFTER_S = 3.0
+#: Trials that have run this long show their progress on stderr (``run_trials(progress=None)``): the toolbox's one
+#: threshold, :data:`toolbox.core.progress.SHOW_AFTER_S`.
+PROGRESS_AFTER_S = progress_module.SHOW_AFTER_S
 
 
 def run_trials(scenario, method, trials: int | None = None, trial_values: Sequence[Mapping[str, Any]] | None = None,
@@ -149,10 +151,13 @@ def _nlp_step(solver: NLPUpdate, res, u_ilc: np.ndarray, next_sc) -> np.ndarray:
 
 
 class _Progress:
-    """A line on stderr per trial once the trials have run :data:`PROGRESS_AFTER_S` (or always, or never)."""
+    """A line on stderr per trial once the trials have run :data:`PROGRESS_AFTER_S` (``mode`` None: unless progress
+    is off, :func:`toolbox.core.progress.enabled`, or a study's count shows it already), always (True), or never."""
 
     def __init__(self, name: str, n: int, mode: bool | None):
         self.name, self.n, self.mode, self.t0 = name, n, mode, time.perf_counter()
+        if mode is None and not (progress_module.enabled() and not progress_module.inside_activity()):
+            self.mode = False
 
     def __call__(self, j: int, metrics: Mapping[str, Any]) -> None:
         elapsed = time.perf_counter() - self.t0

@@ -176,7 +176,8 @@ def write(results: dict[str, Any], out: Path, config: Config) -> None:
     for (case, method), found in results["findings"].items():
         lines += [f"- {case} / {method}: {f['message']}" for f in found]
     (out / "table.md").write_text("\n".join(lines) + "\n")
-    plot(results["traces"], out / "u_ff.png")
+    if results["traces"]:   # vpm+dob's u_ff per case, where the study ran it
+        plot(results["traces"], out / "u_ff.png")
     write_manifest(out, results["scenarios"], {"study": "own_plant", "config": asdict(config)})
 
 

@@ -42,7 +42,6 @@ import csv
 import json
 import math
 import os
-import sys
 import time
 import zlib
 from collections.abc import Iterator, Mapping, Sequence
@@ -57,6 +56,7 @@ from .. import config as toolbox_config
 from ..assembly.validate import load_scenario
 from ..core.axes import scenario_values
 from ..core.procs import die_with_parent
+from ..core.progress import Progress
 from ..core.registry import estimator_kind, load_plugins, loaded_plugins
 from ..core.trust import apply as apply_trust
 from ..core.trust import settings as trust_settings
@@ -254,17 +254,17 @@ def run(config: Config = Config(), out: str | Path | None = None, progress: bool
         fh = open(Path(out) / "draws.csv", "w", newline="", encoding="utf-8")
         writer = csv.DictWriter(fh, fieldnames=COLUMNS)
         writer.writeheader()
-    total, t0, last = len(config.cases) * config.draws, time.perf_counter(), [0.0]
+    t0 = time.perf_counter()
+    # the draws' own count (outer: the study's count of runs does not see the workers' runs)
+    bar = Progress(len(config.cases) * config.draws, "robustness", unit="draw", outer=True) if progress else None
 
     def emit(got: list[dict[str, Any]]) -> None:
         rows.extend(got)
         if writer is not None:
             writer.writerows(got)
             fh.flush()
-        now = time.perf_counter() - t0
-        if progress and (now - last[0] > 10 or len(rows) == total):
-            print(f"robustness: {len(rows)}/{total} draws, {len(rows) / now:.0f} draws/s", file=sys.stderr)
-            last[0] = now
+        if bar is not None:
+            bar.update(len(got))
 
     args = (list(config.methods), config.estimator)
     try:
@@ -278,6 +278,8 @@ def run(config: Config = Config(), out: str | Path | None = None, progress: bool
     finally:
         if fh is not None:
             fh.close()
+        if bar is not None:
+            bar.close()
     seconds = time.perf_counter() - t0
     summary = summarize(rows, config)
     for case, ratio in nominal_ratios(config).items():

@@ -24,6 +24,7 @@ import scipy.linalg
 import scipy.optimize
 import scipy.signal
 
+from ..core.progress import Progress
 from .frf import FRFEstimate
 from .levy import Target, discrete_fit, mdl, select
 from .model import FitResult, make_result
@@ -117,6 +118,11 @@ def fit_continuous(frf: FRFEstimate, nb: int | None, na: int | None, *, delay: i
     if nb is not None:
         return _fit_one(frf, t, nb, na, delay, integrators)
     F = len(t.z)
-    fits = {(m, n): _fit_one(frf, t, m, n, delay, integrators) for n in range(max(1, integrators), max_order + 1)
-            for m in range(n) if m + 1 + n - integrators <= 2 * F}
+    orders = [(m, n) for n in range(max(1, integrators), max_order + 1) for m in range(n)
+              if m + 1 + n - integrators <= 2 * F]
+    fits = {}
+    with Progress(len(orders), "identify (continuous, MDL over orders)", unit="fit") as bar:
+        for m, n in orders:
+            fits[(m, n)] = _fit_one(frf, t, m, n, delay, integrators)
+            bar.update(1, order=f"{m},{n}")
     return select(fits)

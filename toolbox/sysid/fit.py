@@ -39,6 +39,7 @@ delay of D samples (:mod:`toolbox.sysid.continuous`).
 
 from __future__ import annotations
 
+from ..core.progress import Progress
 from ..core.schema import check_int, check_string
 from ..errors import ScenarioTypeError
 from .frf import FRFEstimate, estimate_frf
@@ -89,8 +90,12 @@ def fit_frf(frf: FRFEstimate, nb: int | None = None, na: int | None = None, *, d
             raise ScenarioTypeError(f"order nb = {nb}, na = {na}: {nb + 1 + na - ni} parameters from {F} "
                                     "frequencies; expected at most twice as many values as parameters")
         return discrete_fit(frf, t, nb, na, D, ni)
-    fits = {(m - 1, m): discrete_fit(frf, t, m - 1, m, D, ni) for m in range(max(1, ni), top + 1)
-            if m + m - ni <= 2 * F}
+    orders = [m for m in range(max(1, ni), top + 1) if m + m - ni <= 2 * F]
+    fits = {}
+    with Progress(len(orders), "identify (MDL over orders)", unit="fit") as bar:
+        for m in orders:
+            fits[(m - 1, m)] = discrete_fit(frf, t, m - 1, m, D, ni)
+            bar.update(1, order=f"{m - 1},{m}")
     if not fits:
         raise ScenarioTypeError(f"the FRF has {F} frequencies: too few for any order up to {top}")
     return select(fits)

@@ -32,6 +32,7 @@ from ...assembly.methods import parse_method
 from ...core import cache, jsonio
 from ...core.axes import scenario_values
 from ...core.procs import die_with_parent
+from ...core.progress import Progress
 from ...core.registry import load_plugins, loaded_plugins
 from ...core.trust import apply as apply_trust
 from ...core.trust import settings as trust_settings
@@ -232,7 +233,7 @@ def _run_sweep(sweep: Sweep, out: Path, workers, dask, resume: bool, progress: b
         done = np.zeros((len(sweep.points), len(sweep.methods)), dtype=bool)
     todo = np.flatnonzero(~done.all(axis=1))
     finished = len(sweep.points) - len(todo)
-    bar = _Progress(len(sweep.points), finished) if progress else None
+    bar = Progress(len(sweep.points), "sweep", unit="point", initial=finished) if progress else None
     t0 = time.perf_counter()
     # the workers' settings: keyword arguments of run_points and of the pool's initializer, so that a new one is
     # one entry here
@@ -405,33 +406,3 @@ def _run_pool(tasks: Iterator, n_workers: int, emit: Callable[[list], None], cal
                 pool = restart()
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-
-
-class _Progress:
-    """tqdm on a terminal, plain log lines (every 10 % or 10 s) otherwise."""
-
-    def __init__(self, total: int, done: int, stream=sys.stderr):
-        self.total, self.done, self.stream = total, done, stream
-        self.t0, self.last_log, self.started = time.perf_counter(), 0.0, done
-        self.bar = None
-        if getattr(stream, "isatty", lambda: False)():
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, initial=done, unit="run", file=stream, smoothing=0.1)
-
-    def update(self) -> None:
-        self.done += 1
-        if self.bar is not None:
-            self.bar.update(1)
-            return
-        now = time.perf_counter() - self.t0
-        step = max(1, self.total // 10)
-        if self.done == self.total or (self.done - self.started) % step == 0 or now - self.last_log > 10:
-            rate = (self.done - self.started) / now if now > 0 else float("nan")
-            eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-            print(f"sweep: {self.done}/{self.total} runs, {rate:.2f} runs/s, ETA {eta:.0f} s", file=self.stream)
-            self.last_log = now
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
