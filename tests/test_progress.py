@@ -28,7 +28,8 @@ def test_a_study_counts_its_runs_on_stderr_and_the_trials_inside_stay_quiet(at_o
     cfg = own_plant.Config(cases=("input",), methods=("fixed", "fixed+dob+ilc"))
     own_plant.main(tmp_path, cfg)
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith(("study", "ILC"))]
-    assert err and all(ln.startswith("study own_plant: ") and " runs in " in ln for ln in err), err
+    assert err and all(ln.startswith("study own_plant: ") and " runs in " in ln
+                       and ln.endswith("(in this process)") for ln in err), err
     # the last line counts every run: fixed, the 10 ILC trials, 4 inverses (the exact one is refused, not run)
     assert err[-1].startswith("study own_plant: 15 runs in "), err[-1]
 

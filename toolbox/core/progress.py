@@ -56,7 +56,7 @@ class Progress:
         self.t0, self.last, self.postfix = time.perf_counter(), 0.0, ""
         self.show = enabled() and (outer or not _ACTIVE)
         self.bar = None
-        self.lines = 0
+        self.lines, self.pid, self.where = 0, os.getpid(), ""
         if self.show and getattr(self.stream, "isatty", lambda: False)():
             from tqdm import tqdm
 
@@ -90,7 +90,7 @@ class Progress:
             eta = (self.total - self.done) / rate if rate > 0 else float("nan")
             text = f"{self.desc}: {self.done}/{self.total} {self.unit}s, {rate:.3g} {self.unit}s/s, ETA {eta:.0f} s"
         else:
-            text = f"{self.desc}: {self.done} {self.unit}s in {now:.1f} s, {rate:.3g} {self.unit}s/s"
+            text = f"{self.desc}: {self.done} {self.unit}s in {now:.1f} s, {rate:.3g} {self.unit}s/s{self.where}"
         print(text + (f", {self.postfix}" if self.postfix else ""), file=self.stream, flush=True)
         self.last, self.lines = now, self.lines + 1
 
@@ -109,8 +109,10 @@ class Progress:
 
 @contextlib.contextmanager
 def activity(desc: str, unit: str = "run", stream=None) -> Iterator[Progress]:
-    """A job of an unknown number of runs (a study): every :func:`tick` inside counts one; one display for it."""
+    """A job of an unknown number of runs (a study): every :func:`tick` inside counts one; one display for it.
+    Runs in worker processes (a study's pool) are not counted: the line says "in this process"."""
     p = Progress(None, desc, unit, stream=stream, outer=True)
+    p.where = " (in this process)"
     _ACTIVE.append(p)
     try:
         yield p
@@ -125,6 +127,7 @@ def inside_activity() -> bool:
 
 
 def tick(n: int = 1) -> None:
-    """``n`` runs finished: counted by the innermost :func:`activity`, if one is open."""
-    if _ACTIVE:
+    """``n`` runs finished: counted by the innermost :func:`activity`, if one is open in this process (a forked
+    worker inherits the list: its runs are not the parent's to print)."""
+    if _ACTIVE and _ACTIVE[-1].pid == os.getpid():
         _ACTIVE[-1].update(n)
