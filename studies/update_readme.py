@@ -1,32 +1,41 @@
-"""Regenerate the numbers in README.md from runs of the studies (never typed by hand).
+"""Regenerate the numbers in README.md and its docs pages from runs of the studies (never typed by hand).
 
     python -m toolbox study paper --out results/paper
     python -m toolbox study seek_tuning --out results/seek_tuning
     python -m toolbox study multi_vpm --out results/multi_vpm
+    python -m toolbox study basis_ff --out results/basis_ff
     python benchmarks/bench_suite.py --out benchmarks/results [--baseline REV]
     python studies/update_readme.py results/paper [--seek results/seek_tuning] [--mvpm results/multi_vpm]
-        [--bench benchmarks/results/suite.json]
+        [--basis-ff results/basis_ff] [--bench benchmarks/results/suite.json --perf-page docs/performance.md]
+        [--robustness results/robustness]
 
-Replaces the blocks between the markers ``<!-- NAME:start -->`` and ``<!-- NAME:end -->``:
+Replaces the blocks between the markers ``<!-- NAME:start -->`` and ``<!-- NAME:end -->``, each on its page
+(:data:`PAGES`; the pages' paths are relative to the README's folder, so ``--readme`` moves them too):
 
-``paper-table``
+``paper-table`` (in ``docs/paper.md``)
     the fair-comparison table of ``results/paper/table.csv``; also copies the main job's
-    ``fig5.png`` to ``docs/fig5.png`` (the picture in the README);
-``verdict-table``
+    ``fig5.png`` to ``docs/fig5.png`` (the picture in the README and on that page);
+``verdict-table`` (in ``docs/verdict.md``)
     the per-case verdict summary of ``results/paper/verdict_summary.csv`` (if the study wrote it);
-``seek-table``
+``results-summary`` (in ``README.md``)
+    the README's summary of the same two files: per Fig. 5 case, vpm+dob against fixed and against
+    fixed+dob at the defaults, and its wins in the verdict grid (:func:`summary_rows`);
+``seek-table`` (in ``docs/seek.md``)
     the chosen seek against the first round's, from ``results/seek_tuning/choice.json``;
-``mvpm-table``
+``mvpm-table`` (in ``docs/guide/mvpm.md``)
     rms_e after the switch per case and method, from ``results/multi_vpm/table.csv``;
+``basis-ff-table`` (in ``docs/guide/basis_ff.md``)
+    last-trial rms_e per method, plant and task, from ``results/basis_ff/table.csv``;
 ``robustness-table-ESTIMATOR`` (in ``docs/robustness.md``)
     the robustness study's probability and conditional tables, from ``results/robustness/summary.json``;
-``perf-table``
+``perf-table`` (in ``docs/performance.md`` with ``--perf-page``, and in ``README.md``)
     the benchmark suite's figures and ratios against issue 17's figures at filing and its goals, from
-    ``suite.json`` (refused if the suite ran ``--tiny``).
+    ``suite.json`` (refused if the suite ran ``--tiny``): every row on the page, the :data:`HEADLINES` rows
+    in the README (every row there without ``--perf-page``).
 
-Each block names the commit and the command beside it; ``tests/test_studies.py``,
-``tests/test_verdict.py`` and ``tests/test_seek_tuning.py`` recompute them, so a stale README fails
-the tests.
+Each block names the commit and the command beside it; ``tests/test_studies.py``, ``tests/test_verdict.py``,
+``tests/test_seek_tuning.py``, ``tests/test_basis_ff_study.py``, ``tests/test_readme.py`` and
+``tests/test_robustness.py`` recompute them, so a stale page fails the tests.
 """
 
 from __future__ import annotations
@@ -67,22 +76,120 @@ def _provenance(man: dict, study: str, what: str) -> str:
             f"{man['packages'].get('casadi')}, python-control {man['packages'].get('control')}); {what}_\n\n")
 
 
+#: Where each generated block lives, relative to the README's folder (``robustness-table-*``: every estimator's).
+PAGES = {"paper-table": "docs/paper.md", "verdict-table": "docs/verdict.md", "results-summary": "README.md",
+         "seek-table": "docs/seek.md", "mvpm-table": "docs/guide/mvpm.md", "basis-ff-table": "docs/guide/basis_ff.md",
+         "robustness-table": "docs/robustness.md", "perf-table": "docs/performance.md"}
+
+
+def page(readme: Path, name: str) -> Path:
+    """The file that holds the block ``name`` (:data:`PAGES`), beside ``readme``."""
+    return readme if PAGES[name] == "README.md" else readme.parent / PAGES[name]
+
+
+#: The summary's columns: fair-comparison columns (as printed there), then the verdict grid's and the Monte Carlo's.
+SUMMARY_FAIR = ("fixed", "fixed+dob", "vpm+dob (seek)", "vpm+dob / fixed", "vpm+dob / fixed+dob",
+                "better with the DOB")
+
+
+def _g4(v) -> str:
+    return v if isinstance(v, str) else f"{float(v):.4g}"
+
+
+def summary_rows(fair: list[dict], verdict: list[dict] | None = None,
+                 robust: dict[str, str] | None = None) -> list[dict[str, str]]:
+    """The README's summary table: a row per Fig. 5 case of the fair comparison (``fair``: its rows, numbers or
+    the strings printed on docs/paper.md; with ``verdict``, the cases of the verdict grid), with that case's wins
+    of vpm+dob in the verdict grid (``verdict``: the verdict summary's rows) and, where given, P(vpm+dob beats
+    fixed+dob) over the robustness study's draws (``robust``: case -> the probability as printed on
+    docs/robustness.md).  Numbers as the pages print them (4 significant digits), so the summary recomputes
+    exactly from either the study's files or the pages."""
+    wins = {r["case"]: (int(float(r["vpm_wins"])), int(float(r["vpm_wins"])) + int(float(r["fixed_wins"])))
+            for r in verdict or ()}
+    rows = []
+    for r in fair:
+        if not str(r["case"]).startswith("fig5") or (verdict is not None and r["case"] not in wins):
+            continue
+        row = {"case": r["case"], **{k: _g4(r[k]) for k in SUMMARY_FAIR}}
+        if verdict is not None:
+            w = wins.get(r["case"])
+            row["vpm+dob wins in the verdict grid"] = f"{w[0]} of {w[1]}" if w else ""
+        if robust is not None:
+            row["P(vpm+dob wins), plant not the model"] = robust.get(r["case"], "")
+        rows.append(row)
+    return rows
+
+
+def summary_text(rows: list[dict[str, str]]) -> str:
+    """The summary's sentences, counted from its rows."""
+    n = len(rows)
+    vs_fixed = [float(r["vpm+dob / fixed"]) for r in rows]
+    beat_fixed = sum(v < 1 for v in vs_fixed)
+    dob_wins = [r["case"] for r in rows if r["better with the DOB"] == "vpm"]
+    text = (f"The paper's method, `vpm+dob` with its seek, beats the traditional fixed feedforward without a DOB "
+            f"in {beat_fixed} of the {n} Fig. 5 cases below (error ratio {min(vs_fixed):.2g} to {max(vs_fixed):.2g}). "
+            f"**Against the fair baseline, the same DOB on the fixed model (`fixed+dob`), it wins {len(dob_wins)} of "
+            f"the {n} at the paper's settings** ({', '.join(dob_wins) or 'none'})")
+    grid = [r.get("vpm+dob wins in the verdict grid", "") for r in rows]
+    if all(grid):
+        won, total = (sum(int(g.split(" of ")[i]) for g in grid) for i in (0, 1))
+        text += f", and {won} of {total} configurations of the verdict grid"
+    probs = [float(r["P(vpm+dob wins), plant not the model"]) for r in rows
+             if r.get("P(vpm+dob wins), plant not the model")]
+    if probs:
+        text += (f"; when the plant is not the model it wins {100 * min(probs):.2g} % to {100 * max(probs):.2g} % "
+                 "of the draws")
+    return text + ".\n"
+
+
+def robustness_probabilities(robustness_page: Path, estimator: str = "seek") -> dict[str, str] | None:
+    """case -> P(vpm+dob beats fixed+dob) as the robustness block of ``estimator`` prints it (None without one)."""
+    start, end = f"<!-- robustness-table-{estimator}:start -->", f"<!-- robustness-table-{estimator}:end -->"
+    text = robustness_page.read_text() if robustness_page.is_file() else ""
+    if start not in text:
+        return None
+    lines = [ln for ln in text.split(start, 1)[1].split(end, 1)[0].splitlines() if ln.startswith("| ")]
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    col = header.index("P(vpm+dob beats fixed+dob)")
+    out = {}
+    for ln in lines[1:]:
+        cells = [c.strip() for c in ln.strip("|").split("|")]
+        if cells[0] == "case":   # the next table of the block
+            break
+        out[cells[0]] = cells[col]
+    return out
+
+
+def summary_block(man: dict, fair: list[dict], verdict: list[dict] | None, robust: dict[str, str] | None) -> str:
+    rows = summary_rows(fair, verdict, robust)
+    where = "`docs/robustness.md` (seek, its draws)" if robust is not None else ""
+    return (f"_From `python -m toolbox study paper` at commit `{man.get('git_commit')}`"
+            + (f" and {where}" if where else "") + "; RMS of e = r - y over 40 s; a ratio below 1 favours vpm+dob. "
+            "Every number: [the paper's reproduction](docs/paper.md), [the verdict](docs/verdict.md)._\n\n"
+            + markdown_table(rows) + "\n" + summary_text(rows))
+
+
 def paper_blocks(results_dir: str | Path, readme: Path) -> None:
     res = Path(results_dir)
     rows = _read_csv(res / "table.csv")
     cases = list(dict.fromkeys(r["case"] for r in rows))
     man = json.loads((res / "manifest.json").read_text())
-    replace_block(readme, "paper-table", _provenance(
+    fair = fair_comparison(rows, cases)
+    replace_block(page(readme, "paper-table"), "paper-table", _provenance(
         man, "paper", "RMS of e = r - y over 40 s, no noise; the seek's random restarts use seed 0.")
-        + markdown_table(fair_comparison(rows, cases)))
-    if (res / "verdict_summary.csv").is_file() and "<!-- verdict-table:start -->" in readme.read_text():
+        + markdown_table(fair))
+    summary = None
+    if (res / "verdict_summary.csv").is_file():
         from toolbox.studies import paper
 
         summary = _read_csv(res / "verdict_summary.csv")
         cols = getattr(paper, "VERDICT_README_COLUMNS", None) or list(summary[0])
-        replace_block(readme, "verdict-table", _provenance(
+        replace_block(page(readme, "verdict-table"), "verdict-table", _provenance(
             man, "paper", "vpm+dob against fixed+dob over every configuration of `verdict.csv`.")
             + markdown_table([{k: r[k] for k in cols} for r in summary]))
+    if "<!-- results-summary:start -->" in readme.read_text():
+        robust = robustness_probabilities(page(readme, "robustness-table"))
+        replace_block(readme, "results-summary", summary_block(man, fair, summary, robust))
     docs = readme.parent / "docs"
     docs.mkdir(exist_ok=True)
     shutil.copyfile(res / "fig5.png", docs / "fig5.png")
@@ -92,13 +199,13 @@ def seek_block(results_dir: str | Path, readme: Path) -> None:
     res = Path(results_dir)
     choice = json.loads((res / "choice.json").read_text())
     man = json.loads((res / "manifest.json").read_text())
-    replace_block(readme, "seek-table", _provenance(
+    replace_block(page(readme, "seek-table"), "seek-table", _provenance(
         man, "seek_tuning", "D = RMS(theta_seek - theta_closed_form) on the same samples, pooled over the set; "
         "T = rms_e(seek) / rms_e(closed form), geometric mean; vpm+dob, 40 s, seeds 0, 1, 2.")
         + markdown_table(choice["summary"]))
 
 
-#: README column -> the multi_vpm study's method label (rms_e after the switch, 3 significant digits)
+#: The mvpm table's column -> the multi_vpm study's method label (rms_e after the switch, 3 significant digits)
 MVPM_COLUMNS = {"fixed": "fixed", "vpm": "vpm", "vpm, wide bounds": "vpm (wide bounds)", "mvpm": "mvpm",
                 "fixed+dob": "fixed+dob", "vpm+dob": "vpm+dob", "mvpm+dob": "mvpm+dob"}
 
@@ -109,7 +216,7 @@ def mvpm_block(results_dir: str | Path, readme: Path) -> None:
     table = ["| case | " + " | ".join(MVPM_COLUMNS) + " |", "|" + "---|" * (len(MVPM_COLUMNS) + 1)]
     for case in dict.fromkeys(r["case"] for r in rows):
         table.append(f"| {case} | " + " | ".join(f"{get[(case, m)]:.3g}" for m in MVPM_COLUMNS.values()) + " |")
-    replace_block(readme, "mvpm-table", "\n".join(table) + "\n")
+    replace_block(page(readme, "mvpm-table"), "mvpm-table", "\n".join(table) + "\n")
 
 
 def basis_ff_block(results_dir: str | Path, readme: Path) -> None:
@@ -120,7 +227,7 @@ def basis_ff_block(results_dir: str | Path, readme: Path) -> None:
     for r in rows:
         r["trial"] = int(r["trial"])
     man = json.loads((res / "manifest.json").read_text())
-    replace_block(readme, "basis-ff-table", _provenance(
+    replace_block(page(readme, "basis-ff-table"), "basis-ff-table", _provenance(
         man, "basis_ff", f"last-trial RMS e (paper: rad over {man['config']['paper_duration']:g} s; emps: m over "
         f"10 s), {man['config']['trials']} trials, task seed {man['config']['seed']}.")
         + markdown_table(basis_ff.readme_rows(rows)))
@@ -278,12 +385,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--basis-ff", help="output of `study basis_ff`")
     ap.add_argument("--bench", help="suite.json of benchmarks/bench_suite.py")
     ap.add_argument("--perf-page", help="the docs page that gets the whole perf table (docs/performance.md); the "
-                    "README then keeps the headline rows")
+                    "README then keeps the headline rows (without it the README's block gets every row)")
     ap.add_argument("--only-bench", action="store_true", help="leave the paper's blocks alone (update only the "
                     "blocks named by the other options)")
     ap.add_argument("--robustness", help="outputs of `study robustness`, comma-separated (each run's tables go to "
                     "docs/robustness.md, in the block of its estimator)")
-    ap.add_argument("--readme", default="README.md")
+    ap.add_argument("--readme", default="README.md", help="the README; the docs pages are beside it (docs/...)")
     args = ap.parse_args(argv)
     path = Path(args.readme)
     if not args.only_bench:
@@ -296,10 +403,10 @@ def main(argv: list[str] | None = None) -> None:
         basis_ff_block(args.basis_ff, path)
     for run_dir in (args.robustness or "").split(","):
         if run_dir.strip():
-            robustness_block(run_dir.strip(), Path(path.parent, "docs", "robustness.md"))
+            robustness_block(run_dir.strip(), page(path, "robustness-table"))
     if args.bench:
         bench_block(args.bench, path, Path(args.perf_page) if args.perf_page else None)
-    print(f"updated {args.readme} from " + ", ".join(
+    print(f"updated {args.readme} and its docs pages from " + ", ".join(
         d for d in ((None if args.only_bench else args.paper), args.seek, args.mvpm, args.basis_ff, args.robustness,
                     args.bench)
         if d))

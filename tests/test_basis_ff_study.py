@@ -15,7 +15,7 @@ from toolbox import simulate
 from toolbox.run.trials import run_trials
 from toolbox.studies import basis_ff as study
 
-from .readme_tables import readme_table
+from .readme_tables import doc_table
 
 CONFIG = study.Config(plants=("paper",), trials=3, paper_duration=2.0, workers=1,
                       choices=(("bf[adapt=rls]", "bf.forgetting", (0.999, 1.0)),
@@ -111,9 +111,9 @@ def test_basis_ff_is_listed_by_the_command_line():
 
 
 def test_readme_basis_ff_table_comes_from_the_code():
-    """The README's basis_ff block: the paper plant's columns recomputed at the study's default configuration (the
-    EMPS columns take 10,000-sample runs and are left to the study itself)."""
-    header, table = readme_table("basis-ff-table")
+    """The basis_ff block (docs/guide/basis_ff.md): the paper plant's columns recomputed at the study's default
+    configuration (the EMPS columns take 10,000-sample runs and are left to the study itself)."""
+    header, table = doc_table("docs/guide/basis_ff.md", "basis-ff-table")
     cfg = study.Config(plants=("paper",), workers=1, choices=())
     fresh = study.readme_rows(study.run(cfg)["rows"])
     cols = [c for c in header if c.startswith("paper ")]

@@ -1,4 +1,4 @@
-"""The seek's defaults come from the ``seek_tuning`` study (Algorithm 1, (18)-(20)): the README's table is
+"""The seek's defaults come from the ``seek_tuning`` study (Algorithm 1, (18)-(20)): the table of docs/seek.md is
 recomputed, the defaults equal its chosen row, and the study's procedure picks what it says it picks."""
 
 from __future__ import annotations
@@ -14,15 +14,15 @@ from toolbox import paper, simulate
 from toolbox.parts.estimators import SeekSettings, run_numpy
 from toolbox.studies import seek_tuning as st
 
-from .readme_tables import readme_table
+from .readme_tables import doc_table
 
 ROOT = Path(__file__).resolve().parent.parent
-#: The README prints 4 significant digits.
+#: The page prints 4 significant digits.
 README_RTOL = 5e-4
 
 
 def _readme_rows() -> dict[str, dict[str, str]]:
-    return readme_table("seek-table")[1]
+    return doc_table("docs/seek.md", "seek-table")[1]
 
 
 def _setting(row: dict[str, str]) -> dict:
@@ -36,7 +36,7 @@ def _setting(row: dict[str, str]) -> dict:
 
 
 def test_seek_defaults_are_the_seek_tuning_choice():
-    """The defaults of SeekSettings are the chosen row of the README's seek table (itself from the study)."""
+    """The defaults of SeekSettings are the chosen row of the seek table (docs/seek.md) (itself from the study)."""
     chosen = _setting(_readme_rows()["chosen (default)"])
     defaults = dataclasses.asdict(SeekSettings())
     for k, v in chosen.items():

@@ -1,4 +1,5 @@
-"""Short reruns of every study, and the README's Python example (examples cannot go stale)."""
+"""Short reruns of every study, and the Python examples of the README and docs/guide/python.md (examples cannot go
+stale)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import pytest
 
 from toolbox.studies import STUDIES, baselines
 
-from .readme_tables import readme_table
+from .readme_tables import doc_table, readme_table
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -36,12 +37,13 @@ def test_every_study_has_run_main_and_summary():
         assert callable(mod.run) and callable(mod.main) and mod.SUMMARY, name
 
 
-def test_readme_python_example_runs():
-    text = (ROOT / "README.md").read_text()
+@pytest.mark.parametrize("page", ["README.md", "docs/guide/python.md"])
+def test_readme_python_example_runs(page):
+    text = (ROOT / page).read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
-    assert blocks, "README has no Python example"
+    assert blocks, f"{page} has no Python example"
     for code in blocks:
-        exec(compile(code, "README.md", "exec"), {})
+        exec(compile(code, page, "exec"), {})
 
 
 def test_estimators_study_short(tmp_path):
@@ -83,11 +85,11 @@ def test_paper_study_short(tmp_path):
 
 
 def _readme_fair_rows():
-    return readme_table("paper-table")[1]
+    return doc_table("docs/paper.md", "paper-table")[1]
 
 
-#: The README's fair-comparison table prints 4 significant digits (toolbox.run.output.markdown_table, ".4g"): half a
-#: unit of the 4th digit is at most 5e-4 of the value
+#: The fair-comparison table (docs/paper.md) prints 4 significant digits (toolbox.run.output.markdown_table,
+#: ".4g"): half a unit of the 4th digit is at most 5e-4 of the value
 README_TABLE_RTOL = 5e-4
 
 
@@ -111,18 +113,19 @@ def _table_value(get, case, label):
 
 
 def test_readme_numbers_come_from_the_code():
-    """Every row and every column of the README's fair-comparison table, recomputed with the paper study's own
+    """Every row and every column of the fair-comparison table (docs/paper.md), recomputed with the paper study's own
     code (toolbox.studies.paper.run over the table's cases, the seek, the paper's 40 s, then fair_comparison):
     each number to the 4 printed digits, against both the study's fair_comparison and the same columns derived
-    here from its rows (rms_e per run, the ratios, the winner).  The columns are read from the README's header:
-    a stale README (new numbers, a new or missing column or case) fails; regenerate it with
-    ``python -m toolbox study paper`` and ``studies/update_readme.py``."""
+    here from its rows (rms_e per run, the ratios, the winner).  The columns are read from the page's header:
+    a stale page (new numbers, a new or missing column or case) fails; regenerate it with
+    ``python -m toolbox study paper`` and ``studies/update_readme.py``.  The README's results summary shows the
+    same columns for the Fig. 5 cases: each of its cells is checked against the study's too."""
     from toolbox import paper
     from toolbox.studies import paper as paper_study
 
     rows = _readme_fair_rows()
     cases = tuple(rows)
-    assert set(cases) == set(paper.SCENARIOS), "README table missing cases: run the paper study and update_readme.py"
+    assert set(cases) == set(paper.SCENARIOS), "docs/paper.md: cases missing: run the paper study and update_readme.py"
     header = list(next(iter(rows.values())))
     # the table's runs only: its cases, the seek, the paper's 40 s; every other part of the study off (the
     # ablation, and the verdict grid where the study has one)
@@ -131,7 +134,7 @@ def test_readme_numbers_come_from_the_code():
     res = paper_study.run(paper_study.Config(**{k: v for k, v in wanted.items() if k in known}))
     fair = {r["case"]: r for r in paper_study.fair_comparison(res["rows"], cases)}
     get = {(r["case"], r["method"], r["estimator"]): r for r in res["rows"]}
-    assert set(header) == set(next(iter(fair.values()))), "README columns differ from the study's fair_comparison"
+    assert set(header) == set(next(iter(fair.values()))), "docs/paper.md: columns differ from fair_comparison's"
     stale = []
     for case in cases:
         for col in header[1:]:
@@ -142,8 +145,18 @@ def test_readme_numbers_come_from_the_code():
                 ok = (float(shown) == pytest.approx(study, rel=README_TABLE_RTOL)
                       and float(shown) == pytest.approx(derived, rel=README_TABLE_RTOL))
             if not ok:
-                stale.append(f"{case} / {col}: README {shown}, study {study}, derived {derived}")
-    assert not stale, "README fair-comparison table is stale:\n" + "\n".join(stale)
+                stale.append(f"{case} / {col}: page {shown}, study {study}, derived {derived}")
+    assert not stale, "docs/paper.md fair-comparison table is stale:\n" + "\n".join(stale)
+    summary = readme_table("results-summary")[1]
+    assert set(summary) <= set(cases) and {"fig5a", "fig5b", "fig5c", "fig5d", "fig5e"} <= set(summary)
+    for case, row in summary.items():
+        for col in (c for c in row if c in fair[case] and c != "case"):
+            study = fair[case][col]
+            ok = row[col] == study if isinstance(study, str) else float(row[col]) == pytest.approx(
+                study, rel=README_TABLE_RTOL)
+            if not ok:
+                stale.append(f"{case} / {col}: README summary {row[col]}, study {study}")
+    assert not stale, "README results summary is stale:\n" + "\n".join(stale)
 
 
 def test_dob_claim_study_short(tmp_path):
@@ -208,10 +221,11 @@ def test_multi_vpm_study_short(tmp_path):
 
 
 def test_readme_mvpm_row_comes_from_the_code():
-    """The README's multi-parameter table: recompute the lead-plant row with the study's own code."""
+    """The multi-parameter table (docs/guide/mvpm.md): recompute the lead-plant row with the study's own code."""
     from toolbox.studies import multi_vpm
 
-    row = next(r for case, r in readme_table("mvpm-table")[1].items() if case.startswith("lead zero moves"))
+    table = doc_table("docs/guide/mvpm.md", "mvpm-table")[1]
+    row = next(r for case, r in table.items() if case.startswith("lead zero moves"))
     labels = {"fixed": "fixed", "vpm": "vpm", "vpm, wide bounds": "vpm (wide bounds)", "mvpm": "mvpm",
               "fixed+dob": "fixed+dob", "vpm+dob": "vpm+dob", "mvpm+dob": "mvpm+dob"}
     res = multi_vpm.run(multi_vpm.Config(cases=("lead zero moves",), methods=tuple(labels.values())))

@@ -23,7 +23,7 @@ from toolbox import paper
 from toolbox.run.simulate import simulate
 from toolbox.studies import paper as study
 
-from .readme_tables import readme_table
+from .readme_tables import doc_table
 
 CASES = ("fig5b", "fig5e")
 GRID = study.VerdictGrid(estimators=("seek", "qp"), qs_inputs=("u", "u_minus_ud"), inverse_orders=("pre", "post"),
@@ -188,9 +188,9 @@ def test_cli_study_paper_writes_the_verdict(tmp_path, monkeypatch):
 
 
 def test_readme_verdict_summary_comes_from_the_code():
-    """The README's verdict block is the summary of the paper study's full verdict grid (144 configurations on
+    """The verdict block (docs/verdict.md) is the summary of the paper study's full verdict grid (144 configurations on
     each Fig. 5 case, 40 s): recompute it and compare every cell (4 significant digits, as printed)."""
-    header, shown = readme_table("verdict-table")
+    header, shown = doc_table("docs/verdict.md", "verdict-table")
     assert header == list(study.VERDICT_README_COLUMNS)
     fresh = study.verdict_summary(study.verdict(study.Config(ablation=False))["rows"])
     assert set(shown) == {r["case"] for r in fresh}
