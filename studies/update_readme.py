@@ -127,7 +127,8 @@ def summary_text(rows: list[dict[str, str]]) -> str:
     beat_fixed = sum(v < 1 for v in vs_fixed)
     dob_wins = [r["case"] for r in rows if r["better with the DOB"] == "vpm"]
     text = (f"The paper's method, `vpm+dob` with its seek, beats the traditional fixed feedforward without a DOB "
-            f"in {beat_fixed} of the {n} Fig. 5 cases below (error ratio {min(vs_fixed):.2g} to {max(vs_fixed):.2g}). "
+            f"in {beat_fixed} of the {n} Fig. 5 cases below (vpm+dob / fixed {min(vs_fixed):.2g} to "
+            f"{max(vs_fixed):.2g}). "
             f"**Against the fair baseline, the same DOB on the fixed model (`fixed+dob`), it wins {len(dob_wins)} of "
             f"the {n} at the paper's settings** ({', '.join(dob_wins) or 'none'})")
     grid = [r.get("vpm+dob wins in the verdict grid", "") for r in rows]
@@ -137,8 +138,8 @@ def summary_text(rows: list[dict[str, str]]) -> str:
     probs = [float(r["P(vpm+dob wins), plant not the model"]) for r in rows
              if r.get("P(vpm+dob wins), plant not the model")]
     if probs:
-        text += (f"; when the plant is not the model it wins {100 * min(probs):.2g} % to {100 * max(probs):.2g} % "
-                 "of the draws")
+        text += (f"; when the plant is not the model, it wins in {100 * min(probs):.2g} % to "
+                 f"{100 * max(probs):.2g} % of the draws")
     return text + ".\n"
 
 
