@@ -15,8 +15,7 @@ def doc_block(path: str | Path, name: str) -> str:
     text = path.read_text()
     start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
     if start not in text or end not in text:
-        raise AssertionError(f"{path.relative_to(ROOT)} has no {start} block: regenerate it "
-                             "(studies/update_readme.py)")
+        raise AssertionError(f"{path} has no {start} block: regenerate it (studies/update_readme.py)")
     return text.split(start, 1)[1].split(end, 1)[0]
 
 

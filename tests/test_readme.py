@@ -102,3 +102,27 @@ def test_docs_headings_one_title_and_no_skipped_level(path):
     levels = [len(m.group(1)) for m in re.finditer(r"^(#+) ", text, flags=re.M)]
     assert levels and levels[0] == 1 and levels.count(1) == 1, levels
     assert all(b <= a + 1 for a, b in zip(levels, levels[1:])), levels
+
+
+def test_update_readme_writes_each_block_to_its_page(tmp_path):
+    """``studies/update_readme.py RESULTS --readme DIR/README.md`` on a short paper run: the fair comparison goes
+    to DIR/docs/paper.md, the summary to the README, fig5.png to DIR/docs; the README keeps no paper table."""
+    import shutil
+
+    from toolbox.studies import paper as paper_study
+
+    res = tmp_path / "paper"
+    paper_study.main(res, paper_study.Config(cases=("fig5b",), estimators=("seek",), duration=2.0, ablation=False,
+                                             verdict="off"))
+    tree = tmp_path / "repo"
+    for rel in ("README.md", "docs/paper.md", "docs/verdict.md", "docs/robustness.md"):
+        (tree / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(ROOT / rel, tree / rel)
+    update_readme.main([str(res), "--readme", str(tree / "README.md")])
+    _, fair = doc_table(tree / "docs" / "paper.md", "paper-table")
+    _, summary = doc_table(tree / "README.md", "results-summary")
+    assert list(fair) == ["fig5b"] and list(summary) == ["fig5b"]
+    assert summary["fig5b"]["vpm+dob / fixed+dob"] == fair["fig5b"]["vpm+dob / fixed+dob"]
+    assert (tree / "docs" / "fig5.png").is_file()
+    assert (tree / "docs" / "verdict.md").read_text() == (ROOT / "docs" / "verdict.md").read_text()  # no grid run
+    assert "paper-table:start" not in (tree / "README.md").read_text()
