@@ -8,8 +8,8 @@ checks the toolbox's realisation, wiring, estimators, Q, F(z, theta) and DOB, no
 
 Readings of the paper
 ---------------------
-Where the paper is silent or self-contradictory this file follows the readings of the README's
-modelling-choices table; each is made here again, in plain code:
+Where the paper is silent or self-contradictory this file follows the readings of the
+modelling-choices table of docs/paper.md; each is made here again, in plain code:
 
 R1  theta acts on the plant output, y(k) = theta(k) w(k) with w = P[u + d] (Section III-A: "a
     variable gain is used to tune the output"); ``acts_on = "input"``: y = P[theta (u + d)].

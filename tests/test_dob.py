@@ -94,7 +94,7 @@ def test_paper_headline_vpm_dob_beats_fixed_in_every_fig5_case():
 def test_fig4ab_identified_theta_follows_actual_in_the_vpm_dob_loop():
     for case in ("fig4a", "fig4b"):
         m = simulate(paper.scenario(case), "vpm+dob").metrics
-        # the seek's quantisation: about kappa / sqrt(12) (measured 2.88e-4, 2.89e-4; the README's 2.9e-4)
+        # the seek's quantisation: about kappa / sqrt(12) (measured 2.88e-4, 2.89e-4; docs/paper.md's 2.9e-4)
         assert m["rms_theta_error"] == pytest.approx(2.9e-4, rel=0.05), (case, m["rms_theta_error"])
 
 
@@ -228,10 +228,10 @@ def test_oracle_needs_bounds_to_clip_to():
 
 
 def test_readme_control_effort_of_the_seek():
-    """README, 'Control effort' (Fig. 5(b), after 10 s): the seek's kappa steps ring through the inverse's mode
+    """docs/paper.md, 'Control effort' (Fig. 5(b), after 10 s): the seek's kappa steps ring through the inverse's mode
     at -0.997, max|u_ff| 76 against 3.3 for the fixed inverse, RMS u_ff 11x and RMS u 12.9x; with |u| <= 20
     the seek's loop stays saturated (46 % of the samples after 10 s, RMS e 0.25 after 30 s) while the closed
-    form and the QP track (1.0e-4).  Tolerances: the README's digits."""
+    form and the QP track (1.0e-4).  Tolerances: the page's digits."""
     sc = _sc()
     v = simulate(sc, "vpm+dob", estimator="seek")
     f = simulate(sc.with_values({"method.estimator": None}), "fixed")

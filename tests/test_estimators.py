@@ -40,7 +40,7 @@ KKT_TOL = 1e-7
 BACKEND_MATCH_TOL = 1e-12
 #: guard used for random problems
 GUARD = 1e-3
-#: README prose numbers with 2 significant digits: half a unit of the 2nd digit is at most 5 % of the value
+#: Prose numbers of docs/paper.md with 2 significant digits: half a unit of the 2nd digit is at most 5 % of the value
 README_2SIG_RTOL = 0.05
 
 # The full windowed qp objective J(theta) = 1/2 sum_i (y_i - theta phi_i)^2 + rho/2 (theta - theta_prev)^2 on
@@ -302,7 +302,7 @@ def test_in_loop_casadi_estimators_reproduce_numpy_over_a_fig4_run(case, est, ex
 
 
 def test_fig4ab_identified_theta_follows_the_actual_one():
-    """Fig. 4(a)-(b): the seek identifies theta to about kappa/2 (default kappa = 1e-3): the README's RMS of
+    """Fig. 4(a)-(b): the seek identifies theta to about kappa/2 (default kappa = 1e-3): docs/paper.md's RMS of
     2.9e-4 ('What the runs show', Identification; was < 1e-3, measured 2.88e-4 and 2.85e-4)."""
     for case in ("fig4a", "fig4b"):
         m = simulate(paper.scenario(case), "fixed").metrics

@@ -17,7 +17,7 @@ from toolbox.run.trials import run_trials
 
 #: one-trial convergence of the exact model-inverse ILC: rounding only (2.6e-13 measured)
 ONE_TRIAL_RTOL = 1e-8
-#: README prose numbers with 2 (3) significant digits: half a unit of the last digit is at most 5 % (0.5 %) of
+#: Prose numbers of docs/paper.md with 2 (3) significant digits: half a unit of the last digit is at most 5 % (0.5 %) of
 #: the value
 README_2SIG_RTOL = 0.05
 README_3SIG_RTOL = 5e-3
@@ -130,7 +130,7 @@ def test_model_inverse_ilc_with_zpetc_where_the_plant_has_an_unstable_zero():
 
 
 def test_readme_ilc_headline_numbers():
-    """README, 'What the runs show', the ILC bullet, recomputed with the ilc study's own code (ilc.run, 10 trials
+    """docs/paper.md, 'What the runs show', the ILC bullet, recomputed with the ilc study's own code (ilc.run, 10 trials
     of 40 s as the study; its Fig. 5(b) case and the five non-repetitive tasks on Fig. 5(b)), each number to
     the digits printed."""
     from dataclasses import replace

@@ -118,7 +118,7 @@ def test_whole_loop_matches_the_independent_reference_on_every_fig5_case(case):
      (("vpm+dob", "closed_form", None), ("oracle", None, None))),
 ])
 def test_loop_variants_match_the_independent_reference(label, values, kw, methods):
-    """The modelling alternatives the README's table makes selectable, each against the reference on Fig. 5(d)
+    """The modelling alternatives docs/paper.md's table makes selectable, each against the reference on Fig. 5(d)
     (theta (41) with the disturbance (43), where QS inputs differ most) over the full 40 s."""
     bad = []
     for method, est, seek in methods:

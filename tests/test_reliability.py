@@ -59,8 +59,8 @@ def test_same_scenario_and_seed_give_bit_identical_metrics():
     assert c["rms_e"] != a["rms_e"]  # the seed matters
 
 
-#: README prose numbers with 2 (3, 4) significant digits: half a unit of the last digit is at most 5 % (0.5 %,
-#: 0.05 %) of the value
+#: Prose numbers (docs/guide/validation.md), 2 (3, 4) significant digits: half a unit of the last digit is at most
+#: 5 % (0.5 %, 0.05 %) of the value
 README_2SIG_RTOL = 0.05
 README_3SIG_RTOL = 5e-3
 README_4SIG_RTOL = 5e-4
@@ -76,7 +76,7 @@ def test_long_run_of_a_million_samples():
     """10^6 samples of fig5b (4000 s) with vpm+dob and the seek, by the long_run study's own code (long_run.run):
     no NaN, theta within the bounds, the error bounded, and no drift of the metrics between the second and the
     last 10^5 samples; and fig5d extended per qs_input: phi = P[u] drifts from y / theta without bound, u_minus_ud
-    and parallel_loop stay bounded.  The numbers are the README's ('What is validated', Long run), to the digits
+    and parallel_loop stay bounded.  The numbers are docs/guide/validation.md's (Long run), to the digits
     printed."""
     from toolbox.studies import long_run
 
@@ -84,7 +84,7 @@ def test_long_run_of_a_million_samples():
     inv = res["invariants"]
     assert inv["samples"] == 1_000_000
     assert inv["non_finite"] == 0 and inv["theta_outside_bounds"] == 0  # e and u finite; theta in [0.8, 1.4]
-    # max |e|: was < 0.01, measured 8.844e-4 with the seek_tuning defaults (README: 8.8e-4; 7.1e-4 with m = 7)
+    # max |e|: was < 0.01, measured 8.844e-4 with the seek_tuning defaults (the page: 8.8e-4; 7.1e-4 with m = 7)
     assert inv["max_abs_e"] == pytest.approx(8.8e-4, rel=README_2SIG_RTOL)
     rf, rl = inv["rms_e_second_window"], inv["rms_e_last_window"]  # the first window holds the start-up
     assert rf == pytest.approx(1.776e-4, rel=README_4SIG_RTOL) and rl == pytest.approx(1.771e-4, rel=README_4SIG_RTOL)

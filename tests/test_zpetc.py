@@ -18,7 +18,7 @@ from toolbox.parts.feedforward import approximate_inverse
 ZERO_PHASE_TOL = 1e-9
 NONNEG_TOL = 1e-12
 TS = 0.01
-#: README prose numbers with 2 (3, 4) significant digits: half a unit of the last digit is at most 5 % (0.5 %,
+#: Prose numbers of docs/paper.md with 2 (3, 4) significant digits: half a unit of the last digit is at most 5 % (0.5 %,
 #: 0.05 %) of the value
 README_2SIG_RTOL = 0.05
 README_3SIG_RTOL = 5e-3
@@ -145,8 +145,8 @@ def test_fixed_and_vpm_with_zpetc_in_the_loop():
 
 
 def test_readme_unstable_zero_headline_numbers():
-    """README, 'What the runs show', the unstable-zeros bullet, recomputed with the unstable_zero study's own code
-    (unstable_zero.run on its theta-by-(41) case with every inverse, and on (41) + (43) with ZPETC, ZMETC and
+    """docs/paper.md, 'What the runs show', the unstable-zeros bullet, recomputed with the unstable_zero study's
+    own code (unstable_zero.run on its theta-by-(41) case with every inverse, and on (41) + (43) with ZPETC, ZMETC and
     NPZ-ignore; 40 s as the study), each number to the digits printed."""
     from toolbox.studies import unstable_zero as uz
 
