@@ -163,3 +163,30 @@ def test_cli_prints_the_warnings_and_metrics_json_records_them(tmp_path):
     assert m["methods"]["fixed+dob"]["warnings"] == []
     (w,) = m["methods"]["vpm+dob"]["warnings"]
     assert w["code"] == "u_ff_ringing" and w["message"].startswith("resonant_servo: vpm+dob: |u_ff| reached")
+
+
+@pytest.mark.parametrize("case", ["fig5b", "fig5d"])
+def test_the_warnings_page_table_is_the_code_s(case):
+    """docs/warnings.md's table (studies/warnings_table.py) recomputed for two cases: a stale page fails."""
+    import warnings as w
+
+    from .readme_tables import doc_block
+
+    lines = [ln for ln in doc_block("docs/warnings.md", "warnings-table").splitlines() if ln.startswith("| ")]
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    rows = {}
+    for ln in lines[2:]:
+        cells = dict(zip(header, (c.strip() for c in ln.strip("|").split("|"))))
+        rows[(cells["case"], cells["inverse_order"], cells["method"])] = cells
+    with w.catch_warnings():
+        w.simplefilter("ignore")
+        fresh = own_plant.warning_measures([case])
+    assert len(fresh) == 4
+    for row in fresh:
+        shown = rows[(row["case"], row["inverse_order"], row["method"])]
+        assert shown["warnings"] == row["warnings"]
+        for k in ("bound_share", "ringing_ratio", "tracking_share"):
+            if math.isnan(row[k]):
+                assert shown[k] == "nan"
+            else:
+                assert float(shown[k]) == pytest.approx(row[k], rel=5e-4), (row, k)

@@ -43,7 +43,7 @@ from ..core.signals import reference_signal
 from ..errors import BoundWarning, RingingWarning, RunWarning, TrackingLossWarning
 
 __all__ = ["BOUND_SHARE", "RINGING_RATIO", "STARTUP_TIME_CONSTANTS", "TRACKING_LOSS_SHARE", "WARNING_CODES",
-           "Finding", "RunContext", "run_context", "startup_peaks", "diagnose", "emit", "codes_text"]
+           "Finding", "RunContext", "run_context", "startup_peaks", "measures", "diagnose", "emit", "codes_text"]
 
 #: theta_hat at a bound for more than this share of the samples: ``theta_at_bound``.
 BOUND_SHARE = 0.10
@@ -137,7 +137,8 @@ def run_context(scenario, method, loop) -> RunContext:
         r = reference_signal(scenario.reference, N, 0, Ts)
     r = r[:N]
     r_scale = float(np.sqrt(np.mean(np.square(r - r[0])))) if N else 0.0
-    floor = min(1.0, bounds.lo) if bounds is not None else 1.0
+    # the VPM's u_ff is F / theta_m with theta_m in the bounds; a fixed one is F itself
+    floor = min(1.0, bounds.lo) if bounds is not None and method.kind.needs_estimator else 1.0
     return RunContext(label=f"{scenario.name}: {method.name}", Ts=Ts, bounds=bounds_t, startup=startup, level=level,
                       gain_floor=floor, r_scale=r_scale)
 
@@ -173,6 +174,19 @@ def _bound_detail(signals: Mapping[str, np.ndarray], lo: float, hi: float) -> st
     return " (" + "; ".join(parts) + ")"
 
 
+def measures(metrics: Mapping[str, float], ctx: RunContext, peak: float = float("nan")) -> dict[str, float]:
+    """What each check compares with its threshold (NaN where it does not apply): ``bound_share``
+    (at_bound_fraction, against :data:`BOUND_SHARE`), ``ringing_ratio`` (the peak of |u_ff| past the start-up over
+    level / min(1, lo), against :data:`RINGING_RATIO`), ``tracking_share`` (RMS e over RMS(r - r(0)), against
+    :data:`TRACKING_LOSS_SHARE`).  A check fires where its measure exceeds its threshold."""
+    share = metrics.get("at_bound_fraction")
+    bound = float(share) if ctx.bounds is not None and share is not None else float("nan")
+    ring = peak * ctx.gain_floor / ctx.level if ctx.startup is not None and ctx.level > 0 else float("nan")
+    rms_e = metrics.get("rms_e")
+    track = float(rms_e) / ctx.r_scale if rms_e is not None and ctx.r_scale > 0 else float("nan")
+    return {"bound_share": bound, "ringing_ratio": float(ring), "tracking_share": track}
+
+
 def diagnose(metrics: Mapping[str, float], ctx: RunContext, peak: float = float("nan"),
              signals: Mapping[str, np.ndarray] | None = None) -> tuple[Finding, ...]:
     """The findings of one run from its ``metrics``, its ``peak`` (:func:`startup_peaks`) and ``ctx``.
@@ -180,8 +194,9 @@ def diagnose(metrics: Mapping[str, float], ctx: RunContext, peak: float = float(
     ``signals``, where given (a single run), add detail to the messages: which bound, the true theta's range.
     """
     out = []
-    share = metrics.get("at_bound_fraction")
-    if ctx.bounds is not None and share is not None and share > BOUND_SHARE:
+    got = measures(metrics, ctx, peak)
+    share = got["bound_share"]
+    if share > BOUND_SHARE:
         lo, hi = ctx.bounds
         detail = _bound_detail(signals, lo, hi) if signals is not None and "theta_hat" in signals else ""
         out.append(Finding("theta_at_bound", f"{ctx.label}: theta_hat sat at a bound of [{lo:g}, {hi:g}] for "
@@ -189,20 +204,18 @@ def diagnose(metrics: Mapping[str, float], ctx: RunContext, peak: float = float(
                            "bound there, not the plant: check that the true gain lies within the bounds, that theta "
                            "acts where [plant] theta_acts_on and [method] inverse_order say, and that the plant is "
                            "excited enough while theta is sought"))
-    if ctx.startup is not None and math.isfinite(peak):
-        allowed = RINGING_RATIO * ctx.level / ctx.gain_floor
-        if peak > allowed:
-            out.append(Finding("u_ff_ringing", f"{ctx.label}: |u_ff| reached {peak:.4g} after the inverse's start-up "
-                               f"(t >= {ctx.startup * ctx.Ts:.4g} s, {STARTUP_TIME_CONSTANTS} time constants of its "
-                               f"slowest pole) against {ctx.level:.4g}, what the inverse asks at theta = 1 "
-                               f"({peak * ctx.gain_floor / ctx.level:.3g}x that over 1/min(1, lo), more than "
-                               f"{RINGING_RATIO:g}x): the inverse rings. A theta_m that moves from sample to sample "
-                               "reaches the inverse's high-frequency gain through r / theta_m ('pre'): try "
-                               "[method] inverse_order = 'post' (exact with theta on the input), or a slower Q "
-                               "on theta ([method] q_filter)"))
-    rms_e = metrics.get("rms_e")
-    if rms_e is not None and math.isfinite(rms_e) and ctx.r_scale > 0 and rms_e > TRACKING_LOSS_SHARE * ctx.r_scale:
-        out.append(Finding("tracking_lost", f"{ctx.label}: RMS e {rms_e:.4g} is {rms_e / ctx.r_scale:.3g} of the "
+    if got["ringing_ratio"] > RINGING_RATIO:
+        out.append(Finding("u_ff_ringing", f"{ctx.label}: |u_ff| reached {peak:.4g} after the inverse's start-up "
+                           f"(t >= {ctx.startup * ctx.Ts:.4g} s, {STARTUP_TIME_CONSTANTS} time constants of its "
+                           f"slowest pole) against {ctx.level:.4g}, what the inverse asks at theta = 1 "
+                           f"({got['ringing_ratio']:.3g}x that over 1/min(1, lo), more than "
+                           f"{RINGING_RATIO:g}x): the inverse rings. A theta_m that moves from sample to sample "
+                           "reaches the inverse's high-frequency gain through r / theta_m ('pre'): try "
+                           "[method] inverse_order = 'post' (exact with theta on the input), or a slower Q "
+                           "on theta ([method] q_filter)"))
+    if got["tracking_share"] > TRACKING_LOSS_SHARE:
+        rms_e = metrics["rms_e"]
+        out.append(Finding("tracking_lost", f"{ctx.label}: RMS e {rms_e:.4g} is {got['tracking_share']:.3g} of the "
                            f"reference's RMS about r(0), {ctx.r_scale:.4g} (more than {TRACKING_LOSS_SHARE:g}): the "
                            "loop lost the reference. Check the loop's stability margins, the actuator's limit, and "
                            "the other warnings of this run"))

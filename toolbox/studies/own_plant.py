@@ -133,6 +133,26 @@ def inverse_rows(sc: Scenario, inverses: Sequence[str] = INVERSES) -> list[dict[
     return rows
 
 
+def warning_measures(cases: Sequence[str], methods: Sequence[str] = ("fixed+dob", "vpm+dob"),
+                     orders: Sequence[str] = ("pre", "post"), estimator: str = "seek") -> list[dict[str, Any]]:
+    """What each warning's check measured (:func:`toolbox.run.diagnostics.measures`) on built-in scenarios
+    (the paper's cases) for each method and ``inverse_order``: how far each run is from each threshold."""
+    from .. import paper
+    from ..run.diagnostics import measures, run_context, startup_peaks
+
+    rows = []
+    for case in cases:
+        for order in orders:
+            sc = paper.scenario(case).with_values({"method.inverse_order": order})
+            for method in methods:
+                res, got = _run_one(sc, method, estimator)
+                ctx = run_context(res.scenario, res.method, res.loop)
+                m = measures(res.metrics, ctx, startup_peaks(res.u_ff, ctx))
+                rows.append({"case": case, "inverse_order": order, "method": method, **m,
+                             "warnings": got["warnings"]})
+    return rows
+
+
 def run(config: Config = Config()) -> dict[str, Any]:
     unknown = [c for c in config.cases if c not in CASES]
     if unknown:
