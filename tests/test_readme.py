@@ -126,3 +126,25 @@ def test_update_readme_writes_each_block_to_its_page(tmp_path):
     assert (tree / "docs" / "fig5.png").is_file()
     assert (tree / "docs" / "verdict.md").read_text() == (ROOT / "docs" / "verdict.md").read_text()  # no grid run
     assert "paper-table:start" not in (tree / "README.md").read_text()
+
+
+def test_every_metric_is_documented_with_its_window():
+    """Issue 32: the ``*_after_1s`` metrics were in no user doc. docs/metrics.md names every metric a run can
+    report (the tracking, identification and multi-parameter VPM keys), the after-1-s window, and what a run of
+    1 s or less gets."""
+    from toolbox.core.metrics import METRIC_KEYS, THETA_METRIC_KEYS
+    from toolbox.parts.mvpm.diagnostics import MVPM_METRIC_KEYS
+
+    text = (ROOT / "docs" / "metrics.md").read_text()
+    missing = [k for k in (*METRIC_KEYS, *THETA_METRIC_KEYS, *MVPM_METRIC_KEYS) if f"`{k}`" not in text]
+    assert not missing, f"docs/metrics.md does not document {missing}"
+    assert "k > round(1 / Ts)" in text and "A run of at most 1 s has no samples in it" in text
+    assert "`null` in\n`metrics.json`" in text or "`null` in `metrics.json`" in text
+
+
+def test_the_scurve_and_the_reference_table_rule_are_in_the_user_guide():
+    """Issue 32: ``scurve``'s out-and-back move and its ``dwell``, and the reference table's length rule, were in no
+    user doc."""
+    text = (ROOT / "docs" / "guide" / "scenarios.md").read_text()
+    assert "repeating out-and-back move" in text and "`dwell`" in text
+    assert "at least N + p rows" in text and "Rows past N + p are ignored" in text
