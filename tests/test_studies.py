@@ -232,3 +232,27 @@ def test_readme_mvpm_row_comes_from_the_code():
     fresh = {r["method"]: r["rms_e_after_switch"] for r in res["rows"]}
     for col, label in labels.items():
         assert float(row[col]) == pytest.approx(fresh[label], rel=5e-3), col
+
+
+def test_own_plant_study_short(tmp_path):
+    """The own_plant study (issue 32, item 7): the resonant servo's sampling zeros (one outside the unit circle, so
+    the exact inverse is refused by name), each case's warnings as the docstring states them, and its files."""
+    import control
+    import numpy as np
+
+    from toolbox.studies import own_plant
+
+    zeros = np.sort(control.zeros(control.sample_system(own_plant.plant(), own_plant.TS, "zoh")).real)
+    assert zeros[0] < -1 < zeros[1] < 0, zeros
+    cfg = own_plant.Config(methods=("fixed+dob", "vpm+dob"))
+    res = own_plant.main(tmp_path, cfg)
+    got = {(r["case"], r["method"]): r for r in res["rows"]}
+    codes = {case: set(got[(case, "vpm+dob")]["warnings"].split()) for case in own_plant.CASES}
+    assert codes == {"input": {"theta_at_bound", "u_ff_ringing"}, "input, post": {"theta_at_bound"},
+                     "input, post, differenced": set(), "output": {"u_ff_ringing"}, "output, post": set(),
+                     "output, slow Q": set()}
+    assert all(got[(c, "fixed+dob")]["warnings"] == "" for c in own_plant.CASES)
+    exact = next(r for r in res["inverses"] if r["inverse"] == "exact")
+    assert exact["refused"].startswith("UnstableModelError") and "-9.6" in exact["refused"]
+    for f in ("table.csv", "table.md", "inverses.csv", "u_ff.png", "manifest.json"):
+        assert (tmp_path / f).is_file(), f

@@ -202,8 +202,9 @@ def diagnose(metrics: Mapping[str, float], ctx: RunContext, peak: float = float(
         out.append(Finding("theta_at_bound", f"{ctx.label}: theta_hat sat at a bound of [{lo:g}, {hi:g}] for "
                            f"{_pct(share)} of the run, more than {_pct(BOUND_SHARE)}{detail}. The estimate is the "
                            "bound there, not the plant: check that the true gain lies within the bounds, that theta "
-                           "acts where [plant] theta_acts_on and [method] inverse_order say, and that the plant is "
-                           "excited enough while theta is sought"))
+                           "acts where [plant] theta_acts_on and [method] inverse_order say (a gain on the input of "
+                           "an integrating plant is not y = theta P[u]: try [method] identification = "
+                           "'differenced'), and that the plant is excited enough while theta is sought"))
     if got["ringing_ratio"] > RINGING_RATIO:
         out.append(Finding("u_ff_ringing", f"{ctx.label}: |u_ff| reached {peak:.4g} after the inverse's start-up "
                            f"(t >= {ctx.startup * ctx.Ts:.4g} s, {STARTUP_TIME_CONSTANTS} time constants of its "

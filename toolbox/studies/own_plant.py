@@ -19,11 +19,20 @@ The cases are the two on which the toolbox used to stay silent, and their remedi
     :class:`~toolbox.errors.RingingWarning`).
 ``input, post``
     the same with ``inverse_order = "post"``, which is exact for theta on the input: no ringing, the bound stays.
+``input, post, differenced``
+    and theta fitted to differences (``method.identification = "differenced"``, delta y = theta delta phi): the
+    level form y = theta P[u] does not hold for a gain that steps on the input of an integrating plant (y keeps
+    the motion made before the step, at the old gain), its differences nearly do; theta_hat then follows 1.25
+    and no warning is left.
 ``output``
     theta on the plant output with ``"pre"``: a theta estimate that moves excites the inverse's pole at -0.990
     through r / theta_m; |u_ff| reaches about 6e4 against a steady 2 (:class:`~toolbox.errors.RingingWarning`).
 ``output, post``
-    ``"post"`` there: no ringing, at the price of the residual "post" leaves with theta on the output.
+    ``"post"`` there: no ringing, at the price of the residual "post" leaves with theta on the output (vpm+dob's
+    RMS e 13 times fixed+dob's).
+``output, slow Q``
+    "pre" kept (exact with theta on the output) and Q on theta a 2 Hz Butterworth instead of (44)'s: theta_m moves
+    slowly, |u_ff| stays near 4 and no warning is left; vpm+dob and fixed+dob then track alike.
 
 Every case runs each family: no feedforward, fixed (ZPETC), fixed + DOB, VPM, VPM + DOB, basis functions (with
 and without the DOB), ILC (model inverse; on fixed + DOB) and ILC with basis functions.  The table holds rms_e,
@@ -66,8 +75,12 @@ BOUNDS = (0.8, 1.3)
 CASES: dict[str, dict[str, str]] = {
     "input": {"plant.theta_acts_on": "input"},
     "input, post": {"plant.theta_acts_on": "input", "method.inverse_order": "post"},
+    "input, post, differenced": {"plant.theta_acts_on": "input", "method.inverse_order": "post",
+                                 "method.identification": "differenced"},
     "output": {"plant.theta_acts_on": "output"},
     "output, post": {"plant.theta_acts_on": "output", "method.inverse_order": "post"},
+    "output, slow Q": {"plant.theta_acts_on": "output",
+                       "method.q_filter": {"kind": "butterworth", "order": 2, "cutoff_hz": 2.0}},
 }
 METHODS = ("none", "fixed", "fixed+dob", "vpm", "vpm+dob", "bf", "bf+dob", "fixed+dob+ilc", "bf+ilc:bf")
 INVERSES = ("exact", "zpetc", "zmetc", "npz_ignore", "fir")
