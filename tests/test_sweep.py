@@ -161,7 +161,7 @@ def test_cli_sweep_and_plot(tmp_path):
     p = subprocess.run([sys.executable, "-m", "toolbox", "sweep", str(f), "--out", str(tmp_path / "o"),
                         "--workers", "2"], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
-    assert "runs/s" in p.stderr  # plain progress lines when not on a terminal
+    assert "points/s" in p.stderr  # plain progress lines when not on a terminal (toolbox.core.progress)
     p = subprocess.run([sys.executable, "-m", "toolbox", "plot-sweep", str(tmp_path / "o"), "--metric", "max_abs_e"],
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0 and (tmp_path / "o" / "heatmap_max_abs_e.png").is_file()
