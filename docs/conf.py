@@ -1,0 +1,107 @@
+"""Sphinx configuration of the toolbox's documentation.
+
+Build (as .ci/run does): ``python -m sphinx -W --keep-going -b html docs docs/_build``.  Every warning is an
+error and every cross-reference must resolve (``nitpicky``); the few targets that cannot resolve offline are
+listed below by name, each with its reason.
+"""
+
+from __future__ import annotations
+
+import builtins
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE / "_ext"))  # toolbox_api: the re-export tables of the API reference
+
+import toolbox  # noqa: E402
+
+project = "vpmff-toolbox"
+author = "the vpmff-toolbox authors"
+copyright = "the vpmff-toolbox authors, BSD-3-Clause"
+release = toolbox.__version__
+version = ".".join(release.split(".")[:2])
+
+extensions = [
+    "myst_nb",  # Markdown pages (MyST) and the notebooks; it loads myst_parser itself
+    "sphinx.ext.autodoc",
+    "sphinx.ext.autosummary",
+    "sphinx.ext.doctest",  # the getting-started page's examples: python -m sphinx -b doctest docs docs/_build/doctest
+    "sphinx.ext.mathjax",
+    "sphinx.ext.viewcode",  # [source] links to the highlighted module source, offline
+    "numpydoc",
+    "toolbox_api",
+]
+
+# --- sources -------------------------------------------------------------------------------------------------
+# docs/notebooks is a symlink to ../notebooks (Sphinx follows symlinked folders), so the notebooks stay where the
+# tests and users run them.  notebooks/README.md is the folder's GitHub landing text and is included on purpose:
+# it is the gallery's index page (its table says which study each notebook runs).
+# jupyter_execute: myst-nb writes it beside the output folder (docs/_build), i.e. inside the sources
+exclude_patterns = ["_build", "jupyter_execute", "**/.ipynb_checkpoints", ".venv"]
+templates_path = ["_templates"]
+root_doc = "index"
+
+# --- MyST ----------------------------------------------------------------------------------------------------
+# heading anchors so that [text](page.md#a-heading) links between pages resolve as they do on GitHub
+myst_heading_anchors = 3
+myst_enable_extensions = ["dollarmath", "colon_fence", "deflist"]
+
+# --- notebooks -----------------------------------------------------------------------------------------------
+# The notebooks are stored without outputs and rendered as they are: executing the 14 of them takes minutes on
+# two cores, and tests/test_notebooks.py already executes every one in CI (a notebook that errors fails there).
+nb_execution_mode = "off"
+
+# --- autodoc / autosummary -----------------------------------------------------------------------------------
+# One generated page per module (docs/api/generated/, gitignored, made anew each build from the list in api.md).
+autosummary_generate = True
+autosummary_imported_members = False  # each object is described once, in the module that defines it
+autodoc_member_order = "bysource"
+# Signatures keep their annotations; the parameter types are the docstrings' (numpydoc) so they are not repeated
+autodoc_typehints = "signature"
+# the CasADi/control/numpy defaults print as short reprs, not as object addresses that change every build
+autodoc_preserve_defaults = True
+
+# --- numpydoc ------------------------------------------------------------------------------------------------
+numpydoc_show_class_members = False  # autodoc's :members: lists them; numpydoc's table would repeat them
+numpydoc_class_members_toctree = False
+numpydoc_xref_param_type = True  # the types in Parameters/Returns become cross-references (nitpicky checks them)
+numpydoc_xref_aliases = {
+    # the short names docstrings use for the toolbox's own types
+    "Scenario": "toolbox.scenario.Scenario",
+    "Result": "toolbox.run.simulate.Result",
+    "Run": "toolbox.run.simulate.Run",
+    "Method": "toolbox.assembly.methods.Method",
+}
+# words of a type description that are prose, not types ("float, optional", "array_like of shape (n,)", ...)
+numpydoc_xref_ignore = {"optional", "default", "of", "or", "shape", "type", "length", "the", "a", "an", "and",
+                        "with", "each", "one", "per", "every", "same", "as"}
+
+# --- nitpicky, and what cannot resolve offline -----------------------------------------------------------------
+# intersphinx would fetch the inventories of Python, numpy, CasADi and python-control at build time; the build
+# machines reach package registries only, so those references are named here instead, narrowly.
+nitpicky = True
+_BUILTIN_TYPES = sorted(n for n in dir(builtins) if isinstance(getattr(builtins, n), type))
+nitpick_ignore = [(role, name) for name in _BUILTIN_TYPES for role in ("py:class", "py:exc", "py:obj")]
+nitpick_ignore += [("py:obj", "None"), ("py:data", "None"), ("py:class", "None"), ("py:obj", "True"),
+                   ("py:obj", "False")]
+nitpick_ignore_regex = [
+    # the standard library (no Python inventory offline)
+    (r"py:(class|obj|exc|func|mod|data)",
+     r"(typing|collections|collections\.abc|pathlib|os|io|types|enum|dataclasses|concurrent\.futures|"
+     r"subprocess|threading|multiprocessing|numbers|datetime|logging|argparse|contextlib|functools)\..*"),
+    # numpy's types and its docstring vocabulary (array_like, ndarray; numpy.typing)
+    (r"py:(class|obj)", r"(numpy|np)\..*"),
+    (r"py:(class|obj)", r"(array_like|array-like|ndarray|dtype|scalar)"),
+    # CasADi's symbolic and Function types (casadi.SX, casadi.MX, casadi.Function, casadi.DM)
+    (r"py:(class|obj)", r"(casadi|ca)\..*"),
+    # python-control's systems (control.TransferFunction, control.StateSpace, control.NonlinearIOSystem)
+    (r"py:(class|obj)", r"(control|ct)\..*"),
+    # scipy, matplotlib, pandas, pyarrow, dask, cvxpy, osqp, tqdm: the optional and numerical dependencies
+    (r"py:(class|obj)", r"(scipy|matplotlib|pandas|pd|pyarrow|dask|distributed|cvxpy|osqp|tqdm)\..*"),
+]
+
+# --- HTML ----------------------------------------------------------------------------------------------------
+html_theme = "furo"
+html_title = f"vpmff-toolbox {release}"
+html_static_path: list[str] = []
