@@ -8,6 +8,7 @@ listed below by name, each with its reason.
 from __future__ import annotations
 
 import builtins
+import re
 import sys
 from pathlib import Path
 
@@ -15,6 +16,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "_ext"))  # toolbox_api: the re-export tables of the API reference
 
 import toolbox  # noqa: E402
+from numpydoc.xref import DEFAULT_LINKS  # noqa: E402
 
 project = "vpmff-toolbox"
 author = "the vpmff-toolbox authors"
@@ -66,16 +68,27 @@ autodoc_preserve_defaults = True
 numpydoc_show_class_members = False  # autodoc's :members: lists them; numpydoc's table would repeat them
 numpydoc_class_members_toctree = False
 numpydoc_xref_param_type = True  # the types in Parameters/Returns become cross-references (nitpicky checks them)
-numpydoc_xref_aliases = {
+# numpydoc's own aliases point into the Python and NumPy inventories (":class:`python:dict`",
+# ":term:`python:iterable`"), which need intersphinx; offline the same words are plain names, of the builtins
+# (nitpick_ignore below) or of the glossary words listed in _GLOSSARY.
+numpydoc_xref_aliases = {word: re.sub(r"^:\w+:`(?:[^<`]*<)?(?:python:|numpy:)?([^>`]*)>?`$", r"\1", link)
+                         for word, link in DEFAULT_LINKS.items()}
+numpydoc_xref_aliases.update({
+    "bool": "bool", "boolean": "bool", "callable": "callable", "scalar": "scalar", "array_like": "array_like",
+    "array-like": "array_like",
     # the short names docstrings use for the toolbox's own types
     "Scenario": "toolbox.scenario.Scenario",
     "Result": "toolbox.run.simulate.Result",
     "Run": "toolbox.run.simulate.Run",
     "Method": "toolbox.assembly.methods.Method",
-}
-# words of a type description that are prose, not types ("float, optional", "array_like of shape (n,)", ...)
+})
+# words of a type description that are prose, not types ("float, optional", "list of (lo, hi) tuples", ...)
 numpydoc_xref_ignore = {"optional", "default", "of", "or", "shape", "type", "length", "the", "a", "an", "and",
-                        "with", "each", "one", "per", "every", "same", "as"}
+                        "with", "each", "one", "per", "every", "same", "as", "to", "in", "by", "for", "from",
+                        "tuples", "vectors", "entries", "brackets"}
+# Python's glossary words that docstrings use as types (no Python inventory offline)
+_GLOSSARY = ["iterable", "sequence", "mapping", "callable", "generator", "path", "path-like", "file-like",
+             "array_like", "scalar", "contextmanager", "namedtuple"]
 
 # --- nitpicky, and what cannot resolve offline -----------------------------------------------------------------
 # intersphinx would fetch the inventories of Python, numpy, CasADi and python-control at build time; the build
@@ -83,6 +96,7 @@ numpydoc_xref_ignore = {"optional", "default", "of", "or", "shape", "type", "len
 nitpicky = True
 _BUILTIN_TYPES = sorted(n for n in dir(builtins) if isinstance(getattr(builtins, n), type))
 nitpick_ignore = [(role, name) for name in _BUILTIN_TYPES for role in ("py:class", "py:exc", "py:obj")]
+nitpick_ignore += [(role, word) for word in _GLOSSARY for role in ("py:obj", "py:class")]
 nitpick_ignore += [("py:obj", "None"), ("py:data", "None"), ("py:class", "None"), ("py:obj", "True"),
                    ("py:obj", "False")]
 nitpick_ignore_regex = [
@@ -92,7 +106,7 @@ nitpick_ignore_regex = [
      r"subprocess|threading|multiprocessing|numbers|datetime|logging|argparse|contextlib|functools)\..*"),
     # numpy's types and its docstring vocabulary (array_like, ndarray; numpy.typing)
     (r"py:(class|obj)", r"(numpy|np)\..*"),
-    (r"py:(class|obj)", r"(array_like|array-like|ndarray|dtype|scalar)"),
+    (r"py:(class|obj)", r"(ndarray|dtype)"),
     # CasADi's symbolic and Function types (casadi.SX, casadi.MX, casadi.Function, casadi.DM)
     (r"py:(class|obj)", r"(casadi|ca)\..*"),
     # python-control's systems (control.TransferFunction, control.StateSpace, control.NonlinearIOSystem)

@@ -1,10 +1,15 @@
-"""Sphinx helpers for the API reference (docs/api.md).
+"""Sphinx helpers for the API reference (docs/api.rst).
 
 ``.. toolbox-reexports:: PACKAGE`` renders a table of the names a package's ``__all__`` brings in from its
 submodules, each linked to the one place it is documented: the module that defines it (``obj.__module__``,
 or for a constant the module whose source assigns it).  Objects are described once, where they live, so a
 cross-reference such as ``:class:`~toolbox.errors.ModelError``` has exactly one target; the package page
 still lists its whole public namespace.
+
+A reference to a public path that is not where the object is described (``:func:`toolbox.learn```, the
+re-export of ``toolbox.learning.learn.learn``; or ``ModelError`` in a module that imports it from
+:mod:`toolbox.errors`) is resolved by importing it and pointing at its home (``missing-reference``): the same
+object, so the same page.  A name that does not import stays unresolved, and nitpicky reports it.
 """
 
 from __future__ import annotations
@@ -103,6 +108,86 @@ class ReexportsDirective(SphinxDirective):
         return container.children
 
 
+def _lookup(path: str):
+    """The object at dotted ``path`` (a module prefix, then attributes) and its home's dotted name, or None."""
+    parts = path.split(".")
+    if parts[0] != "toolbox":
+        return None
+    for i in range(len(parts), 0, -1):
+        modname = ".".join(parts[:i])
+        try:
+            obj = importlib.import_module(modname)
+        except ImportError:
+            continue
+        break
+    else:
+        return None
+    home = obj.__name__
+    for name in parts[i:]:
+        parent, obj = obj, getattr(obj, name, _MISSING)
+        if obj is _MISSING:
+            return None
+        if inspect.ismodule(obj):
+            home = obj.__name__
+        elif inspect.isclass(obj) or inspect.isroutine(obj):
+            mod, qual = getattr(obj, "__module__", None), getattr(obj, "__qualname__", None)
+            if not (mod and qual) or "<" in qual:
+                return None
+            # a method of a re-exported class: the class's home and the method's name
+            home = f"{mod}.{qual}" if inspect.ismodule(parent) or inspect.isclass(obj) else f"{home}.{name}"
+        elif inspect.ismodule(parent):
+            const_home = _home_of_constant(parent.__name__, name, obj) or parent.__name__
+            home = f"{const_home}.{name}"
+        else:
+            home = f"{home}.{name}"
+    return obj, home
+
+
+_MISSING = object()
+
+
+def _resolve_reexport(app, env, node, contnode):
+    if node.get("refdomain") != "py":
+        return None
+    target = node["reftarget"].lstrip(".~")
+    modname, clsname = node.get("py:module"), node.get("py:class")
+    candidates = [target]
+    if modname:
+        candidates += [f"{modname}.{clsname}.{target}"] if clsname else []
+        candidates.append(f"{modname}.{target}")
+    py = env.domains["py"] if hasattr(env, "domains") else env.get_domain("py")
+    for cand in candidates:
+        found = _lookup(cand)
+        if found is None or found[1] == cand and cand == target:
+            continue
+        home = found[1]
+        resolved = py.resolve_xref(env, node["refdoc"], app.builder, node["reftype"], home, node, contnode)
+        if resolved is not None:
+            return resolved
+    return None
+
+
+def _prefer_modules(original):
+    """autosummary reads ``toolbox.sysid.fit`` as the function ``fit`` that ``toolbox.sysid`` re-exports under its
+    module's name (``from .fit import fit``); a listed toolbox name that is a module is documented as the module."""
+
+    def import_by_name(name, *args, **kwargs):
+        if name.startswith("toolbox."):
+            try:
+                mod = importlib.import_module(name)
+            except ImportError:
+                pass
+            else:
+                return mod, None, name
+        return original(name, *args, **kwargs)
+
+    return import_by_name
+
+
 def setup(app):
+    import sphinx.ext.autosummary as autosummary
+
+    autosummary._import_by_name = _prefer_modules(autosummary._import_by_name)
     app.add_directive("toolbox-reexports", ReexportsDirective)
+    app.connect("missing-reference", _resolve_reexport)
     return {"parallel_read_safe": True, "parallel_write_safe": True}

@@ -8,7 +8,7 @@ the loop's signal names, so nothing is retyped by hand.
 
 * :func:`disturbance_to_error`: H_DE (no DOB) and H'_DE (with the DOB), from the input
   disturbance ``d_ext`` to ``e`` (eqs. (28), (32)).
-* :func:`eq28_gap`: |H'_DE - H_DE (1 - z^-p Q_d)| / |H_DE| over frequency; zero to
+* :func:`eq28_gap`: ``|H'_DE - H_DE (1 - z^-p Q_d)|`` / ``|H_DE|`` over frequency; zero to
   rounding when model = plant (the DOB turns d into (1 - z^-p Q_d) d), and the measured
   gap under model mismatch.
 * :func:`closed_loop_poles`, :func:`dob_inner_loop_poles`: robust stability over a grid.
@@ -65,7 +65,7 @@ def fit_alternating_decay(u: np.ndarray, Ts: float, t_start: float = 0.0, t_end:
     sign-alternating mode riding on a slowly varying signal.
 
     The half first difference removes the slow part to first order (its residue is
-    |du/dt| Ts / 2) and keeps the alternating amplitude.  Returns ``c``, ``tau`` and
+    ``|du/dt|`` Ts / 2) and keeps the alternating amplitude.  Returns ``c``, ``tau`` and
     the RMS relative residual of the log-linear fit.
     """
     u = np.asarray(u, dtype=float)
@@ -180,8 +180,8 @@ def eq28_gap(scenario, w: np.ndarray, theta: float = 1.0, theta_m: float = 1.0, 
     """The two sides of eq. (28) and their gaps over ``w``.
 
     Returns H_DE, H'_DE and the prediction H_DE (1 - z^-p Q_d) (p: the DOB's delay, 1 for
-    the paper's plant), the complex relative gap |H'_DE - pred| / |H_DE| and the magnitude
-    gap | |H'_DE| - |pred| | / |H_DE|.  All three use the same, true plant.
+    the paper's plant), the complex relative gap ``|H'_DE - pred|`` / ``|H_DE|`` and the magnitude
+    gap | ``|H'_DE|`` - ``|pred|`` | / ``|H_DE|``.  All three use the same, true plant.
     """
     H = freq_response(disturbance_to_error(scenario, method, theta, theta_m, switched), w, scenario.Ts)
     Hd = freq_response(disturbance_to_error(scenario, method + "+dob", theta, theta_m, switched), w, scenario.Ts)
@@ -255,7 +255,7 @@ def dob_inner_loop_poles(scenario, theta: float = 1.0, theta_m: float = 1.0, swi
 
 
 def stability_margin(poles: np.ndarray, exclude: Sequence[complex] = (), tol: float = 1e-6) -> float:
-    """1 - max |p| over ``poles`` (positive when all are strictly inside the unit circle),
+    """1 - max ``|p|`` over ``poles`` (positive when all are strictly inside the unit circle),
     leaving out poles within ``tol`` of ``exclude``.
 
     The DOB's inner loop makes the plant behave like its model, so it keeps the model's own
@@ -283,7 +283,7 @@ def frozen_points(scenario, method) -> list[tuple[float, float]]:
     the estimating methods (vpm, mvpm with every gain equal) the matched pairs and also every mismatched
     pair of a 3 x 3 grid: an estimator that compensates a wrong model does not sit at theta (on Fig. 5(e)
     with Q_d at 110 Hz the loop with P' is stable at every matched theta and unstable at theta = 1.1,
-    theta_m = 0.8, |p| = 1.066, where theta_hat spends half of the run)."""
+    theta_m = 0.8, ``|p|`` = 1.066, where theta_hat spends half of the run)."""
     m = method if isinstance(method, Method) else parse_method(method)
     kind = m.kind
     b = scenario.method.bounds

@@ -172,7 +172,7 @@ def check_identification(scenario: Scenario, method: Method) -> bool:
     it is u), so phi = P[u] misses P[d] of any unmeasured input force d.  On the paper's single integrator that
     gap grows like d t; on a double integrator (the model of a motion axis, 1/(m s^2)) like d t^2 / 2.
     Measured on fig5b with P = ZOH of 1/s^2 and its PD, d = 0.01 constant, vpm:zpetc+dob, every estimator:
-    max |y / theta - phi| = 0.5 after 10 s, 8 after 40 s, 128 after 160 s, theta_hat at a bound 87 % of the
+    max ``|y / theta - phi|`` = 0.5 after 10 s, 8 after 40 s, 128 after 160 s, theta_hat at a bound 87 % of the
     time, RMS theta error 0.21 (the paper's plant: 0.047, 0.197; 20 %; 0.16).  A warning, not a refusal: with
     no such force and theta on the output, phi = y / theta exactly (gap 2e-16, RMS theta error 1e-5 by the
     closed form over 40 s).  Bounded instead: ``parallel_loop`` (gap 0.094 over 160 s; RMS theta error 0.13

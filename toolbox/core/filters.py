@@ -30,7 +30,7 @@ from .systems import as_tf, check_stable, coefficients
 __all__ = ["DC_GAIN_TOL", "FILTER_KINDS", "FilterSpec", "PAPER_Q", "butterworth_table", "butter2", "cutoff_designable",
            "CutoffDesign"]
 
-#: |Q(1) - 1| must not exceed this (the paper's (44), printed to 4 digits, is at 0).
+#: ``|Q(1) - 1|`` must not exceed this (the paper's (44), printed to 4 digits, is at 0).
 DC_GAIN_TOL = 1e-4
 FILTER_KINDS = ("coefficients", "butterworth")
 

@@ -72,17 +72,17 @@ __all__ = [
 
 #: Two sampling times are the same when they agree to this relative tolerance.
 DT_RTOL = 1e-12
-#: A pole is unstable when |p| > 1 + UNSTABLE_POLE_TOL.  numpy places the paper's
+#: A pole is unstable when ``|p|`` > 1 + UNSTABLE_POLE_TOL.  numpy places the paper's
 #: integrator of eq. (36) at 1.000000000000002, so the tolerance must exceed ~1e-15.
 UNSTABLE_POLE_TOL = 1e-9
-#: A pole with | |p| - 1 | <= CIRCLE_TOL lies on the unit circle.
+#: A pole with | ``|p|`` - 1 | <= CIRCLE_TOL lies on the unit circle.
 CIRCLE_TOL = 1e-6
 #: Two poles on the unit circle closer than this count as one repeated pole.
 #: numpy's roots of a double root split by ~sqrt(machine eps) ~ 1.5e-8 (times the
 #: coefficient scale), so 1e-5 catches them with room to spare.
 REPEATED_POLE_TOL = 1e-5
 #: The denominator has a pole at z = 1 of multiplicity m when its first m Taylor coefficients about z = 1
-#: (den(z) = sum_j c_j (z - 1)^j, c_j = den^(j)(1) / j!) satisfy |c_j| <= INTEGRATOR_TOL * sum|den|.  Decided on
+#: (den(z) = sum_j c_j (z - 1)^j, c_j = den^(j)(1) / j!) satisfy ``|c_j|`` <= INTEGRATOR_TOL * sum|den|.  Decided on
 #: the coefficients, not on the roots: numpy splits a double root at 1 into 1 +- ~1e-8..1e-6 (a root of
 #: (z - 1)^2 (z + 1) lands at 1 + 5e-9, past UNSTABLE_POLE_TOL), while c_0 and c_1 come out of exact synthetic
 #: division below 1e-16 for every ZOH of 1/s^2 (times a lag or a resonance) measured.
@@ -305,10 +305,10 @@ def stability(tf_or_den: control.TransferFunction | Sequence[float],
     Returns
     -------
     kind : {"stable", "marginal", "unstable"}
-        ``unstable``: a pole with |p| > 1 + UNSTABLE_POLE_TOL, a repeated pole on the unit circle (within
+        ``unstable``: a pole with ``|p|`` > 1 + UNSTABLE_POLE_TOL, a repeated pole on the unit circle (within
         CIRCLE_TOL) other than z = 1, or more than ``max_integrators`` poles at z = 1 (a triple integrator).
         ``marginal``: simple poles on the circle and up to a double pole at z = 1 (integrators, as in the
-        paper's plant (36) or a double integrator).  ``stable``: all |p| < 1.
+        paper's plant (36) or a double integrator).  ``stable``: all ``|p|`` < 1.
     culprits : ndarray
         The poles that decided the classification (empty for ``stable``; a pole at z = 1 as 1.0 exactly).
     """
@@ -356,7 +356,7 @@ def check_stable(tf: control.TransferFunction, name: str, allow_unstable: bool =
 
 
 def split_zeros(tf: control.TransferFunction, radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Split the zeros into cancelable (|z| < radius) and uncancelable (|z| >= radius).
+    """Split the zeros into cancelable (``|z|`` < radius) and uncancelable (``|z|`` >= radius).
 
     With ``radius = 1`` the uncancelable zeros are those on or outside the unit
     circle, which an exact inverse (eqs. (4), (7)) would turn into unstable or

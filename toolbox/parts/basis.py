@@ -44,7 +44,7 @@ the loop, from rest, and the RLS step is
     K = P phi / (lambda + phi^T P phi),  theta(k+1) = theta(k) + K (z(k) - phi^T theta(k)),
     P(k+1) = (P - K phi^T P) / lambda.
 
-So theta(k) minimises sum_{i<k} lambda^(k-1-i) (e_0(i) - phi(i)^T theta)^2 plus the prior, which is ||e||^2 over
+So theta(k) minimises sum_{i<k} lambda^(k-1-i) (e_0(i) - phi(i)^T theta)^2 plus the prior, which is ``||e||^2`` over
 samples 0..k-1 with a constant theta: with lambda = 1 it reaches what one trial of ILC with basis functions
 (W_d = 0) reaches, without the trial (tests/test_basis.py: to 1e-7, short of the last sample).  The regression
 is exact on the model; on a plant theta P, J differs (less so with the DOB, which holds the loop near the
@@ -157,7 +157,7 @@ def basis_matrix(r: np.ndarray, N: int, Ts: float, terms: Sequence[str]) -> np.n
 
 
 def fit_theta(psi: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """theta_ff = argmin ||Psi theta - target||_2 (numpy's least squares; refused where Psi has no full rank)."""
+    """theta_ff = argmin ``||Psi theta - target||_2`` (numpy's least squares; refused where Psi has no full rank)."""
     theta, _, rank, sv = np.linalg.lstsq(psi, target, rcond=None)
     if rank < psi.shape[1]:
         raise ModelError(f"bf: the basis has rank {rank} over this reference for {psi.shape[1]} terms (singular values "

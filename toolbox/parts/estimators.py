@@ -29,8 +29,8 @@ Estimators
     kappa > 0 the law as printed *climbs* J.  ``update = "gradient_sign"`` (default) uses
     the descent direction ``s_j = -sign(eps_j * deps_j/dtheta) = sign(eps_j * phi)``.
     ``update = "difference_sign"`` reads the dot as the change between steps,
-    ``deps_j = eps_j - eps_{j-1}``: the direction is kept while |eps| falls and reversed
-    when ``eps_j * deps_j > 0`` (|eps| grew), an extremum-seeking probe that needs no
+    ``deps_j = eps_j - eps_{j-1}``: the direction is kept while ``|eps|`` falls and reversed
+    when ``eps_j * deps_j > 0`` (``|eps|`` grew), an extremum-seeking probe that needs no
     sign of phi; the first probe goes up.  Both descend J (tests).
 ``closed_form``
     ``theta = clip(y / phi, lo, hi)``.
@@ -439,8 +439,8 @@ def run_numpy(kind: str, settings: EstimatorSettings, y: np.ndarray, phi: np.nda
     """The estimator over a recorded (y, phi) trajectory, one numpy call per sample (open loop).
 
     Returns ``theta_hat`` and the per-sample diagnostics: ``steps`` (evaluations of J; 0 where the
-    guard holds theta) and, for the seek, ``delta_stop`` (1 where |eps_j| < delta ended the seek)
-    and ``xi_stop`` (1 where the increment bound |xi| <= xi_max ended it).  Replaying a closed-loop
+    guard holds theta) and, for the seek, ``delta_stop`` (1 where ``|eps_j|`` < delta ended the seek)
+    and ``xi_stop`` (1 where the increment bound ``|xi|`` <= xi_max ended it).  Replaying a closed-loop
     run's (y_meas, phi) gives that run's theta_hat exactly (the operations are the loop's)."""
     N = len(y)
     ek = estimator_kind(kind)

@@ -54,7 +54,7 @@ INVERSE_DOCS = {
     "fir": "an optimal FIR inverse with preview by least squares / QP ([method.fir])",
 }
 assert tuple(INVERSE_DOCS) == INVERSES
-#: Zeros with |z| < radius are cancelable (default 1.0: those strictly inside the unit circle).
+#: Zeros with ``|z|`` < radius are cancelable (default 1.0: those strictly inside the unit circle).
 DEFAULT_ZERO_RADIUS = 1.0
 #: An uncancelable zero this close to the unit circle cannot be mirrored by ZMETC.
 ZMETC_CIRCLE_TOL = 1e-9
@@ -74,7 +74,7 @@ def exact_inverse(model: control.TransferFunction, name: str = "model",
     Raises
     ------
     UnstableModelError
-        ``model`` has zeros that are not cancelable (|z| >= ``radius``; by default on or
+        ``model`` has zeros that are not cancelable (``|z|`` >= ``radius``; by default on or
         outside the unit circle).
     """
     num, den = coefficients(model)
@@ -120,7 +120,7 @@ def approximate_inverse(model: control.TransferFunction, kind: str = "zpetc", ra
     """A causal (approximate) inverse G_c of ``model`` and its preview p: u_ff(k) = G_c[r](k + p).
 
     With P(z^-1) = z^-d B^a(z^-1) B^u(z^-1) / A(z^-1) (Tomizuka 1987), B^u holding the zeros
-    with |z| >= ``radius`` (s of them, B^u monic in z^-1) and B^u*(z^-1) = z^-s B^u(z) its
+    with ``|z|`` >= ``radius`` (s of them, B^u monic in z^-1) and B^u*(z^-1) = z^-s B^u(z) its
     coefficient-reversed polynomial:
 
     ``exact``      G_c = A / B,                                 p = d   (only if s = 0)
@@ -187,7 +187,7 @@ class FIRSettings:
     top of the fitted band (default pi / (2 Ts), half the Nyquist frequency: above it the inverse of
     a servo plant only amplifies noise); ``grid`` "log" (default, from ``w_min``, default w_max / 1000)
     or "linear"; ``n_freq`` grid points (default 400); ``u_max``, if given,
-    bounds |u_ff| on the scenario's reference (then the design is a QP).  The defaults suit the
+    bounds ``|u_ff|`` on the scenario's reference (then the design is a QP).  The defaults suit the
     unstable-zero study's plant (a stable-zero tail of a few samples, an unstable zero at -3.4
     whose mirrored response decays by 3.4 per sample); a plant with slower zeros needs more taps.
     """
@@ -218,7 +218,7 @@ class FIRSettings:
 
 def _fir_bounded(M: np.ndarray, b: np.ndarray, c: np.ndarray, U: np.ndarray, u_max: float, x0: np.ndarray
                  ) -> tuple[np.ndarray, str]:
-    """:func:`fir_inverse`'s QP with the bound active: min |M x - b|^2 s.t. c . x = 1 and |U x| <= u_max (U x is
+    """:func:`fir_inverse`'s QP with the bound active: min ``|M x - b|^2`` s.t. c . x = 1 and ``|U x|`` <= u_max (U x is
     u_ff on the reference), warm-started at the unbounded solution ``x0``; the solution and its status.  An
     inaccurate end (OSQP's, on an ill-conditioned FIR basis) is one UserWarning saying how far the bound holds."""
     import warnings
@@ -250,8 +250,8 @@ def fir_inverse(model, taps: int, preview: int, w_max: float | None = None, n_fr
     """The FIR feedforward with ``taps`` taps and ``preview`` samples of preview that minimises the
     tracking error over a frequency grid, as a QP (cvxpy, solved with OSQP):
 
-        min_h  sum_k |P(e^jw_k) H(e^jw_k) e^(j w_k p) - 1|^2,   w_k on [w_min, w_max],
-        s.t.   unit DC gain, and |u_ff| <= u_max on ``reference`` (if given),
+        min_h  sum_k ``|P(e^jw_k) H(e^jw_k) e^(j w_k p) - 1|^2``,   w_k on [w_min, w_max],
+        s.t.   unit DC gain, and ``|u_ff|`` <= u_max on ``reference`` (if given),
 
     with H(z) = sum_i h_i z^-i and u_ff(k) = H[r](k + p).  ``grid = "log"`` (the default) spaces the
     w_k logarithmically from ``w_min`` (default w_max / 1000): equal weight per decade, where tracking

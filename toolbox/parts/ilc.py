@@ -9,7 +9,7 @@ and with e_j the measured error of trial j the update is
 
     u_{j+1} = Q[ u_j + L[e_j] ]                                            (Bristow et al. 2006)
 
-with a zero-phase Q (forward-backward filtering of a chosen filter, so Q(w) = |Q_f(e^jw)|^2) and a
+with a zero-phase Q (forward-backward filtering of a chosen filter, so Q(w) = ``|Q_f(e^jw)|^2``) and a
 learning operator L, applied offline to the whole recorded trial (non-causal is allowed):
 
 ``inverse``
@@ -32,7 +32,7 @@ Q filter diverged at the last sample, by 10x per trial, measured).
         A_j = Psi_j^T J^T W_e J Psi_j,
 
     the norm-optimal update of van de Wijdeven and Bosgra (2010), with gamma = 1 by default.  It
-    minimises ||e_{j+1}||^2_We + ||theta_{j+1} - theta_j||^2_Wd on the model and puts no penalty on the
+    minimises ``||e_{j+1}||^2_We`` + ``||theta_{j+1} - theta_j||^2_Wd`` on the model and puts no penalty on the
     size of theta (that would add a term W_th theta to the numerator and bias the fixed point).  J is the
     loop from the feedforward u_ff to y on the model (theta = 1): P S for a one-degree-of-freedom
     controller, the two-degree-of-freedom controller's loop for cascade and two_dof, and with ``+dob``
@@ -49,9 +49,9 @@ Q filter diverged at the last sample, by 10x per trial, measured).
     terms do not change), has a condition number above ``max_condition`` is refused with
     :class:`BasisConditionError`.  ``q_filter``, ``u_max`` and the signal weights do not apply.
 ``norm_optimal``
-    u_{j+1} = argmin w_e ||e_{j+1}||^2 + s^2 (w_du ||u_{j+1} - u_j||^2 + w_u ||u_{j+1}||^2),
-    s = ||T_lift||_2,
-    s.t. |u| <= u_max, with e_{j+1} = e_j - T_lift (u_{j+1} - u_j) on the lifted (Toeplitz) system:
+    u_{j+1} = argmin w_e ``||e_{j+1}||^2`` + s^2 (w_du ``||u_{j+1} - u_j||^2`` + w_u ``||u_{j+1}||^2``),
+    s = ``||T_lift||_2``,
+    s.t. ``|u|`` <= u_max, with e_{j+1} = e_j - T_lift (u_{j+1} - u_j) on the lifted (Toeplitz) system:
     a QP (:class:`NormOptimalUpdate`): its Hessian factored once per trial length, each trial two triangular
     solves, or with ``u_max`` an exact active-set solve warm-started from the last trial (OSQP where that does
     not settle); the cvxpy problem as written is kept as ``backend="cvxpy"`` to check it against.
@@ -59,7 +59,7 @@ Q filter diverged at the last sample, by 10x per trial, measured).
 Before running, the sufficient condition for monotonic convergence in the 2-norm,
 ``sup_w |Q (1 - L T)| < 1``, is evaluated with python-control on a frequency grid; when it fails
 a :class:`ILCConvergenceWarning` is issued (or :class:`ILCConvergenceError` raised, with
-``on_violation = "error"``).  During the trials a growth of ||e_j|| beyond ``divergence_factor``
+``on_violation = "error"``).  During the trials a growth of ``||e_j||`` beyond ``divergence_factor``
 times its first value stops the run and reports ``diverged``.
 
 Every trial runs through the rolled CasADi loop (:func:`toolbox.run.simulate.simulate`); trials may
@@ -95,7 +95,7 @@ ON_VIOLATION = ("warn", "error", "ignore")
 
 
 class ILCConvergenceWarning(UserWarning):
-    """The sufficient monotonic-convergence condition sup |Q (1 - L T)| < 1 fails."""
+    """The sufficient monotonic-convergence condition sup ``|Q (1 - L T)|`` < 1 fails."""
 
 
 class ILCConvergenceError(ToolboxError, ValueError):
@@ -209,8 +209,8 @@ def apply_q(settings: ILCSettings, Ts: float, x: np.ndarray) -> np.ndarray:
     """The zero-phase Q: forward then backward filtering, both from rest, the trial padded with zeros.
 
     On the trial this is H^T H (H the lower-triangular Toeplitz matrix of the filter's impulse
-    response on the padded trial), a symmetric operator of norm <= sup |Q_f|^2 = 1, whose
-    frequency response is |Q_f(e^jw)|^2.  scipy.signal.filtfilt is not used: its odd-reflection
+    response on the padded trial), a symmetric operator of norm <= sup ``|Q_f|^2`` = 1, whose
+    frequency response is ``|Q_f(e^jw)|^2``.  scipy.signal.filtfilt is not used: its odd-reflection
     padding and steady-state initial conditions turn the learned start-up spike of an inverse
     (u_ff(0) ~ 700 here) into a low-frequency bump, and the trials diverged with it (measured).
     """
@@ -260,10 +260,10 @@ def learning_operator(scenario, settings: ILCSettings):
 
 
 def convergence_bound(scenario, settings: ILCSettings, n: int = 3000) -> dict[str, Any]:
-    """sup_w |Q(w) (1 - L(w) T(w))| on a log grid to Nyquist (python-control frequency responses).
+    """sup_w ``|Q(w) (1 - L(w) T(w))|`` on a log grid to Nyquist (python-control frequency responses).
 
     For ``norm_optimal`` (and ``nlp``) the update is monotone on the model by construction (its cost includes
-    ||e_{j+1}||^2 and the previous input is feasible), so the bound is reported as 0.
+    ``||e_{j+1}||^2`` and the previous input is feasible), so the bound is reported as 0.
     T is P/(1 + P C), the loop without the DOB: for ``FF+dob+ilc`` the DOB reshapes T below Q_d's
     bandwidth and this bound is that of the loop without it (not re-derived for the DOB).
     """
@@ -307,14 +307,14 @@ class NormOptimalUpdate:
     """The lifted norm-optimal update (law ``norm_optimal``), built once per trial length;
     :func:`toolbox.run.trials.run_trials` and :func:`toolbox.learn` call it after each trial.
 
-    With T the lifted (lower-triangular Toeplitz) process sensitivity and s = ||T||_2^2, the cost of the module
+    With T the lifted (lower-triangular Toeplitz) process sensitivity and s = ``||T||_2^2``, the cost of the module
     docstring is u^T H u - 2 g^T u + const with
 
         H = w_e T^T T + s (w_du + w_u) I,     g = w_e T^T (e_j + T u_j) + s w_du u_j,
 
     so without ``u_max`` the update is u_{j+1} = H^-1 g: H (symmetric positive definite when w_du + w_u > 0, or
     when T is invertible) is Cholesky-factored once and each trial is two triangular solves.  With ``u_max`` it
-    is the box-constrained QP min u^T H u - 2 g^T u, |u| <= u_max, solved exactly by block principal pivoting
+    is the box-constrained QP min u^T H u - 2 g^T u, ``|u|`` <= u_max, solved exactly by block principal pivoting
     from the last trial's active set (a Cholesky of the free block a step), with OSQP (set up once, P = 2 H,
     A = I, only q updated) where that does not settle.
 
@@ -401,7 +401,7 @@ class NormOptimalUpdate:
         return x if x is not None else self._osqp_solve(g)
 
     def _box_qp(self, g: np.ndarray) -> np.ndarray | None:
-        """min x^T H x - 2 g^T x, |x| <= u_max, by block principal pivoting (Judice & Pires 1994) from the last
+        """min x^T H x - 2 g^T x, ``|x|`` <= u_max, by block principal pivoting (Judice & Pires 1994) from the last
         trial's active set: on a guess of the samples at a bound, the free ones solve H_ff x_f = g_f - H_fa x_a
         exactly (Cholesky); free ones past a bound join it, bound ones whose multiplier has the wrong sign leave
         it, until the KKT conditions hold.  None when it does not settle in :data:`BOX_QP_ITERATIONS` (then OSQP

@@ -32,8 +32,8 @@ def _thaw(pairs: tuple) -> dict[str, Any]:
 class NLPSettings:
     """``[ilc.nlp]``: the optimisation-based law ``nlp`` (:mod:`toolbox.run.nlp_ilc` states the two problems).
 
-    ``weight_dt`` and ``weight_s`` are relative to s = max_w |T(e^jw)|^2 of the model's process sensitivity (the
-    lifted law's ||T_lift||^2 for long trials), so that they mean the same on any plant scale; ``relative =
+    ``weight_dt`` and ``weight_s`` are relative to s = max_w ``|T(e^jw)|^2`` of the model's process sensitivity (the
+    lifted law's ``||T_lift||^2`` for long trials), so that they mean the same on any plant scale; ``relative =
     false`` takes them as they are."""
 
     weight_e: float = 1.0           # W_e on r - y_model

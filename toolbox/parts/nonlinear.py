@@ -12,7 +12,7 @@ Two ways to give f:
 * **the axis library** (``[plant.params]`` without ``ode``): a mass M driven through a gain g, with viscous
   friction F_v, Coulomb friction F_c (``friction = "sign"``, or ``"tanh"`` with ``velocity_scale`` v_s:
   F_c tanh(v / v_s)), an optional Stribeck term F_s exp(-(v / v_st)^2) with the same sign function, a
-  constant force ``offset`` and a drive ``saturation`` |u| <= u_max::
+  constant force ``offset`` and a drive ``saturation`` ``|u|`` <= u_max::
 
       q' = v,   M v' = g (sat(u) + d) - F_v v - F_c s(v) - F_s exp(-(v / v_st)^2) s(v) - offset
 
@@ -369,7 +369,7 @@ class InverseDynamicsFeedforward(Block):
     reference at Ts over the interval the held u(k) acts on: v(k) = (r(k+1) - r(k)) / Ts, the mean velocity
     over [k, k+1], and a(k) = (r(k+2) - 2 r(k+1) + r(k)) / Ts^2, the second difference centred on k + 1 (what a
     zero-order-hold double integrator needs: r(k+2) - 2 r(k+1) + r(k) = Ts^2 (a(k) + a(k+1)) / 2), so the block
-    previews 2 samples; for a C^2 reference the stencil's offset is O(Ts |r'''|).  s is the plant's sign
+    previews 2 samples; for a C^2 reference the stencil's offset is O(Ts ``|r'''|``).  s is the plant's sign
     function (sign, or tanh with its velocity scale).  A 2-DOF controller's C_y[r] is added by the loop
     (toolbox.assembly.assemble), as for every feedforward."""
 

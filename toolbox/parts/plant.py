@@ -223,7 +223,7 @@ class VariableGainPlant(Block):
 class Actuator(Block):
     """Optional actuator limits (``[actuator] limit, rate_limit``): u = sat(u_cmd).
 
-    ``limit`` bounds |u|; ``rate_limit`` bounds |u(k) - u(k-1)| / Ts (units per second,
+    ``limit`` bounds ``|u|``; ``rate_limit`` bounds ``|u(k) - u(k-1)|`` / Ts (units per second,
     u(-1) = 0).  Everything downstream (the plant, QS, the DOB) sees the applied u, which
     is the DOB's anti-windup: it never mistakes the saturation for a disturbance.
     """
@@ -371,7 +371,7 @@ def _plant_kinds() -> dict[str, tuple[str, list[KeyRow]]]:
 
 @dataclass(frozen=True)
 class ActuatorSpec:
-    """``[actuator]``: optional |u| <= limit and |du/dt| <= rate_limit (:class:`Actuator`)."""
+    """``[actuator]``: optional ``|u|`` <= limit and ``|du/dt|`` <= rate_limit (:class:`Actuator`)."""
 
     limit: float | None = None
     rate_limit: float | None = None

@@ -41,7 +41,7 @@ On a double integrator (a motion axis, 1/(m s^2)) the gap of ``u`` grows as d t^
 an IdentificationWarning (:func:`toolbox.assembly.validate.check_identification`, with the measurements).
 
 No choice removes the bias while theta varies.  Over 10^6 samples with (43)
-(``python -m toolbox study long_run``) the gap |y / theta - phi| of ``u`` grows without bound
+(``python -m toolbox study long_run``) the gap ``|y / theta - phi|`` of ``u`` grows without bound
 (1.95 in the first 10^5 samples, 19.5 in the last), while ``u_minus_ud`` (0.030) and
 ``parallel_loop`` (0.18) stay bounded.  The default is ``u``: the only one that
 identifies theta correctly when the model structure holds (the paper's Fig. 4(a)-(c)),
@@ -312,9 +312,9 @@ class EstimatorBlock(Block):
         ``level``: y_meas(k) and phi(k), the paper's (10).  ``differenced``: delta y = theta delta phi, with
         delta y = y_meas(k) - y_meas(k-1) and delta phi = phi(k) - phi(k-1): a constant output offset b
         (y = theta phi + b) cancels, and so does any term that is constant over a sample; what remains is
-        identified where delta phi is excited (the guard is then on |delta phi|: ``EstimatorBlock.guard``,
-        by default 1e-3 of max |delta r|, toolbox.assembly.assemble).  An input-side offset or Coulomb friction enters
-        through the plant (P[1] is a ramp on an integrating plant, whose difference is constant, not zero):
+        identified where delta phi is excited (the guard is then on ``|delta phi|``: ``EstimatorBlock.guard``,
+        by default 1e-3 of max ``|delta r|``, toolbox.assembly.assemble).  An input-side offset or Coulomb friction
+        enters through the plant (P[1] is a ramp on an integrating plant, whose difference is constant, not zero):
         differencing does not remove those."""
         if self.identification == "differenced":
             return s["y_meas"] - x["y_prev"], s["phi"] - x["phi_prev"]

@@ -46,7 +46,7 @@ def basis_response(scenario, psi: np.ndarray, dob: bool, theta: float = 1.0) -> 
 class BasisLearning:
     """The norm-optimal basis-function update of one trial's reference (module docstring, law ``bf``).
 
-    ``step(e)`` solves min ||W_e^1/2 (e - J Psi dtheta)||^2 + ||W_d^1/2 dtheta||^2 as the stacked least-squares
+    ``step(e)`` solves min ``||W_e^1/2 (e - J Psi dtheta)||^2`` + ``||W_d^1/2 dtheta||^2`` as the stacked least-squares
     problem (numpy's SVD), not by the normal equations, whose condition number is the square."""
 
     terms: tuple[str, ...]

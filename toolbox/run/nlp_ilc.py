@@ -13,7 +13,7 @@ scenario's ``[model]`` is the model where one is given.  The law never sees the 
 = y_nom(u) + alpha, fed back as the sensor's reading (the plant block's noise channel).  From the trial (its
 applied u and measured y), with y_nom[u] the nominal model run open loop on the applied u,
 
-    alpha = argmin ||y_meas - y_nom[u] - alpha||^2 + lambda ||D alpha||^2
+    alpha = argmin ``||y_meas - y_nom[u] - alpha||^2`` + lambda ``||D alpha||^2``
 
 (D the first difference): a linear regularised least squares, solved exactly; with lambda = 0, alpha is the
 residual itself and the corrected model reproduces the trial.  Output by default, because it needs no inverse
@@ -23,7 +23,7 @@ of the model (an input correction is a deconvolution through it) and it absorbs 
 ``correction = "input"`` (gILC's tutorials): alpha is an *additive input* signal, added where the input
 disturbance d enters the plant (after the drive; in the units of u), y_model = y_nom(u + alpha).  Then
 
-    alpha = argmin ||y_meas - y_nom[u + alpha]||^2 + lambda ||D alpha||^2
+    alpha = argmin ``||y_meas - y_nom[u + alpha]||^2`` + lambda ``||D alpha||^2``
 
 is itself an NLP through the nominal model, run open loop on the applied u (multiple shooting over the plant's
 sample Function, IPOPT, warm-started from the last trial's alpha).  It explains a wrong mass or friction
@@ -39,15 +39,15 @@ parameters are not the plant's (an identified model, or gILC's tutorial with its
 
 **2. Control.**  With e_model(U) = r - y_model(U; alpha) through the model's closed loop,
 
-    min_U  w_e ||e_model(U)||^2 + w_dt ||U - U_prev||^2 + w_s ||D U||^2
-    s.t.   |u_model(k)| <= [actuator] limit,  |u_model(k) - u_model(k-1)| <= rate_limit Ts,
+    min_U  w_e ``||e_model(U)||^2`` + w_dt ``||U - U_prev||^2`` + w_s ``||D U||^2``
+    s.t.   ``|u_model(k)|`` <= [actuator] limit,  ``|u_model(k) - u_model(k-1)|`` <= rate_limit Ts,
 
 U the whole feedforward of the next trial, solved by IPOPT through CasADi with exact sparse derivatives and
 ``bound_relax_factor = 0`` (the limit holds on the model to IPOPT's tolerance), by multiple shooting: the states
 X (nx x N) are variables and the sample Function is mapped over the N samples (``Function.map``), never
 unrolled.  The NLP is built once per scenario and trial length with (U_prev, alpha, r) as parameters, and each
 trial is warm-started from the previous solution.  **The objective's scale** c (a constant: the minimiser is
-the same) is a choice, ``scaling``: ``"error_norm"`` (the default) divides by ||e_j||^2, a cost of order one;
+the same) is a choice, ``scaling``: ``"error_norm"`` (the default) divides by ``||e_j||^2``, a cost of order one;
 ``"gradient"`` multiplies by 50 / (w_e max|e_j|), so that its gradient peaks at IPOPT's scaling ceiling of 100
 and ``tol`` means the same on any plant, error size and N.  IPOPT stops on the gradient, so with "error_norm"
 the stop loosens as N grows: on gILC's pendulum (N = 2000, tol 1e-10) the plan ended 1.1 off the exact model
@@ -292,7 +292,7 @@ class NLPUpdate:
 
     def plan(self, r: np.ndarray) -> np.ndarray:
         """The first trial's U of ``first = "plan"``: the control step on the uncorrected model (alpha = 0, U_prev
-        = 0), its objective divided by ||r||^2 (the error of u_ff = 0 on the model, to first order)."""
+        = 0), its objective divided by ``||r||^2`` (the error of u_ff = 0 on the model, to first order)."""
         r = np.asarray(r, float)
         return self._control(np.zeros(self.N), np.zeros(self.N), r, self._scale(r))
 

@@ -4,7 +4,7 @@
 RMS tracking error with respect to the smooth design parameters, against Richardson-extrapolated
 central finite differences (steps of 2% and 1% of each value), for the raw oracle with the DOB and for
 the VPM with the DOB and the ``qp`` estimator (rho > 0: no sign or argmin on the path).  A component
-is checked when |g_i| > 1e-8 ||g||; smaller ones (e.g. Q_d in the oracle loop, which without a
+is checked when ``|g_i|`` > 1e-8 ``||g||``; smaller ones (e.g. Q_d in the oracle loop, which without a
 disturbance has nothing to reject) are listed but not judged.  The filters start at the paper's (44) stated as
 the design it is, the 62.5 Hz 2nd-order Butterworth at Ts = 4 ms (:data:`START_FILTER`): a filter given by
 coefficients has no cutoff to differentiate.
@@ -71,7 +71,7 @@ GRADIENT_CASES: dict[str, tuple[str, dict[str, Any], tuple[str, ...]]] = {
                     ("kp", "kd", "q_cutoff_hz", "q_d_cutoff_hz", "rho")),
 }
 
-#: a component of the gradient is judged when |g_i| > RELEVANT * ||g||
+#: a component of the gradient is judged when ``|g_i|`` > RELEVANT * ``||g||``
 RELEVANT = 1e-8
 
 

@@ -3,8 +3,8 @@
 H_DE (no DOB) and H'_DE (with the DOB) are assembled with ``control.interconnect`` from the
 simulator's own blocks (:mod:`toolbox.analysis`), for the plant gain over model gain
 theta / theta_m in [0.8, 1.4] and for P' (45) with the model P.  Reported: the magnitude gap
-| |H'_DE| - |H_DE (1 - z^-1 Q_d)| | / |H_DE|, its maximum, where it occurs and its maximum
-below 10 rad/s; the closed-loop stability margins (1 - max |pole|) with and without the DOB
+| ``|H'_DE|`` - ``|H_DE (1 - z^-1 Q_d)|`` | / ``|H_DE|``, its maximum, where it occurs and its maximum
+below 10 rad/s; the closed-loop stability margins (1 - max ``|pole|``) with and without the DOB
 and of the DOB's inner loop (leaving out the model's own integrator, which it keeps); the
 inverse's lightly damped pole at the plant zero and its start-up transient in u_ff.
 

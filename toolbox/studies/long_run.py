@@ -4,7 +4,7 @@
 the error bound, and the drift of the metrics between the first and the last 10^5 samples.
 (ii) Fig. 5(d) extended (the output-dependent disturbance (43)), for each ``qs_input``: how phi,
 the model output of the identification system, drifts from y / theta; per window of 10^5 samples,
-the maximum of |y / theta - phi|, and whether it stays bounded (the last window within twice the
+the maximum of ``|y / theta - phi|``, and whether it stays bounded (the last window within twice the
 second's).
 
 Writes ``table.md`` and ``long_run.json``.

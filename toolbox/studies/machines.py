@@ -14,9 +14,9 @@ squares with the same memory, and with the scenario's own closed form at level; 
 and ``fixed+dob+ilc:inverse``, and the optimisation-based ``fixed+ilc:nlp`` on the nominal model within the drive's
 limit (:mod:`toolbox.run.nlp_ilc`), the last of the scenario's trials, the same reference each trial).
 
-Reports per case and method: rms_e, max |e|, max |u|, the time the drive spends saturated (|u_cmd| at the
+Reports per case and method: rms_e, max ``|e|``, max ``|u|``, the time the drive spends saturated (``|u_cmd|`` at the
 ``[actuator] limit``), the fraction of samples theta_hat sits at a bound and its RMS error.  Writes
-``table.csv`` / ``table.md``, ``errors.png`` (|e(t)| of each case), ``theta.png`` (theta_hat(t) per
+``table.csv`` / ``table.md``, ``errors.png`` (``|e(t)|`` of each case), ``theta.png`` (theta_hat(t) per
 identification against the truth) and ``manifest.json`` (scenario hashes and the configuration).
 """
 

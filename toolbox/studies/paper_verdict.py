@@ -171,7 +171,7 @@ def _robustly_stable(sc: Scenario) -> bool:
     """The vpm+dob loop stable at every frozen (theta, theta_m) that :func:`toolbox.analysis.frozen_points`
     checks: the matched gains and every mismatched pair of a 3 x 3 grid over the bounds, with P and P' if the
     plant switches (an estimator that compensates a wrong model does not sit at theta_m = theta: on Fig. 5(e)
-    with Q_d at 110 Hz the loop with P' is unstable at theta = 1.1, theta_m = 0.8, |p| = 1.066)."""
+    with Q_d at 110 Hz the loop with P' is unstable at theta = 1.1, theta_m = 0.8, ``|p|`` = 1.066)."""
     return not unstable_frozen_points(sc, "vpm+dob")
 
 

@@ -12,7 +12,7 @@ Criterion
     The seek's job is to minimise J = eps^2 / 2 of (12) at every sample, whose exact minimiser within
     the bounds is the guarded closed form clip(y / phi, lo, hi).  The distance of a run is
     ``D = RMS_k(theta_seek(k) - theta_cf(k))``, theta_cf computed on the *same* samples (y_meas,
-    phi) of the seek's own loop, holding its previous value where |phi| < guard as every estimator
+    phi) of the seek's own loop, holding its previous value where ``|phi|`` < guard as every estimator
     does; the score of a setting is D pooled over every sample of the training cases and seeds
     (the RMS of the per-run D: every run has the same length).  Pooled, not a geometric mean:
     a case where theta sits at a bound gives D = 0 for any seek that reaches the bound, and a
@@ -21,7 +21,7 @@ Criterion
     Settings whose mean number of J evaluations per sample exceeds :data:`STEP_BUDGET` (the
     first round's N_max) are not eligible.  Reported beside it, not optimised: the tracking ratio
     ``T = rms_e(seek loop) / rms_e(closed-form loop)`` (geometric mean), the share of samples where
-    |eps| < delta or the increment bound ended the seek.
+    ``|eps|`` < delta or the increment bound ended the seek.
 Training set
     :data:`TRAINING`: Fig. 5 (a)-(e) (theta (40), (41), (42), (41) with (43), (41) with P' (45)).
 Procedure (a coordinate search in three stages, each starting from the best of the last)
@@ -137,7 +137,7 @@ def validation_scenario(case: str, duration: float | None = None) -> Scenario:
 
 def closed_form_same_data(res: Result) -> np.ndarray:
     """The guarded, bounded closed form clip(y / phi, lo, hi) on the samples of ``res`` (its y_meas and phi),
-    holding the previous value where |phi| < guard, starting from clip(1, lo, hi): the exact minimiser of
+    holding the previous value where ``|phi|`` < guard, starting from clip(1, lo, hi): the exact minimiser of
     J at every sample, as :mod:`toolbox.parts.estimators` defines it."""
     sc = res.scenario
     b = sc.method.bounds

@@ -20,7 +20,7 @@ the drive would record (y measured: with the encoder's quantisation and the stat
 **Estimates.** The FRF by periodic averaging with the indirect S_wy / S_wu (:func:`toolbox.sysid.estimate_frf`;
 the first period is the loop's transient and is dropped); the model by :func:`toolbox.sysid.fit_frf` at the
 order the physics gives (the integrator fixed at z = 1, or for the EMPS the continuous g / (M s^2 + F_v s)
-sampled by ZOH), and beside it the order MDL selects.  The errors are |H_est / H - 1| against the true linear
+sampled by ZOH), and beside it the order MDL selects.  The errors are ``|H_est / H - 1|`` against the true linear
 model over the excited lines, median and 90th percentile, for the FRF and for the model; for the EMPS the
 recovered M = g / b_0 and F_v = a_1 M from the continuous fit b_0 / (s^2 + a_1 s) with the known gain g = 35.15.
 
@@ -255,7 +255,7 @@ ID_COLUMNS = ("case", "seed", "noise_sigma", "noise_to_rms_y", "velocity", "line
 
 
 def summary(results: dict[str, Any]) -> list[dict[str, Any]]:
-    """Per case the worst over the seeds (the largest errors, the largest |M| and |F_v| errors)."""
+    """Per case the worst over the seeds (the largest errors, the largest ``|M|`` and ``|F_v|`` errors)."""
     out = []
     for case in dict.fromkeys(r["case"] for r in results["rows"]):
         rs = [r for r in results["rows"] if r["case"] == case]

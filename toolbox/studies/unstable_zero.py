@@ -13,7 +13,7 @@ z^-p Pv^-1 uses the same approximate inverse, so the FIR's preview p is also the
 Besides the run metrics the table gives ``max_abs_e_last_10s``, the error once the start-up
 transient (the reference starts with a non-zero slope) has decayed: inverses with more preview
 kick harder at k = 0 and their start-up dominates ``rms_e``.  ``inverse_error.csv`` holds
-|z^p G_c P - 1| over frequency for each inverse.
+``|z^p G_c P - 1|`` over frequency for each inverse.
 
 Writes ``table.csv``, ``table.md``, ``errors.png``, ``inverse_error.csv``, ``inverse_error.png``,
 ``zeros.json`` and ``manifest.json``.
@@ -77,7 +77,7 @@ def scenario(config: Config, case: str) -> Scenario:
 
 
 def inverse_error(sc: Scenario, inverses: Sequence[str], w: np.ndarray) -> dict[str, np.ndarray]:
-    """|z^p G_c(z) P(z) - 1| on z = e^(j w Ts) for each inverse: what it leaves of the reference."""
+    """``|z^p G_c(z) P(z) - 1|`` on z = e^(j w Ts) for each inverse: what it leaves of the reference."""
     z = np.exp(1j * np.asarray(w) * sc.Ts)
     Pz = np.asarray(sc.plant_tf(z)).ravel()
     out = {}

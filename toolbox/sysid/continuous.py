@@ -4,10 +4,10 @@ The model is G(s) = b(s) / a(s), deg b = nb < deg a = na, ni poles fixed at s = 
 with a known pure delay of D samples:  G_d(z) = z^-D ZOH{G}(z).  Fitting G_d (not G(jw)) keeps the hold and the
 aliasing of the sampled data in the model, and the discrete zeros the sampling adds (na - 1 - nb of them) follow
 from the continuous parameters instead of being free.  It works in the scaled time s' = s Ts (the poles of a
-plant below Nyquist have |s'| < pi: coefficients of order one), and:
+plant below Nyquist have ``|s'|`` < pi: coefficients of order one), and:
 
 1. starts from the discrete fit of order na (:func:`toolbox.sysid.levy.discrete_fit`): its poles p give
-   s' = log p (a real negative p, which no real continuous pole samples to, gives log |p|);
+   s' = log p (a real negative p, which no real continuous pole samples to, gives log ``|p|``);
 2. with the poles fixed the sampled model is linear in b (ZOH{.} is linear in G): b by weighted least squares;
 3. refines (a, b) by Levenberg-Marquardt on the weighted complex output error V (:mod:`toolbox.sysid.fit`), the
    model sampled by ``scipy.signal.cont2discrete(method="zoh")`` at every step (a finite-difference Jacobian).

@@ -12,7 +12,7 @@ Two estimators, chosen by the data (Pintelon & Schoukens, *System Identification
   Averaging before the division is the errors-in-variables estimate: the noise of u and y averages out, so it
   is consistent in closed loop too whatever excites the loop periodically.
 * **non-periodic**: H1 = S_uy / S_uu by Welch's averaged periodograms (``scipy.signal.csd``, ``welch``) with the
-  coherence gamma^2 = |S_uy|^2 / (S_uu S_yy).
+  coherence gamma^2 = ``|S_uy|^2`` / (S_uu S_yy).
 
 In **closed loop** u is correlated with the noise fed back through the controller, and S_uy / S_uu is biased
 towards -1 / C where the noise dominates.  When the log has the injection ``w``, the indirect estimate
@@ -43,7 +43,7 @@ __all__ = ["ClosedLoopBiasWarning", "FRFEstimate", "LINE_THRESHOLD", "check_exci
 #: loop stays well under this in any log worth identifying from.
 LINE_THRESHOLD = 1e-2
 #: The relative standard deviation below which a variance is not trusted (noise-free data give 1e-16): the
-#: weights of a fit come from max(variance, (VARIANCE_FLOOR |H|)^2).
+#: weights of a fit come from max(variance, (VARIANCE_FLOOR ``|H|``)^2).
 VARIANCE_FLOOR = 1e-9
 
 
@@ -95,8 +95,8 @@ class FRFEstimate:
 
     def noise_variance(self) -> np.ndarray | None:
         """The variance of each value: the periods' spread, or from the coherence (Bendat & Piersol, *Random
-        Data*, ch. 9, the random error of an FRF estimate: |H|^2 (1 - gamma^2) / (2 n gamma^2) for n segments);
-        floored at (VARIANCE_FLOOR |H|)^2.  None when neither is known (one period)."""
+        Data*, ch. 9, the random error of an FRF estimate: ``|H|^2`` (1 - gamma^2) / (2 n gamma^2) for n segments);
+        floored at (VARIANCE_FLOOR ``|H|``)^2.  None when neither is known (one period)."""
         H2 = np.abs(self.response) ** 2
         if self.variance is not None:
             var = self.variance

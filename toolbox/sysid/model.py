@@ -21,7 +21,7 @@ from ..scenario import read_toml
 
 __all__ = ["FitResult", "INTEGRATOR_FRACTION", "classify_poles", "read_model", "write_model"]
 
-#: A pole within this fraction of the lowest fitted frequency's |z - 1| of z = 1 is an integrator, not an unstable
+#: A pole within this fraction of the lowest fitted frequency's ``|z - 1|`` of z = 1 is an integrator, not an unstable
 #: pole: the data cannot tell 1 + 1e-5 from 1 below their lowest line (a motion plant's poles at z = 1).
 INTEGRATOR_FRACTION = 0.1
 
@@ -79,8 +79,8 @@ class FitResult:
 
 
 def classify_poles(den: np.ndarray, Ts: float, f_low: float) -> tuple[np.ndarray, int]:
-    """The unstable poles of ``den`` (|p| > 1) and the count of integrators (within :data:`INTEGRATOR_FRACTION` of
-    |exp(j 2 pi f_low Ts) - 1| of z = 1: not counted unstable, whichever side of the circle they fell)."""
+    """The unstable poles of ``den`` (``|p|`` > 1) and the count of integrators (within :data:`INTEGRATOR_FRACTION` of
+    ``|exp(j 2 pi f_low Ts) - 1|`` of z = 1: not counted unstable, whichever side of the circle they fell)."""
     poles = np.roots(den) if len(den) > 1 else np.zeros(0, dtype=complex)
     near = np.abs(poles - 1.0) <= INTEGRATOR_FRACTION * abs(np.exp(2j * np.pi * f_low * Ts) - 1.0)
     unstable = poles[(np.abs(poles) > 1.0) & ~near]

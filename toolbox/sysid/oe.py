@@ -32,7 +32,7 @@ __all__ = ["SM_ITERATIONS", "fit_oe"]
 
 #: Steiglitz-McBride iterations at most before the output-error refinement (they stop when A' settles).
 SM_ITERATIONS = 20
-#: The output error's V is floored at (V_FLOOR |y|)^2 in the criterion: noise-free data would otherwise reward
+#: The output error's V is floored at (V_FLOOR ``|y|``)^2 in the criterion: noise-free data would otherwise reward
 #: every order past the true one for rounding-level gains.
 V_FLOOR = 1e-9
 
@@ -56,7 +56,7 @@ def _eq_error(u: np.ndarray, yf: np.ndarray, nb: int, n: int, lag: int) -> tuple
 
 
 def _stable(a: np.ndarray) -> np.ndarray:
-    """a' with its roots outside the unit circle reflected inside (1 / conj p): same |A'| on the circle."""
+    """a' with its roots outside the unit circle reflected inside (1 / conj p): same ``|A'|`` on the circle."""
     if not a.size:
         return a
     p = np.roots(np.concatenate([[1.0], a]))

@@ -16,7 +16,7 @@ __all__ = ["plot_fit"]
 
 def plot_fit(frf: FRFEstimate, fit: FitResult, path: str | Path | None = None, title: str | None = None) -> Figure:
     """Magnitude and phase of the FRF (points) and the model (line, on a dense grid over the FRF's band); below,
-    the relative residual |G_k - G(z_k)| / |G_k| against the coherence (Welch) or the relative standard deviation
+    the relative residual ``|G_k - G(z_k)| / |G_k|`` against the coherence (Welch) or the relative standard deviation
     of the FRF (periodic)."""
     fig = Figure(figsize=(8.0, 7.5), layout="constrained")
     ax_m, ax_p, ax_r = fig.subplots(3, 1, sharex=True, height_ratios=[3, 2, 2])

@@ -24,7 +24,7 @@ theta(k) solves the box-constrained windowed least-squares QP::
     s.t. lo_j <= theta_j <= hi_j,
          sgn(c_0) c_0 R^m >= sum_{i>=1} |c_i| R^(m-i)          (2^m linear inequalities)
 
-where H_W is the window's Gram matrix and s_W = theta(k-1)' H_W theta(k-1) / |theta(k-1)|^2 its
+where H_W is the window's Gram matrix and s_W = theta(k-1)' H_W theta(k-1) / ``|theta(k-1)|^2`` its
 curvature along the current parameters (the energy of the predicted output per unit theta), so
 ``rho`` is relative to the data in the direction that sets the gain (``rho > 0`` keeps the QP
 strictly convex when the regressors are collinear, as for a slow reference, and pulls an
@@ -41,8 +41,8 @@ itself: a gain per delta coefficient is the same model family shifted to a bette
 parameterisation (see :class:`MVPMSettings` for the measurements behind the default).
 
 The last constraint (c_i the z-coefficients, linear in theta in either basis) is sufficient
-(Rouche's theorem: |c_0 z^m| > |sum c_i z^(m-i)| on |z| = R) for every zero of the model to lie
-inside the radius R = ``zero_radius`` < 1, and exact for m = 1 (|c_1| <= R |c_0|); it keeps the
+(Rouche's theorem: ``|c_0 z^m|`` > ``|sum c_i z^(m-i)|`` on ``|z|`` = R) for every zero of the model to lie
+inside the radius R = ``zero_radius`` < 1, and exact for m = 1 (``|c_1|`` <= R ``|c_0|``); it keeps the
 frozen-theta inverse F(z, theta) stable.  While the window carries no signal (sqrt(tr H_W) < guard) theta
 is held.
 

@@ -130,7 +130,7 @@ class MVPMThetaModel(Block):
     """theta_m = Proj(Q[theta_hat]): Q of (22) per component (at rest at 1), then the Euclidean projection
     onto the estimator's feasible set (box and zero radius), since Q's overshoot can carry a feasible
     theta_hat out of it (measured on Fig. 5(e) without the projection: model zeros of theta_m up to
-    |z| = 1.095, an unstable inverse at those samples).  ``q`` None: theta_m = theta_hat."""
+    ``|z|`` = 1.095, an unstable inverse at those samples).  ``q`` None: theta_m = theta_hat."""
 
     mpm: MultiParameterModel
     q: control.TransferFunction | None = field(default=None, repr=False)

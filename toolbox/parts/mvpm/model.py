@@ -157,7 +157,7 @@ class MultiParameterModel:
 
 
 def zero_radius_of(mpm: MultiParameterModel, theta: np.ndarray) -> float:
-    """The largest |zero| of Pv(z, theta) (numpy)."""
+    """The largest ``|zero|`` of Pv(z, theta) (numpy)."""
     c = np.array(mpm.coefficients_at(np.asarray(theta, float), mpm.df.b), float)
     return float(np.max(np.abs(np.roots(c)))) if c.size > 1 else 0.0
 

@@ -14,7 +14,7 @@ from .settings import FEAS_TOL
 
 def constraint_rows(mpm: MultiParameterModel, b, lo, hi, R):
     """The QP's inequality constraints ``G theta <= h``, each row of unit scale: the box, then the 2^m
-    zero-radius rows (normalised by |c_0| R^m, which is positive).
+    zero-radius rows (normalised by ``|c_0|`` R^m, which is positive).
 
     Shared by the OSQP reference (numbers) and the loop's blocks (:mod:`toolbox.parts.mvpm.blocks`: CasADi
     symbols), so both solve the same problem.
@@ -60,7 +60,7 @@ def constraint_rows(mpm: MultiParameterModel, b, lo, hi, R):
 
 
 def _inv_small(M):
-    """Inverse of a 1x1..3x3 SX matrix by the adjugate, with a flag |det| > tiny (no NaN ever formed)."""
+    """Inverse of a 1x1..3x3 SX matrix by the adjugate, with a flag ``|det|`` > tiny (no NaN ever formed)."""
     k = M.shape[0]
     if k == 1:
         det = M[0, 0]

@@ -29,7 +29,7 @@ class MVPMSettings:
     (default: ``[method] bounds`` for each).  ``basis``: ``"delta"`` (default) or ``"z"``
     (:class:`MultiParameterModel`).  ``window`` W >= 1 samples (default 10), ``rho`` > 0 (relative,
     default 1e-2), ``zero_radius`` R in (0, 1), ``shape_rho`` >= 0: a relative weight on the spread of
-    theta about its mean, s_W |theta - mean(theta)|^2, a prior that the numerator keeps the
+    theta about its mean, s_W ``|theta - mean(theta)|^2``, a prior that the numerator keeps the
     model's shape unless the data says otherwise (default 0: none).
 
     The defaults were chosen on the ``multi_vpm`` study (RMS e after the switch, mvpm without the
