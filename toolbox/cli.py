@@ -9,7 +9,7 @@
     python -m toolbox codegen SCENARIO --out DIR [--method vpm+dob]
     python -m toolbox design SPEC.toml --out DIR
     python -m toolbox experiment SCENARIO --out DIR [--signal multisine|chirp] [--band F1,F2] [--period P]
-        [--periods M] [--amplitude A] [--inject input|reference] [--seed S] [--velocity V] [--method M]
+    [--periods M] [--amplitude A] [--inject input|reference] [--seed S] [--velocity V] [--method M]
     python -m toolbox identify LOG.csv --out DIR [--order NB,NA] [--delay D] [--method frf|oe] [--period P]
     python -m toolbox learn SCENARIO --log LOG.csv --out DIR [--law LAW] [--state DIR]   (one offline ILC step)
     python -m toolbox machine SCENARIO [--ff u_ff.csv] --log OUT.csv [--seed S] [--dob]   (a machine's trial)

@@ -117,7 +117,7 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 
 
 def set_dotted(table: dict, keys: Sequence[str], value: Any, where: str) -> None:
-    """Set ``table[keys[0]][keys[1]]... = value``, making the tables on the way (what :meth:`Scenario.with_values`
+    """Set ``table[keys[0]][keys[1]][...] = value``, making the tables on the way (what :meth:`Scenario.with_values`
     and a batch's signal tables do with a dotted key); ``where`` is the key as written, for the error.
 
     Raises

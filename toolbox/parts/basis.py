@@ -6,16 +6,16 @@ carry over to another.  The basis is built from the previewed reference by exact
 one stencil over r(k..k+4), forward from k (the held u(k) acts over [k, k+1], and a plant of relative degree d
 needs r(k+d)):
 
-=========  ====================================================  =======
-term       psi(k)                                                preview
-=========  ====================================================  =======
-const      1                                                     0
-vel        (r(k+1) - r(k)) / Ts                                  1
-coulomb    sign(vel(k))                                          1
-acc        (r(k+2) - 2 r(k+1) + r(k)) / Ts^2                     2
-jerk       (r(k+3) - 3 r(k+2) + 3 r(k+1) - r(k)) / Ts^3           3
-snap       (r(k+4) - 4 r(k+3) + 6 r(k+2) - 4 r(k+1) + r(k)) / Ts^4  4
-=========  ====================================================  =======
+=========  ========================================================  =======
+term       psi(k)                                                    preview
+=========  ========================================================  =======
+const      1                                                         0
+vel        (r(k+1) - r(k)) / Ts                                      1
+coulomb    sign(vel(k))                                              1
+acc        (r(k+2) - 2 r(k+1) + r(k)) / Ts^2                         2
+jerk       (r(k+3) - 3 r(k+2) + 3 r(k+1) - r(k)) / Ts^3              3
+snap       (r(k+4) - 4 r(k+3) + 6 r(k+2) - 4 r(k+1) + r(k)) / Ts^4   4
+=========  ========================================================  =======
 
 The block previews the largest of the chosen terms.  These stencils are the exact inverse of some discrete plants:
 for P(z) = Ts^2 / (z^2 + (b Ts - 2) z + 1 - b Ts) (a double integrator with a damping b), z^-2 P^-1 gives

@@ -24,6 +24,7 @@ learning operator L, applied offline to the whole recorded trial (non-causal is 
 At the end of a trial the last p (preview) samples of L[e] would need errors past the trial: they
 are set to zero, so the learned input never grows there (without it the model-inverse ILC with a
 Q filter diverged at the last sample, by 10x per trial, measured).
+
 ``bf``
     ILC with basis functions (only with the ``bf`` feedforward: ``bf+ilc:bf``, ``bf+dob+ilc:bf``): the
     parameters theta_ff of u_ff = Psi(r) theta_ff (:mod:`toolbox.parts.basis`) are learned instead of a signal,

@@ -135,7 +135,7 @@ def _stream(seed: int, case: str, column: int) -> np.random.Generator:
 
 
 def draws(case: str, n: int, seed: int = 0, start: int = 0) -> dict[str, np.ndarray]:
-    """Draws ``start .. start + n - 1`` of ``case``: column -> (n,) values (module docstring: one stream per
+    """Draws ``start`` to ``start + n - 1`` of ``case``: column -> (n,) values (module docstring: one stream per
     column, so draw i does not depend on n)."""
     out: dict[str, np.ndarray] = {}
     for j, d in enumerate(DRAWN):

@@ -28,6 +28,7 @@ Procedure (a coordinate search in three stages, each starting from the best of t
     A. ``update`` (both readings of (19)) x N_max x kappa, with the first round's m, h, delta, xi_max;
     B. ``xi_max`` x delta;
     C. m x h (m = 0: no tested start values; h = 0: no random restarts).
+
     Every setting whose start values are random (m > 0 and h > 0) runs with each of :data:`SEEDS`.
     Scores within :data:`SCORE_TIE_RTOL` are a tie: it goes to fewer mean evaluations, then to the
     values the stage started from.

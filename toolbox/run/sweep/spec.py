@@ -48,7 +48,7 @@ __all__ = ["BUILTIN_SWEEPS", "KEY_COLUMNS", "MAX_RUNS", "RANDOM_KINDS", "STATUSE
 
 RANDOM_KINDS = ("uniform", "loguniform")
 _SPEC_KEYS = ("base", "methods", "estimator", "axes", "name", "description")
-#: Built-in sweeps shipped as package data (toolbox/sweeps/*.toml: copy one to start your own).
+#: Built-in sweeps shipped as package data (``toolbox/sweeps/*.toml``: copy one to start your own).
 BUILTIN_SWEEPS = ("theta_map", "disturbance_bounds_map")
 #: The columns every row starts with: a run is one point and one method.
 KEY_COLUMNS = ("point", "method")
