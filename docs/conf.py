@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE / "_ext"))  # toolbox_api: the re-export tables of the API reference
+sys.path.insert(0, str(HERE / "_ext"))  # toolbox_api (the API reference's helpers) and optional_toctree
 
 import toolbox  # noqa: E402
 from numpydoc.xref import DEFAULT_LINKS  # noqa: E402
@@ -32,7 +32,8 @@ extensions = [
     "sphinx.ext.mathjax",
     "sphinx.ext.viewcode",  # [source] links to the highlighted module source, offline
     "numpydoc",
-    "toolbox_api",
+    "toolbox_api",  # re-export tables, undocumented constants, references to re-exported names (docs/_ext)
+    "optional_toctree",  # glob toctrees for pages other branches add (docs/_ext/optional_toctree.py)
 ]
 
 # --- sources -------------------------------------------------------------------------------------------------
@@ -62,7 +63,7 @@ autodoc_member_order = "bysource"
 # Signatures keep their annotations; the parameter types are the docstrings' (numpydoc) so they are not repeated
 autodoc_typehints = "signature"
 # the CasADi/control/numpy defaults print as short reprs, not as object addresses that change every build
-autodoc_preserve_defaults = True
+autodoc_preserve_defaults = False
 
 # --- numpydoc ------------------------------------------------------------------------------------------------
 numpydoc_show_class_members = False  # autodoc's :members: lists them; numpydoc's table would repeat them
@@ -81,11 +82,24 @@ numpydoc_xref_aliases.update({
     "Result": "toolbox.run.simulate.Result",
     "Run": "toolbox.run.simulate.Run",
     "Method": "toolbox.assembly.methods.Method",
+    # the types of other libraries, by their short names (nitpick_ignore_regex below)
+    "DataFrame": "pandas.DataFrame",
+    "Path": "pathlib.Path",
+    # the toolbox's classes that "Returns" and "Raises" sections name without their module
+    "Loop": "toolbox.core.loop.Loop",
+    "StateError": "toolbox.learning.state.StateError",
+    "ILCConvergenceError": "toolbox.parts.ilc.ILCConvergenceError",
 })
+# the toolbox's errors and warnings, as their "Raises" and "Warns" sections name them (unique names)
+numpydoc_xref_aliases.update({name: f"toolbox.errors.{name}" for name, obj in vars(toolbox.errors).items()
+                              if isinstance(obj, type) and issubclass(obj, Warning | Exception)})
 # words of a type description that are prose, not types ("float, optional", "list of (lo, hi) tuples", ...)
 numpydoc_xref_ignore = {"optional", "default", "of", "or", "shape", "type", "length", "the", "a", "an", "and",
                         "with", "each", "one", "per", "every", "same", "as", "to", "in", "by", "for", "from",
-                        "tuples", "vectors", "entries", "brackets"}
+                        "tuples", "vectors", "entries", "brackets", "column",
+                        # the names of a tuple's elements, as in "(lo, hi)", "(amplitude, gain)", "(nb, na)"
+                        "lo", "hi", "amplitude", "gain", "f1", "f2", "nb", "na", "name", "toml", ".toml", "scenario",
+                        "method", "estimator", "module", "casadi"}
 # Python's glossary words that docstrings use as types (no Python inventory offline)
 _GLOSSARY = ["iterable", "sequence", "mapping", "callable", "generator", "path", "path-like", "file-like",
              "array_like", "scalar", "contextmanager", "namedtuple"]
@@ -97,13 +111,19 @@ nitpicky = True
 _BUILTIN_TYPES = sorted(n for n in dir(builtins) if isinstance(getattr(builtins, n), type))
 nitpick_ignore = [(role, name) for name in _BUILTIN_TYPES for role in ("py:class", "py:exc", "py:obj")]
 nitpick_ignore += [(role, word) for word in _GLOSSARY for role in ("py:obj", "py:class")]
+# a private TypeVar in the cache's signatures (toolbox.core.cache._T): not a documented name
+nitpick_ignore += [("py:class", "toolbox.core.cache._T")]
 nitpick_ignore += [("py:obj", "None"), ("py:data", "None"), ("py:class", "None"), ("py:obj", "True"),
                    ("py:obj", "False")]
 nitpick_ignore_regex = [
+    # Sphinx 9 shows a dataclass's constructor with the string annotations of ``from __future__ import
+    # annotations`` unevaluated ('Mapping[str, Any]'), and splits one with a comma at the comma: the pieces start
+    # with a quote, which no real name does
+    (r"py:class", r"'.*"),
     # the standard library (no Python inventory offline)
     (r"py:(class|obj|exc|func|mod|data)",
      r"(typing|collections|collections\.abc|pathlib|os|io|types|enum|dataclasses|concurrent\.futures|"
-     r"subprocess|threading|multiprocessing|numbers|datetime|logging|argparse|contextlib|functools)\..*"),
+     r"subprocess|threading|multiprocessing|numbers|datetime|logging|argparse|contextlib|functools|itertools)\..*"),
     # numpy's types and its docstring vocabulary (array_like, ndarray; numpy.typing)
     (r"py:(class|obj)", r"(numpy|np)\..*"),
     (r"py:(class|obj)", r"(ndarray|dtype)"),

@@ -184,10 +184,49 @@ def _prefer_modules(original):
     return import_by_name
 
 
+def undocumented_constants(modname: str) -> list[tuple[str, bool]]:
+    """(name, short repr) of the public constants ``modname`` assigns at top level without a ``#:`` comment or a
+    docstring: autodoc's ``:members:`` leaves those out (it documents module data only with a doc), so the
+    module page names them explicitly."""
+    from sphinx.pycode import ModuleAnalyzer
+
+    mod = importlib.import_module(modname)
+    documented = {name for ns, name in ModuleAnalyzer.for_module(modname).find_attr_docs() if ns == ""}
+    source = inspect.getsource(mod)
+    out = []
+    for name, obj in vars(mod).items():
+        if (name.startswith("_") or name in documented or name == "annotations" or inspect.ismodule(obj)
+                or inspect.isclass(obj) or inspect.isroutine(obj)):
+            continue
+        if re.search(rf"^{re.escape(name)}\s*(:[^=\n]*)?=", source, re.M):
+            out.append((name, len(repr(obj)) <= 100))
+    return out
+
+
+class ConstantsDirective(SphinxDirective):
+    """``.. autodata::`` for each undocumented public constant of a module (nothing if it has none)."""
+
+    required_arguments = 1
+
+    def run(self):
+        modname = self.arguments[0]
+        consts = undocumented_constants(modname)
+        if not consts:
+            return []
+        lines = [".. rubric:: Other constants", "", f".. currentmodule:: {modname}", ""]
+        for name, short in consts:
+            lines += [f".. autodata:: {name}"] + ([] if short else ["   :no-value:"]) + [""]
+        container = nodes.container()
+        self.state.nested_parse(StringList(lines, source=f"<constants of {modname}>"), self.content_offset,
+                                container)
+        return container.children
+
+
 def setup(app):
     import sphinx.ext.autosummary as autosummary
 
     autosummary._import_by_name = _prefer_modules(autosummary._import_by_name)
     app.add_directive("toolbox-reexports", ReexportsDirective)
+    app.add_directive("toolbox-constants", ConstantsDirective)
     app.connect("missing-reference", _resolve_reexport)
     return {"parallel_read_safe": True, "parallel_write_safe": True}

@@ -9,8 +9,8 @@ constructor raised when it did this work:
 * for each method that inverts the model exactly (feedforward or DOB), the model's zeros
   (:func:`check_exact_inverse`);
 * the Q filters are proper, stable and of unit DC gain at Ts;
-* P and P' are proper, of one order, their switch ``form`` possible (:func:`toolbox.parts.plant.
-  check_plant_models`), stable unless ``allow_unstable``;
+* P and P' are proper, of one order, their switch ``form`` possible
+  (:func:`toolbox.parts.plant.check_plant_models`), stable unless ``allow_unstable``;
 * the multi-parameter model of ``[mvpm]``, where the table is set;
 * the nominal loop is stable (:func:`check_loop_stability`), with a warning where it is not somewhere in the
   bounds;
@@ -128,7 +128,7 @@ def check_loop_stability(scenario) -> None:
     switches: refused (UnstableModelError) when unstable at theta = 1 unless ``[controller]
     allow_unstable_loop``; a StabilityWarning naming theta and the pole when unstable at a point of
     :func:`theta_grid` (:func:`toolbox.analysis.check_dob_stability` adds the DOB).  Part of :func:`validate`;
-    the roots are computed once per set of values they read (P, P', C and the bounds, :func:`_loop_roots`)."""
+    the roots are computed once per set of values they read (P, P', C and the bounds, ``_loop_roots``)."""
     cn, cd = coefficients(scenario.controller_tf)
     plants = [("P", scenario.plant_tf)] + ([("P'", scenario.switch_tf)] if scenario.switch_tf is not None else [])
     b = scenario.method.bounds

@@ -1,5 +1,6 @@
 """A loop structure as C: the system C compiler, CasADi's generated code of the sample Function, and the driver
-library that runs it over samples and runs (:class:`CompiledLoop`), each cached on disk (:mod:`toolbox.core.cache`).
+library that runs it over samples and runs (:class:`~toolbox.core.compiled.CompiledLoop`), each cached on disk
+(:mod:`toolbox.core.cache`).
 
 :mod:`toolbox.core.loop` builds the sample Function (:class:`~toolbox.core.loop.Loop`) and keeps what is built per
 structure in memory; this module turns Functions into libraries and knows nothing of the loop's blocks.  Without a
@@ -237,8 +238,8 @@ class CompiledLoop:
     symbol : str
         The driver's name in the library.
     image : toolbox.core.cache.Image, optional
-        The library's bytes, already checked against its record (as :func:`compile_loops` has them); else
-        they are read from ``path`` and checked here (:func:`toolbox.core.cache.read`, which raises
+        The library's bytes, already checked against its record (as :func:`~toolbox.core.loop.compile_loops` has
+        them); else they are read from ``path`` and checked here (:func:`toolbox.core.cache.read`, which raises
         :class:`toolbox.core.cache.RejectedLibrary` if they do not match).  Either way the checked bytes are what
         is loaded (:func:`toolbox.core.cache.load`: from a sealed memfd on Linux), never the path, so the file
         cannot change between the check and the load.

@@ -24,7 +24,7 @@ _PR_SET_PDEATHSIG = 1
 
 def die_with_parent() -> bool:
     """Make this process end when its parent does: a process pool's ``initializer`` (it runs Python, so it is no
-    ``preexec_fn`` for a parent with threads: the compilers use :mod:`toolbox._ccguard` instead).
+    ``preexec_fn`` for a parent with threads: the compilers use ``toolbox.core._ccguard`` instead).
 
     Returns True where the kernel signals the death (Linux), False where a polling thread watches instead.
     """

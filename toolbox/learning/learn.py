@@ -1,4 +1,4 @@
-"""One offline ILC step from a machine's log: :func:`learn` (``python -m toolbox learn``).
+"""One offline ILC step from a machine's log: :func:`~toolbox.learning.learn.learn` (``python -m toolbox learn``).
 
 On a real machine ILC runs between trials: the drive executes a move and logs it (the log format of
 :mod:`toolbox.sysid.log`), the next feedforward is computed from the log, loaded, and the next move runs.

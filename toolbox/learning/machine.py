@@ -5,8 +5,8 @@ scenario's noise on y, drawn afresh from ``seed``) under the scenario's controll
 
     u = C[e] + u_ff (+ u_d of the DOB, with ``dob``)
 
-where u_ff is the file's (one value a sample, replayed by the ``table`` feedforward, :mod:`toolbox.parts.
-feedforward`), 0 without one, and writes what a drive's logger would: the log format of
+where u_ff is the file's (one value a sample, replayed by the ``table`` feedforward,
+:mod:`toolbox.parts.feedforward`), 0 without one, and writes what a drive's logger would: the log format of
 :mod:`toolbox.sysid.log` (``t``, ``r``, ``y`` as measured, ``u`` as applied, ``u_ff``, ``w`` = 0) with a
 sidecar recording the seed, the DOB flag and the feedforward file's SHA-256.  The learner
 (:func:`toolbox.learn`) and the machine share nothing but files; the machine's scenario may differ from the

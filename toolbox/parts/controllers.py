@@ -1,9 +1,9 @@
 """The feedback controller C(z) of Fig. 1: the controller kinds and the ``[controller]`` table.
 
-Each kind is a settings class (its keys, documented) registered with :func:`toolbox.core.registry.
-register_controller`; ``scenario.controller`` is an instance.  Every built-in kind is LTI and gives the pair
-(C_e, C_y) of u_fb = C_e[e_meas] - C_y[y_meas] (``two_dof``), from which the loop's controller blocks, the
-frozen-theta analysis, the ILC's process sensitivity, the QS loop and codegen all follow:
+Each kind is a settings class (its keys, documented) registered with
+:func:`toolbox.core.registry.register_controller`; ``scenario.controller`` is an instance.  Every built-in kind is
+LTI and gives the pair (C_e, C_y) of u_fb = C_e[e_meas] - C_y[y_meas] (``two_dof``), from which the loop's controller
+blocks, the frozen-theta analysis, the ILC's process sensitivity, the QS loop and codegen all follow:
 
 * ``pd``: eq. (37), C = kp + kd (z - 1) / (Ts z);
 * ``tf``: any proper C(z) on e (a model table: num/den or continuous/discretize);

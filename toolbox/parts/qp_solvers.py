@@ -56,7 +56,7 @@ class OsqpQP:
     The objective is divided by its curvature c = sum phi^2 + rho before it reaches OSQP
     (P = [1], q = -(sum phi y + rho theta_prev) / c: the same minimiser).  Without that,
     OSQP's stopping test on the dual residual, eps, bounds the error in theta only by
-    eps / c, which at phi = 1e-3 is 1e-4.  :attr:`dual` is reported for the unscaled
+    eps / c, which at phi = 1e-3 is 1e-4.  ``dual`` is reported for the unscaled
     problem (OSQP's sign convention: > 0 on the upper bound, < 0 on the lower).
 
     OSQP 1.x prints "Polishing not needed ..." to the C stdout on every solve with an

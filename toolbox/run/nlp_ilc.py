@@ -335,5 +335,5 @@ class NLPUpdate:
         return np.concatenate([u_ff, np.asarray(X, float).ravel(order="F")])
 
     def warm_start(self, values: dict[str, np.ndarray]) -> None:
-        """Resume from a stored warm start (``x``, ``lam_g``, ``lam_x``: :attr:`last` of an earlier update)."""
+        """Resume from a stored warm start (``x``, ``lam_g``, ``lam_x``: ``last`` of an earlier update)."""
         self.last = {k: np.asarray(v, float) for k, v in values.items()}

@@ -1,4 +1,5 @@
-"""Run a scenario: assemble the blocks of the loop, roll it in CasADi, return a :class:`Result`.
+"""Run a scenario: assemble the blocks of the loop, roll it in CasADi, return a
+:class:`~toolbox.run.simulate.Result`.
 
 ``simulate(scenario)`` runs the scenario's own method (``[method]``);
 ``simulate(scenario, "none")`` or :func:`simulate_methods` run others on the same
@@ -169,7 +170,7 @@ def simulate_many(runs: Iterable[Run | tuple], *, reduce: Callable[[Result], Any
 
 
 class PendingRuns:
-    """Runs of :func:`submit_many` under way in worker processes; :meth:`result` waits for them."""
+    """Runs of :func:`submit_many` under way in worker processes; :meth:`~PendingRuns.result` waits for them."""
 
     def __init__(self, n: int, parts=None, futures=None, pool=None, done: list | None = None) -> None:
         self._n, self._parts, self._futures, self._pool, self._done = n, parts, futures, pool, done

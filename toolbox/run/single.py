@@ -1,5 +1,5 @@
 """One run of a single-run method (every method but the ILC ones, which learn over trials): the loop assembled,
-checked, rolled, and its :class:`Result`.
+checked, rolled, and its :class:`~toolbox.run.simulate.Result`.
 
 This is the machinery :mod:`toolbox.run.trials` runs each trial with and :mod:`toolbox.run.simulate` builds on;
 ``simulate()`` sits above both, so that it can hand an ILC method (``ilc:LAW``, ``FF+ilc``) to the trials and

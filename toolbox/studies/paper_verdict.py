@@ -183,7 +183,7 @@ def _verdict_cell(res) -> tuple[float, bool, dict[str, Any], str]:
 def _cell(sc: Scenario, method, estimator: str | None, rms_e: float) -> tuple[float, bool, dict[str, Any], str]:
     """rms_e; whether the loop with the DOB is unstable at some frozen (theta, theta_m) in the bounds
     (:func:`toolbox.analysis.unstable_frozen_points`: simulate()'s StabilityWarning; for vpm+dob, also the
-    negation of :func:`_robustly_stable`); the scenario's manifest entry; the estimator's settings."""
+    negation of ``_robustly_stable``); the scenario's manifest entry; the estimator's settings."""
     return (rms_e, bool(unstable_frozen_points(sc, method)), scenario_entry(sc),
             _estimator_settings(sc, estimator) if estimator else "")
 
@@ -220,7 +220,7 @@ def verdict(config: VerdictConfig) -> dict[str, Any]:
     :func:`toolbox.studies.paper.fair_comparison`), the settings the estimator ran with, the noise seed, the
     methods whose loop simulate() warns about (StabilityWarning: unstable at some frozen theta in the bounds with
     the model it assumes, :func:`toolbox.analysis.check_dob_stability`), whether the vpm+dob loop is stable for
-    every frozen (theta, theta_m) in the bounds (:func:`_robustly_stable`) and the hash of the vpm+dob scenario.
+    every frozen (theta, theta_m) in the bounds (``_robustly_stable``) and the hash of the vpm+dob scenario.
 
     fixed+dob has no estimator and theta_m = 1, so its run depends only on Q_d and the noise: it runs once
     per (Q_d, noise) and case and is reused across estimator, QS input and inverse order.  That invariance

@@ -202,7 +202,7 @@ def _variants(sc: Scenario) -> list[tuple[str, str, dict[str, Any]]]:
 
 def control_runs(ident: list[dict[str, Any]], specs: dict[str, Case]) -> tuple[list[dict[str, Any]], list]:
     """fixed+dob and vpm+dob on each case's control scenario, with the true linear model and with each seed's
-    identified model as ``[model]``, under each inverse of :func:`_variants`: rows with the ratio of RMS e, or
+    identified model as ``[model]``, under each inverse of ``_variants``: rows with the ratio of RMS e, or
     the refusal's message where validation refuses the identified model."""
     bases: dict[str, Scenario] = {}
     for item in ident:

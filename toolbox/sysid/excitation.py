@@ -48,7 +48,7 @@ def crest_factor(x: np.ndarray) -> float:
 @dataclass(frozen=True, eq=False)
 class Multisine:
     """A periodic multisine: ``signal`` (M periods of P samples), the excited ``lines`` k (frequency
-    k / (P Ts) Hz), and what :func:`toolbox.sysid.write_log` records beside a log (:attr:`meta`)."""
+    k / (P Ts) Hz), and what :func:`toolbox.sysid.write_log` records beside a log (:attr:`~Multisine.meta`)."""
 
     signal: np.ndarray = field(repr=False)
     lines: np.ndarray
@@ -79,7 +79,7 @@ class Multisine:
 
 @dataclass(frozen=True, eq=False)
 class Chirp:
-    """A log chirp (module docstring): ``signal`` and its description (:attr:`meta`)."""
+    """A log chirp (module docstring): ``signal`` and its description (:attr:`~Chirp.meta`)."""
 
     signal: np.ndarray = field(repr=False)
     Ts: float

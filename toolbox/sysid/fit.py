@@ -15,7 +15,8 @@ the maximum-likelihood cost when the FRF errors are independent with variances v
 1. **Levy (1959)**: the linearised cost sum_k ``|B(z_k) - G_k A(z_k)|^2`` / var_k, one linear least-squares problem
    (the powers of z on the unit circle all have modulus 1: no frequency scaling is needed, unlike in s);
 2. **Sanathanan & Koerner (1963)**: the same divided by ``|A_prev(z_k)|^2`` of the previous iterate, repeated until
-   the coefficients settle (:data:`SK_ITERATIONS` at most): it removes Levy's weighting by ``|A|^2``;
+   the coefficients settle (:data:`~toolbox.sysid.levy.SK_ITERATIONS` at most): it removes Levy's weighting by
+   ``|A|^2``;
 3. **Levenberg-Marquardt** (``scipy.optimize.least_squares(method="lm")``, analytic Jacobian) on V itself from
    the SK solution (SK's fixed point is not V's minimum).
 
@@ -23,7 +24,8 @@ the maximum-likelihood cost when the FRF errors are independent with variances v
 where ``|G|`` is largest and the rows of the Levy problem are worst conditioned; with ``integrators = ni`` the poles
 are fixed and the rest is fitted to G_k (z_k - 1)^ni (the weights carry the factor back, so V is unchanged).
 The default is 0: give the integrators you know.  Poles found at z = 1 by a free fit are not counted as unstable
-(:func:`toolbox.sysid.model.classify_poles`); the verdict is :attr:`FitResult.stable`, a field, not a warning.
+(:func:`toolbox.sysid.model.classify_poles`); the verdict is :attr:`~toolbox.sysid.model.FitResult.stable`, a field,
+not a warning.
 
 **Weights** are 1 / var_k: the variance of the periodic estimate, or from the coherence
 (:meth:`FRFEstimate.noise_variance`); without either (one period), 1 / ``|G_k|^2`` (the relative error).

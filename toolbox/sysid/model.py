@@ -1,4 +1,4 @@
-"""An identified model: the :class:`FitResult` of a fit, its stability verdict, and ``model.toml``.
+"""An identified model: the :class:`~toolbox.sysid.model.FitResult` of a fit, its stability verdict, and ``model.toml``.
 
 ``model.toml`` holds the sampling time at the top level and the model as a scenario's ``[model]`` table (``num``
 and ``den`` in descending powers of z, the pure delay folded into ``den``), so it can be pasted into a scenario.

@@ -1,4 +1,4 @@
-"""The ``[mvpm]`` settings table (:class:`MVPMSettings`) and the numerator bases."""
+"""The ``[mvpm]`` settings table (:class:`~toolbox.parts.mvpm.settings.MVPMSettings`) and the numerator bases."""
 
 from __future__ import annotations
 
@@ -27,7 +27,8 @@ class MVPMSettings:
     ``parameters``: names ``b0`` .. ``bm`` of the numerator coefficients of (35) that vary (default:
     all of them; at most :data:`MAX_PARAMETERS`).  ``bounds``: one ``[lo, hi]`` per parameter
     (default: ``[method] bounds`` for each).  ``basis``: ``"delta"`` (default) or ``"z"``
-    (:class:`MultiParameterModel`).  ``window`` W >= 1 samples (default 10), ``rho`` > 0 (relative,
+    (:class:`~toolbox.parts.mvpm.model.MultiParameterModel`).  ``window`` W >= 1 samples (default 10), ``rho`` > 0
+    (relative,
     default 1e-2), ``zero_radius`` R in (0, 1), ``shape_rho`` >= 0: a relative weight on the spread of
     theta about its mean, s_W ``|theta - mean(theta)|^2``, a prior that the numerator keeps the
     model's shape unless the data says otherwise (default 0: none).

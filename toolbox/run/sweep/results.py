@@ -1,5 +1,5 @@
 """The results file of a sweep, ``OUT/results.csv``: created, repaired by ``--resume``, read and checked row by row;
-its typed table (:func:`read_sweep`, ``results.parquet``); and ``OUT/sweep.json`` read back.
+its typed table (:func:`~toolbox.run.sweep.results.read_sweep`, ``results.parquet``); and ``OUT/sweep.json`` read back.
 
 ``results.csv`` is never truncated in place: it is created, and repaired by ``--resume``, as a new file that is
 fsynced and renamed over the old one (the folder fsynced too), so a kill at any instant leaves every finished row.
@@ -250,7 +250,7 @@ def repair_results(path: Path, sweep: Sweep, columns: Sequence[str]) -> np.ndarr
     """--resume: every valid finished row of ``path`` kept, byte for byte, in a new file renamed over the old one.
 
     Returns ``done``, (points, methods) booleans: the runs kept.  Failed rows are dropped (they run again); a bad
-    row (:func:`_parse_row`), a second row of one run and a last line cut mid-write are dropped with a warning
+    row (``_parse_row``), a second row of one run and a last line cut mid-write are dropped with a warning
     naming the line and why, and run again.  The old file is read as the new one is written, so neither is held
     in memory."""
     methods = sweep.methods

@@ -74,7 +74,7 @@ def _failed_rows(points: Sequence[tuple[int, dict]], methods: Sequence[str], err
 
 def _init_worker(**settings: Any) -> None:
     """The initializer of a sweep's local worker processes: first the process ends with its parent (a SIGKILLed
-    sweep leaves no worker running: :func:`toolbox.core.procs.die_with_parent`), then :func:`_worker_setup` of the
+    sweep leaves no worker running: :func:`toolbox.core.procs.die_with_parent`), then ``_worker_setup`` of the
     sweep's settings (the keyword arguments of :func:`run_points`)."""
     die_with_parent()
     _worker_setup(**settings)
@@ -100,7 +100,7 @@ def run_points(base: dict, base_dir: str | None, points: Sequence[tuple[int, dic
     """Sweep points (index, values), every method: the rows of results.csv, point by point.
 
     A top-level function, so that local process pools and Dask workers can run it.  ``settings`` are the
-    worker's keyword settings (:func:`_worker_setup`: ``plugins``, the plugin modules imported first, since a
+    worker's keyword settings (``_worker_setup``: ``plugins``, the plugin modules imported first, since a
     worker process starts with the built-in kinds only: :func:`toolbox.core.registry.load_plugins`).  The base
     scenario is read once per worker process and the runs go through :func:`toolbox.run.batch.batch_metrics`:
     each distinct model value is built and validated once, and the runs of one loop structure share driver

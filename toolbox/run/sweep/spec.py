@@ -1,5 +1,6 @@
-"""A sweep's spec and its points: the base scenario, the methods, the axes (:class:`Sweep`), the Cartesian
-product of the axes made on demand (:class:`SweepPoints`), and every check that can be made before a run.
+"""A sweep's spec and its points: the base scenario, the methods, the axes (:class:`~toolbox.run.sweep.spec.Sweep`),
+the Cartesian product of the axes made on demand (:class:`~toolbox.run.sweep.spec.SweepPoints`), and every check
+that can be made before a run.
 
 Checked before the first run, so that a bad spec fails at once: the methods (parsed; none twice, none that
 learns over trials), the estimator (registered), the axis keys (two axes may not set one key), the sweep's size
