@@ -50,6 +50,12 @@ root_doc = "index"
 myst_heading_anchors = 3
 myst_enable_extensions = ["dollarmath", "colon_fence", "deflist"]
 
+# A page's link to a Markdown file of the repository outside docs/ ([README](../README.md)) works on GitHub, and is
+# no page of this site: MyST then renders its text as plain text; the ignore below is for exactly those targets (a
+# broken link between pages inside docs/ is still an error).  A link to another file (../toolbox/core/loop.py)
+# becomes a download of that file, as MyST does for any existing non-page file.
+_OUTSIDE_DOCS = [("myst", re.escape(str(HERE.parent)) + r"/(?!docs/).+")]
+
 # --- notebooks -----------------------------------------------------------------------------------------------
 # The notebooks are stored without outputs and rendered as they are: executing the 14 of them takes minutes on
 # two cores, and tests/test_notebooks.py already executes every one in CI (a notebook that errors fails there).
@@ -115,7 +121,7 @@ nitpick_ignore += [(role, word) for word in _GLOSSARY for role in ("py:obj", "py
 nitpick_ignore += [("py:class", "toolbox.core.cache._T")]
 nitpick_ignore += [("py:obj", "None"), ("py:data", "None"), ("py:class", "None"), ("py:obj", "True"),
                    ("py:obj", "False")]
-nitpick_ignore_regex = [
+nitpick_ignore_regex = _OUTSIDE_DOCS + [
     # Sphinx 9 shows a dataclass's constructor with the string annotations of ``from __future__ import
     # annotations`` unevaluated ('Mapping[str, Any]'), and splits one with a comma at the comma: the pieces start
     # with a quote, which no real name does
