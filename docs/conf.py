@@ -85,7 +85,7 @@ numpydoc_xref_aliases.update({
     "array-like": "array_like",
     # the short names docstrings use for the toolbox's own types
     "Scenario": "toolbox.scenario.Scenario",
-    "Result": "toolbox.run.simulate.Result",
+    "Result": "toolbox.run.single.Result",
     "Run": "toolbox.run.simulate.Run",
     "Method": "toolbox.assembly.methods.Method",
     # the types of other libraries, by their short names (nitpick_ignore_regex below)

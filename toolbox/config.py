@@ -35,6 +35,7 @@ from typing import Any
 
 __all__ = ["defaults", "use", "compiled_default"]
 
+#: The run-time defaults, by key (module docstring: what each means).
 defaults: dict[str, Any] = {"compiled": None, "loop_cache_size": 512, "allow_imports": (), "allowed_dirs": (),
                             "max_memory_mb": None, "cache_max_mb": None}
 _KNOWN = tuple(defaults)

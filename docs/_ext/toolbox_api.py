@@ -56,7 +56,8 @@ def _home_of_constant(pkg: str, name: str, obj) -> str | None:
 
 
 def reexports(pkg: str) -> list[tuple[str, str, str]]:
-    """(name, role, target) for each name of ``pkg.__all__`` defined in another module."""
+    """(name, role, target) for each name of ``pkg.__all__`` defined in another module; (name, "value", repr) for
+    a constant the package defines itself (``__version__``), which autodoc does not list."""
     mod = importlib.import_module(pkg)
     rows = []
     for name in getattr(mod, "__all__", ()):
@@ -66,7 +67,8 @@ def reexports(pkg: str) -> list[tuple[str, str, str]]:
             target = obj.__name__
         elif role == "py:data":
             home = _home_of_constant(pkg, name, obj)
-            if home is None:  # defined in the package itself (``toolbox.__version__``): documented on its page
+            if home is None:  # defined in the package itself (``toolbox.__version__``): its value
+                rows.append((name, "value", repr(obj)))
                 continue
             target = f"{home}.{name}"
         else:
@@ -100,6 +102,9 @@ class ReexportsDirective(SphinxDirective):
             "     - documented at",
         ]
         for name, role, target in rows:
+            if role == "value":
+                lines += [f"   * - ``{name}``", f"     - defined here: ``{target}``"]
+                continue
             obj = importlib.import_module(target) if role == "py:mod" else None
             summary = _first_line(obj) if obj is not None else ""
             lines += [f"   * - ``{name}``", f"     - :{role}:`{target}`" + (f": {summary}" if summary else "")]

@@ -14,8 +14,10 @@ import numpy as np
 __all__ = ["METRIC_KEYS", "THETA_METRIC_KEYS", "AT_BOUND_TOL", "at_bound", "tracking_metrics", "tracking_metrics_batch",
            "theta_metrics", "theta_metrics_batch"]
 
+#: The tracking metrics of every run, in the order of a table's columns (:func:`tracking_metrics`).
 METRIC_KEYS = ("rms_e", "max_abs_e", "rms_e_after_1s", "max_abs_e_after_1s", "max_abs_u", "rms_u", "max_abs_u_ff",
                "rms_u_after_1s", "max_abs_u_ff_after_1s")
+#: The identification metrics of a run that estimates theta (:func:`theta_metrics`).
 THETA_METRIC_KEYS = ("rms_theta_error", "rms_theta_error_vs_clipped", "at_bound_fraction", "mean_estimator_steps")
 #: An estimate counts as at a bound within this fraction of the bound width (hi - lo), for the single gain and
 #: for every parameter of the multi-parameter VPM alike (the estimators clip exactly: any tiny value works).

@@ -56,6 +56,7 @@ REQUIRED: Any = _Required()
 
 # kind -> {setting: default}.  A default's type is the setting's type
 # (float, list of floats, str); REQUIRED settings take floats unless listed in _LIST_KEYS / _STR_KEYS.
+#: The ``[plant.theta]`` kinds: kind -> {setting: default} (:data:`REQUIRED` where the setting must be given).
 THETA_KINDS: dict[str, dict[str, Any]] = {
     "constant": {"value": REQUIRED},
     "line": {"offset": REQUIRED, "slope": REQUIRED},                      # eq. (40)
@@ -63,6 +64,7 @@ THETA_KINDS: dict[str, dict[str, Any]] = {
     "step": {"before": REQUIRED, "after": REQUIRED, "at": REQUIRED},
     "table": {"file": REQUIRED, "sha256": None},
 }
+#: The ``[disturbance]`` kinds: kind -> {setting: default}.
 DISTURBANCE_KINDS: dict[str, dict[str, Any]] = {
     "none": {},
     "constant": {"value": REQUIRED},
@@ -70,6 +72,7 @@ DISTURBANCE_KINDS: dict[str, dict[str, Any]] = {
     "output_cosine": {"amplitude": REQUIRED, "gain": REQUIRED},           # eq. (43)
     "table": {"file": REQUIRED, "sha256": None},
 }
+#: The ``[reference]`` kinds: kind -> {setting: default}.
 REFERENCE_KINDS: dict[str, dict[str, Any]] = {
     "sine": {"amplitude": REQUIRED, "omega": REQUIRED, "phase": 0.0},     # eq. (38)
     "multisine": {"amplitudes": REQUIRED, "omegas": REQUIRED, "phases": None},

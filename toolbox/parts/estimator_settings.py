@@ -22,6 +22,7 @@ from ..errors import ScenarioError, ScenarioKeyError, ScenarioTypeError
 __all__ = ["SEEK_UPDATES", "Bounds", "SeekSettings", "QPSettings", "RLSSettings", "EstimatorSettings",
            "ESTIMATOR_KEY_DOCS"]
 
+#: The seek's two readings of eq. (19) (``[method.seek] update``).
 SEEK_UPDATES = ("gradient_sign", "difference_sign")
 
 

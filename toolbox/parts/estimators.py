@@ -145,9 +145,11 @@ class Ops:
 #: The earlier private name of :class:`Ops`.
 _Ops = Ops
 
+#: The operations on Python floats: an estimator step run in Python (the checks and the benchmark).
 NUMPY = Ops(where=lambda c, a, b: a if c else b, fmin=min, fmax=max, fabs=abs,
             sign=lambda x: float(np.sign(x)), land=lambda a, b: bool(a and b), lor=lambda a, b: bool(a or b),
             lnot=lambda a: not a, sqrt=math.sqrt, vsum=lambda v: float(np.sum(v)))
+#: The operations on CasADi symbols: the same step inside the rolled loop.
 CASADI = Ops(where=ca.if_else, fmin=ca.fmin, fmax=ca.fmax, fabs=ca.fabs, sign=ca.sign,
              land=ca.logic_and, lor=ca.logic_or, lnot=ca.logic_not, sqrt=ca.sqrt, vsum=ca.sum1)
 
@@ -403,6 +405,7 @@ def _qp_bias_step(q, y, z, theta_prev, coef_prev, lo, hi, state):
 
 #: The bias-mode fits of the built-in least-squares estimators.
 RLS_BIAS = BiasFit(_rls_bias_state, _rls_bias_step)
+#: The bias-mode fit of the ``qp`` estimator (:data:`RLS_BIAS` is the ``rls`` one).
 QP_BIAS = BiasFit(_qp_bias_state, _qp_bias_step, structure=lambda q: (q.window,))  # lambda: a graph constant
 
 #: The scalar step runs on any (y, phi) pair, so every built-in kind runs the differenced regression too.

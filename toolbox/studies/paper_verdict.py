@@ -41,6 +41,8 @@ FIG5 = ("fig5a", "fig5b", "fig5c", "fig5d", "fig5e")
 #: The Fig. 5 family the verdict covers; fig5d_caption is fig5c but for its name (toolbox.paper), so
 #: :func:`verdict` reports it as an alias of fig5c instead of rerunning it.
 VERDICT_CASES = (*FIG5, "fig5c_caption", "fig5d_caption")
+#: The paper study's ``verdict`` settings: ``full`` (every configuration of the grid), ``axes`` (one axis at a
+#: time around the default) or ``off``.
 VERDICT_MODES = ("full", "axes", "off")
 #: The axes of the verdict, in the order of its columns.
 VERDICT_AXES = ("estimator", "qs_input", "inverse_order", "q_d_cutoff_hz", "noise_sigma")
@@ -53,6 +55,7 @@ PAPER_Q_D_CUTOFF_HZ = 62.5
 VERDICT_DEFAULT: dict[str, Any] = {"estimator": "seek", "qs_input": DEFAULT_QS_INPUT,
                                    "inverse_order": DEFAULT_INVERSE_ORDER, "q_d_cutoff_hz": PAPER_Q_D_CUTOFF_HZ,
                                    "noise_sigma": 0.0}
+#: The columns of ``verdict.csv``, one row per case and configuration.
 VERDICT_COLUMNS = ("case", *VERDICT_AXES, "estimator_settings", "q_d_filter", "noise_seed", "rms_e_vpm_dob",
                    "rms_e_fixed_dob", "ratio", "winner", "stability_warning", "vpm_dob_robustly_stable",
                    "scenario_hash")

@@ -98,6 +98,7 @@ DRAWN = (
     Drawn("noise_sigma", "choice", choices=(0.0, 1e-5, 1e-4), doc="measurement noise sigma"),
     Drawn("q_d_cutoff_hz", "loguniform", 20.0, 110.0, doc="Q_d cutoff [Hz]"),
 )
+#: The columns of the study's table, one row per case and draw.
 COLUMNS = ("case", "draw", *(d.name for d in DRAWN), "status", "error", "rms_e_vpm_dob", "rms_e_fixed_dob",
            "ratio")
 
