@@ -60,8 +60,8 @@ __all__ = ["EMPS", "PENDULUM", "SCENARIOS", "pendulum_ode", "pendulum_reference"
 #: The published EMPS reference model and controller (module docstring).
 EMPS: dict[str, float] = {"mass": 95.1089, "gain": 35.15, "viscous": 203.5034, "coulomb": 20.3935,
                           "offset": -3.1648, "saturation": 10.0, "encoder": 5e-8, "kp": 160.18, "kv": 243.45}
-PAYLOAD_STEP = 1.3       # the mass after the step, relative to M0
-PAYLOAD_AT = 5.0         # s
+PAYLOAD_STEP = 1.3       #: the mass after the payload step, relative to M0
+PAYLOAD_AT = 5.0         #: the time of the payload step [s]
 
 
 def _emps() -> dict[str, Any]:
@@ -146,6 +146,7 @@ def pendulum_scenario_dict(reference_file: str, trials: int = 5) -> dict[str, An
 
 
 _SCENARIOS = {"emps": _emps, "emps_payload": _emps_payload}
+#: The built-in scenarios this module registers.
 SCENARIOS = tuple(_SCENARIOS)
 
 

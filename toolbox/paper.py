@@ -29,37 +29,44 @@ __all__ = [
     "SCENARIOS", "scenario", "scenario_dict",
 ]
 
-# eq. (36): P(z) = (0.7979e-5 z + 0.7957e-5) / (z^2 - 1.992 z + 0.992)
+#: eq. (36): P(z) = (0.7979e-5 z + 0.7957e-5) / (z^2 - 1.992 z + 0.992), its numerator
 P_NUM = (0.7979e-5, 0.7957e-5)
+#: eq. (36): P's denominator
 P_DEN = (1.0, -1.992, 0.992)
-# below eq. (37): "Ts is the sampling period and set for 0.004 s"
+#: below eq. (37): "Ts is the sampling period and set for 0.004 s"
 TS = 0.004
-# eq. (37): C(z) = 4 + 10 (z - 1) / (Ts z)
+#: eq. (37): C(z) = 4 + 10 (z - 1) / (Ts z), its proportional gain
 KP = 4.0
+#: eq. (37): C's derivative gain
 KD = 10.0
-# eq. (38): r(k) = 1.4 sin(k Ts)
+#: eq. (38): r(k) = 1.4 sin(k Ts), its amplitude
 R_AMPLITUDE = 1.4
+#: eq. (38): r's frequency [rad/s]
 R_OMEGA = 1.0
-# eq. (40): theta_1 = 1.0 + 0.01 k Ts
+#: eq. (40): theta_1 = 1.0 + 0.01 k Ts
 THETA_LINE = {"kind": "line", "offset": 1.0, "slope": 0.01}
-# eq. (41): theta_1 = 1.0 + 0.1 sin(k Ts)
+#: eq. (41): theta_1 = 1.0 + 0.1 sin(k Ts)
 THETA_SINE = {"kind": "sine", "offset": 1.0, "amplitude": 0.1, "omega": 1.0}
-# eq. (42): theta_1 = 1.0 + 0.4 sin(k Ts), beyond the seeking range [0.8, 1.4]
+#: eq. (42): theta_1 = 1.0 + 0.4 sin(k Ts), beyond the seeking range [0.8, 1.4]
 THETA_SINE_OVER_RANGE = {"kind": "sine", "offset": 1.0, "amplitude": 0.4, "omega": 1.0}
-# eq. (43): d(k) = 0.01 cos(0.2 y(k-1))
+#: eq. (43): d(k) = 0.01 cos(0.2 y(k-1)), its amplitude
 D_AMPLITUDE = 0.01
+#: eq. (43): the gain on y(k-1)
 D_GAIN = 0.2
-# eq. (44): Q_d(z) = Q(z) = (0.2929 z^2 + 0.5858 z + 0.2929) / (z^2 - 1.301e-16 z + 0.1716),
-# a 2nd-order Butterworth low-pass at fs/4 = 62.5 Hz
+#: eq. (44): Q_d(z) = Q(z) = (0.2929 z^2 + 0.5858 z + 0.2929) / (z^2 - 1.301e-16 z + 0.1716),
+#: a 2nd-order Butterworth low-pass at fs/4 = 62.5 Hz; its numerator
 Q_NUM = (0.2929, 0.5858, 0.2929)
+#: eq. (44): Q's denominator
 Q_DEN = (1.0, -1.301e-16, 0.1716)
-# eq. (45): P'(z) = (0.85e-5 z + 0.4e-5) / (z^2 - 1.992 z + 0.992), from the 6th second
+#: eq. (45): P'(z) = (0.85e-5 z + 0.4e-5) / (z^2 - 1.992 z + 0.992), from the 6th second; its numerator
 P_PRIME_NUM = (0.85e-5, 0.4e-5)
+#: eq. (45): P's denominator, unchanged
 P_PRIME_DEN = P_DEN
+#: eq. (45): the time of the switch from P to P' [s]
 SWITCH_TIME = 6.0
-# Section V-A: "the set seeking range theta_1 in [0.8, 1.4]"
+#: Section V-A: "the set seeking range theta_1 in [0.8, 1.4]"
 THETA_BOUNDS = (0.8, 1.4)
-# Figs. 4 and 5: time axes to 40 s
+#: Figs. 4 and 5: time axes to 40 s
 DURATION = 40.0
 
 

@@ -32,6 +32,7 @@ __all__ = ["DC_GAIN_TOL", "FILTER_KINDS", "FilterSpec", "PAPER_Q", "butterworth_
 
 #: ``|Q(1) - 1|`` must not exceed this (the paper's (44), printed to 4 digits, is at 0).
 DC_GAIN_TOL = 1e-4
+#: The ways a filter table gives Q: its coefficients, or a Butterworth design (``kind``).
 FILTER_KINDS = ("coefficients", "butterworth")
 
 

@@ -117,6 +117,7 @@ _NONNEGATIVE_KEYS = {"dwell"}
 #: A table file may hold at most this many bytes a row (a float with 17 significant digits, an exponent, a sign,
 #: padding and the newline fit in 40; 64 leaves room for comments and blank lines) plus the slack for a header.
 TABLE_BYTES_PER_ROW = 64
+#: The slack for a table file's header, in bytes, added to :data:`TABLE_BYTES_PER_ROW` a row.
 TABLE_SLACK_BYTES = 4096
 #: Rows of a table file read without an expected count (the scenario's MAX_SAMPLES otherwise bounds them).
 MAX_TABLE_ROWS = 10 ** 8

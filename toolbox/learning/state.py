@@ -24,6 +24,7 @@ from ..errors import ScenarioError
 
 __all__ = ["STATE_VERSION", "LearnState", "StateError", "read_state", "write_state"]
 
+#: The format version of the learner's state file; a file of another version is refused.
 STATE_VERSION = 1
 _ARRAYS = ("u_ff", "e", "theta_ff", "nlp_x", "nlp_lam_g", "nlp_lam_x")
 

@@ -89,9 +89,11 @@ __all__ = ["ILC_LAWS", "ILCSettings", "ILCConvergenceWarning", "ILCConvergenceEr
            "ILCResult", "NormOptimalUpdate", "process_sensitivity", "learning_operator", "convergence_bound",
            "signal_update", "NORM_OPTIMAL_BACKENDS"]
 
+#: The ILC laws (``[ilc] law``, ``ilc:LAW``; module docstring).
 ILC_LAWS = ("inverse", "ptype", "norm_optimal", "bf", "nlp")
 #: Laws that learn the parameters of a feedforward kind rather than an input signal: law -> the kind.
 PARAMETER_LAWS = {"bf": "bf"}
+#: What ``[ilc] on_violation`` does when the convergence condition fails.
 ON_VIOLATION = ("warn", "error", "ignore")
 
 

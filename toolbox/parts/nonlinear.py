@@ -64,6 +64,7 @@ from .plant import gain_plant_lti
 __all__ = ["AXIS_KEYS", "FRICTION_KINDS", "FUNCTION_KEYS", "InverseDynamicsFeedforward", "ODEPlant", "axis_linear_part",
            "axis_dynamics", "check_ode_params", "INTEGRATORS", "function_path", "import_function", "rk4_step"]
 
+#: The Coulomb friction models of the axis library (``[plant.params] friction``).
 FRICTION_KINDS = ("sign", "tanh")
 #: ``[plant.params]`` keys of the axis library, with their defaults (None: required).
 AXIS_KEYS: dict[str, Any] = {"mass": None, "gain": None, "viscous": 0.0, "coulomb": 0.0, "friction": "sign",

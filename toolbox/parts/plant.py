@@ -45,7 +45,9 @@ from ..errors import AlgebraicLoopError, ModelError, ScenarioKeyError, ScenarioT
 __all__ = ["THETA_ACTS_ON", "SWITCH_FORMS", "VariableGainPlant", "Actuator", "check_plant_models", "gain_plant_lti",
            "PlantSpec", "SwitchSpec", "ActuatorSpec", "NoiseSpec"]
 
+#: Where theta scales P (``[plant] theta_acts_on``).
 THETA_ACTS_ON = ("output", "input")
+#: How the plant switches from P to P' (``[plant.switch] form``).
 SWITCH_FORMS = ("difference_equation", "output_map")
 
 

@@ -78,6 +78,7 @@ from .estimators import (
 __all__ = ["QS_INPUTS", "MEASURED_QS_INPUTS", "qs_drive", "DEFAULT_QS_INPUT", "VariableParameterModel",
            "IdentificationSystem", "EstimatorBlock", "IDENTIFICATIONS", "BIAS_TERMS", "check_qs_input"]
 
+#: What drives the identification system QS (``[method] qs_input``).
 QS_INPUTS = ("u", "u_minus_ud", "parallel_loop")
 
 

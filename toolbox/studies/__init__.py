@@ -22,6 +22,7 @@ def _load() -> dict[str, ModuleType]:
     return {name: import_module(f"{__name__}.{name}") for name in _NAMES}
 
 
+#: Every study by name (``python -m toolbox study NAME``): name -> its module.
 STUDIES: dict[str, ModuleType] = _load()
 
 

@@ -26,6 +26,7 @@ from ..run.output import write_manifest
 from ..run.simulate import simulate
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "every Fig. 4/5 case with no feedforward and fixed feedforward; start-up transient of P^-1"
 
 

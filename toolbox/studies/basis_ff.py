@@ -51,15 +51,21 @@ from ..run.trials import run_trials
 from ..scenario import Scenario
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = ("basis-function feedforward (model fit, ILC with basis functions, online RLS) vs VPM, DOB and lifted ILC "
            "over repetitive and non-repetitive tasks")
 
+#: The plants the study runs on: the paper's and the EMPS drive.
 PLANTS = ("paper", "emps")
+#: Trials on the same reference, or on a new reference each trial.
 TASKS = ("repetitive", "non-repetitive")
+#: The methods compared, basis-function feedforward and its baselines.
 METHODS = ("fixed", "fixed+dob", "vpm+dob", "fixed+ilc:norm_optimal", "fixed+ilc:inverse", "fixed+ilc:nlp", "bf",
            "bf+ilc:bf", "bf+dob+ilc:bf", "bf[adapt=rls]", "bf+dob[adapt=rls]")
+#: The columns of the study's table, one row per plant, task, trial and method.
 COLUMNS = ("plant", "task", "trial", "reference", "method", "rms_e", "max_abs_e", "max_abs_u", "rms_e_after_1s",
            "theta_ff", "status")
+#: The basis terms (``[bf] terms``) per plant.
 TERMS = {"paper": ("acc", "vel"), "emps": ("acc", "vel", "coulomb", "const")}
 #: The families of the README's comparison: method -> family.
 FAMILIES = {"fixed": "model inverse", "fixed+dob": "DOB", "vpm+dob": "VPM", "fixed+ilc:norm_optimal": "lifted ILC",

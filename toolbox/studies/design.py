@@ -45,6 +45,7 @@ from ..run.output import markdown_table, write_csv, write_manifest
 from ..run.simulate import simulate
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "design by optimisation: AD gradient vs finite differences, IPOPT tuning (train/held out), outer grid"
 
 #: The example spec, as studies/designs/q_d_fixed_dob.toml holds it (tests keep the two identical).

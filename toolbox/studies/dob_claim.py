@@ -28,6 +28,7 @@ from ..run.output import markdown_table, write_csv, write_manifest
 from ._main import study_main
 from .baselines import startup
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "eq. (28) H'_DE = H_DE (1 - z^-1 Q_d): gap under mismatch, robust stability, the inverse's mode"
 
 

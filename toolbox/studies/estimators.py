@@ -34,6 +34,7 @@ from ..run.simulate import build_loop, simulate
 from ..scenario import Scenario
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "theta estimators (seek, closed form, QP, RLS) on Fig. 4 (a)-(d): accuracy, noise, cost"
 
 #: (label, estimator, extra scenario values)

@@ -27,9 +27,12 @@ from ..run.simulate import simulate
 from ..run.trials import run_trials
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "ILC (inverse, P-type, on top of fixed) vs vpm+dob over repetitive and non-repetitive trials"
 
+#: The ILC methods, learned over the trials.
 ILC_METHODS = ("ilc:inverse", "ilc:ptype", "fixed+ilc:inverse")
+#: The methods that do not learn, run on each trial's reference to compare.
 STATIC_METHODS = ("vpm+dob", "fixed+dob")
 
 

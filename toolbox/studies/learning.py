@@ -47,6 +47,7 @@ from ..sysid import estimate_frf, fit_frf
 from ..sysid.experiment import excite, run_experiment
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "learning on a machine from its logs: offline ILC steps, a machine that is not the model"
 
 #: (label, law, [ilc] / [bf] values of the learner): the variants of the module docstring.
@@ -60,6 +61,7 @@ LAWS: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("inverse, Q 100 Hz, machine and learner with the DOB", "inverse", {"method.dob": True}),
     ("norm_optimal", "norm_optimal", {}),
 )
+#: The learner's model: the published one, or one identified from the machine.
 MODELS = ("published", "identified")
 #: The machine against the published EMPS (module docstring).
 MASS_FACTOR, VISCOUS_FACTOR = 1.2, 1.5
@@ -166,6 +168,7 @@ def run(config: Config = Config()) -> dict[str, Any]:
     return {"rows": rows, "curves": curves, "scenarios": used, "identified_model": ident}
 
 
+#: The columns of the study's table, one row per model and law.
 COLUMNS = ("model", "law", "rms_trial0", "rms_last", "last_over_trial0", "last_over_fixed", "rms_fixed",
            "rms_fixed_dob", "condition_sup", "theta_ff", "per_trial", "note")
 

@@ -24,6 +24,7 @@ from ..run.output import manifest
 from ..run.simulate import simulate
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "10^6 samples of vpm+dob: invariants, metric drift, and phi's drift under (43) per qs_input"
 
 

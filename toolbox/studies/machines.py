@@ -36,15 +36,19 @@ from ..run.simulate import Run, simulate_many
 from ..scenario import Scenario
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = ("machines beyond theta P: the EMPS drive (friction, offset, cascade) and an integrating servo whose "
            "numerator switches")
 
+#: The study's cases (module docstring).
 CASES = ("emps", "emps_payload", "integrating_switch", "emps_payload_fast")
 #: ``emps_payload_fast``: the payload case on a move fast enough that the feedforward the true plant needs
 #: (M(t) r'' + F_v r' + F_c sign r' + offset) / g exceeds the drive's 10 V on 4.4 % of its samples (max 11.6 V),
 #: over 6 trials (issue 30's saturating case).
 FAST_MOVE = {"kind": "scurve", "distance": 0.2, "v_max": 0.4, "a_max": 2.5, "j_max": 100.0, "dwell": 0.5}
+#: The identifications of theta compared (``[method] identification``).
 IDENTIFICATIONS = ("level", "differenced", "bias")
+#: The columns of the study's table, one row per case, method, estimator and identification.
 COLUMNS = ("case", "method", "estimator", "identification", "rms_e", "max_abs_e", "max_abs_u", "saturated_fraction",
            "at_bound_fraction", "rms_theta_error")
 

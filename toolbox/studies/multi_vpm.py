@@ -48,8 +48,10 @@ from ..run.simulate import simulate
 from ..scenario import Scenario
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "multi-parameter VPM vs the single gain (fair bounds), with/without DOB, on numerator changes"
 
+#: The reference of the cases: a three-line multisine.
 MULTISINE = {"kind": "multisine", "amplitudes": [1.0, 0.2, 0.05], "omegas": [1.0, 4.0, 10.0]}
 
 
@@ -57,6 +59,7 @@ def _continuous(num, den) -> dict[str, Any]:
     return {"continuous": {"num": list(map(float, num)), "den": list(map(float, den))}, "discretize": "zoh"}
 
 
+#: The study's cases: name -> the scenario values it sets.
 CASES: dict[str, dict[str, Any]] = {
     "fig5e": {"base": "fig5e", "mvpm_bounds": [[0.5, 1.6], [0.3, 1.6]]},
     "fig5e, output-map switch": {"base": "fig5e", "mvpm_bounds": [[0.5, 1.6], [0.3, 1.6]],
@@ -73,6 +76,7 @@ CASES: dict[str, dict[str, Any]] = {
         # spans zero there; in the delta basis the ratios are 1.00, 1.01, 2.0
         "mvpm_bounds": [[0.3, 2.5], [0.3, 2.5], [0.3, 2.5]], "z_bounds": [[0.3, 2.5], [-1.0, 2.5], [0.3, 2.5]]},
 }
+#: The methods compared, single-gain VPM and multi-parameter VPM with their baselines.
 METHODS = ("fixed", "vpm", "vpm (wide bounds)", "mvpm", "mvpm (z basis)", "fixed+dob", "vpm+dob",
            "vpm+dob (wide bounds)", "mvpm+dob", "mvpm+dob (z basis)")
 

@@ -63,11 +63,14 @@ __all__ = ["SUMMARY", "TABLE_COLUMNS", "FIG4", "FIG5", "Config", "run", "render_
            "VERDICT_DEFAULT", "VERDICT_MODES", "VERDICT_README_COLUMNS", "VerdictGrid", "verdict", "verdict_collect",
            "verdict_markdown", "verdict_points", "verdict_submit", "verdict_summary"]
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "Figs. 4 and 5 of the paper: every case x method x estimator, fair comparison, ablations"
 
+#: The columns of ``table.csv``, one row per case, method and estimator.
 TABLE_COLUMNS = ("case", "method", "estimator", "rms_e", "max_abs_e", "rms_e_after_1s", "max_abs_e_after_1s",
                  "rms_theta_error", "rms_theta_error_vs_clipped", "at_bound_fraction", "max_abs_u",
                  "rms_u_after_1s", "max_abs_u_ff_after_1s", "mean_estimator_steps")
+#: The cases of Fig. 4.
 FIG4 = ("fig4a", "fig4b", "fig4c", "fig4d")
 
 

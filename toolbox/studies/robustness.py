@@ -69,11 +69,15 @@ from .paper_verdict import LOST_TRACKING_RMS_E
 __all__ = ["SUMMARY", "CASES", "COLUMNS", "DRAWN", "Config", "draws", "draw_values", "main", "nominal_ratios", "page",
            "read_draws", "run", "summarize", "summarize_dir", "wilson"]
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "Monte Carlo over the plant's difference from the model: P(vpm+dob beats fixed+dob) per Fig. 5 case"
+#: The cases of Fig. 5, each drawn from.
 CASES = ("fig5a", "fig5b", "fig5c", "fig5d", "fig5e")
+#: The two methods compared on every draw.
 METHODS = ("vpm+dob", "fixed+dob")
 #: Draws per task: enough to amortise a task's start, few enough that a stopped run loses little.
 DRAWS_PER_TASK = 64
+#: The standard normal's 97.5 % quantile: the Wilson intervals are 95 %.
 Z95 = 1.959963984540054
 
 
@@ -89,6 +93,7 @@ class Drawn:
     doc: str = ""
 
 
+#: What each draw varies, with its distribution (:class:`Drawn`).
 DRAWN = (
     Drawn("plant_gain", "uniform", 0.8, 1.2, doc="velocity gain factor"),
     Drawn("plant_zero", "uniform", 0.9, 1.1, doc="distance of the zero from -1, factor on the nominal's"),

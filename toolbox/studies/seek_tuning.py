@@ -64,6 +64,7 @@ from ..run.simulate import Result, simulate
 from ..scenario import Scenario
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "the seek's settings (kappa, N_max, xi_max, m, h, delta, update) by a stated search; validation"
 
 #: The training cases (the paper's Fig. 5 family, text reading).
@@ -80,10 +81,12 @@ METHOD = "vpm+dob"
 FIRST_ROUND = {"n_max": 20, "kappa": 1e-3, "delta": 1e-9, "xi_max": 0.05, "m": 7, "h": 250, "seed": 0,
                "update": "gradient_sign"}
 
-#: Stage grids (module docstring).
+#: Stage A's grid (module docstring).
 STAGE_A = {"update": ("gradient_sign", "difference_sign"), "n_max": (5, 10, 20, 40),
            "kappa": (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)}
+#: Stage B's grid (module docstring).
 STAGE_B = {"xi_max": (0.002, 0.005, 0.01, 0.02, 0.05, 0.2), "delta": (0.0, 1e-12, 1e-9, 1e-6)}
+#: Stage C's grid (module docstring).
 STAGE_C = {"m": (0, 3, 7, 15), "h": (0, 50, 250, 1000)}
 
 #: Validation cases: dotted values applied to Fig. 5(b) (the paper's plant, controller, bounds, Q, Q_d).

@@ -52,10 +52,13 @@ from ..sysid import estimate_frf, fit_frf
 from ..sysid.experiment import excite, run_experiment
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "machine data in: closed-loop multisine, FRF, fitted model and its control consequence"
 
+#: The study's cases (:data:`CASE_SPECS`).
 CASES = ("paper", "paper_band_above_r", "paper_discrete", "paper_theta_varying", "emps", "emps_standstill",
          "resonant")
+#: The methods run on the identified model, to show its control consequence.
 CONTROL_METHODS = ("fixed+dob", "vpm+dob")
 #: The EMPS's published parameters (Janot et al. 2019) and its known actuator gain.
 EMPS_GAIN, EMPS_MASS, EMPS_VISCOUS = 35.15, 95.1089, 203.5034
@@ -83,6 +86,7 @@ class Case:
     control: str | None = None       # the scenario the identified model is tried on
 
 
+#: Each case's experiment and fit: name -> :class:`Case`.
 CASE_SPECS: dict[str, Case] = {
     "paper": Case("paper", 2500, 6, (0.1, 50.0), 2.0, 1e-5, nb=0, continuous=True, control="fig5b"),
     "paper_band_above_r": Case("paper_band_above_r", 1000, 6, (0.25, 50.0), 2.0, 1e-5, nb=0, continuous=True,
@@ -249,6 +253,7 @@ def run(config: Config = Config()) -> dict[str, Any]:
             "scenarios": [it["scenario"] for it in ident if it["row"]["seed"] == config.seeds[0]] + used}
 
 
+#: The columns of the identification table, one row per case and seed.
 ID_COLUMNS = ("case", "seed", "noise_sigma", "noise_to_rms_y", "velocity", "lines", "band_hz", "periods_averaged",
               "frf_median", "frf_p90", "model_median", "model_p90", "order", "mdl_order", "stable", "M", "M_error",
               "F_v", "F_v_error", "min_velocity")

@@ -37,8 +37,10 @@ from ..run.simulate import simulate
 from ..scenario import Scenario
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "ZPETC vs ZMETC vs NPZ-ignore vs the optimal FIR inverse on a servo with an unstable sampling zero"
 
+#: The study's cases: name -> (theta rule, disturbance).
 CASES = {  # name -> (theta rule, disturbance)
     "line (40)": (paper.THETA_LINE, None),
     "sine (41)": (paper.THETA_SINE, None),
@@ -47,6 +49,7 @@ CASES = {  # name -> (theta rule, disturbance)
                                             "gain": paper.D_GAIN}),
     "theta = 1": ({"kind": "constant", "value": 1.0}, None),
 }
+#: The approximate inverses compared (``[method] inverse``).
 INVERSES = ("zpetc", "zmetc", "npz_ignore", "fir")
 #: Frequencies [rad/s] of the inverse-error table.
 ERROR_FREQUENCIES = (1.0, 10.0, 50.0, 200.0)

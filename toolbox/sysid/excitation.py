@@ -36,6 +36,7 @@ CREST_ITERATIONS = 100
 CLIP_FRACTION = 0.8
 #: How an amplitude is meant: the RMS of the signal, or its peak.
 SCALES = ("rms", "peak")
+#: A multisine's start phases: seeded random, or Schroeder's (module docstring: the crest factor of each).
 PHASES = ("random", "schroeder")
 
 

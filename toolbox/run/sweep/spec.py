@@ -47,6 +47,7 @@ __all__ = ["BUILTIN_SWEEPS", "KEY_COLUMNS", "MAX_RUNS", "RANDOM_KINDS", "STATUSE
            "SweepPoints", "load_sweep"]
 
 
+#: The distributions of a random axis (``{ random = KIND, low, high, n, seed }``).
 RANDOM_KINDS = ("uniform", "loguniform")
 _SPEC_KEYS = ("base", "methods", "estimator", "axes", "name", "description")
 #: Built-in sweeps shipped as package data (``toolbox/sweeps/*.toml``: copy one to start your own).
@@ -55,6 +56,7 @@ BUILTIN_SWEEPS = ("theta_map", "disturbance_bounds_map")
 KEY_COLUMNS = ("point", "method")
 #: The columns every row ends with: ``status`` ``ok`` | ``failed`` and the ``error`` of a failed run.
 STATUS_COLUMNS = ("status", "error")
+#: The values of a row's ``status``.
 STATUSES = ("ok", "failed")
 #: The most runs (points x methods, the rows of results.csv) one sweep may have.  Why: when the table is read
 #: (the Parquet written at the end of the sweep, :func:`~toolbox.run.sweep.read_sweep`,
