@@ -122,10 +122,6 @@ nitpick_ignore += [("py:class", "toolbox.core.cache._T")]
 nitpick_ignore += [("py:obj", "None"), ("py:data", "None"), ("py:class", "None"), ("py:obj", "True"),
                    ("py:obj", "False")]
 nitpick_ignore_regex = _OUTSIDE_DOCS + [
-    # Sphinx 9 shows a dataclass's constructor with the string annotations of ``from __future__ import
-    # annotations`` unevaluated ('Mapping[str, Any]'), and splits one with a comma at the comma: the pieces start
-    # with a quote, which no real name does
-    (r"py:class", r"'.*"),
     # the standard library (no Python inventory offline)
     (r"py:(class|obj|exc|func|mod|data)",
      r"(typing|collections|collections\.abc|pathlib|os|io|types|enum|dataclasses|concurrent\.futures|"

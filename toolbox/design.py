@@ -270,6 +270,9 @@ class _RadiusCallback(ca.Callback):
 
 @dataclass
 class TuneResult:
+    """What :func:`tune` returns: the tuned names' initial and optimal values, the cost before and after on the
+    training and held-out scenarios, the largest closed-loop pole radius after, and IPOPT's status and iterations."""
+
     names: list
     initial: np.ndarray
     optimum: np.ndarray

@@ -227,6 +227,15 @@ class ConstantsDirective(SphinxDirective):
         return container.children
 
 
+def _factory_defaults(app, what, name, obj, options, signature, return_annotation):
+    """A dataclass field with ``default_factory`` shows its default as ``<factory>``, which is no Python
+    expression: Sphinx then cannot parse the signature and splits it at every comma (``dict[str`` as a type).
+    Shown as ``...`` (a default computed at construction), the signature parses and its types link."""
+    if signature and "<factory>" in signature:
+        return signature.replace("<factory>", "..."), return_annotation
+    return None
+
+
 def setup(app):
     import sphinx.ext.autosummary as autosummary
 
@@ -234,4 +243,5 @@ def setup(app):
     app.add_directive("toolbox-reexports", ReexportsDirective)
     app.add_directive("toolbox-constants", ConstantsDirective)
     app.connect("missing-reference", _resolve_reexport)
+    app.connect("autodoc-process-signature", _factory_defaults)
     return {"parallel_read_safe": True, "parallel_write_safe": True}

@@ -99,6 +99,8 @@ class SeekSettings:
 
 @dataclass(frozen=True)
 class QPSettings:
+    """The ``qp`` estimator's settings (``[estimator.qp]``)."""
+
     rho: float = 0.0         # weight on theta - theta(k-1)
     window: int = 1          # samples in the least-squares window (W)
 
@@ -109,6 +111,8 @@ class QPSettings:
 
 @dataclass(frozen=True)
 class RLSSettings:
+    """The ``rls`` estimator's settings (``[estimator.rls]``)."""
+
     forgetting: float = 0.9    # lambda in (0, 1]: memory of about 1/(1 - lambda) samples
     p0: float = 100.0          # initial covariance
     p_max: float = 1e6         # covariance cap (anti-windup)

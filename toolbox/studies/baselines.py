@@ -32,6 +32,8 @@ SUMMARY = "every Fig. 4/5 case with no feedforward and fixed feedforward; start-
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     cases: Sequence[str] = field(default_factory=lambda: paper.SCENARIOS)
     methods: Sequence[str] = ("none", "fixed")
     duration: float | None = None  # None: the scenarios' own (40 s)

@@ -88,6 +88,8 @@ CHOICES = (
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     plants: Sequence[str] = PLANTS
     tasks: Sequence[str] = TASKS
     methods: Sequence[str] = METHODS

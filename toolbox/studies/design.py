@@ -78,6 +78,8 @@ RELEVANT = 1e-8
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     gradient_cases: Sequence[str] = tuple(GRADIENT_CASES)
     gradient_duration: float = paper.DURATION
     rho: float = 0.05            # the qp estimator's weight (rho > 0 keeps the path smooth)

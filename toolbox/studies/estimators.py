@@ -49,6 +49,8 @@ VARIANTS: tuple[tuple[str, str, dict[str, Any]], ...] = (
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     cases: Sequence[str] = ("fig4a", "fig4b", "fig4c", "fig4d")
     loops: Sequence[str] = ("none", "vpm+dob", "fixed")   # the last one's traces are plotted
     noise_sigmas: Sequence[float] = (1e-6, 1e-5, 1e-4)

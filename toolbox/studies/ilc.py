@@ -38,6 +38,8 @@ STATIC_METHODS = ("vpm+dob", "fixed+dob")
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     cases: Sequence[str] = ("fig5a", "fig5b", "fig5c", "fig5d", "fig5e", "fig5c_caption")
     trials: int = 10
     seed: int = 0

@@ -71,6 +71,8 @@ BOUND_TRIAL0, BOUND_FIXED = 0.05, 0.2
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     trials: int = 8
     models: Sequence[str] = MODELS
     laws: Sequence[str] = tuple(label for label, _, _ in LAWS)

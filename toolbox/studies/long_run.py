@@ -30,6 +30,8 @@ SUMMARY = "10^6 samples of vpm+dob: invariants, metric drift, and phi's drift un
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     duration: float = 4000.0     # 10^6 samples at Ts = 4 ms
     window: int = 100_000
 

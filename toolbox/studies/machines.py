@@ -55,6 +55,8 @@ COLUMNS = ("case", "method", "estimator", "identification", "rms_e", "max_abs_e"
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     cases: Sequence[str] = CASES
     duration: float | None = None      # None: the scenarios' own (10 s EMPS, 20 s integrating servo)
     forgetting: float = 0.995          # RLS's lambda for every identification mode (a memory of 200 samples)

@@ -83,6 +83,8 @@ METHODS = ("fixed", "vpm", "vpm (wide bounds)", "mvpm", "mvpm (z basis)", "fixed
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     cases: Sequence[str] = tuple(CASES)
     methods: Sequence[str] = METHODS
     duration: float | None = None            # None: each case's own (fig5e 40 s, the others 30 s)

@@ -76,6 +76,8 @@ FIG4 = ("fig4a", "fig4b", "fig4c", "fig4d")
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     cases: Sequence[str] = paper.SCENARIOS
     estimators: Sequence[str] = field(default_factory=estimator_names)  # every registered one, plugins too
     duration: float | None = None   # None: the paper's 40 s

@@ -106,6 +106,8 @@ VALIDATION: dict[str, dict[str, Any]] = {
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     training: Sequence[str] = TRAINING
     validation: Sequence[str] = tuple(VALIDATION)
     seeds: Sequence[int] = SEEDS

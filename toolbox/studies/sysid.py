@@ -104,6 +104,8 @@ CASE_SPECS: dict[str, Case] = {
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     cases: Sequence[str] = CASES
     seeds: Sequence[int] = (0, 1, 2)     # the multisine's phases; the noise's seed is seed + 1
     control: bool = True                 # the consequence runs (fixed+dob, vpm+dob with each model)

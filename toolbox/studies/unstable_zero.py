@@ -57,6 +57,8 @@ ERROR_FREQUENCIES = (1.0, 10.0, 50.0, 200.0)
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     tau: float = 0.01
     cases: Sequence[str] = tuple(CASES)
     inverses: Sequence[str] = INVERSES
