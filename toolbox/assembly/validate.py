@@ -9,8 +9,8 @@ constructor raised when it did this work:
 * for each method that inverts the model exactly (feedforward or DOB), the model's zeros
   (:func:`check_exact_inverse`);
 * the Q filters are proper, stable and of unit DC gain at Ts;
-* P and P' are proper, of one order, their switch ``form`` possible (:func:`toolbox.parts.plant.
-  check_plant_models`), stable unless ``allow_unstable``;
+* P and P' are proper, of one order, their switch ``form`` possible
+  (:func:`toolbox.parts.plant.check_plant_models`), stable unless ``allow_unstable``;
 * the multi-parameter model of ``[mvpm]``, where the table is set;
 * the nominal loop is stable (:func:`check_loop_stability`), with a warning where it is not somewhere in the
   bounds;
@@ -128,7 +128,7 @@ def check_loop_stability(scenario) -> None:
     switches: refused (UnstableModelError) when unstable at theta = 1 unless ``[controller]
     allow_unstable_loop``; a StabilityWarning naming theta and the pole when unstable at a point of
     :func:`theta_grid` (:func:`toolbox.analysis.check_dob_stability` adds the DOB).  Part of :func:`validate`;
-    the roots are computed once per set of values they read (P, P', C and the bounds, :func:`_loop_roots`)."""
+    the roots are computed once per set of values they read (P, P', C and the bounds, ``_loop_roots``)."""
     cn, cd = coefficients(scenario.controller_tf)
     plants = [("P", scenario.plant_tf)] + ([("P'", scenario.switch_tf)] if scenario.switch_tf is not None else [])
     b = scenario.method.bounds
@@ -172,7 +172,7 @@ def check_identification(scenario: Scenario, method: Method) -> bool:
     it is u), so phi = P[u] misses P[d] of any unmeasured input force d.  On the paper's single integrator that
     gap grows like d t; on a double integrator (the model of a motion axis, 1/(m s^2)) like d t^2 / 2.
     Measured on fig5b with P = ZOH of 1/s^2 and its PD, d = 0.01 constant, vpm:zpetc+dob, every estimator:
-    max |y / theta - phi| = 0.5 after 10 s, 8 after 40 s, 128 after 160 s, theta_hat at a bound 87 % of the
+    max ``|y / theta - phi|`` = 0.5 after 10 s, 8 after 40 s, 128 after 160 s, theta_hat at a bound 87 % of the
     time, RMS theta error 0.21 (the paper's plant: 0.047, 0.197; 20 %; 0.16).  A warning, not a refusal: with
     no such force and theta on the output, phi = y / theta exactly (gap 2e-16, RMS theta error 1e-5 by the
     closed form over 40 s).  Bounded instead: ``parallel_loop`` (gap 0.094 over 160 s; RMS theta error 0.13

@@ -29,8 +29,8 @@ Estimators
     kappa > 0 the law as printed *climbs* J.  ``update = "gradient_sign"`` (default) uses
     the descent direction ``s_j = -sign(eps_j * deps_j/dtheta) = sign(eps_j * phi)``.
     ``update = "difference_sign"`` reads the dot as the change between steps,
-    ``deps_j = eps_j - eps_{j-1}``: the direction is kept while |eps| falls and reversed
-    when ``eps_j * deps_j > 0`` (|eps| grew), an extremum-seeking probe that needs no
+    ``deps_j = eps_j - eps_{j-1}``: the direction is kept while ``|eps|`` falls and reversed
+    when ``eps_j * deps_j > 0`` (``|eps|`` grew), an extremum-seeking probe that needs no
     sign of phi; the first probe goes up.  Both descend J (tests).
 ``closed_form``
     ``theta = clip(y / phi, lo, hi)``.
@@ -145,9 +145,11 @@ class Ops:
 #: The earlier private name of :class:`Ops`.
 _Ops = Ops
 
+#: The operations on Python floats: an estimator step run in Python (the checks and the benchmark).
 NUMPY = Ops(where=lambda c, a, b: a if c else b, fmin=min, fmax=max, fabs=abs,
             sign=lambda x: float(np.sign(x)), land=lambda a, b: bool(a and b), lor=lambda a, b: bool(a or b),
             lnot=lambda a: not a, sqrt=math.sqrt, vsum=lambda v: float(np.sum(v)))
+#: The operations on CasADi symbols: the same step inside the rolled loop.
 CASADI = Ops(where=ca.if_else, fmin=ca.fmin, fmax=ca.fmax, fabs=ca.fabs, sign=ca.sign,
              land=ca.logic_and, lor=ca.logic_or, lnot=ca.logic_not, sqrt=ca.sqrt, vsum=ca.sum1)
 
@@ -403,6 +405,7 @@ def _qp_bias_step(q, y, z, theta_prev, coef_prev, lo, hi, state):
 
 #: The bias-mode fits of the built-in least-squares estimators.
 RLS_BIAS = BiasFit(_rls_bias_state, _rls_bias_step)
+#: The bias-mode fit of the ``qp`` estimator (:data:`RLS_BIAS` is the ``rls`` one).
 QP_BIAS = BiasFit(_qp_bias_state, _qp_bias_step, structure=lambda q: (q.window,))  # lambda: a graph constant
 
 #: The scalar step runs on any (y, phi) pair, so every built-in kind runs the differenced regression too.
@@ -439,8 +442,8 @@ def run_numpy(kind: str, settings: EstimatorSettings, y: np.ndarray, phi: np.nda
     """The estimator over a recorded (y, phi) trajectory, one numpy call per sample (open loop).
 
     Returns ``theta_hat`` and the per-sample diagnostics: ``steps`` (evaluations of J; 0 where the
-    guard holds theta) and, for the seek, ``delta_stop`` (1 where |eps_j| < delta ended the seek)
-    and ``xi_stop`` (1 where the increment bound |xi| <= xi_max ended it).  Replaying a closed-loop
+    guard holds theta) and, for the seek, ``delta_stop`` (1 where ``|eps_j|`` < delta ended the seek)
+    and ``xi_stop`` (1 where the increment bound ``|xi|`` <= xi_max ended it).  Replaying a closed-loop
     run's (y_meas, phi) gives that run's theta_hat exactly (the operations are the loop's)."""
     N = len(y)
     ek = estimator_kind(kind)

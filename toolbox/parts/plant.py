@@ -45,7 +45,9 @@ from ..errors import AlgebraicLoopError, ModelError, ScenarioKeyError, ScenarioT
 __all__ = ["THETA_ACTS_ON", "SWITCH_FORMS", "VariableGainPlant", "Actuator", "check_plant_models", "gain_plant_lti",
            "PlantSpec", "SwitchSpec", "ActuatorSpec", "NoiseSpec"]
 
+#: Where theta scales P (``[plant] theta_acts_on``).
 THETA_ACTS_ON = ("output", "input")
+#: How the plant switches from P to P' (``[plant.switch] form``).
 SWITCH_FORMS = ("difference_equation", "output_map")
 
 
@@ -223,7 +225,7 @@ class VariableGainPlant(Block):
 class Actuator(Block):
     """Optional actuator limits (``[actuator] limit, rate_limit``): u = sat(u_cmd).
 
-    ``limit`` bounds |u|; ``rate_limit`` bounds |u(k) - u(k-1)| / Ts (units per second,
+    ``limit`` bounds ``|u|``; ``rate_limit`` bounds ``|u(k) - u(k-1)|`` / Ts (units per second,
     u(-1) = 0).  Everything downstream (the plant, QS, the DOB) sees the applied u, which
     is the DOB's anti-windup: it never mistakes the saturation for a disturbance.
     """
@@ -371,7 +373,7 @@ def _plant_kinds() -> dict[str, tuple[str, list[KeyRow]]]:
 
 @dataclass(frozen=True)
 class ActuatorSpec:
-    """``[actuator]``: optional |u| <= limit and |du/dt| <= rate_limit (:class:`Actuator`)."""
+    """``[actuator]``: optional ``|u|`` <= limit and ``|du/dt|`` <= rate_limit (:class:`Actuator`)."""
 
     limit: float | None = None
     rate_limit: float | None = None

@@ -26,11 +26,14 @@ from ..run.output import write_manifest
 from ..run.simulate import simulate
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "every Fig. 4/5 case with no feedforward and fixed feedforward; start-up transient of P^-1"
 
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     cases: Sequence[str] = field(default_factory=lambda: paper.SCENARIOS)
     methods: Sequence[str] = ("none", "fixed")
     duration: float | None = None  # None: the scenarios' own (40 s)

@@ -35,6 +35,7 @@ from ..run.simulate import build_loop, simulate
 from ..scenario import Scenario
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "theta estimators (seek, closed form, QP, RLS) on Fig. 4 (a)-(d): accuracy, noise, cost"
 
 #: (label, estimator, extra scenario values)
@@ -49,6 +50,8 @@ VARIANTS: tuple[tuple[str, str, dict[str, Any]], ...] = (
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     cases: Sequence[str] = ("fig4a", "fig4b", "fig4c", "fig4d")
     loops: Sequence[str] = ("none", "vpm+dob", "fixed")   # the last one's traces are plotted
     noise_sigmas: Sequence[float] = (1e-6, 1e-5, 1e-4)

@@ -27,14 +27,19 @@ from ..run.simulate import simulate
 from ..run.trials import run_trials
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "ILC (inverse, P-type, on top of fixed) vs vpm+dob over repetitive and non-repetitive trials"
 
+#: The ILC methods, learned over the trials.
 ILC_METHODS = ("ilc:inverse", "ilc:ptype", "fixed+ilc:inverse")
+#: The methods that do not learn, run on each trial's reference to compare.
 STATIC_METHODS = ("vpm+dob", "fixed+dob")
 
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     cases: Sequence[str] = ("fig5a", "fig5b", "fig5c", "fig5d", "fig5e", "fig5c_caption")
     trials: int = 10
     seed: int = 0

@@ -4,7 +4,7 @@
 the error bound, and the drift of the metrics between the first and the last 10^5 samples.
 (ii) Fig. 5(d) extended (the output-dependent disturbance (43)), for each ``qs_input``: how phi,
 the model output of the identification system, drifts from y / theta; per window of 10^5 samples,
-the maximum of |y / theta - phi|, and whether it stays bounded (the last window within twice the
+the maximum of ``|y / theta - phi|``, and whether it stays bounded (the last window within twice the
 second's).
 
 Writes ``table.md`` and ``long_run.json``.
@@ -24,11 +24,14 @@ from ..run.output import manifest
 from ..run.simulate import simulate
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "10^6 samples of vpm+dob: invariants, metric drift, and phi's drift under (43) per qs_input"
 
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     duration: float = 4000.0     # 10^6 samples at Ts = 4 ms
     window: int = 100_000
 

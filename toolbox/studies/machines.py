@@ -14,9 +14,9 @@ squares with the same memory, and with the scenario's own closed form at level; 
 and ``fixed+dob+ilc:inverse``, and the optimisation-based ``fixed+ilc:nlp`` on the nominal model within the drive's
 limit (:mod:`toolbox.run.nlp_ilc`), the last of the scenario's trials, the same reference each trial).
 
-Reports per case and method: rms_e, max |e|, max |u|, the time the drive spends saturated (|u_cmd| at the
+Reports per case and method: rms_e, max ``|e|``, max ``|u|``, the time the drive spends saturated (``|u_cmd|`` at the
 ``[actuator] limit``), the fraction of samples theta_hat sits at a bound and its RMS error.  Writes
-``table.csv`` / ``table.md``, ``errors.png`` (|e(t)| of each case), ``theta.png`` (theta_hat(t) per
+``table.csv`` / ``table.md``, ``errors.png`` (``|e(t)|`` of each case), ``theta.png`` (theta_hat(t) per
 identification against the truth) and ``manifest.json`` (scenario hashes and the configuration).
 """
 
@@ -36,21 +36,27 @@ from ..run.simulate import Run, simulate_many
 from ..scenario import Scenario
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = ("machines beyond theta P: the EMPS drive (friction, offset, cascade) and an integrating servo whose "
            "numerator switches")
 
+#: The study's cases (module docstring).
 CASES = ("emps", "emps_payload", "integrating_switch", "emps_payload_fast")
 #: ``emps_payload_fast``: the payload case on a move fast enough that the feedforward the true plant needs
 #: (M(t) r'' + F_v r' + F_c sign r' + offset) / g exceeds the drive's 10 V on 4.4 % of its samples (max 11.6 V),
 #: over 6 trials (issue 30's saturating case).
 FAST_MOVE = {"kind": "scurve", "distance": 0.2, "v_max": 0.4, "a_max": 2.5, "j_max": 100.0, "dwell": 0.5}
+#: The identifications of theta compared (``[method] identification``).
 IDENTIFICATIONS = ("level", "differenced", "bias")
+#: The columns of the study's table, one row per case, method, estimator and identification.
 COLUMNS = ("case", "method", "estimator", "identification", "rms_e", "max_abs_e", "max_abs_u", "saturated_fraction",
            "at_bound_fraction", "rms_theta_error")
 
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     cases: Sequence[str] = CASES
     duration: float | None = None      # None: the scenarios' own (10 s EMPS, 20 s integrating servo)
     forgetting: float = 0.995          # RLS's lambda for every identification mode (a memory of 200 samples)

@@ -41,6 +41,8 @@ FIG5 = ("fig5a", "fig5b", "fig5c", "fig5d", "fig5e")
 #: The Fig. 5 family the verdict covers; fig5d_caption is fig5c but for its name (toolbox.paper), so
 #: :func:`verdict` reports it as an alias of fig5c instead of rerunning it.
 VERDICT_CASES = (*FIG5, "fig5c_caption", "fig5d_caption")
+#: The paper study's ``verdict`` settings: ``full`` (every configuration of the grid), ``axes`` (one axis at a
+#: time around the default) or ``off``.
 VERDICT_MODES = ("full", "axes", "off")
 #: The axes of the verdict, in the order of its columns.
 VERDICT_AXES = ("estimator", "qs_input", "inverse_order", "q_d_cutoff_hz", "noise_sigma")
@@ -53,6 +55,7 @@ PAPER_Q_D_CUTOFF_HZ = 62.5
 VERDICT_DEFAULT: dict[str, Any] = {"estimator": "seek", "qs_input": DEFAULT_QS_INPUT,
                                    "inverse_order": DEFAULT_INVERSE_ORDER, "q_d_cutoff_hz": PAPER_Q_D_CUTOFF_HZ,
                                    "noise_sigma": 0.0}
+#: The columns of ``verdict.csv``, one row per case and configuration.
 VERDICT_COLUMNS = ("case", *VERDICT_AXES, "estimator_settings", "q_d_filter", "noise_seed", "rms_e_vpm_dob",
                    "rms_e_fixed_dob", "ratio", "winner", "stability_warning", "vpm_dob_robustly_stable",
                    "scenario_hash")
@@ -171,7 +174,7 @@ def _robustly_stable(sc: Scenario) -> bool:
     """The vpm+dob loop stable at every frozen (theta, theta_m) that :func:`toolbox.analysis.frozen_points`
     checks: the matched gains and every mismatched pair of a 3 x 3 grid over the bounds, with P and P' if the
     plant switches (an estimator that compensates a wrong model does not sit at theta_m = theta: on Fig. 5(e)
-    with Q_d at 110 Hz the loop with P' is unstable at theta = 1.1, theta_m = 0.8, |p| = 1.066)."""
+    with Q_d at 110 Hz the loop with P' is unstable at theta = 1.1, theta_m = 0.8, ``|p|`` = 1.066)."""
     return not unstable_frozen_points(sc, "vpm+dob")
 
 
@@ -183,7 +186,7 @@ def _verdict_cell(res) -> tuple[float, bool, dict[str, Any], str]:
 def _cell(sc: Scenario, method, estimator: str | None, rms_e: float) -> tuple[float, bool, dict[str, Any], str]:
     """rms_e; whether the loop with the DOB is unstable at some frozen (theta, theta_m) in the bounds
     (:func:`toolbox.analysis.unstable_frozen_points`: simulate()'s StabilityWarning; for vpm+dob, also the
-    negation of :func:`_robustly_stable`); the scenario's manifest entry; the estimator's settings."""
+    negation of ``_robustly_stable``); the scenario's manifest entry; the estimator's settings."""
     return (rms_e, bool(unstable_frozen_points(sc, method)), scenario_entry(sc),
             _estimator_settings(sc, estimator) if estimator else "")
 
@@ -220,7 +223,7 @@ def verdict(config: VerdictConfig) -> dict[str, Any]:
     :func:`toolbox.studies.paper.fair_comparison`), the settings the estimator ran with, the noise seed, the
     methods whose loop simulate() warns about (StabilityWarning: unstable at some frozen theta in the bounds with
     the model it assumes, :func:`toolbox.analysis.check_dob_stability`), whether the vpm+dob loop is stable for
-    every frozen (theta, theta_m) in the bounds (:func:`_robustly_stable`) and the hash of the vpm+dob scenario.
+    every frozen (theta, theta_m) in the bounds (``_robustly_stable``) and the hash of the vpm+dob scenario.
 
     fixed+dob has no estimator and theta_m = 1, so its run depends only on Q_d and the noise: it runs once
     per (Q_d, noise) and case and is reused across estimator, QS input and inverse order.  That invariance

@@ -69,11 +69,15 @@ from .paper_verdict import LOST_TRACKING_RMS_E
 __all__ = ["SUMMARY", "CASES", "COLUMNS", "DRAWN", "Config", "draws", "draw_values", "main", "nominal_ratios", "page",
            "read_draws", "run", "summarize", "summarize_dir", "wilson"]
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "Monte Carlo over the plant's difference from the model: P(vpm+dob beats fixed+dob) per Fig. 5 case"
+#: The cases of Fig. 5, each drawn from.
 CASES = ("fig5a", "fig5b", "fig5c", "fig5d", "fig5e")
+#: The two methods compared on every draw.
 METHODS = ("vpm+dob", "fixed+dob")
 #: Draws per task: enough to amortise a task's start, few enough that a stopped run loses little.
 DRAWS_PER_TASK = 64
+#: The standard normal's 97.5 % quantile: the Wilson intervals are 95 %.
 Z95 = 1.959963984540054
 
 
@@ -89,6 +93,7 @@ class Drawn:
     doc: str = ""
 
 
+#: What each draw varies, with its distribution (:class:`Drawn`).
 DRAWN = (
     Drawn("plant_gain", "uniform", 0.8, 1.2, doc="velocity gain factor"),
     Drawn("plant_zero", "uniform", 0.9, 1.1, doc="distance of the zero from -1, factor on the nominal's"),
@@ -98,6 +103,7 @@ DRAWN = (
     Drawn("noise_sigma", "choice", choices=(0.0, 1e-5, 1e-4), doc="measurement noise sigma"),
     Drawn("q_d_cutoff_hz", "loguniform", 20.0, 110.0, doc="Q_d cutoff [Hz]"),
 )
+#: The columns of the study's table, one row per case and draw.
 COLUMNS = ("case", "draw", *(d.name for d in DRAWN), "status", "error", "rms_e_vpm_dob", "rms_e_fixed_dob",
            "ratio")
 
@@ -135,7 +141,7 @@ def _stream(seed: int, case: str, column: int) -> np.random.Generator:
 
 
 def draws(case: str, n: int, seed: int = 0, start: int = 0) -> dict[str, np.ndarray]:
-    """Draws ``start .. start + n - 1`` of ``case``: column -> (n,) values (module docstring: one stream per
+    """Draws ``start`` to ``start + n - 1`` of ``case``: column -> (n,) values (module docstring: one stream per
     column, so draw i does not depend on n)."""
     out: dict[str, np.ndarray] = {}
     for j, d in enumerate(DRAWN):

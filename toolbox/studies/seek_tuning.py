@@ -12,7 +12,7 @@ Criterion
     The seek's job is to minimise J = eps^2 / 2 of (12) at every sample, whose exact minimiser within
     the bounds is the guarded closed form clip(y / phi, lo, hi).  The distance of a run is
     ``D = RMS_k(theta_seek(k) - theta_cf(k))``, theta_cf computed on the *same* samples (y_meas,
-    phi) of the seek's own loop, holding its previous value where |phi| < guard as every estimator
+    phi) of the seek's own loop, holding its previous value where ``|phi|`` < guard as every estimator
     does; the score of a setting is D pooled over every sample of the training cases and seeds
     (the RMS of the per-run D: every run has the same length).  Pooled, not a geometric mean:
     a case where theta sits at a bound gives D = 0 for any seek that reaches the bound, and a
@@ -21,13 +21,14 @@ Criterion
     Settings whose mean number of J evaluations per sample exceeds :data:`STEP_BUDGET` (the
     first round's N_max) are not eligible.  Reported beside it, not optimised: the tracking ratio
     ``T = rms_e(seek loop) / rms_e(closed-form loop)`` (geometric mean), the share of samples where
-    |eps| < delta or the increment bound ended the seek.
+    ``|eps|`` < delta or the increment bound ended the seek.
 Training set
     :data:`TRAINING`: Fig. 5 (a)-(e) (theta (40), (41), (42), (41) with (43), (41) with P' (45)).
 Procedure (a coordinate search in three stages, each starting from the best of the last)
     A. ``update`` (both readings of (19)) x N_max x kappa, with the first round's m, h, delta, xi_max;
     B. ``xi_max`` x delta;
     C. m x h (m = 0: no tested start values; h = 0: no random restarts).
+
     Every setting whose start values are random (m > 0 and h > 0) runs with each of :data:`SEEDS`.
     Scores within :data:`SCORE_TIE_RTOL` are a tie: it goes to fewer mean evaluations, then to the
     values the stage started from.
@@ -63,6 +64,7 @@ from ..run.simulate import Result, simulate
 from ..scenario import Scenario
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "the seek's settings (kappa, N_max, xi_max, m, h, delta, update) by a stated search; validation"
 
 #: The training cases (the paper's Fig. 5 family, text reading).
@@ -79,10 +81,12 @@ METHOD = "vpm+dob"
 FIRST_ROUND = {"n_max": 20, "kappa": 1e-3, "delta": 1e-9, "xi_max": 0.05, "m": 7, "h": 250, "seed": 0,
                "update": "gradient_sign"}
 
-#: Stage grids (module docstring).
+#: Stage A's grid (module docstring).
 STAGE_A = {"update": ("gradient_sign", "difference_sign"), "n_max": (5, 10, 20, 40),
            "kappa": (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)}
+#: Stage B's grid (module docstring).
 STAGE_B = {"xi_max": (0.002, 0.005, 0.01, 0.02, 0.05, 0.2), "delta": (0.0, 1e-12, 1e-9, 1e-6)}
+#: Stage C's grid (module docstring).
 STAGE_C = {"m": (0, 3, 7, 15), "h": (0, 50, 250, 1000)}
 
 #: Validation cases: dotted values applied to Fig. 5(b) (the paper's plant, controller, bounds, Q, Q_d).
@@ -102,6 +106,8 @@ VALIDATION: dict[str, dict[str, Any]] = {
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     training: Sequence[str] = TRAINING
     validation: Sequence[str] = tuple(VALIDATION)
     seeds: Sequence[int] = SEEDS
@@ -137,7 +143,7 @@ def validation_scenario(case: str, duration: float | None = None) -> Scenario:
 
 def closed_form_same_data(res: Result) -> np.ndarray:
     """The guarded, bounded closed form clip(y / phi, lo, hi) on the samples of ``res`` (its y_meas and phi),
-    holding the previous value where |phi| < guard, starting from clip(1, lo, hi): the exact minimiser of
+    holding the previous value where ``|phi|`` < guard, starting from clip(1, lo, hi): the exact minimiser of
     J at every sample, as :mod:`toolbox.parts.estimators` defines it."""
     sc = res.scenario
     b = sc.method.bounds

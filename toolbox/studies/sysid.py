@@ -20,7 +20,7 @@ the drive would record (y measured: with the encoder's quantisation and the stat
 **Estimates.** The FRF by periodic averaging with the indirect S_wy / S_wu (:func:`toolbox.sysid.estimate_frf`;
 the first period is the loop's transient and is dropped); the model by :func:`toolbox.sysid.fit_frf` at the
 order the physics gives (the integrator fixed at z = 1, or for the EMPS the continuous g / (M s^2 + F_v s)
-sampled by ZOH), and beside it the order MDL selects.  The errors are |H_est / H - 1| against the true linear
+sampled by ZOH), and beside it the order MDL selects.  The errors are ``|H_est / H - 1|`` against the true linear
 model over the excited lines, median and 90th percentile, for the FRF and for the model; for the EMPS the
 recovered M = g / b_0 and F_v = a_1 M from the continuous fit b_0 / (s^2 + a_1 s) with the known gain g = 35.15.
 
@@ -52,10 +52,13 @@ from ..sysid import estimate_frf, fit_frf
 from ..sysid.experiment import excite, run_experiment
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "machine data in: closed-loop multisine, FRF, fitted model and its control consequence"
 
+#: The study's cases (:data:`CASE_SPECS`).
 CASES = ("paper", "paper_band_above_r", "paper_discrete", "paper_theta_varying", "emps", "emps_standstill",
          "resonant")
+#: The methods run on the identified model, to show its control consequence.
 CONTROL_METHODS = ("fixed+dob", "vpm+dob")
 #: The EMPS's published parameters (Janot et al. 2019) and its known actuator gain.
 EMPS_GAIN, EMPS_MASS, EMPS_VISCOUS = 35.15, 95.1089, 203.5034
@@ -83,6 +86,7 @@ class Case:
     control: str | None = None       # the scenario the identified model is tried on
 
 
+#: Each case's experiment and fit: name -> :class:`Case`.
 CASE_SPECS: dict[str, Case] = {
     "paper": Case("paper", 2500, 6, (0.1, 50.0), 2.0, 1e-5, nb=0, continuous=True, control="fig5b"),
     "paper_band_above_r": Case("paper_band_above_r", 1000, 6, (0.25, 50.0), 2.0, 1e-5, nb=0, continuous=True,
@@ -100,6 +104,8 @@ CASE_SPECS: dict[str, Case] = {
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     cases: Sequence[str] = CASES
     seeds: Sequence[int] = (0, 1, 2)     # the multisine's phases; the noise's seed is seed + 1
     control: bool = True                 # the consequence runs (fixed+dob, vpm+dob with each model)
@@ -202,7 +208,7 @@ def _variants(sc: Scenario) -> list[tuple[str, str, dict[str, Any]]]:
 
 def control_runs(ident: list[dict[str, Any]], specs: dict[str, Case]) -> tuple[list[dict[str, Any]], list]:
     """fixed+dob and vpm+dob on each case's control scenario, with the true linear model and with each seed's
-    identified model as ``[model]``, under each inverse of :func:`_variants`: rows with the ratio of RMS e, or
+    identified model as ``[model]``, under each inverse of ``_variants``: rows with the ratio of RMS e, or
     the refusal's message where validation refuses the identified model."""
     bases: dict[str, Scenario] = {}
     for item in ident:
@@ -249,13 +255,14 @@ def run(config: Config = Config()) -> dict[str, Any]:
             "scenarios": [it["scenario"] for it in ident if it["row"]["seed"] == config.seeds[0]] + used}
 
 
+#: The columns of the identification table, one row per case and seed.
 ID_COLUMNS = ("case", "seed", "noise_sigma", "noise_to_rms_y", "velocity", "lines", "band_hz", "periods_averaged",
               "frf_median", "frf_p90", "model_median", "model_p90", "order", "mdl_order", "stable", "M", "M_error",
               "F_v", "F_v_error", "min_velocity")
 
 
 def summary(results: dict[str, Any]) -> list[dict[str, Any]]:
-    """Per case the worst over the seeds (the largest errors, the largest |M| and |F_v| errors)."""
+    """Per case the worst over the seeds (the largest errors, the largest ``|M|`` and ``|F_v|`` errors)."""
     out = []
     for case in dict.fromkeys(r["case"] for r in results["rows"]):
         rs = [r for r in results["rows"] if r["case"] == case]

@@ -13,7 +13,7 @@ z^-p Pv^-1 uses the same approximate inverse, so the FIR's preview p is also the
 Besides the run metrics the table gives ``max_abs_e_last_10s``, the error once the start-up
 transient (the reference starts with a non-zero slope) has decayed: inverses with more preview
 kick harder at k = 0 and their start-up dominates ``rms_e``.  ``inverse_error.csv`` holds
-|z^p G_c P - 1| over frequency for each inverse.
+``|z^p G_c P - 1|`` over frequency for each inverse.
 
 Writes ``table.csv``, ``table.md``, ``errors.png``, ``inverse_error.csv``, ``inverse_error.png``,
 ``zeros.json`` and ``manifest.json``.
@@ -37,8 +37,10 @@ from ..run.simulate import simulate
 from ..scenario import Scenario
 from ._main import study_main
 
+#: The study's line in ``python -m toolbox list``.
 SUMMARY = "ZPETC vs ZMETC vs NPZ-ignore vs the optimal FIR inverse on a servo with an unstable sampling zero"
 
+#: The study's cases: name -> (theta rule, disturbance).
 CASES = {  # name -> (theta rule, disturbance)
     "line (40)": (paper.THETA_LINE, None),
     "sine (41)": (paper.THETA_SINE, None),
@@ -47,6 +49,7 @@ CASES = {  # name -> (theta rule, disturbance)
                                             "gain": paper.D_GAIN}),
     "theta = 1": ({"kind": "constant", "value": 1.0}, None),
 }
+#: The approximate inverses compared (``[method] inverse``).
 INVERSES = ("zpetc", "zmetc", "npz_ignore", "fir")
 #: Frequencies [rad/s] of the inverse-error table.
 ERROR_FREQUENCIES = (1.0, 10.0, 50.0, 200.0)
@@ -54,6 +57,8 @@ ERROR_FREQUENCIES = (1.0, 10.0, 50.0, 200.0)
 
 @dataclass(frozen=True)
 class Config:
+    """The study's settings, for :func:`run` and :func:`main` (the defaults: the full study)."""
+
     tau: float = 0.01
     cases: Sequence[str] = tuple(CASES)
     inverses: Sequence[str] = INVERSES
@@ -77,7 +82,7 @@ def scenario(config: Config, case: str) -> Scenario:
 
 
 def inverse_error(sc: Scenario, inverses: Sequence[str], w: np.ndarray) -> dict[str, np.ndarray]:
-    """|z^p G_c(z) P(z) - 1| on z = e^(j w Ts) for each inverse: what it leaves of the reference."""
+    """``|z^p G_c(z) P(z) - 1|`` on z = e^(j w Ts) for each inverse: what it leaves of the reference."""
     z = np.exp(1j * np.asarray(w) * sc.Ts)
     Pz = np.asarray(sc.plant_tf(z)).ravel()
     out = {}

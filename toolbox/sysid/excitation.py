@@ -36,6 +36,7 @@ CREST_ITERATIONS = 100
 CLIP_FRACTION = 0.8
 #: How an amplitude is meant: the RMS of the signal, or its peak.
 SCALES = ("rms", "peak")
+#: A multisine's start phases: seeded random, or Schroeder's (module docstring: the crest factor of each).
 PHASES = ("random", "schroeder")
 
 
@@ -48,7 +49,7 @@ def crest_factor(x: np.ndarray) -> float:
 @dataclass(frozen=True, eq=False)
 class Multisine:
     """A periodic multisine: ``signal`` (M periods of P samples), the excited ``lines`` k (frequency
-    k / (P Ts) Hz), and what :func:`toolbox.sysid.write_log` records beside a log (:attr:`meta`)."""
+    k / (P Ts) Hz), and what :func:`toolbox.sysid.write_log` records beside a log (:attr:`~Multisine.meta`)."""
 
     signal: np.ndarray = field(repr=False)
     lines: np.ndarray
@@ -79,7 +80,7 @@ class Multisine:
 
 @dataclass(frozen=True, eq=False)
 class Chirp:
-    """A log chirp (module docstring): ``signal`` and its description (:attr:`meta`)."""
+    """A log chirp (module docstring): ``signal`` and its description (:attr:`~Chirp.meta`)."""
 
     signal: np.ndarray = field(repr=False)
     Ts: float

@@ -1,5 +1,6 @@
-"""A sweep's spec and its points: the base scenario, the methods, the axes (:class:`Sweep`), the Cartesian
-product of the axes made on demand (:class:`SweepPoints`), and every check that can be made before a run.
+"""A sweep's spec and its points: the base scenario, the methods, the axes (:class:`~toolbox.run.sweep.spec.Sweep`),
+the Cartesian product of the axes made on demand (:class:`~toolbox.run.sweep.spec.SweepPoints`), and every check
+that can be made before a run.
 
 Checked before the first run, so that a bad spec fails at once: the methods (parsed; none twice, none that
 learns over trials), the estimator (registered), the axis keys (two axes may not set one key), the sweep's size
@@ -46,15 +47,17 @@ __all__ = ["BUILTIN_SWEEPS", "KEY_COLUMNS", "MAX_RUNS", "RANDOM_KINDS", "STATUSE
            "SweepPoints", "load_sweep"]
 
 
+#: The distributions of a random axis (``{ random = KIND, low, high, n, seed }``).
 RANDOM_KINDS = ("uniform", "loguniform")
 _SPEC_KEYS = ("base", "methods", "estimator", "axes", "name", "description")
-#: Built-in sweeps shipped as package data (toolbox/sweeps/*.toml: copy one to start your own).
+#: Built-in sweeps shipped as package data (``toolbox/sweeps/*.toml``: copy one to start your own).
 BUILTIN_SWEEPS = ("theta_map", "disturbance_bounds_map")
 #: The columns every row starts with: a run is one point and one method.
 KEY_COLUMNS = ("point", "method")
 #: The columns every row ends with: ``status`` ``ok`` | ``failed``, the ``error`` of a failed run, and the
 #: ``warnings`` of a finished one (codes of :mod:`toolbox.run.diagnostics`, space-separated; '' for none).
 STATUS_COLUMNS = ("status", "error", "warnings")
+#: The values of a row's ``status``.
 STATUSES = ("ok", "failed")
 #: The most runs (points x methods, the rows of results.csv) one sweep may have.  Why: when the table is read
 #: (the Parquet written at the end of the sweep, :func:`~toolbox.run.sweep.read_sweep`,

@@ -1,0 +1,143 @@
+"""Sphinx configuration of the toolbox's documentation.
+
+Build (as .ci/run does): ``python -m sphinx -W --keep-going -b html docs docs/_build``.  Every warning is an
+error and every cross-reference must resolve (``nitpicky``); the few targets that cannot resolve offline are
+listed below by name, each with its reason.
+"""
+
+from __future__ import annotations
+
+import builtins
+import re
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE / "_ext"))  # toolbox_api (the API reference's helpers) and optional_toctree
+
+import toolbox  # noqa: E402
+from numpydoc.xref import DEFAULT_LINKS  # noqa: E402
+
+project = "vpmff-toolbox"
+author = "the vpmff-toolbox authors"
+copyright = "the vpmff-toolbox authors, BSD-3-Clause"
+release = toolbox.__version__
+version = ".".join(release.split(".")[:2])
+
+extensions = [
+    "myst_nb",  # Markdown pages (MyST) and the notebooks; it loads myst_parser itself
+    "sphinx.ext.autodoc",
+    "sphinx.ext.autosummary",
+    "sphinx.ext.doctest",  # the getting-started page's examples: python -m sphinx -b doctest docs docs/_build/doctest
+    "sphinx.ext.mathjax",
+    "sphinx.ext.viewcode",  # [source] links to the highlighted module source, offline
+    "numpydoc",
+    "toolbox_api",  # re-export tables, undocumented constants, references to re-exported names (docs/_ext)
+    "optional_toctree",  # glob toctrees for pages other branches add (docs/_ext/optional_toctree.py)
+]
+
+# --- sources -------------------------------------------------------------------------------------------------
+# docs/notebooks is a symlink to ../notebooks (Sphinx follows symlinked folders), so the notebooks stay where the
+# tests and users run them.  notebooks/README.md is the folder's GitHub landing text and is included on purpose:
+# it is the gallery's index page (its table says which study each notebook runs).
+# jupyter_execute: myst-nb writes it beside the output folder (docs/_build), i.e. inside the sources
+exclude_patterns = ["_build", "jupyter_execute", "**/.ipynb_checkpoints", ".venv"]
+templates_path = ["_templates"]
+root_doc = "index"
+
+# --- MyST ----------------------------------------------------------------------------------------------------
+# heading anchors so that [text](page.md#a-heading) links between pages resolve as they do on GitHub
+myst_heading_anchors = 3
+myst_enable_extensions = ["dollarmath", "colon_fence", "deflist"]
+
+# A page's link to a Markdown file of the repository outside docs/ ([README](../README.md)) works on GitHub, and is
+# no page of this site: MyST then renders its text as plain text; the ignore below is for exactly those targets (a
+# broken link between pages inside docs/ is still an error).  A link to another file (../toolbox/core/loop.py)
+# becomes a download of that file, as MyST does for any existing non-page file.
+_OUTSIDE_DOCS = [("myst", re.escape(str(HERE.parent)) + r"/(?!docs/).+")]
+
+# --- notebooks -----------------------------------------------------------------------------------------------
+# The notebooks are stored without outputs and rendered as they are: executing the 14 of them takes minutes on
+# two cores, and tests/test_notebooks.py already executes every one in CI (a notebook that errors fails there).
+nb_execution_mode = "off"
+
+# --- autodoc / autosummary -----------------------------------------------------------------------------------
+# One generated page per module (docs/api/generated/, gitignored, made anew each build from the list in api.md).
+autosummary_generate = True
+autosummary_imported_members = False  # each object is described once, in the module that defines it
+autodoc_member_order = "bysource"
+# Signatures keep their annotations; the parameter types are the docstrings' (numpydoc) so they are not repeated
+autodoc_typehints = "signature"
+# the CasADi/control/numpy defaults print as short reprs, not as object addresses that change every build
+autodoc_preserve_defaults = False
+
+# --- numpydoc ------------------------------------------------------------------------------------------------
+numpydoc_show_class_members = False  # autodoc's :members: lists them; numpydoc's table would repeat them
+numpydoc_class_members_toctree = False
+numpydoc_xref_param_type = True  # the types in Parameters/Returns become cross-references (nitpicky checks them)
+# numpydoc's own aliases point into the Python and NumPy inventories (":class:`python:dict`",
+# ":term:`python:iterable`"), which need intersphinx; offline the same words are plain names, of the builtins
+# (nitpick_ignore below) or of the glossary words listed in _GLOSSARY.
+numpydoc_xref_aliases = {word: re.sub(r"^:\w+:`(?:[^<`]*<)?(?:python:|numpy:)?([^>`]*)>?`$", r"\1", link)
+                         for word, link in DEFAULT_LINKS.items()}
+numpydoc_xref_aliases.update({
+    "bool": "bool", "boolean": "bool", "callable": "callable", "scalar": "scalar", "array_like": "array_like",
+    "array-like": "array_like",
+    # the short names docstrings use for the toolbox's own types
+    "Scenario": "toolbox.scenario.Scenario",
+    "Result": "toolbox.run.single.Result",
+    "Run": "toolbox.run.simulate.Run",
+    "Method": "toolbox.assembly.methods.Method",
+    # the types of other libraries, by their short names (nitpick_ignore_regex below)
+    "DataFrame": "pandas.DataFrame",
+    "Path": "pathlib.Path",
+    # the toolbox's classes that "Returns" and "Raises" sections name without their module
+    "Loop": "toolbox.core.loop.Loop",
+    "StateError": "toolbox.learning.state.StateError",
+    "ILCConvergenceError": "toolbox.parts.ilc.ILCConvergenceError",
+})
+# the toolbox's errors and warnings, as their "Raises" and "Warns" sections name them (unique names)
+numpydoc_xref_aliases.update({name: f"toolbox.errors.{name}" for name, obj in vars(toolbox.errors).items()
+                              if isinstance(obj, type) and issubclass(obj, Warning | Exception)})
+# words of a type description that are prose, not types ("float, optional", "list of (lo, hi) tuples", ...)
+numpydoc_xref_ignore = {"optional", "default", "of", "or", "shape", "type", "length", "the", "a", "an", "and",
+                        "with", "each", "one", "per", "every", "same", "as", "to", "in", "by", "for", "from",
+                        "tuples", "vectors", "entries", "brackets", "column",
+                        # the names of a tuple's elements, as in "(lo, hi)", "(amplitude, gain)", "(nb, na)"
+                        "lo", "hi", "amplitude", "gain", "f1", "f2", "nb", "na", "name", "toml", ".toml", "scenario",
+                        "method", "estimator", "module", "casadi"}
+# Python's glossary words that docstrings use as types (no Python inventory offline)
+_GLOSSARY = ["iterable", "sequence", "mapping", "callable", "generator", "path", "path-like", "file-like",
+             "array_like", "scalar", "contextmanager", "namedtuple"]
+
+# --- nitpicky, and what cannot resolve offline -----------------------------------------------------------------
+# intersphinx would fetch the inventories of Python, numpy, CasADi and python-control at build time; the build
+# machines reach package registries only, so those references are named here instead, narrowly.
+nitpicky = True
+_BUILTIN_TYPES = sorted(n for n in dir(builtins) if isinstance(getattr(builtins, n), type))
+nitpick_ignore = [(role, name) for name in _BUILTIN_TYPES for role in ("py:class", "py:exc", "py:obj")]
+nitpick_ignore += [(role, word) for word in _GLOSSARY for role in ("py:obj", "py:class")]
+# a private TypeVar in the cache's signatures (toolbox.core.cache._T): not a documented name
+nitpick_ignore += [("py:class", "toolbox.core.cache._T")]
+nitpick_ignore += [("py:obj", "None"), ("py:data", "None"), ("py:class", "None"), ("py:obj", "True"),
+                   ("py:obj", "False")]
+nitpick_ignore_regex = _OUTSIDE_DOCS + [
+    # the standard library (no Python inventory offline)
+    (r"py:(class|obj|exc|func|mod|data)",
+     r"(typing|collections|collections\.abc|pathlib|os|io|types|enum|dataclasses|concurrent\.futures|"
+     r"subprocess|threading|multiprocessing|numbers|datetime|logging|argparse|contextlib|functools|itertools)\..*"),
+    # numpy's types and its docstring vocabulary (array_like, ndarray; numpy.typing)
+    (r"py:(class|obj)", r"(numpy|np)\..*"),
+    (r"py:(class|obj)", r"(ndarray|dtype)"),
+    # CasADi's symbolic and Function types (casadi.SX, casadi.MX, casadi.Function, casadi.DM)
+    (r"py:(class|obj)", r"(casadi|ca)\..*"),
+    # python-control's systems (control.TransferFunction, control.StateSpace, control.NonlinearIOSystem)
+    (r"py:(class|obj)", r"(control|ct)\..*"),
+    # scipy, matplotlib, pandas, pyarrow, dask, cvxpy, osqp, tqdm: the optional and numerical dependencies
+    (r"py:(class|obj)", r"(scipy|matplotlib|pandas|pd|pyarrow|dask|distributed|cvxpy|osqp|tqdm)\..*"),
+]
+
+# --- HTML ----------------------------------------------------------------------------------------------------
+html_theme = "furo"
+html_title = f"vpmff-toolbox {release}"
+html_static_path: list[str] = []
