@@ -151,7 +151,7 @@ class BoundWarning(RunWarning):
 
 
 class RingingWarning(RunWarning):
-    """|u_ff| after the inverse's start-up far above what the inverse asks at theta = 1: a ringing inverse."""
+    """``|u_ff|`` after the inverse's start-up far above what the inverse asks at theta = 1: a ringing inverse."""
 
     code = "u_ff_ringing"
 

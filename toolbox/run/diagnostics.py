@@ -9,11 +9,11 @@ Three checks, each a warning class of :mod:`toolbox.errors` a user can filter, a
     lies outside the bounds, or y is not explained by theta P (theta on the input of a resonant plant, an
     unmeasured force, too little excitation while the estimator holds).
 ``u_ff_ringing`` (:class:`~toolbox.errors.RingingWarning`)
-    After the inverse's own start-up, the peak of |u_ff| exceeds :data:`RINGING_RATIO` times the level the same
+    After the inverse's own start-up, the peak of ``|u_ff|`` exceeds :data:`RINGING_RATIO` times the level the same
     inverse asks at any theta in the bounds.  The start-up is :data:`STARTUP_TIME_CONSTANTS` time constants of the
     slowest pole of the feedforward's filter (F(z), and Q when it acts on u_ff): the kick F packs the first samples
     into (u_ff(0) of about 700 against a steady 3.14 on the paper's plant) has decayed by e^-5 by then.  The level
-    is max |F[r](k)| over the same samples, the feedforward at theta = 1 (what the fixed method commands), divided
+    is max ``|F[r](k)|`` over the same samples, the feedforward at theta = 1 (what the fixed method commands), divided
     by min(1, lo) (the VPM's 1 / theta within the bounds).  Checked where the feedforward has an LTI inverse
     (``fixed``, ``vpm``, ``oracle``: :meth:`toolbox.core.blocks.Block.nominal_feedforward`) and its start-up ends
     before the run does; a fixed feedforward is its own level, so it never fires there.
@@ -24,7 +24,7 @@ Three checks, each a warning class of :mod:`toolbox.errors` a user can filter, a
 
 The thresholds are module constants, stated in every message.  What the checks read is one :class:`RunContext`
 per scenario, method and loop (the bounds, the start-up length, the level, the reference's scale: computed once,
-the batch shares it among the runs of one model) and, per run, its metrics and the peak of |u_ff| after the
+the batch shares it among the runs of one model) and, per run, its metrics and the peak of ``|u_ff|`` after the
 start-up.
 """
 
@@ -47,7 +47,7 @@ __all__ = ["BOUND_SHARE", "RINGING_RATIO", "STARTUP_TIME_CONSTANTS", "TRACKING_L
 
 #: theta_hat at a bound for more than this share of the samples: ``theta_at_bound``.
 BOUND_SHARE = 0.10
-#: The peak of |u_ff| after the start-up above this many times the inverse's own level: ``u_ff_ringing``.
+#: The peak of ``|u_ff|`` after the start-up above this many times the inverse's own level: ``u_ff_ringing``.
 #: Measured on the paper's cases (vpm+dob, seek, the "pre" order): 8.4x (Fig. 5(a)), 11.8x (5(b)), 13x (5(c)),
 #: 2000x (5(d)) and 300x (5(e)); at 10 the checks would flag 5(b) and 5(c) as well (docs/warnings.md).
 RINGING_RATIO = 20.0
@@ -80,7 +80,7 @@ class RunContext:
     """What the checks of one scenario, method and loop need besides a run's own numbers.
 
     ``startup`` is the first sample past the inverse's start-up (None: no LTI inverse, or a start-up that does not
-    end within the run), ``level`` max |F[r]| from there on, ``gain_floor`` min(1, lo), ``r_scale`` RMS(r - r(0)).
+    end within the run), ``level`` max ``|F[r]|`` from there on, ``gain_floor`` min(1, lo), ``r_scale`` RMS(r - r(0)).
     """
 
     label: str
@@ -144,7 +144,7 @@ def run_context(scenario, method, loop) -> RunContext:
 
 
 def startup_peaks(u_ff: np.ndarray, ctx: RunContext) -> np.ndarray | float:
-    """max |u_ff(k)| for k past the start-up (NaN without a start-up): one run (N,) or R runs (R, N)."""
+    """max ``|u_ff(k)|`` for k past the start-up (NaN without a start-up): one run (N,) or R runs (R, N)."""
     u = np.asarray(u_ff)
     if ctx.startup is None:
         return np.full(u.shape[0], np.nan) if u.ndim == 2 else float("nan")
@@ -176,7 +176,7 @@ def _bound_detail(signals: Mapping[str, np.ndarray], lo: float, hi: float) -> st
 
 def measures(metrics: Mapping[str, float], ctx: RunContext, peak: float = float("nan")) -> dict[str, float]:
     """What each check compares with its threshold (NaN where it does not apply): ``bound_share``
-    (at_bound_fraction, against :data:`BOUND_SHARE`), ``ringing_ratio`` (the peak of |u_ff| past the start-up over
+    (at_bound_fraction, against :data:`BOUND_SHARE`), ``ringing_ratio`` (the peak of ``|u_ff|`` past the start-up over
     level / min(1, lo), against :data:`RINGING_RATIO`), ``tracking_share`` (RMS e over RMS(r - r(0)), against
     :data:`TRACKING_LOSS_SHARE`).  A check fires where its measure exceeds its threshold."""
     share = metrics.get("at_bound_fraction")

@@ -26,19 +26,19 @@ The cases are the two on which the toolbox used to stay silent, and their remedi
     and no warning is left.
 ``output``
     theta on the plant output with ``"pre"``: a theta estimate that moves excites the inverse's pole at -0.990
-    through r / theta_m; |u_ff| reaches about 6e4 against a steady 2 (:class:`~toolbox.errors.RingingWarning`).
+    through r / theta_m; ``|u_ff|`` reaches about 6e4 against a steady 2 (:class:`~toolbox.errors.RingingWarning`).
 ``output, post``
     ``"post"`` there: no ringing, at the price of the residual "post" leaves with theta on the output (vpm+dob's
     RMS e 13 times fixed+dob's).
 ``output, slow Q``
     "pre" kept (exact with theta on the output) and Q on theta a 2 Hz Butterworth instead of (44)'s: theta_m moves
-    slowly, |u_ff| stays near 4 and no warning is left; vpm+dob and fixed+dob then track alike.
+    slowly, ``|u_ff|`` stays near 4 and no warning is left; vpm+dob and fixed+dob then track alike.
 
 Every case runs each family: no feedforward, fixed (ZPETC), fixed + DOB, VPM, VPM + DOB, basis functions (with
 and without the DOB), ILC (model inverse; on fixed + DOB) and ILC with basis functions.  The table holds rms_e,
-max |e|, max |u_ff|, theta_hat's share at a bound, and the codes of the warnings each run gave.  ``inverses.csv``
-holds what each approximate inverse does as the fixed feedforward with theta = 1 (the model exact: what the inverse
-alone achieves), and the exact inverse's refusal.
+max ``|e|``, max ``|u_ff|``, theta_hat's share at a bound, and the codes of the warnings each run gave.
+``inverses.csv`` holds what each approximate inverse does as the fixed feedforward with theta = 1 (the model
+exact: what the inverse alone achieves), and the exact inverse's refusal.
 
 Writes ``table.csv``, ``table.md``, ``inverses.csv``, ``u_ff.png`` and ``manifest.json``.
 """
@@ -94,7 +94,7 @@ def plant(wn: float = WN, zeta: float = ZETA) -> control.TransferFunction:
 def controller(crossover_hz: float = CROSSOVER_HZ, ratio: float = LEAD_RATIO,
                lowpass_hz: float = LOWPASS_HZ) -> control.TransferFunction:
     """K (s / wz + 1) / (s / wp + 1) / (s / wl + 1), continuous time: the lead's zero and pole a factor sqrt(ratio)
-    either side of the crossover wc, and K = wc^2 / sqrt(ratio), which puts |C P| = 1 near wc on the double
+    either side of the crossover wc, and K = wc^2 / sqrt(ratio), which puts ``|C P|`` = 1 near wc on the double
     integrator below the resonance."""
     wc = 2 * math.pi * crossover_hz
     wz, wp, wl = wc / math.sqrt(ratio), wc * math.sqrt(ratio), 2 * math.pi * lowpass_hz
@@ -134,7 +134,7 @@ def _run_one(sc: Scenario, method: str, estimator: str) -> tuple[Any, dict[str, 
 
 
 def inverse_rows(sc: Scenario, inverses: Sequence[str] = INVERSES) -> list[dict[str, Any]]:
-    """Each approximate inverse as the fixed feedforward on ``sc``: rms_e and max |u_ff|, or why it is refused."""
+    """Each approximate inverse as the fixed feedforward on ``sc``: rms_e and max ``|u_ff|``, or why it is refused."""
     rows = []
     for inv in inverses:
         try:
