@@ -7,7 +7,6 @@ listed below by name, each with its reason.
 
 from __future__ import annotations
 
-import builtins
 import re
 import sys
 from pathlib import Path
@@ -28,13 +27,15 @@ extensions = [
     "myst_nb",  # Markdown pages (MyST) and the notebooks; it loads myst_parser itself
     "sphinx.ext.autodoc",
     "sphinx.ext.autosummary",
-    "sphinx.ext.doctest",  # the getting-started page's examples: python -m sphinx -b doctest docs docs/_build/doctest
     "sphinx.ext.mathjax",
     "sphinx.ext.viewcode",  # [source] links to the highlighted module source, offline
     "numpydoc",
     "toolbox_api",  # re-export tables, undocumented constants, references to re-exported names (docs/_ext)
     "optional_toctree",  # glob toctrees for pages other branches add (docs/_ext/optional_toctree.py)
 ]
+
+# The getting-started page's Python example is run by tests/test_docs.py (as tests/test_studies.py runs the
+# README's), not by sphinx.ext.doctest: the test suite already runs in CI, a doctest build would be a second one.
 
 # --- sources -------------------------------------------------------------------------------------------------
 # docs/notebooks is a symlink to ../notebooks (Sphinx follows symlinked folders), so the notebooks stay where the
@@ -62,22 +63,21 @@ _OUTSIDE_DOCS = [("myst", re.escape(str(HERE.parent)) + r"/(?!docs/).+")]
 nb_execution_mode = "off"
 
 # --- autodoc / autosummary -----------------------------------------------------------------------------------
-# One generated page per module (docs/api/generated/, gitignored, made anew each build from the list in api.md).
+# One generated page per module (docs/api/generated/, gitignored, made anew each build from the list in api.rst;
+# api.rst, not .md: autosummary_generate finds the module list only in reST ".. autosummary::" blocks).
 autosummary_generate = True
 autosummary_imported_members = False  # each object is described once, in the module that defines it
 autodoc_member_order = "bysource"
 # Signatures keep their annotations; the parameter types are the docstrings' (numpydoc) so they are not repeated
 autodoc_typehints = "signature"
-# the CasADi/control/numpy defaults print as short reprs, not as object addresses that change every build
-autodoc_preserve_defaults = False
 
 # --- numpydoc ------------------------------------------------------------------------------------------------
 numpydoc_show_class_members = False  # autodoc's :members: lists them; numpydoc's table would repeat them
 numpydoc_class_members_toctree = False
 numpydoc_xref_param_type = True  # the types in Parameters/Returns become cross-references (nitpicky checks them)
 # numpydoc's own aliases point into the Python and NumPy inventories (":class:`python:dict`",
-# ":term:`python:iterable`"), which need intersphinx; offline the same words are plain names, of the builtins
-# (nitpick_ignore below) or of the glossary words listed in _GLOSSARY.
+# ":term:`python:iterable`"), which need intersphinx; offline the same words are plain names: builtins (which
+# Sphinx resolves) or glossary words (nitpick_ignore below).
 numpydoc_xref_aliases = {word: re.sub(r"^:\w+:`(?:[^<`]*<)?(?:python:|numpy:)?([^>`]*)>?`$", r"\1", link)
                          for word, link in DEFAULT_LINKS.items()}
 numpydoc_xref_aliases.update({
@@ -106,35 +106,30 @@ numpydoc_xref_ignore = {"optional", "default", "of", "or", "shape", "type", "len
                         # the names of a tuple's elements, as in "(lo, hi)", "(amplitude, gain)", "(nb, na)"
                         "lo", "hi", "amplitude", "gain", "f1", "f2", "nb", "na", "name", "toml", ".toml", "scenario",
                         "method", "estimator", "module", "casadi"}
-# Python's glossary words that docstrings use as types (no Python inventory offline)
-_GLOSSARY = ["iterable", "sequence", "mapping", "callable", "generator", "path", "path-like", "file-like",
-             "array_like", "scalar", "contextmanager", "namedtuple"]
-
 # --- nitpicky, and what cannot resolve offline -----------------------------------------------------------------
 # intersphinx would fetch the inventories of Python, numpy, CasADi and python-control at build time; the build
-# machines reach package registries only, so those references are named here instead, narrowly.
+# machines reach package registries only, so the references into those libraries are named here instead, each
+# pattern as narrow as the references the docstrings and signatures make (measured: a build with no ignores
+# reports exactly these targets).  Python's builtins (int, str, None, typing.Any) need no entry: Sphinx resolves
+# them itself.
 nitpicky = True
-_BUILTIN_TYPES = sorted(n for n in dir(builtins) if isinstance(getattr(builtins, n), type))
-nitpick_ignore = [(role, name) for name in _BUILTIN_TYPES for role in ("py:class", "py:exc", "py:obj")]
-nitpick_ignore += [(role, word) for word in _GLOSSARY for role in ("py:obj", "py:class")]
-# a private TypeVar in the cache's signatures (toolbox.core.cache._T): not a documented name
-nitpick_ignore += [("py:class", "toolbox.core.cache._T")]
-nitpick_ignore += [("py:obj", "None"), ("py:data", "None"), ("py:class", "None"), ("py:obj", "True"),
-                   ("py:obj", "False")]
+nitpick_ignore = [
+    # Python's glossary words that "Parameters" sections use as types ("callable", "sequence of float")
+    *[("py:obj", word) for word in ("callable", "iterable", "sequence", "mapping", "path")],
+    # a private TypeVar in the cache's signatures: not a documented name
+    ("py:class", "toolbox.core.cache._T"),
+]
 nitpick_ignore_regex = _OUTSIDE_DOCS + [
-    # the standard library (no Python inventory offline)
-    (r"py:(class|obj|exc|func|mod|data)",
-     r"(typing|collections|collections\.abc|pathlib|os|io|types|enum|dataclasses|concurrent\.futures|"
-     r"subprocess|threading|multiprocessing|numbers|datetime|logging|argparse|contextlib|functools|itertools)\..*"),
-    # numpy's types and its docstring vocabulary (array_like, ndarray; numpy.typing)
-    (r"py:(class|obj)", r"(numpy|np)\..*"),
-    (r"py:(class|obj)", r"(ndarray|dtype)"),
-    # CasADi's symbolic and Function types (casadi.SX, casadi.MX, casadi.Function, casadi.DM)
-    (r"py:(class|obj)", r"(casadi|ca)\..*"),
-    # python-control's systems (control.TransferFunction, control.StateSpace, control.NonlinearIOSystem)
-    (r"py:(class|obj)", r"(control|ct)\..*"),
-    # scipy, matplotlib, pandas, pyarrow, dask, cvxpy, osqp, tqdm: the optional and numerical dependencies
-    (r"py:(class|obj)", r"(scipy|matplotlib|pandas|pd|pyarrow|dask|distributed|cvxpy|osqp|tqdm)\..*"),
+    # the standard library's abstract types, paths and modules in signatures (no Python inventory offline)
+    (r"py:(class|obj|func)", r"(collections\.abc|pathlib|types|itertools)\.\w+"),
+    # numpy.ndarray, in signatures and as the docstrings' "ndarray"
+    (r"py:(class|obj)", r"numpy\.ndarray"),
+    # python-control's systems (control.TransferFunction, control.xferfcn.TransferFunction, control.StateSpace, ...)
+    (r"py:(class|obj)", r"control\.(\w+\.)?\w+"),
+    # CasADi's Function (casadi.casadi.Function in signatures)
+    (r"py:(class|obj)", r"casadi\.(casadi\.)?\w+"),
+    # pandas' DataFrame and matplotlib's Figure (results as tables and figures)
+    (r"py:(class|obj)", r"pandas\.DataFrame|matplotlib\.figure\.Figure"),
 ]
 
 # --- HTML ----------------------------------------------------------------------------------------------------
