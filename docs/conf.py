@@ -14,8 +14,9 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "_ext"))  # toolbox_api (the API reference's helpers) and optional_toctree
 
-import toolbox  # noqa: E402
 from numpydoc.xref import DEFAULT_LINKS  # noqa: E402
+
+import toolbox  # noqa: E402
 
 project = "vpmff-toolbox"
 author = "the vpmff-toolbox authors"

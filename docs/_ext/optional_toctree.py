@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from docutils.statemachine import StringList
 from sphinx.directives.other import TocTree, glob_re
-from sphinx.util.matching import patfilter
 from sphinx.util import docname_join
+from sphinx.util.matching import patfilter
 
 
 class OptionalTocTree(TocTree):

@@ -10,6 +10,11 @@ A reference to a public path that is not where the object is described (``:func:
 re-export of ``toolbox.learning.learn.learn``; or ``ModelError`` in a module that imports it from
 :mod:`toolbox.errors`) is resolved by importing it and pointing at its home (``missing-reference``): the same
 object, so the same page.  A name that does not import stays unresolved, and nitpicky reports it.
+
+Also: ``.. toolbox-constants:: MODULE`` documents the public constants a module assigns without a doc comment
+(autodoc's ``:members:`` skips undocumented module data), so that every public name is on its page; a module
+that a package shadows with a function of the same name (``toolbox.sysid.fit``) is documented as the module;
+and a dataclass default made by ``default_factory`` is shown as ``...`` so that its signature parses.
 """
 
 from __future__ import annotations
