@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE / "_ext"))  # toolbox_api (the API reference's helpers) and optional_toctree
+sys.path.insert(0, str(HERE / "_ext"))  # toolbox_api (the API reference's helpers)
 
 from numpydoc.xref import DEFAULT_LINKS  # noqa: E402
 
@@ -32,7 +32,6 @@ extensions = [
     "sphinx.ext.viewcode",  # [source] links to the highlighted module source, offline
     "numpydoc",
     "toolbox_api",  # re-export tables, undocumented constants, references to re-exported names (docs/_ext)
-    "optional_toctree",  # glob toctrees for pages other branches add (docs/_ext/optional_toctree.py)
 ]
 
 # The getting-started page's Python example is run by tests/test_docs.py (as tests/test_studies.py runs the
