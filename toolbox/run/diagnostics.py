@@ -6,7 +6,7 @@ Three checks, each a warning class of :mod:`toolbox.errors` a user can filter, a
 ``theta_at_bound`` (:class:`~toolbox.errors.BoundWarning`)
     theta_hat sat at a bound of ``[method] bounds`` for more than :data:`BOUND_SHARE` of the run's samples
     (``at_bound_fraction``, the estimator's metric).  The estimate is then the bound, not the plant: the true gain
-    lies outside the bounds, or y is not explained by theta P (theta on the input of a resonant plant, an
+    lies outside the bounds, or y is not explained by theta P (a gain on the input of an integrating plant, an
     unmeasured force, too little excitation while the estimator holds).
 ``u_ff_ringing`` (:class:`~toolbox.errors.RingingWarning`)
     After the inverse's own start-up, the peak of ``|u_ff|`` exceeds :data:`RINGING_RATIO` times the level the same
