@@ -4,6 +4,7 @@ and the README's performance table is generated from such a file.  Nothing here 
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -34,9 +35,11 @@ def test_suite_runs_at_a_tiny_size_and_writes_every_section(suite):
     if "hand_c_ms" in one:
         assert one["hand_c_max_rel_diff_e"] <= 1e-12
     assert one["plain_python_max_abs_diff_e"] == 0.0
-    assert suite["sections"]["sweep"]["marginal_ms_1_worker"] > 0
+    # a marginal run is the difference of two sweeps' times: at the tiny size (40 runs) noise can make it any sign,
+    # so only that it was computed is checked here; its value is the benchmark's, at full size (nothing here times)
+    assert math.isfinite(suite["sections"]["sweep"]["marginal_ms_1_worker"])
     batch = suite["sections"]["batch"]
-    assert batch["marginal_ms_1_worker"] > 0 and batch["runs_big_seconds_2_workers"] > 0
+    assert math.isfinite(batch["marginal_ms_1_worker"]) and batch["runs_big_seconds_2_workers"] > 0
     assert batch["first_row_s"] is not None and batch["runs_big_peak_rss_mb"] > 0
     assert suite["sections"]["nonlinear"]["nlsys_max_rel_diff_y"] <= 1e-9
     assert suite["sections"]["ilc_bf"]["lifted_matrix_MB_at_10000"] == 800.0
