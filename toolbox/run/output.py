@@ -9,7 +9,6 @@ the same numbers.
 from __future__ import annotations
 
 import hashlib
-import json
 import platform
 import subprocess
 import sys
@@ -20,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core import jsonio
 from ..core.jsonio import strict_json
 from ..scenario import Scenario
 from .single import Result
@@ -116,7 +116,7 @@ def manifest(scenarios: Sequence[Scenario], extra: Mapping[str, Any] | None = No
 def write_manifest(out: str | Path, scenarios: Sequence[Scenario], extra: Mapping[str, Any] | None = None) -> Path:
     """``out/manifest.json``: :func:`manifest` beside a study's outputs (tuples written as lists)."""
     path = Path(out) / "manifest.json"
-    path.write_text(json.dumps(strict_json(manifest(scenarios, extra)), indent=2, default=list, allow_nan=False) + "\n")
+    path.write_text(jsonio.dumps(manifest(scenarios, extra), indent=2, default=list) + "\n")
     return path
 
 
@@ -137,7 +137,7 @@ def write_run(out_dir: str | Path, results: Mapping[str, Result], plot: bool = T
                                   "warnings": [f.as_dict() for f in r.warnings]}
                            for name, r in results.items()}}
     paths["metrics"] = out / "metrics.json"
-    paths["metrics"].write_text(json.dumps(strict_json(metrics), indent=2, allow_nan=False) + "\n")
+    paths["metrics"].write_text(jsonio.dumps(metrics, indent=2) + "\n")
 
     cols, data = ["t", "r", "theta_true"], [first.t, first.r, first.theta_true]
     for name, r in results.items():
@@ -151,8 +151,7 @@ def write_run(out_dir: str | Path, results: Mapping[str, Result], plot: bool = T
     paths["scenario"] = out / "scenario.toml"
     paths["scenario"].write_text(sc.to_toml(file_hashes=True))
     paths["manifest"] = out / "manifest.json"
-    paths["manifest"].write_text(json.dumps(strict_json(manifest([sc], {"methods": list(results)})), indent=2,
-                                            allow_nan=False) + "\n")
+    paths["manifest"].write_text(jsonio.dumps(manifest([sc], {"methods": list(results)}), indent=2) + "\n")
     if plot:
         from .plotting import plot_errors
 

@@ -54,6 +54,7 @@ import numpy as np
 
 from .. import config as toolbox_config
 from ..assembly.validate import load_scenario
+from ..core import jsonio
 from ..core.axes import scenario_values
 from ..core.procs import die_with_parent
 from ..core.progress import Progress
@@ -62,7 +63,7 @@ from ..core.trust import apply as apply_trust
 from ..core.trust import settings as trust_settings
 from ..errors import ScenarioError, UnstableModelError
 from ..run.batch import batch_metrics
-from ..run.output import manifest, markdown_table, strict_json
+from ..run.output import manifest, markdown_table
 from ..scenario import Scenario
 from .paper_verdict import LOST_TRACKING_RMS_E
 
@@ -460,10 +461,10 @@ def plot(rows: Sequence[Mapping[str, Any]], summary: Mapping[str, Any], path: Pa
 def write(results: Mapping[str, Any], out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     config = results["config"]
-    (out / "summary.json").write_text(json.dumps(
-        {"config": asdict(config), "seconds": results["seconds"], "summary": strict_json(results["summary"]),
-         "manifest": strict_json(manifest([load_scenario(c) for c in config.cases], {"study": "robustness"}))},
-        indent=2, default=list, allow_nan=False) + "\n")
+    (out / "summary.json").write_text(jsonio.dumps(
+        {"config": asdict(config), "seconds": results["seconds"], "summary": results["summary"],
+         "manifest": manifest([load_scenario(c) for c in config.cases], {"study": "robustness"})},
+        indent=2, default=list) + "\n")
     text = page(results["summary"], config, results["seconds"])
     (out / "table.md").write_text(text)
     plot(results["rows"], results["summary"], out / "robustness.png")
