@@ -100,10 +100,26 @@ class Result:
         """What the run's metrics say is wrong with it (:mod:`toolbox.run.diagnostics`): a tuple of
         :class:`~toolbox.run.diagnostics.Finding` (code, message), empty for a clean run.  ``simulate`` issues each
         as a warning of its class (:class:`~toolbox.errors.BoundWarning`, ...); ``metrics.json`` records them."""
-        from .diagnostics import diagnose, run_context, startup_peaks
+        from .diagnostics import diagnose
+
+        ctx, peak = self._diagnosis
+        return diagnose(self.metrics, ctx, peak, self.signals)
+
+    @functools.cached_property
+    def warning_measures(self) -> dict[str, float]:
+        """What each warning's check compared with its threshold (:func:`toolbox.run.diagnostics.measures`)."""
+        from .diagnostics import measures
+
+        ctx, peak = self._diagnosis
+        return measures(self.metrics, ctx, peak)
+
+    @functools.cached_property
+    def _diagnosis(self) -> tuple:
+        """The run's :class:`~toolbox.run.diagnostics.RunContext` and its peak of ``|u_ff|`` past the start-up."""
+        from .diagnostics import run_context, startup_peaks
 
         ctx = run_context(self.scenario, self.method, self.loop)
-        return diagnose(self.metrics, ctx, startup_peaks(self.signals["u_ff"], ctx), self.signals)
+        return ctx, startup_peaks(self.signals["u_ff"], ctx)
 
     @functools.cached_property
     def metrics(self) -> dict[str, float]:

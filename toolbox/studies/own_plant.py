@@ -151,7 +151,6 @@ def warning_measures(cases: Sequence[str], methods: Sequence[str] = ("fixed+dob"
     """What each warning's check measured (:func:`toolbox.run.diagnostics.measures`) on built-in scenarios
     (the paper's cases) for each method and ``inverse_order``: how far each run is from each threshold."""
     from .. import paper
-    from ..run.diagnostics import measures, run_context, startup_peaks
 
     rows = []
     for case in cases:
@@ -159,9 +158,7 @@ def warning_measures(cases: Sequence[str], methods: Sequence[str] = ("fixed+dob"
             sc = paper.scenario(case).with_values({"method.inverse_order": order})
             for method in methods:
                 res, got = _run_one(sc, method, estimator)
-                ctx = run_context(res.scenario, res.method, res.loop)
-                m = measures(res.metrics, ctx, startup_peaks(res.u_ff, ctx))
-                rows.append({"case": case, "inverse_order": order, "method": method, **m,
+                rows.append({"case": case, "inverse_order": order, "method": method, **res.warning_measures,
                              "warnings": got["warnings"]})
     return rows
 
