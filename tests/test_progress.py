@@ -66,3 +66,9 @@ def test_cli_quiet_silences_a_sweep(tmp_path):
                            text=True, timeout=300, env={**__import__("os").environ, "VPMFF_QUIET": ""})
         assert p.returncode == 0, p.stderr
         assert ("sweep: 2/2 points" in p.stderr) is shown, p.stderr
+
+
+def test_a_bad_progress_setting_is_refused_by_name():
+    with pytest.raises(TypeError, match=r"config: progress = 'no'; expected True, False or None"):
+        with toolbox.config.use(progress="no"):
+            pass

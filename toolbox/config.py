@@ -57,6 +57,8 @@ def use(**values: Any) -> Iterator[None]:
             if isinstance(v, (str, bytes)) or not all(isinstance(x, (str, os.PathLike)) for x in v):
                 raise TypeError(f"config: {k} = {v!r}; expected a list of names")
             values[k] = tuple(str(x) for x in v)
+    if "progress" in values and values["progress"] not in (None, True, False):
+        raise TypeError(f"config: progress = {values['progress']!r}; expected True, False or None")
     saved = {k: defaults[k] for k in values}
     defaults.update(values)
     try:
